@@ -105,6 +105,24 @@ def cmd_baseline(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_render(args: argparse.Namespace) -> int:
+    from nmc.mesh.io import load_mesh
+    from nmc.render import render_side_by_side, save_png
+
+    out = _out_path(args.output, args.force, args.meshes)
+    meshes = [load_mesh(m) for m in args.meshes]
+    labels = args.labels.split(",") if args.labels else [Path(m).name for m in args.meshes]
+    if len(labels) != len(meshes):
+        from nmc.errors import ConfigError
+
+        raise ConfigError(f"--labels has {len(labels)} entries for {len(meshes)} meshes")
+    image = render_side_by_side(meshes, labels, size=args.size, azimuth=args.azimuth,
+                                elevation=args.elevation)
+    save_png(out, image)
+    sys.stdout.write(f"wrote {out}\n")
+    return 0
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     from nmc.demo import run_demo
 
@@ -168,6 +186,19 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--seed", type=int, default=0, help="sampling seed (default: 0)")
     sp.add_argument("--force", action="store_true", help="overwrite the output if it exists")
     sp.add_argument("--json", action="store_true", help="print the result as JSON")
+
+    sp = add("render", cmd_render, "render meshes side by side from the same view to a PNG "
+             "(headless; the first mesh defines the view frame)",
+             "example:\n  nmc render orig.obj recon.ply -o compare.png --labels original,nmc")
+    sp.add_argument("meshes", nargs="+", help="mesh files, rendered left to right")
+    sp.add_argument("-o", "--output", required=True, help="output .png")
+    sp.add_argument("--labels", default=None, help="comma-separated labels (default: file names)")
+    sp.add_argument("--size", type=int, default=600, help="panel size in pixels (default: 600)")
+    sp.add_argument("--azimuth", type=float, default=30.0,
+                    help="view azimuth, degrees (default: 30)")
+    sp.add_argument("--elevation", type=float, default=-60.0,
+                    help="view elevation, degrees (default: -60)")
+    sp.add_argument("--force", action="store_true", help="overwrite the output if it exists")
 
     sp = add("demo", cmd_demo, "run nmc end to end on the built-in example and print the table",
              "example:\n  nmc demo")

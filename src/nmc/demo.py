@@ -81,5 +81,6 @@ def run_demo(quick: bool = False, output_dir: Path = Path("demo-output"), seed: 
                     res.d_pm_x1e4, res.d_norm_deg, res.hausdorff_x1e4, dt)
         )
     stream.write("\n" + format_table(rows) + "\n")
-    stream.write(f"\nfiles in {output_dir}/; 1 KB = 1000 bytes; metric: {samples} samples each way\n")
+    stream.write(f"\nfiles in {output_dir}/; 1 KB = 1000 bytes; "
+                 f"metric: {samples} samples each way\n")
     return rows

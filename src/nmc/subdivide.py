@@ -2,8 +2,8 @@
 
 Implements the subdivision step of §3.3 ("Generating Training Data") of *Mesh Compression with
 Quantized Neural Displacement Fields*: every edge is split at its midpoint and every face into four,
-``s`` times, so that ``|F_subdivided| = 4^s |F_coarse|``. The encoder and the decoder run exactly this
-code on the same coarse mesh, so the subdivided connectivity is never stored.
+``s`` times, so that ``|F_subdivided| = 4^s |F_coarse|``. The encoder and the decoder run exactly
+this code on the same coarse mesh, so the subdivided connectivity is never stored.
 
 Numbering (fixed by sorted keys, never by hash order)::
 
@@ -82,7 +82,8 @@ def unique_edges(faces: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.nda
     edges : (E, 2) int64
         ``edges[e] = (a, b)`` with ``a < b``, rows sorted by ``(a, b)``.
     face_edge : (F, 3) int64
-        Index into ``edges`` of the face edges (b, c), (c, a), (a, b) — the edge opposite each corner.
+        Index into ``edges`` of the face edges (b, c), (c, a), (a, b): the edge opposite each
+        corner.
     """
     f = np.asarray(faces, dtype=np.int64)
     half = np.stack([f[:, [1, 2]], f[:, [2, 0]], f[:, [0, 1]]], axis=1).reshape(-1, 2)
