@@ -1,0 +1,273 @@
+"""Coding of the coarse (base) mesh, and the correspondence between its coded and original forms.
+
+The paper (§3.2) stores the coarse mesh as raw floats; nmc codes it with Draco by default, which
+costs a fraction of the bytes. Draco's edgebreaker permutes vertices and faces and moves every
+vertex onto its quantization grid, so the encoder decodes the base mesh right away and works on the
+*decoded* mesh from then on — exactly what the decoder will see. :func:`code_base_mesh` returns the
+decoded mesh together with the map from its faces (and face corners) back to the original coarse
+faces, which is what relates decoded surface points to the SSP parameterization.
+
+Methods:
+
+- ``draco``: Draco edgebreaker at compression level 10 with ``bits``-bit position quantization.
+- ``raw``: the paper's layout, little-endian uint32 counts, float32 positions and uint32 indices.
+  Order is kept exactly.
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from nmc.errors import ConfigError, CorruptFileError, GeometryError
+
+METHODS = ("draco", "raw")
+
+#: Draco compression level used for base meshes (10 = smallest).
+DRACO_LEVEL = 10
+
+
+@dataclass(frozen=True)
+class CodedBaseMesh:
+    """A base mesh after coding and decoding.
+
+    Attributes
+    ----------
+    data : bytes
+        The coded base mesh, as stored in the file.
+    method : str
+        ``"draco"`` or ``"raw"``.
+    bits : int
+        Draco quantization bits (0 for raw).
+    vertices : (V, 3) float64
+        Decoded positions, in decoded order.
+    faces : (F, 3) int64
+        Decoded faces, in decoded order.
+    vertex_map : (V,) int64
+        Original coarse vertex of each decoded vertex.
+    face_map : (F,) int64
+        Original coarse face of each decoded face.
+    face_rotation : (F,) int64
+        Decoded corner ``c`` of face ``j`` is original corner ``(c + face_rotation[j]) % 3`` of
+        ``face_map[j]``.
+    """
+
+    data: bytes
+    method: str
+    bits: int
+    vertices: np.ndarray
+    faces: np.ndarray
+    vertex_map: np.ndarray
+    face_map: np.ndarray
+    face_rotation: np.ndarray
+
+    def to_original_barycentric(self, face: np.ndarray, bary: np.ndarray) -> tuple[np.ndarray,
+                                                                                   np.ndarray]:
+        """Express points given in decoded faces in the original coarse faces.
+
+        Parameters
+        ----------
+        face : (N,) int
+            Decoded face indices.
+        bary : (N, 3) float
+            Barycentric coordinates in the decoded corner order.
+
+        Returns
+        -------
+        original_face : (N,) int64
+        original_bary : (N, 3) float64
+        """
+        rot = self.face_rotation[face]
+        out = np.empty_like(np.asarray(bary, dtype=np.float64))
+        rows = np.arange(len(face))
+        for c in range(3):
+            out[rows, (c + rot) % 3] = bary[:, c]
+        return self.face_map[face], out
+
+
+def encode_raw(vertices: np.ndarray, faces: np.ndarray) -> bytes:
+    """Raw layout: ``uint32 V, uint32 F, float32[V*3], uint32[F*3]`` (little-endian)."""
+    v = np.ascontiguousarray(vertices, dtype="<f4")
+    f = np.ascontiguousarray(faces, dtype="<u4")
+    return struct.pack("<II", len(v), len(f)) + v.tobytes() + f.tobytes()
+
+
+def decode_raw(data: bytes) -> tuple[np.ndarray, np.ndarray]:
+    """Inverse of :func:`encode_raw`; raises CorruptFileError on inconsistent lengths."""
+    if len(data) < 8:
+        raise CorruptFileError("raw base mesh section is shorter than its 8-byte header")
+    nv, nf = struct.unpack_from("<II", data)
+    if 8 + 12 * nv + 12 * nf != len(data):
+        raise CorruptFileError(
+            f"raw base mesh announces {nv} vertices and {nf} faces but holds {len(data)} bytes"
+        )
+    v = np.frombuffer(data, dtype="<f4", count=3 * nv, offset=8).reshape(nv, 3)
+    f = np.frombuffer(data, dtype="<u4", count=3 * nf, offset=8 + 12 * nv).reshape(nf, 3)
+    if nf and f.max() >= nv:
+        raise CorruptFileError("raw base mesh has a face index beyond its vertex count")
+    return v.astype(np.float64), f.astype(np.int64)
+
+
+def encode_draco(vertices: np.ndarray, faces: np.ndarray, bits: int) -> bytes:
+    """Draco edgebreaker bytes of a mesh at ``bits``-bit quantization, compression level 10."""
+    import DracoPy
+
+    if not 1 <= bits <= 30:
+        raise ConfigError(f"Draco quantization bits must be in 1..30, got {bits}")
+    return DracoPy.encode(
+        np.ascontiguousarray(vertices, dtype=np.float32),
+        np.ascontiguousarray(faces, dtype=np.uint32),
+        quantization_bits=int(bits),
+        compression_level=DRACO_LEVEL,
+    )
+
+
+def decode_draco(data: bytes) -> tuple[np.ndarray, np.ndarray]:
+    """Decode Draco mesh bytes to float64 vertices and int64 faces; CorruptFileError if invalid."""
+    import DracoPy
+
+    try:
+        mesh = DracoPy.decode(bytes(data))
+    except Exception as exc:  # DracoPy raises its own types on junk
+        raise CorruptFileError(f"the base mesh is not valid Draco data ({exc})") from None
+    faces = np.asarray(getattr(mesh, "faces", np.zeros((0, 3))), dtype=np.int64).reshape(-1, 3)
+    points = np.asarray(mesh.points, dtype=np.float64).reshape(-1, 3)
+    if len(faces) == 0 or len(points) == 0:
+        raise CorruptFileError("the Draco base mesh has no faces")
+    return points, faces
+
+
+def decode_base_mesh(data: bytes, method: str) -> tuple[np.ndarray, np.ndarray]:
+    """Decode a stored base mesh: (V, 3) float64 and (F, 3) int64 in stored order."""
+    if method == "draco":
+        return decode_draco(data)
+    if method == "raw":
+        return decode_raw(data)
+    raise CorruptFileError(f"unknown base-mesh method {method!r}")
+
+
+def code_base_mesh(vertices: np.ndarray, faces: np.ndarray, method: str = "draco",
+                   bits: int = 12) -> CodedBaseMesh:
+    """Code a coarse mesh, decode it, and relate the decoded mesh to the original.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float
+    faces : (F, 3) int
+    method : {"draco", "raw"}
+    bits : int
+        Draco quantization bits (ignored for raw).
+
+    Returns
+    -------
+    CodedBaseMesh
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    if method == "raw":
+        data = encode_raw(v, f)
+        dv, df = decode_raw(data)
+        ident_v, ident_f = np.arange(len(v)), np.arange(len(f))
+        return CodedBaseMesh(data, "raw", 0, dv, df, ident_v, ident_f, np.zeros(len(f), np.int64))
+    if method != "draco":
+        raise ConfigError(f"base-mesh method must be one of {METHODS}, got {method!r}")
+    data = encode_draco(v, f, bits)
+    dv, df = decode_draco(data)
+    if len(dv) != len(v) or len(df) != len(f):
+        raise GeometryError(
+            f"Draco changed the base mesh size ({len(v)}->{len(dv)} vertices, "
+            f"{len(f)}->{len(df)} faces); the coarse mesh may contain degenerate faces"
+        )
+    vmap = _match_vertices(v, f, dv, df, bits)
+    fmap, frot = _match_faces(f, df, vmap)
+    return CodedBaseMesh(data, "draco", int(bits), dv, df, vmap, fmap, frot)
+
+
+def _face_keys(faces: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Rotation-invariant oriented face keys and the rotation that puts the smallest id first."""
+    rot = np.argmin(faces, axis=1)
+    rows = np.arange(len(faces))
+    a = faces[rows, rot]
+    b = faces[rows, (rot + 1) % 3]
+    c = faces[rows, (rot + 2) % 3]
+    n = np.int64(n)
+    return (a * n + b) * n + c, rot
+
+
+def _match_faces(f: np.ndarray, df: np.ndarray, vmap: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    n = int(max(f.max(), vmap.max())) + 1
+    key_o, rot_o = _face_keys(f, n)
+    key_d, rot_d = _face_keys(vmap[df], n)
+    order = np.argsort(key_o)
+    pos = np.searchsorted(key_o[order], key_d)
+    pos = np.minimum(pos, len(order) - 1)
+    ok = key_o[order][pos] == key_d
+    if not ok.all():
+        raise GeometryError(
+            f"{int((~ok).sum())} decoded base-mesh faces have no counterpart in the coarse mesh; "
+            "use more base-mesh bits"
+        )
+    fmap = order[pos]
+    # decoded corner rot_d <-> original corner rot_o[fmap]
+    return fmap, (rot_o[fmap] - rot_d) % 3
+
+
+def _match_vertices(v: np.ndarray, f: np.ndarray, dv: np.ndarray, df: np.ndarray,
+                    bits: int) -> np.ndarray:
+    """Original vertex of each decoded vertex (Draco moves each by at most half a grid step)."""
+    extent = float((v.max(axis=0) - v.min(axis=0)).max()) or 1.0
+    # The right original lies within half a grid-cell diagonal of its decoded copy; any other
+    # original that close makes the match ambiguous.
+    radius = 0.5 * np.sqrt(3.0) * extent / (2**bits - 1) * 1.01 + 1e-12 * extent
+    dist, idx = cKDTree(v).query(dv, k=2)
+    vmap = idx[:, 0].copy()
+    ambiguous = dist[:, 1] <= radius
+    counts = np.bincount(vmap, minlength=len(v))
+    ambiguous |= counts[vmap] != 1
+    if ambiguous.any():
+        vmap = _resolve_by_faces(v, f, dv, df, vmap, ambiguous)
+    if len(np.unique(vmap)) != len(v):
+        raise GeometryError(
+            "could not relate the Draco-decoded base mesh to the coarse mesh (vertices collide on "
+            "the quantization grid); use more base-mesh bits"
+        )
+    return vmap
+
+
+def _resolve_by_faces(v, f, dv, df, vmap, ambiguous):  # noqa: ANN001 - rare path
+    """Resolve vertices whose nearest original is not unique by face consistency.
+
+    A decoded face with two resolved corners determines its third corner: the original face
+    holding the two resolved originals in the same orientation. Runs only over the (rare)
+    ambiguous vertices.
+    """
+    vmap = vmap.copy()
+    vmap[ambiguous] = -1
+    edge_to_third: dict[tuple[int, int], int] = {}
+    for a, b, c in f.tolist():
+        edge_to_third[(a, b)] = c
+        edge_to_third[(b, c)] = a
+        edge_to_third[(c, a)] = b
+    pending = set(np.flatnonzero(ambiguous).tolist())
+    bad_faces = df[np.any(ambiguous[df], axis=1)]
+    progress = True
+    while pending and progress:
+        progress = False
+        for face in bad_faces.tolist():
+            for k in range(3):
+                x, y, z = face[k], face[(k + 1) % 3], face[(k + 2) % 3]
+                if x in pending and vmap[y] >= 0 and vmap[z] >= 0:
+                    third = edge_to_third.get((int(vmap[y]), int(vmap[z])))
+                    if third is not None:
+                        vmap[x] = third
+                        pending.discard(x)
+                        progress = True
+    if pending:
+        raise GeometryError(
+            f"{len(pending)} base-mesh vertices collide on the Draco grid and cannot be told "
+            "apart; use more base-mesh bits"
+        )
+    return vmap
