@@ -31,6 +31,13 @@ def test_counts_operator_and_barycentric(levels):
     if levels >= 1:
         assert sub.level_sizes[1] == len(v) + n_edges
     np.testing.assert_allclose(sub.operator @ v, sub.vertices, atol=1e-14)
+    assert len(sub.parents) == len(sub.vertices) - len(v)
+    new = np.arange(len(v), len(sub.vertices))
+    assert np.all(sub.parents.max(axis=1) < np.repeat(sub.level_sizes[:-1],
+                                                       np.diff(sub.level_sizes)))
+    np.testing.assert_array_equal(
+        sub.vertices[new], 0.5 * (sub.vertices[sub.parents[:, 0]] + sub.vertices[sub.parents[:, 1]])
+    )
     recon = np.einsum("nk,nkd->nd", sub.barycentric, v[f[sub.coarse_face]])
     np.testing.assert_allclose(recon, sub.vertices, atol=1e-14)
     assert np.all(sub.barycentric >= 0)

@@ -52,6 +52,9 @@ class Subdivision:
         Barycentric coordinates of each vertex in ``coarse_face`` (exact dyadic rationals).
     operator : scipy.sparse.csr_matrix, shape (N, V_c)
         Linear map with ``vertices == operator @ coarse_vertices`` (up to float rounding).
+    parents : (N - V_c, 2) int64
+        The two endpoints of the edge each new vertex splits (``parents[i]`` belongs to vertex
+        ``V_c + i``); both are vertices of a coarser level.
     level_sizes : tuple of int
         Vertex count of levels 0..s; the first ``level_sizes[l]`` vertices with the faces of level
         ``l`` form the level-``l`` mesh.
@@ -63,6 +66,7 @@ class Subdivision:
     barycentric: np.ndarray
     operator: sp.csr_matrix
     level_sizes: tuple[int, ...]
+    parents: np.ndarray
 
     @property
     def levels(self) -> int:
@@ -147,6 +151,7 @@ def subdivide(vertices: np.ndarray, faces: np.ndarray, levels: int) -> Subdivisi
     referenced = first_face >= 0
     bary[np.flatnonzero(referenced), first_corner[referenced]] = 1.0
     barys = [bary]
+    parents = [np.zeros((0, 2), dtype=np.int64)]
 
     for level in range(levels):
         n = len(v)
@@ -168,6 +173,7 @@ def subdivide(vertices: np.ndarray, faces: np.ndarray, levels: int) -> Subdivisi
         coarse_face.append(face_of_edge >> (2 * level))
         barys.append(new_bary)
 
+        parents.append(edges)
         v = np.vstack([v, 0.5 * (v[edges[:, 0]] + v[edges[:, 1]])])
         children = np.stack(
             [
@@ -203,6 +209,7 @@ def subdivide(vertices: np.ndarray, faces: np.ndarray, levels: int) -> Subdivisi
         barycentric=bc,
         operator=operator,
         level_sizes=tuple(level_sizes),
+        parents=np.concatenate(parents),
     )
 
 
