@@ -1,0 +1,314 @@
+"""Explicit displacement coding: a lifting wavelet over the midpoint-subdivision hierarchy.
+
+An alternative to the neural field for the same data, in the manner of MPEG V-DMC: the per-vertex
+displacements of the subdivided base mesh are transformed with linear lifting (predict each new
+vertex from the mean of its two parents, update the parents with a fraction of the detail),
+quantized with a dead-zone quantizer whose step grows towards the finer levels, and range coded
+with a two-parameter model per (level, component) context.
+
+Components are taken in a frame: ``"normal"`` codes only the component along the base normal,
+``"local"`` codes (normal, tangent, bitangent) with coarser tangential steps, ``"xyz"`` codes the
+global axes. Frames are computed from the decoded base mesh only, so encoder and decoder agree.
+
+Coefficient stream (all little-endian), per context in the order level 0..s, component 0..C-1::
+
+    u8   flags            bit 0: context is all zero (nothing else follows)
+    u16  p0               P(q = 0) * 65535
+    u16  ratio            geometric tail ratio r * 65535 for |q| >= 1
+    u16  max_magnitude    largest |q| in the context
+
+followed by one range-coder payload (u32 words, length-prefixed) holding, context by context, the
+magnitudes under that context's model and the signs of the non-zero coefficients at p = 1/2.
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass
+
+import numpy as np
+
+from nmc.errors import ConfigError, CorruptFileError
+from nmc.subdivide import Subdivision
+
+FRAMES = ("normal", "local", "xyz")
+
+#: Largest quantized magnitude a context may hold.
+MAX_MAGNITUDE = 65535
+
+
+@dataclass(frozen=True)
+class WaveletConfig:
+    """Parameters of the explicit coder (all stored in the file)."""
+
+    step: float = 1e-3
+    """Quantization step of the level-0 normal component, in the unit frame (box side 1)."""
+    level_factor: float = 2.0
+    """Step multiplier per finer level (``step_l = step * level_factor ** l``)."""
+    tangent_factor: float = 4.0
+    """Step multiplier of the tangential components in the ``"local"`` frame."""
+    frame: str = "normal"
+    """``"normal"``, ``"local"`` or ``"xyz"``."""
+    predict: float = 0.5
+    """Lifting prediction weight."""
+    update: float = 0.125
+    """Lifting update weight (0 disables the update step)."""
+    deadzone: float = 1.0 / 3.0
+    """Rounding offset of the dead-zone quantizer (0.5 = plain rounding)."""
+
+    def __post_init__(self) -> None:
+        if self.frame not in FRAMES:
+            raise ConfigError(f"frame must be one of {FRAMES}, got {self.frame!r}")
+        if not self.step > 0 or not self.level_factor > 0 or not self.tangent_factor > 0:
+            raise ConfigError("step, level_factor and tangent_factor must be > 0")
+        if not 0 <= self.deadzone <= 0.5:
+            raise ConfigError(f"deadzone must be in [0, 0.5], got {self.deadzone}")
+
+    @property
+    def components(self) -> int:
+        return 1 if self.frame == "normal" else 3
+
+
+# --- frames ---------------------------------------------------------------------------------------
+
+
+def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Area-weighted unit vertex normals, (N, 3) float64 (zero-area neighbourhoods give +z)."""
+    v = np.asarray(vertices, dtype=np.float64)
+    fn = np.cross(v[faces[:, 1]] - v[faces[:, 0]], v[faces[:, 2]] - v[faces[:, 0]])
+    n = np.zeros_like(v)
+    for k in range(3):
+        np.add.at(n, faces[:, k], fn)
+    length = np.linalg.norm(n, axis=1, keepdims=True)
+    out = np.divide(n, length, out=np.zeros_like(n), where=length > 0)
+    out[length[:, 0] == 0] = (0.0, 0.0, 1.0)
+    return out
+
+
+def local_frames(normals: np.ndarray) -> np.ndarray:
+    """Orthonormal frames (normal, tangent, bitangent) per vertex, (N, 3, 3) float64.
+
+    The tangent is the world axis least aligned with the normal, made orthogonal to it.
+    """
+    n = np.asarray(normals, dtype=np.float64)
+    axis = np.argmin(np.abs(n), axis=1)
+    e = np.zeros_like(n)
+    e[np.arange(len(n)), axis] = 1.0
+    t = e - np.einsum("ij,ij->i", n, e)[:, None] * n
+    t /= np.linalg.norm(t, axis=1, keepdims=True)
+    b = np.cross(n, t)
+    return np.stack([n, t, b], axis=1)
+
+
+def frame_basis(sub: Subdivision, frame: str) -> np.ndarray:
+    """Per-vertex basis rows for the coded components, (N, C, 3) float64."""
+    if frame == "xyz":
+        return np.broadcast_to(np.eye(3), (len(sub.vertices), 3, 3))
+    frames = local_frames(vertex_normals(sub.vertices, sub.faces))
+    return frames[:, :1] if frame == "normal" else frames
+
+
+# --- lifting --------------------------------------------------------------------------------------
+
+
+def lifting_forward(signal: np.ndarray, sub: Subdivision, predict: float = 0.5,
+                    update: float = 0.125) -> np.ndarray:
+    """Forward linear lifting, finest level first.
+
+    Parameters
+    ----------
+    signal : (N, C) float
+        One value per subdivided vertex (nested vertex order of :func:`nmc.subdivide.subdivide`).
+    sub : Subdivision
+
+    Returns
+    -------
+    (N, C) float64
+        Level 0 holds the low-pass coefficients, level ``l >= 1`` its detail coefficients.
+    """
+    d = np.array(signal, dtype=np.float64, copy=True)
+    sizes, n0 = sub.level_sizes, sub.level_sizes[0]
+    for lev in range(len(sizes) - 2, -1, -1):
+        lo, hi = sizes[lev], sizes[lev + 1]
+        p = sub.parents[lo - n0:hi - n0]
+        d[lo:hi] -= predict * (d[p[:, 0]] + d[p[:, 1]])
+        if update:
+            np.add.at(d, p[:, 0], update * d[lo:hi])
+            np.add.at(d, p[:, 1], update * d[lo:hi])
+    return d
+
+
+def lifting_inverse(coeffs: np.ndarray, sub: Subdivision, predict: float = 0.5,
+                    update: float = 0.125) -> np.ndarray:
+    """Inverse of :func:`lifting_forward` (coarsest level first)."""
+    d = np.array(coeffs, dtype=np.float64, copy=True)
+    sizes, n0 = sub.level_sizes, sub.level_sizes[0]
+    for lev in range(len(sizes) - 1):
+        lo, hi = sizes[lev], sizes[lev + 1]
+        p = sub.parents[lo - n0:hi - n0]
+        if update:
+            np.add.at(d, p[:, 0], -update * d[lo:hi])
+            np.add.at(d, p[:, 1], -update * d[lo:hi])
+        d[lo:hi] += predict * (d[p[:, 0]] + d[p[:, 1]])
+    return d
+
+
+# --- quantization ---------------------------------------------------------------------------------
+
+
+def steps(cfg: WaveletConfig, levels: int) -> np.ndarray:
+    """Quantization step per (level, component), (levels + 1, C) float64."""
+    lev = cfg.level_factor ** np.arange(levels + 1, dtype=np.float64)
+    comp = np.ones(cfg.components)
+    if cfg.frame == "local":
+        comp[1:] = cfg.tangent_factor
+    return cfg.step * lev[:, None] * comp[None, :]
+
+
+def quantize(x: np.ndarray, step: float | np.ndarray, deadzone: float) -> np.ndarray:
+    """Dead-zone quantizer ``sign(x) * floor(|x| / step + deadzone)`` (int64)."""
+    return (np.sign(x) * np.floor(np.abs(x) / step + deadzone)).astype(np.int64)
+
+
+# --- entropy coding -------------------------------------------------------------------------------
+
+_CTX = struct.Struct("<BHHH")
+
+
+def _model_probs(p0: int, ratio: int, max_mag: int) -> np.ndarray:
+    """Magnitude probabilities 0..max_mag from the quantized parameters (IEEE-exact arithmetic)."""
+    pz = max(p0, 1) / 65536.0
+    r = min(max(ratio, 1), 65534) / 65535.0
+    tail = np.empty(max_mag, dtype=np.float64)
+    acc = 1.0
+    for m in range(max_mag):  # repeated multiplication: identical on every IEEE machine
+        tail[m] = acc
+        acc *= r
+        if acc < 1e-12:
+            acc = 1e-12
+    tail *= (1.0 - pz) / tail.sum()
+    return np.concatenate([[pz], tail])
+
+
+def encode_coefficients(q: np.ndarray, level_sizes: tuple[int, ...]) -> bytes:
+    """Range-code quantized coefficients (N, C) int, context per (level, component)."""
+    import constriction
+
+    q = np.asarray(q, dtype=np.int64)
+    header = bytearray()
+    enc = constriction.stream.queue.RangeEncoder()
+    bounds = (0, *level_sizes)
+    for lev in range(len(level_sizes)):
+        for c in range(q.shape[1]):
+            x = q[bounds[lev]:bounds[lev + 1], c]
+            mag = np.abs(x)
+            max_mag = int(mag.max()) if len(x) else 0
+            if max_mag > MAX_MAGNITUDE:
+                raise ConfigError(
+                    f"a coefficient needs magnitude {max_mag} > {MAX_MAGNITUDE}; use a larger step"
+                )
+            if max_mag == 0:
+                header += _CTX.pack(1, 0, 0, 0)
+                continue
+            p0 = int(np.clip(round(np.mean(mag == 0) * 65535), 1, 65534))
+            nz = mag[mag > 0]
+            mean_excess = float(np.mean(nz - 1))
+            ratio = int(np.clip(round(mean_excess / (1.0 + mean_excess) * 65535), 1, 65534))
+            header += _CTX.pack(0, p0, ratio, max_mag)
+            model = constriction.stream.model.Categorical(_model_probs(p0, ratio, max_mag),
+                                                          perfect=False)
+            enc.encode(mag.astype(np.int32), model)
+            signs = (x[x != 0] < 0).astype(np.int32)
+            if len(signs):
+                enc.encode(signs, constriction.stream.model.Categorical(np.array([0.5, 0.5]),
+                                                                        perfect=False))
+    words = enc.get_compressed()
+    return bytes(header) + struct.pack("<I", len(words)) + words.astype("<u4").tobytes()
+
+
+def decode_coefficients(data: bytes, level_sizes: tuple[int, ...], components: int) -> np.ndarray:
+    """Inverse of :func:`encode_coefficients`; raises CorruptFileError on malformed data."""
+    import constriction
+
+    n_ctx = len(level_sizes) * components
+    head = _CTX.size * n_ctx
+    if len(data) < head + 4:
+        raise CorruptFileError("the wavelet coefficient stream is shorter than its header")
+    ctx = [_CTX.unpack_from(data, i * _CTX.size) for i in range(n_ctx)]
+    (n_words,) = struct.unpack_from("<I", data, head)
+    if head + 4 + 4 * n_words != len(data):
+        raise CorruptFileError("the wavelet coefficient stream's length field is inconsistent")
+    words = np.frombuffer(data, dtype="<u4", offset=head + 4, count=n_words).astype(np.uint32)
+    dec = constriction.stream.queue.RangeDecoder(words)
+    q = np.zeros((level_sizes[-1], components), dtype=np.int64)
+    bounds = (0, *level_sizes)
+    half = constriction.stream.model.Categorical(np.array([0.5, 0.5]), perfect=False)
+    try:
+        for lev in range(len(level_sizes)):
+            n = bounds[lev + 1] - bounds[lev]
+            for c in range(components):
+                flags, p0, ratio, max_mag = ctx[lev * components + c]
+                if flags & 1 or n == 0:
+                    continue
+                if max_mag == 0:
+                    raise CorruptFileError("a wavelet context claims data but has magnitude 0")
+                model = constriction.stream.model.Categorical(_model_probs(p0, ratio, max_mag),
+                                                              perfect=False)
+                mag = dec.decode(model, n).astype(np.int64)
+                nnz = int(np.count_nonzero(mag))
+                signs = dec.decode(half, nnz).astype(bool) if nnz else np.zeros(0, bool)
+                val = mag.copy()
+                val[mag > 0] = np.where(signs, -mag[mag > 0], mag[mag > 0])
+                q[bounds[lev]:bounds[lev + 1], c] = val
+    except CorruptFileError:
+        raise
+    except Exception as exc:  # the range decoder ran out of data or met garbage
+        raise CorruptFileError(f"the wavelet coefficient stream is corrupt ({exc})") from None
+    return q
+
+
+# --- the coder ------------------------------------------------------------------------------------
+
+
+def encode_displacements(displacements: np.ndarray, sub: Subdivision,
+                         cfg: WaveletConfig) -> tuple[bytes, np.ndarray]:
+    """Code per-vertex displacements of a subdivided base mesh.
+
+    Parameters
+    ----------
+    displacements : (N, 3) float
+        Target minus subdivided position, in the unit frame.
+    sub : Subdivision
+        Subdivision of the *decoded* base mesh.
+    cfg : WaveletConfig
+
+    Returns
+    -------
+    data : bytes
+        The coefficient stream.
+    decoded : (N, 3) float64
+        The displacements the decoder will reconstruct from ``data``.
+    """
+    basis = frame_basis(sub, cfg.frame)  # (N, C, 3)
+    comp = np.einsum("ncd,nd->nc", basis, np.asarray(displacements, dtype=np.float64))
+    coeffs = lifting_forward(comp, sub, cfg.predict, cfg.update)
+    st = np.repeat(steps(cfg, sub.levels), np.diff((0, *sub.level_sizes)), axis=0)
+    q = quantize(coeffs, st, cfg.deadzone)
+    data = encode_coefficients(q, sub.level_sizes)
+    return data, reconstruct(q, sub, cfg, basis)
+
+
+def reconstruct(q: np.ndarray, sub: Subdivision, cfg: WaveletConfig,
+                basis: np.ndarray | None = None) -> np.ndarray:
+    """Displacements (N, 3) from quantized coefficients (N, C)."""
+    if basis is None:
+        basis = frame_basis(sub, cfg.frame)
+    st = np.repeat(steps(cfg, sub.levels), np.diff((0, *sub.level_sizes)), axis=0)
+    comp = lifting_inverse(q * st, sub, cfg.predict, cfg.update)
+    return np.einsum("ncd,nc->nd", basis, comp)
+
+
+def decode_displacements(data: bytes, sub: Subdivision, cfg: WaveletConfig) -> np.ndarray:
+    """Displacements (N, 3) from a coefficient stream made by :func:`encode_displacements`."""
+    q = decode_coefficients(data, sub.level_sizes, cfg.components)
+    return reconstruct(q, sub, cfg)

@@ -1,0 +1,96 @@
+"""Explicit displacement coder: lifting invertibility, compaction, quantizer, entropy round trip."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import icosphere
+
+from nmc.errors import ConfigError, CorruptFileError
+from nmc.subdivide import subdivide
+from nmc.wavelet import (
+    WaveletConfig,
+    decode_coefficients,
+    decode_displacements,
+    encode_coefficients,
+    encode_displacements,
+    lifting_forward,
+    lifting_inverse,
+    quantize,
+)
+
+
+@pytest.fixture(scope="module")
+def sphere_sub():
+    v, f = icosphere(1)
+    return v, f, subdivide(v, f, 3)
+
+
+@pytest.mark.parametrize("update", [0.0, 0.125, 0.3])
+def test_lifting_perfect_reconstruction(sphere_sub, update):
+    _, _, sub = sphere_sub
+    x = np.random.default_rng(1).normal(size=(len(sub.vertices), 3))
+    y = lifting_inverse(lifting_forward(x, sub, 0.5, update), sub, 0.5, update)
+    np.testing.assert_allclose(y, x, atol=1e-12)
+
+
+def test_affine_signal_has_zero_details_without_update(sphere_sub):
+    _, _, sub = sphere_sub
+    x = sub.vertices @ np.array([[1.0], [2.0], [-0.5]]) + 0.3
+    c = lifting_forward(x, sub, 0.5, 0.0)
+    assert np.abs(c[sub.level_sizes[0]:]).max() < 1e-12
+    c = lifting_forward(np.ones((len(sub.vertices), 1)), sub, 0.5, 0.125)
+    assert np.abs(c[sub.level_sizes[0]:]).max() < 1e-12
+
+
+def test_sphere_details_drop_per_level(sphere_sub):
+    v, f, sub = sphere_sub
+    radial = sub.vertices / np.linalg.norm(sub.vertices, axis=1, keepdims=True) - sub.vertices
+    normal_part = np.linalg.norm(radial, axis=1, keepdims=True)
+    c = lifting_forward(normal_part, sub, 0.5, 0.0)
+    rms = [np.sqrt(np.mean(c[a:b] ** 2)) for a, b in zip(sub.level_sizes[:-1],
+                                                          sub.level_sizes[1:])]
+    assert rms[0] / rms[1] > 3 and rms[1] / rms[2] > 3
+
+
+def test_quantizer_bounds():
+    x = np.random.default_rng(2).normal(size=10000)
+    q = quantize(x, 0.1, 1 / 3)
+    assert np.all(np.abs(x - 0.1 * q) < 2 / 3 * 0.1 + 1e-12)
+    np.testing.assert_array_equal(quantize(-x, 0.1, 1 / 3), -q)
+
+
+def test_entropy_round_trip_and_near_ideal():
+    rng = np.random.default_rng(3)
+    sizes = (100, 400, 1600)
+    q = np.round(rng.laplace(scale=[[3.0]] * 1600) * (rng.random((1600, 1)) > 0.3)).astype(int)
+    data = encode_coefficients(q, sizes)
+    np.testing.assert_array_equal(decode_coefficients(data, sizes, 1), q)
+    ideal = 0.0
+    for a, b in zip((0, 100, 400), sizes):
+        vals, counts = np.unique(q[a:b], return_counts=True)
+        p = counts / counts.sum()
+        ideal += -(counts * np.log2(p)).sum() / 8
+    assert len(data) < ideal * 1.15 + 40
+
+
+@pytest.mark.parametrize("frame", ["normal", "local", "xyz"])
+def test_displacement_round_trip(sphere_sub, frame):
+    _, _, sub = sphere_sub
+    target = sub.vertices / np.linalg.norm(sub.vertices, axis=1, keepdims=True)
+    d = target - sub.vertices
+    cfg = WaveletConfig(step=1e-4, frame=frame)
+    data, dec = encode_displacements(d, sub, cfg)
+    np.testing.assert_allclose(decode_displacements(data, sub, cfg), dec, atol=1e-15)
+    err = np.linalg.norm(sub.vertices + dec - target, axis=1).max()
+    # normal-only coding drops the (small) tangential part of the radial displacement
+    assert err < (2e-2 if frame == "normal" else 1e-2)
+    coarse = WaveletConfig(step=1e-2, frame=frame)
+    assert len(encode_displacements(d, sub, coarse)[0]) < len(data)
+
+
+def test_bad_config_and_corrupt_stream(sphere_sub):
+    with pytest.raises(ConfigError):
+        WaveletConfig(frame="polar")
+    with pytest.raises(CorruptFileError):
+        decode_coefficients(b"\x00\x01", (10, 20), 1)
