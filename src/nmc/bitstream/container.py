@@ -1,0 +1,787 @@
+"""The ``.nmc`` container: magic, format version, header and CRC-checked sections.
+
+This is the file layout of the compressed representation of paper §3.5 ("the coded weights of
+the overfitted network and the coarse mesh"); docs/format.md is its specification, field by
+field. The container is generic: it frames a :class:`Header` and an ordered list of
+``(SectionId, bytes)`` payloads and knows nothing about how a payload was produced.
+
+Layout (all integers little-endian)::
+
+    +--------------------- preamble, 18 bytes --------------------------------+
+    | magic "NMC\\0" | major u8 | minor u8 | flags u16 | header_size u32      |
+    | section_count u16 | header_crc32 u32                                    |
+    +--------------------- header block (header_size bytes) ------------------+
+    | fixed fields (45 bytes) | key/value area                              |
+    +--------------------- section_count x section ---------------------------+
+    | id u16 | size u32 | crc32 u32 | payload (size bytes)                     |
+    +-------------------------------------------------------------------------+
+
+Every count and length read from a file is checked against the bytes that are actually there
+and against fixed limits *before* anything is allocated, so a corrupt or hostile file costs at
+most its own size in memory and raises a :class:`nmc.errors.BitstreamError` subclass.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import struct
+import zlib
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+import numpy as np
+
+from nmc.bitstream.ids import ActivationId, BaseMeshCoding, CodecKind, SectionId, ValueType
+from nmc.errors import (
+    ChecksumError,
+    ConfigError,
+    CorruptFileError,
+    NotAnNMCFileError,
+    TruncatedFileError,
+    UnsupportedVersionError,
+)
+
+__all__ = [
+    "FORMAT_VERSION",
+    "MAGIC",
+    "ByteReader",
+    "ByteWriter",
+    "Container",
+    "ContainerInfo",
+    "Header",
+    "Section",
+    "SectionInfo",
+    "SectionSize",
+    "metadata_from_bytes",
+    "metadata_to_bytes",
+    "pack_raw_mesh",
+    "read_container",
+    "read_header",
+    "unpack_raw_mesh",
+    "write_container",
+]
+
+MAGIC = b"NMC\x00"
+"""The first four bytes of every ``.nmc`` file."""
+
+FORMAT_VERSION = (1, 0)
+"""(major, minor) of the format this module writes. Independent of ``nmc.__version__``.
+
+A decoder reads every file whose major equals its own, whatever the minor: minor versions only
+append header fields, add key/value entries or add optional section ids, all of which an older
+decoder skips. A newer major is refused with :class:`UnsupportedVersionError`."""
+
+PREAMBLE_SIZE = 18
+SECTION_FRAMING_SIZE = 10
+MAX_HEADER_SIZE = 1 << 20
+"""Largest header block a decoder accepts (1 MiB); a real header is well under 1 KiB."""
+MAX_SECTIONS = 256
+MAX_KV_ENTRIES = 1024
+MAX_KEY_LENGTH = 255
+MAX_RAW_VERTICES = 1 << 26
+MAX_RAW_FACES = 1 << 27
+
+_PREAMBLE = struct.Struct("<4sBBHIHI")
+_FRAMING = struct.Struct("<HII")
+_FIXED = struct.Struct("<BBBHHHBB3ddBB")
+_U64_MAX = (1 << 64) - 1
+
+
+# --- byte-level primitives ---------------------------------------------------------------------
+
+
+class ByteWriter:
+    """Append-only little-endian writer with LEB128 varints (docs/format.md, Conventions)."""
+
+    def __init__(self) -> None:
+        self._buf = bytearray()
+
+    def u8(self, v: int) -> None:
+        self._buf += struct.pack("<B", v)
+
+    def u16(self, v: int) -> None:
+        self._buf += struct.pack("<H", v)
+
+    def u32(self, v: int) -> None:
+        self._buf += struct.pack("<I", v)
+
+    def f32(self, v: float) -> None:
+        self._buf += struct.pack("<f", v)
+
+    def f64(self, v: float) -> None:
+        self._buf += struct.pack("<d", v)
+
+    def varint(self, v: int) -> None:
+        """Unsigned LEB128: 7 bits per byte, low bits first, high bit = "more bytes follow"."""
+        v = int(v)
+        if v < 0 or v > _U64_MAX:
+            raise ConfigError(f"varint value {v} is outside [0, 2^64)")
+        while True:
+            b = v & 0x7F
+            v >>= 7
+            if v:
+                self._buf.append(b | 0x80)
+            else:
+                self._buf.append(b)
+                return
+
+    def svarint(self, v: int) -> None:
+        """Signed integer as a zigzag-mapped varint (0, -1, 1, -2, ... -> 0, 1, 2, 3, ...)."""
+        v = int(v)
+        if not -(1 << 63) <= v < (1 << 63):
+            raise ConfigError(f"signed varint value {v} is outside the int64 range")
+        self.varint((v << 1) if v >= 0 else ((-v) << 1) - 1)
+
+    def raw(self, b: bytes | bytearray | memoryview) -> None:
+        self._buf += b
+
+    def blob(self, b: bytes) -> None:
+        """A varint length followed by the bytes."""
+        self.varint(len(b))
+        self._buf += b
+
+    def getvalue(self) -> bytes:
+        return bytes(self._buf)
+
+    def __len__(self) -> int:
+        return len(self._buf)
+
+
+class ByteReader:
+    """Bounds-checked reader over a bytes-like object.
+
+    Parameters
+    ----------
+    data : bytes-like
+        The bytes to read.
+    what : str
+        Name of the structure being read, used in error messages.
+    error : type
+        The :class:`nmc.errors.BitstreamError` subclass raised when the data ends early.
+    """
+
+    def __init__(
+        self, data: bytes | memoryview, what: str, error: type[Exception] = CorruptFileError
+    ) -> None:
+        self._mv = memoryview(data).cast("B")
+        self.pos = 0
+        self.what = what
+        self.error = error
+
+    @property
+    def remaining(self) -> int:
+        return len(self._mv) - self.pos
+
+    def _take(self, n: int) -> memoryview:
+        if n < 0 or n > self.remaining:
+            raise self.error(
+                f"{self.what} ends early: needs {n} more bytes at offset {self.pos}, "
+                f"{self.remaining} left; the file is truncated or corrupt, re-create it"
+            )
+        out = self._mv[self.pos : self.pos + n]
+        self.pos += n
+        return out
+
+    def u8(self) -> int:
+        return self._take(1)[0]
+
+    def u16(self) -> int:
+        return struct.unpack("<H", self._take(2))[0]
+
+    def u32(self) -> int:
+        return struct.unpack("<I", self._take(4))[0]
+
+    def f32(self) -> float:
+        return struct.unpack("<f", self._take(4))[0]
+
+    def f64(self) -> float:
+        return struct.unpack("<d", self._take(8))[0]
+
+    def varint(self, max_value: int = _U64_MAX, name: str = "value") -> int:
+        """Read an unsigned LEB128 varint of at most 10 bytes, and check it is <= max_value."""
+        v = 0
+        for i in range(10):
+            b = self.u8()
+            v |= (b & 0x7F) << (7 * i)
+            if not b & 0x80:
+                break
+        else:
+            raise CorruptFileError(f"{self.what}: varint {name} is longer than 10 bytes")
+        if v > max_value:
+            raise CorruptFileError(
+                f"{self.what}: {name} = {v} exceeds its limit {max_value}; the file is corrupt"
+            )
+        return v
+
+    def svarint(self, limit: int = 1 << 63, name: str = "value") -> int:
+        """Read a zigzag varint and check that |value| <= limit."""
+        z = self.varint(name=name)
+        v = (z >> 1) if not z & 1 else -((z + 1) >> 1)
+        if abs(v) > limit:
+            raise CorruptFileError(f"{self.what}: {name} = {v} is outside +-{limit}")
+        return v
+
+    def raw(self, n: int) -> bytes:
+        return bytes(self._take(n))
+
+    def view(self, n: int) -> memoryview:
+        return self._take(n)
+
+    def blob(self, max_size: int, name: str = "blob") -> bytes:
+        n = self.varint(max_value=max_size, name=f"length of {name}")
+        return self.raw(n)
+
+    def rest(self) -> memoryview:
+        return self._take(self.remaining)
+
+
+# --- header ------------------------------------------------------------------------------------
+
+ExtraValue = int | float | str | bytes
+
+
+@dataclass(frozen=True)
+class Header:
+    """Everything a decoder needs before it reads any section payload.
+
+    The fixed fields are always present (0 where not applicable); anything else goes in
+    ``extra``, a key/value area written in sorted key order.
+
+    Attributes
+    ----------
+    codec : CodecKind
+        Which decoder reconstructs the file.
+    subdivisions : int
+        Number of midpoint subdivision steps s applied to the base mesh, 0–255.
+    pe_frequencies : int
+        Positional-encoding frequency count Q, 0–255.
+    layers : int
+        Hidden layers l of the displacement MLP, 0–65535.
+    width : int
+        Features per hidden layer k, 0–65535.
+    ring_layers : int
+        Number g of leading layers with one-ring feature accumulation, 0–65535.
+    activation : ActivationId
+        Activation function of the MLP.
+    weight_bits : int
+        Default weight bit width (each tensor also carries its own in QUANT_PARAMS), 0–255.
+    center : (3,) float
+        Center of the normalization frame of the input, ``x_n = (x - center) * scale``.
+    scale : float
+        Scale of that frame, finite and > 0.
+    base_mesh_coding : BaseMeshCoding
+        How the BASE_MESH section is coded.
+    base_mesh_bits : int
+        Draco position quantization bits (0 for raw coding), 0–255.
+    extra : dict[str, int | float | str | bytes]
+        Extensible key/value area. Keys are 1–255 bytes of UTF-8; bools are stored as int.
+    """
+
+    codec: CodecKind = CodecKind.NEURAL_FIELD
+    subdivisions: int = 0
+    pe_frequencies: int = 0
+    layers: int = 0
+    width: int = 0
+    ring_layers: int = 0
+    activation: ActivationId = ActivationId.NONE
+    weight_bits: int = 0
+    center: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    scale: float = 1.0
+    base_mesh_coding: BaseMeshCoding = BaseMeshCoding.NONE
+    base_mesh_bits: int = 0
+    extra: dict[str, ExtraValue] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        try:
+            object.__setattr__(self, "codec", CodecKind(self.codec))
+            object.__setattr__(self, "activation", ActivationId(self.activation))
+            object.__setattr__(self, "base_mesh_coding", BaseMeshCoding(self.base_mesh_coding))
+        except ValueError as e:
+            raise ConfigError(f"header: {e}; use a member of nmc.bitstream.ids") from e
+        limits = {
+            "subdivisions": 0xFF, "pe_frequencies": 0xFF, "layers": 0xFFFF, "width": 0xFFFF,
+            "ring_layers": 0xFFFF, "weight_bits": 0xFF, "base_mesh_bits": 0xFF,
+        }
+        for name, hi in limits.items():
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | np.integer) or not 0 <= v <= hi:
+                raise ConfigError(f"header field {name}={v!r} must be an integer in [0, {hi}]")
+            object.__setattr__(self, name, int(v))
+        c = tuple(float(x) for x in np.asarray(self.center, dtype=np.float64).reshape(-1))
+        if len(c) != 3 or not all(math.isfinite(x) for x in c):
+            raise ConfigError(f"header center={self.center!r} must be 3 finite numbers")
+        object.__setattr__(self, "center", c)
+        s = float(self.scale)
+        if not (math.isfinite(s) and s > 0):
+            raise ConfigError(f"header scale={self.scale!r} must be finite and > 0")
+        object.__setattr__(self, "scale", s)
+        extra = dict(self.extra)
+        for k, v in extra.items():
+            kb = k.encode("utf-8") if isinstance(k, str) else b""
+            if not 1 <= len(kb) <= MAX_KEY_LENGTH:
+                raise ConfigError(f"header extra key {k!r} must be a 1–255 byte string")
+            if isinstance(v, bool | np.bool_):
+                extra[k] = int(v)
+            elif isinstance(v, np.integer):
+                extra[k] = int(v)
+            elif isinstance(v, np.floating):
+                extra[k] = float(v)
+            elif not isinstance(v, int | float | str | bytes):
+                raise ConfigError(
+                    f"header extra[{k!r}] has type {type(v).__name__}; use int, float, str or "
+                    "bytes (put anything larger in the METADATA section)"
+                )
+            if isinstance(extra[k], int) and not -(1 << 63) <= extra[k] < (1 << 63):
+                raise ConfigError(f"header extra[{k!r}]={v} does not fit in int64")
+        if len(extra) > MAX_KV_ENTRIES:
+            raise ConfigError(f"header extra has {len(extra)} entries, at most {MAX_KV_ENTRIES}")
+        object.__setattr__(self, "extra", extra)
+
+    @classmethod
+    def from_any(cls, header: Header | Mapping[str, Any]) -> Header:
+        """Accept a Header or a mapping of its field names (unknown names raise ConfigError)."""
+        if isinstance(header, Header):
+            return header
+        if isinstance(header, Mapping):
+            known = {f.name for f in fields(cls)}
+            unknown = sorted(set(header) - known)
+            if unknown:
+                raise ConfigError(
+                    f"unknown header fields {unknown}; put extra values under 'extra'"
+                )
+            return cls(**dict(header))
+        raise ConfigError(f"header must be a Header or a mapping, not {type(header).__name__}")
+
+    def to_bytes(self) -> bytes:
+        """The header block (docs/format.md, "Header block")."""
+        w = ByteWriter()
+        w.raw(
+            _FIXED.pack(
+                int(self.codec), self.subdivisions, self.pe_frequencies, self.layers, self.width,
+                self.ring_layers, int(self.activation), self.weight_bits, *self.center,
+                self.scale, int(self.base_mesh_coding), self.base_mesh_bits,
+            )
+        )
+        w.varint(len(self.extra))
+        for key in sorted(self.extra):
+            v = self.extra[key]
+            w.blob(key.encode("utf-8"))
+            if isinstance(v, int):
+                w.u8(ValueType.INT)
+                w.svarint(v)
+            elif isinstance(v, float):
+                w.u8(ValueType.FLOAT)
+                w.f64(v)
+            elif isinstance(v, str):
+                w.u8(ValueType.STR)
+                w.blob(v.encode("utf-8"))
+            else:
+                w.u8(ValueType.BYTES)
+                w.blob(bytes(v))
+        return w.getvalue()
+
+    @classmethod
+    def from_bytes(cls, block: bytes | memoryview, minor: int = FORMAT_VERSION[1]) -> Header:
+        """Parse a header block; raise CorruptFileError on any impossible value."""
+        r = ByteReader(block, "header block", CorruptFileError)
+        vals = _FIXED.unpack(r.raw(_FIXED.size))
+        codec, s, q, layers, width, g, act, wbits, cx, cy, cz, scale, bmc, bmb = vals
+        try:
+            codec = CodecKind(codec)
+            act = ActivationId(act)
+            bmc = BaseMeshCoding(bmc)
+        except ValueError as e:
+            raise CorruptFileError(f"header: {e}; the file is corrupt") from e
+        center = (cx, cy, cz)
+        if not all(math.isfinite(x) for x in center) or not (math.isfinite(scale) and scale > 0):
+            raise CorruptFileError(
+                f"header: normalization center={center}, scale={scale} is not finite/positive"
+            )
+        n_kv = r.varint(max_value=min(MAX_KV_ENTRIES, r.remaining), name="key/value count")
+        extra: dict[str, ExtraValue] = {}
+        prev = None
+        for _ in range(n_kv):
+            kb = r.blob(MAX_KEY_LENGTH, "key")
+            try:
+                key = kb.decode("utf-8")
+            except UnicodeDecodeError as e:
+                raise CorruptFileError(f"header: key/value key {kb!r} is not UTF-8") from e
+            if not key or (prev is not None and key <= prev):
+                raise CorruptFileError(
+                    f"header: key/value keys must be non-empty, unique and sorted (got {key!r})"
+                )
+            prev = key
+            t = r.u8()
+            if t == ValueType.INT:
+                extra[key] = r.svarint(limit=(1 << 63), name=f"value of {key!r}")
+            elif t == ValueType.FLOAT:
+                extra[key] = r.f64()
+            elif t == ValueType.STR:
+                raw = r.blob(r.remaining, f"value of {key!r}")
+                try:
+                    extra[key] = raw.decode("utf-8")
+                except UnicodeDecodeError as e:
+                    raise CorruptFileError(f"header: value of {key!r} is not UTF-8") from e
+            elif t == ValueType.BYTES:
+                extra[key] = r.blob(r.remaining, f"value of {key!r}")
+            else:
+                raise CorruptFileError(f"header: unknown value type {t} for key {key!r}")
+        if r.remaining and minor <= FORMAT_VERSION[1]:
+            # Trailing header bytes are only legal as fields appended by a newer minor version.
+            raise CorruptFileError(f"header block has {r.remaining} unexplained trailing bytes")
+        try:
+            return cls(
+                codec=codec, subdivisions=s, pe_frequencies=q, layers=layers, width=width,
+                ring_layers=g, activation=act, weight_bits=wbits, center=center, scale=scale,
+                base_mesh_coding=bmc, base_mesh_bits=bmb, extra=extra,
+            )
+        except ConfigError as e:
+            raise CorruptFileError(f"header: {e}") from e
+
+
+# --- container ---------------------------------------------------------------------------------
+
+
+def _section_id(v: int) -> SectionId | int:
+    """Known ids become SectionId; ids from a newer minor version stay plain ints."""
+    try:
+        return SectionId(v)
+    except ValueError:
+        return int(v)
+
+
+def _section_name(sid: SectionId | int) -> str:
+    return sid.name if isinstance(sid, SectionId) else f"SECTION_{int(sid)}"
+
+
+@dataclass(frozen=True)
+class SectionInfo:
+    """Where a section sits in the file (payload not read)."""
+
+    id: SectionId | int
+    offset: int
+    """Byte offset of the payload's first byte."""
+    size: int
+    """Payload size in bytes."""
+    crc32: int
+    """Stored CRC32 of the id, size and payload."""
+
+    @property
+    def name(self) -> str:
+        return _section_name(self.id)
+
+
+@dataclass(frozen=True)
+class Section:
+    """A section with its verified payload."""
+
+    id: SectionId | int
+    payload: bytes
+
+    @property
+    def name(self) -> str:
+        return _section_name(self.id)
+
+
+@dataclass(frozen=True)
+class SectionSize:
+    """One row of the byte breakdown: ``payload + framing`` bytes of one part of the file."""
+
+    name: str
+    payload: int
+    framing: int
+
+    @property
+    def total(self) -> int:
+        return self.payload + self.framing
+
+
+@dataclass(frozen=True)
+class ContainerInfo:
+    """What :func:`read_header` returns: version, header and the section table."""
+
+    version: tuple[int, int]
+    header: Header
+    header_size: int
+    """Size of the header block (without the 18-byte preamble)."""
+    sections: tuple[SectionInfo, ...]
+    file_size: int
+
+    def section_sizes(self) -> list[SectionSize]:
+        """Byte breakdown whose totals add up exactly to ``file_size``.
+
+        The first row, ``"header"``, has the header block as payload and the preamble as framing;
+        each section row has its payload and its 10-byte framing.
+        """
+        rows = [SectionSize("header", self.header_size, PREAMBLE_SIZE)]
+        rows += [SectionSize(s.name, s.size, SECTION_FRAMING_SIZE) for s in self.sections]
+        return rows
+
+
+@dataclass(frozen=True)
+class Container:
+    """A fully read and checksum-verified ``.nmc`` file."""
+
+    info: ContainerInfo
+    sections: tuple[Section, ...]
+
+    @property
+    def header(self) -> Header:
+        return self.info.header
+
+    @property
+    def version(self) -> tuple[int, int]:
+        return self.info.version
+
+    def section_sizes(self) -> list[SectionSize]:
+        """See :meth:`ContainerInfo.section_sizes`."""
+        return self.info.section_sizes()
+
+    def has(self, sid: SectionId | int) -> bool:
+        return any(s.id == sid for s in self.sections)
+
+    def get(self, sid: SectionId | int, default: bytes | None = None) -> bytes | None:
+        """Payload of section ``sid``, or ``default`` when the file has none."""
+        for s in self.sections:
+            if s.id == sid:
+                return s.payload
+        return default
+
+    def section(self, sid: SectionId | int) -> bytes:
+        """Payload of a section the decoder requires; CorruptFileError when it is missing."""
+        p = self.get(sid)
+        if p is None:
+            raise CorruptFileError(
+                f"the file has no {_section_name(sid)} section, which this codec needs"
+            )
+        return p
+
+
+def _section_crc(sid: int, size: int, payload: bytes | memoryview) -> int:
+    return zlib.crc32(payload, zlib.crc32(struct.pack("<HI", sid, size))) & 0xFFFFFFFF
+
+
+def write_container(
+    header: Header | Mapping[str, Any],
+    sections: Iterable[tuple[SectionId | int, bytes]],
+) -> bytes:
+    """Serialize a header and an ordered list of sections to ``.nmc`` bytes.
+
+    Parameters
+    ----------
+    header : Header or mapping
+        The header; a mapping is passed to ``Header(**mapping)``.
+    sections : iterable of (SectionId, bytes)
+        Payloads in file order. Ids must be unique and fit in u16; sizes must be < 4 GiB.
+
+    Returns
+    -------
+    bytes
+        The complete file.
+    """
+    h = Header.from_any(header)
+    block = h.to_bytes()
+    secs = [(int(sid), bytes(p)) for sid, p in sections]
+    if len(secs) > MAX_SECTIONS:
+        raise ConfigError(f"{len(secs)} sections given, at most {MAX_SECTIONS}")
+    ids = [sid for sid, _ in secs]
+    if len(set(ids)) != len(ids):
+        raise ConfigError(f"section ids must be unique, got {ids}")
+    out = ByteWriter()
+    pre = _PREAMBLE.pack(MAGIC, FORMAT_VERSION[0], FORMAT_VERSION[1], 0, len(block), len(secs), 0)
+    crc = zlib.crc32(block, zlib.crc32(pre[:14])) & 0xFFFFFFFF
+    out.raw(pre[:14] + struct.pack("<I", crc))
+    out.raw(block)
+    for sid, payload in secs:
+        if not 0 <= sid <= 0xFFFF:
+            raise ConfigError(f"section id {sid} does not fit in u16")
+        if len(payload) > 0xFFFFFFFF:
+            raise ConfigError(f"section {sid} payload of {len(payload)} bytes exceeds 4 GiB")
+        out.raw(_FRAMING.pack(sid, len(payload), _section_crc(sid, len(payload), payload)))
+        out.raw(payload)
+    return out.getvalue()
+
+
+def _parse(data: bytes | bytearray | memoryview, verify: bool) -> tuple[ContainerInfo, list]:
+    mv = memoryview(data).cast("B")
+    n = len(mv)
+    if n < len(MAGIC):
+        if bytes(mv) == MAGIC[:n]:
+            raise TruncatedFileError(f"file is only {n} bytes long; an .nmc file has >= 18")
+        raise NotAnNMCFileError("not an .nmc file: it does not start with the bytes 'NMC\\0'")
+    if bytes(mv[:4]) != MAGIC:
+        raise NotAnNMCFileError(
+            f"not an .nmc file: it starts with {bytes(mv[:4])!r}, expected b'NMC\\x00'"
+        )
+    if n < PREAMBLE_SIZE:
+        raise TruncatedFileError(f"file is only {n} bytes long; the preamble alone has 18")
+    _, major, minor, flags, hsize, nsec, hcrc = _PREAMBLE.unpack(mv[:PREAMBLE_SIZE])
+    if major != FORMAT_VERSION[0]:
+        raise UnsupportedVersionError(
+            f"file has format version {major}.{minor}; this nmc reads {FORMAT_VERSION[0]}.x "
+            f"(up to {FORMAT_VERSION[0]}.{FORMAT_VERSION[1]}): "
+            + ("upgrade nmc" if major > FORMAT_VERSION[0] else "the file is corrupt")
+        )
+    if flags and minor <= FORMAT_VERSION[1]:
+        raise CorruptFileError(f"preamble flags {flags:#06x} are set; format 1.0 defines none")
+    if hsize > MAX_HEADER_SIZE:
+        raise CorruptFileError(f"header size {hsize} exceeds the limit of {MAX_HEADER_SIZE}")
+    if nsec > MAX_SECTIONS:
+        raise CorruptFileError(f"section count {nsec} exceeds the limit of {MAX_SECTIONS}")
+    if PREAMBLE_SIZE + hsize > n:
+        raise TruncatedFileError(
+            f"file ends inside the header: needs {PREAMBLE_SIZE + hsize} bytes, has {n}"
+        )
+    block = mv[PREAMBLE_SIZE : PREAMBLE_SIZE + hsize]
+    crc = zlib.crc32(block, zlib.crc32(mv[:14])) & 0xFFFFFFFF
+    if crc != hcrc:
+        raise ChecksumError(
+            f"header CRC32 mismatch (stored {hcrc:#010x}, computed {crc:#010x}): file is corrupt"
+        )
+    header = Header.from_bytes(block, minor=minor)
+    pos = PREAMBLE_SIZE + hsize
+    infos: list[SectionInfo] = []
+    payloads: list[memoryview] = []
+    seen: set[int] = set()
+    for i in range(nsec):
+        if pos + SECTION_FRAMING_SIZE > n:
+            raise TruncatedFileError(
+                f"file ends inside the framing of section {i + 1} of {nsec} (offset {pos})"
+            )
+        sid, size, scrc = _FRAMING.unpack(mv[pos : pos + SECTION_FRAMING_SIZE])
+        pos += SECTION_FRAMING_SIZE
+        if size > n - pos:
+            raise TruncatedFileError(
+                f"section {_section_name(_section_id(sid))} announces {size} bytes but only "
+                f"{n - pos} remain: the file is truncated"
+            )
+        payload = mv[pos : pos + size]
+        if verify:
+            c = _section_crc(sid, size, payload)
+            if c != scrc:
+                raise ChecksumError(
+                    f"section {_section_name(_section_id(sid))} CRC32 mismatch (stored "
+                    f"{scrc:#010x}, computed {c:#010x}): the file is corrupt"
+                )
+        if sid in seen:
+            raise CorruptFileError(f"section id {sid} occurs twice")
+        seen.add(sid)
+        infos.append(SectionInfo(_section_id(sid), pos, size, scrc))
+        payloads.append(payload)
+        pos += size
+    if pos != n:
+        raise CorruptFileError(
+            f"{n - pos} trailing bytes after the last section: the file is corrupt"
+        )
+    info = ContainerInfo((major, minor), header, hsize, tuple(infos), n)
+    return info, payloads
+
+
+def read_header(data: bytes | bytearray | memoryview) -> ContainerInfo:
+    """Read preamble, header and section table without reading or checking section payloads.
+
+    Raises
+    ------
+    NotAnNMCFileError, UnsupportedVersionError, TruncatedFileError, ChecksumError (header CRC),
+    CorruptFileError
+    """
+    info, _ = _parse(data, verify=False)
+    return info
+
+
+def read_container(data: bytes | bytearray | memoryview) -> Container:
+    """Read a whole ``.nmc`` file and verify the CRC32 of the header and of every section.
+
+    Raises
+    ------
+    NotAnNMCFileError, UnsupportedVersionError, TruncatedFileError, ChecksumError,
+    CorruptFileError
+    """
+    info, payloads = _parse(data, verify=True)
+    secs = tuple(Section(s.id, bytes(p)) for s, p in zip(info.sections, payloads, strict=True))
+    return Container(info, secs)
+
+
+# --- small payload helpers ---------------------------------------------------------------------
+
+
+def metadata_to_bytes(meta: Mapping[str, Any]) -> bytes:
+    """METADATA payload: compact UTF-8 JSON with sorted keys (deterministic bytes)."""
+    try:
+        return json.dumps(meta, sort_keys=True, separators=(",", ":"), allow_nan=False).encode()
+    except (TypeError, ValueError) as e:
+        raise ConfigError(f"metadata is not JSON-serializable: {e}") from e
+
+
+def metadata_from_bytes(payload: bytes) -> dict[str, Any]:
+    """Parse a METADATA payload; CorruptFileError unless it is a UTF-8 JSON object."""
+    try:
+        meta = json.loads(payload.decode("utf-8"))
+    except (UnicodeDecodeError, ValueError, RecursionError) as e:
+        raise CorruptFileError(f"METADATA section is not UTF-8 JSON: {e}") from e
+    if not isinstance(meta, dict):
+        raise CorruptFileError("METADATA section is JSON but not an object")
+    return meta
+
+
+def pack_raw_mesh(vertices: np.ndarray, faces: np.ndarray, coding: BaseMeshCoding) -> bytes:
+    """BASE_MESH payload in the raw layout (docs/format.md, "Raw base mesh").
+
+    Parameters
+    ----------
+    vertices : (V, 3) float
+        Positions, written as float32 (RAW_F32) or float64 (RAW_F64).
+    faces : (F, 3) int
+        Vertex indices, written as u16 when V <= 65536, else u32.
+    coding : BaseMeshCoding
+        RAW_F32 or RAW_F64.
+    """
+    v = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
+    f = np.asarray(faces).reshape(-1, 3)
+    if coding not in (BaseMeshCoding.RAW_F32, BaseMeshCoding.RAW_F64):
+        raise ConfigError(f"pack_raw_mesh needs RAW_F32 or RAW_F64, got {coding!r}")
+    if len(v) > MAX_RAW_VERTICES or len(f) > MAX_RAW_FACES:
+        raise ConfigError(f"base mesh too large for the raw layout ({len(v)} V, {len(f)} F)")
+    if f.size and (f.min() < 0 or f.max() >= len(v)):
+        raise ConfigError("base mesh faces refer to vertices that do not exist")
+    if not np.isfinite(v).all():
+        raise ConfigError("base mesh vertices contain NaN or infinity")
+    w = ByteWriter()
+    w.varint(len(v))
+    w.varint(len(f))
+    w.raw(v.astype("<f4" if coding == BaseMeshCoding.RAW_F32 else "<f8").tobytes())
+    w.raw(f.astype("<u2" if len(v) <= 65536 else "<u4").tobytes())
+    return w.getvalue()
+
+
+def unpack_raw_mesh(payload: bytes, coding: BaseMeshCoding) -> tuple[np.ndarray, np.ndarray]:
+    """Inverse of :func:`pack_raw_mesh`.
+
+    Returns
+    -------
+    vertices : (V, 3) float64
+    faces : (F, 3) int64
+    """
+    if coding not in (BaseMeshCoding.RAW_F32, BaseMeshCoding.RAW_F64):
+        raise CorruptFileError(f"base mesh coding {coding!r} is not a raw layout")
+    r = ByteReader(payload, "raw base mesh", CorruptFileError)
+    nv = r.varint(MAX_RAW_VERTICES, "vertex count")
+    nf = r.varint(MAX_RAW_FACES, "face count")
+    vsz = 4 if coding == BaseMeshCoding.RAW_F32 else 8
+    isz = 2 if nv <= 65536 else 4
+    if r.remaining != nv * 3 * vsz + nf * 3 * isz:
+        raise CorruptFileError(
+            f"raw base mesh: {nv} vertices and {nf} faces need {nv * 3 * vsz + nf * 3 * isz} "
+            f"bytes, the section has {r.remaining}"
+        )
+    v = np.frombuffer(r.view(nv * 3 * vsz), dtype="<f4" if vsz == 4 else "<f8")
+    f = np.frombuffer(r.view(nf * 3 * isz), dtype="<u2" if isz == 2 else "<u4")
+    v = v.astype(np.float64).reshape(-1, 3)
+    f = f.astype(np.int64).reshape(-1, 3)
+    if not np.isfinite(v).all():
+        raise CorruptFileError("raw base mesh: vertex coordinates are not finite")
+    if f.size and f.max() >= nv:
+        raise CorruptFileError("raw base mesh: a face refers to a vertex that does not exist")
+    return v, f

@@ -1,0 +1,84 @@
+"""Frozen numeric identifiers of the ``.nmc`` format (docs/format.md).
+
+Every enum here is written into files. **The values must never change and must never be reused:**
+a file written today has to mean the same thing to every later decoder. Add new members with new
+values at the end; mark a retired member as such in its comment instead of deleting it.
+"""
+
+from __future__ import annotations
+
+from enum import IntEnum
+
+__all__ = ["ActivationId", "BaseMeshCoding", "CodecKind", "CoderId", "SectionId", "ValueType"]
+
+
+class SectionId(IntEnum):
+    """Section identifiers (u16 in the section framing). Values are frozen."""
+
+    BASE_MESH = 1
+    """The coarse base mesh: a Draco bitstream or the raw layout (see BaseMeshCoding)."""
+    WEIGHTS = 2
+    """Entropy-coded integer weight symbols of all tensors, concatenated (entropy stream)."""
+    QUANT_PARAMS = 3
+    """Per-tensor quantization parameters: bits, shape, zero point, scale."""
+    METADATA = 4
+    """Optional UTF-8 JSON (encoder version, seed, config). Never needed for decoding."""
+
+
+class CodecKind(IntEnum):
+    """What the file holds, i.e. which decoder reconstructs it (header byte). Values are frozen."""
+
+    NEURAL_FIELD = 1
+    """Base mesh + subdivision + neural displacement field (the paper's codec)."""
+    WAVELET = 2
+    """Base mesh + subdivision + explicitly coded displacements."""
+    DRACO = 3
+    """A plain Draco mesh in the BASE_MESH section and nothing else."""
+
+
+class ActivationId(IntEnum):
+    """Activation function of the displacement MLP (header byte). Values are frozen."""
+
+    NONE = 0
+    """No network (codecs other than NEURAL_FIELD)."""
+    RELU = 1
+    SILU = 2
+    GELU = 3
+    SINE = 4
+    TANH = 5
+    LEAKY_RELU = 6
+
+
+class BaseMeshCoding(IntEnum):
+    """How the BASE_MESH section is coded (header byte). Values are frozen."""
+
+    NONE = 0
+    """No base mesh section."""
+    DRACO = 1
+    """A Draco bitstream (positions quantized to ``base_mesh_bits`` bits)."""
+    RAW_F32 = 2
+    """The raw layout of docs/format.md with float32 positions."""
+    RAW_F64 = 3
+    """The raw layout of docs/format.md with float64 positions."""
+
+
+class CoderId(IntEnum):
+    """Entropy coder of an entropy stream (its first byte). Values are frozen."""
+
+    HUFFMAN = 1
+    """Canonical Huffman, code lengths at most 15 bits, MSB-first bit packing."""
+    RANGE = 2
+    """constriction 0.5 queue range coder, categorical model from transmitted counts."""
+
+
+class ValueType(IntEnum):
+    """Type tag of a value in the header's key/value area. Values are frozen."""
+
+    INT = 0
+    """Signed 64-bit integer, zigzag varint."""
+    FLOAT = 1
+    """IEEE-754 binary64, little-endian."""
+    STR = 2
+    """UTF-8 text: varint byte length, then the bytes."""
+    BYTES = 3
+    """Opaque bytes: varint length, then the bytes."""
