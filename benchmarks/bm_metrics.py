@@ -46,8 +46,8 @@ def main() -> None:
         t = time.perf_counter()
         m = evaluate(orig, coarse, samples=args.samples, seed=0)
         dt = time.perf_counter() - t
-        print(f"run {r}: {dt:.2f} s  {json.dumps(m.to_json_dict())}  "
-              f"d_a->b {m.orig_to_recon.mean_dist * 1e4:.3f}  d_b->a {m.recon_to_orig.mean_dist * 1e4:.3f}")
+        a, b = m.orig_to_recon.mean_dist * 1e4, m.recon_to_orig.mean_dist * 1e4
+        print(f"run {r}: {dt:.2f} s {json.dumps(m.to_json_dict())} d_a->b {a:.3f} d_b->a {b:.3f}")
     t = time.perf_counter()
     same = evaluate(orig, orig, samples=args.samples, seed=0)
     print(f"identical meshes: {time.perf_counter() - t:.2f} s  {json.dumps(same.to_json_dict())}")

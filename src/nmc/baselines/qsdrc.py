@@ -1,0 +1,608 @@
+"""QS-DRC: QSlim decimation followed by Draco, tuned by a grid search (paper §4, "Baselines").
+
+The paper compares against "QS-DRC": simplify with QSlim, then code the simplified mesh with
+Draco, with a grid search over the decimation target and the quantization bits "that minimize the
+compression error". docs/baselines.md fixes the search used here::
+
+    target faces  100%, 70%, 50%, 35%, 25%, 18%, 12%, 9%, 6%, 4.5%, 3%, 2%, 1.4%, 1% of the input
+    bits          8 .. 16                   Draco compression level 10
+    keep          the lowest d_pm whose Draco bytes fit the budget
+
+    mesh --QSlim(target)--> coarse --Draco(bits, cl=10)--> bytes --decode--> mesh' --metric--> d_pm
+
+Decimation is ``igl.qslim`` (100% means the input itself), run in a child process whose address
+space is capped (``resource.RLIMIT_AS``): on some meshes with open boundaries and inconsistent
+winding ``igl.qslim`` allocates without bound. When the child fails (out of memory, error,
+timeout, or an output that misses the target) that target falls back to
+``fast_simplification.simplify``.
+
+Pruning. Draco bytes grow with the face count and with the bits, so for a budget the search walks
+the targets from the smallest up and the bits from 8 up, and stops a row (or the whole search) at
+the first configuration that does not fit; only fitting configurations are evaluated. Decimations,
+Draco bytes and search metrics are cached per (target, bits) in a :class:`QSDRCSearch`, so several
+budgets on one mesh share the work. The search metric uses ``search_samples`` samples per
+direction; the chosen configuration is then measured with the full ``samples``.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from nmc.baselines.base import Codec
+from nmc.baselines.draco import draco_decode, draco_encode
+from nmc.errors import BudgetError, ConfigError, EmptyMeshError
+from nmc.mesh.core import Mesh
+from nmc.metrics import Metrics, ReferenceEvaluator
+from nmc.units import format_size, parse_size
+
+__all__ = [
+    "BITS",
+    "FACE_FRACTIONS",
+    "Decimation",
+    "GridPoint",
+    "QSDRCCodec",
+    "QSDRCConfig",
+    "QSDRCResult",
+    "QSDRCSearch",
+    "decimate",
+    "run_qsdrc",
+]
+
+log = logging.getLogger(__name__)
+
+FACE_FRACTIONS: tuple[float, ...] = (
+    1.0, 0.70, 0.50, 0.35, 0.25, 0.18, 0.12, 0.09, 0.06, 0.045, 0.03, 0.02, 0.014, 0.01,
+)
+"""Decimation targets of the grid, as fractions of the input's face count."""
+
+BITS: tuple[int, ...] = tuple(range(8, 17))
+"""Draco quantization bits of the grid."""
+
+
+@dataclass(frozen=True)
+class QSDRCConfig:
+    """Settings of the QS-DRC grid search."""
+
+    face_fractions: tuple[float, ...] = FACE_FRACTIONS
+    """Decimation targets, fractions of the input's faces in (0, 1]; 1 means no decimation."""
+    bits: tuple[int, ...] = BITS
+    """Draco quantization bits to try, each in [1, 30]."""
+    compression_level: int = 10
+    """Draco compression level, 0-10."""
+    search_samples: int = 100_000
+    """Samples per direction of the metric that ranks configurations."""
+    samples: int = 1_000_000
+    """Samples per direction of the metric reported for the chosen configuration."""
+    seed: int = 0
+    """Seed of the metric's samples."""
+    oriented: bool = True
+    """Oriented normal angles in d_norm (see :mod:`nmc.metrics`)."""
+    min_faces: int = 4
+    """Smallest decimation target in faces (tiny inputs)."""
+    memory_limit_bytes: int = 8 * 1024**3
+    """Address-space cap of the igl.qslim child process (0: no cap)."""
+    qslim_timeout_s: float = 900.0
+    """Wall-clock limit of one igl.qslim call before falling back."""
+    fallback_agg: int = 2
+    """``agg`` (aggressiveness, 0-10) of fast_simplification when igl.qslim fails; 2 is closest
+    to QSlim in d_pm on the bunny (docs/ecosystem.md §4). Raised step by step when it stops short
+    of the target."""
+
+    def __post_init__(self) -> None:
+        fr = tuple(float(x) for x in self.face_fractions)
+        if not fr or any(not (0.0 < x <= 1.0) for x in fr):
+            raise ConfigError(f"face_fractions must be non-empty and in (0, 1], got {fr}")
+        bits = tuple(sorted(set(int(b) for b in self.bits)))
+        if not bits or bits[0] < 1 or bits[-1] > 30:
+            raise ConfigError(f"bits must be non-empty and within [1, 30], got {self.bits}")
+        if not 0 <= self.compression_level <= 10:
+            raise ConfigError(f"compression_level must be in [0, 10], got {self.compression_level}")
+        for name in ("search_samples", "samples", "min_faces"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.memory_limit_bytes < 0 or self.qslim_timeout_s <= 0:
+            raise ConfigError("memory_limit_bytes must be >= 0 and qslim_timeout_s > 0")
+        object.__setattr__(self, "face_fractions", fr)
+        object.__setattr__(self, "bits", bits)
+
+
+# --- decimation -------------------------------------------------------------------------------
+
+_QSLIM_CHILD = r"""
+import sys
+limit = int(sys.argv[3])
+if limit > 0:
+    import resource
+    soft, hard = resource.getrlimit(resource.RLIMIT_AS)
+    cap = limit if hard == resource.RLIM_INFINITY else min(limit, hard)
+    resource.setrlimit(resource.RLIMIT_AS, (cap, hard))
+import numpy as np
+import igl
+d = np.load(sys.argv[1])
+V = np.asfortranarray(d["vertices"], dtype=np.float64)
+F = np.asfortranarray(d["faces"].astype(np.int32))
+out = igl.qslim(V, F, int(d["target"]))
+np.savez(sys.argv[2], vertices=np.ascontiguousarray(out[0], dtype=np.float64),
+         faces=np.ascontiguousarray(out[1], dtype=np.int64))
+"""
+
+
+@dataclass(frozen=True)
+class Decimation:
+    """A decimated mesh and how it was made.
+
+    Attributes
+    ----------
+    target_faces : int
+    mesh : Mesh
+    decimator : str
+        ``"none"`` (the input), ``"qslim"`` or ``"fast_simplification"``.
+    seconds : float
+    note : str
+        Why the fallback was used, if it was.
+    """
+
+    target_faces: int
+    mesh: Mesh = field(repr=False)
+    decimator: str
+    seconds: float
+    note: str = ""
+
+
+def _qslim_child(
+    mesh: Mesh, target_faces: int, memory_limit_bytes: int, timeout_s: float
+) -> tuple[Mesh | None, str]:
+    """igl.qslim in a capped child process; (mesh, "") or (None, reason)."""
+    with tempfile.TemporaryDirectory(prefix="nmc-qslim-") as tmp:
+        src, dst = Path(tmp) / "in.npz", Path(tmp) / "out.npz"
+        np.savez(src, vertices=mesh.vertices, faces=mesh.faces, target=np.int64(target_faces))
+        env = dict(os.environ, OMP_NUM_THREADS=os.environ.get("OMP_NUM_THREADS", "1"))
+        try:
+            proc = subprocess.run(
+                [sys.executable, "-c", _QSLIM_CHILD, str(src), str(dst), str(memory_limit_bytes)],
+                capture_output=True,
+                text=True,
+                timeout=timeout_s,
+                env=env,
+            )
+        except subprocess.TimeoutExpired:
+            return None, f"igl.qslim took longer than {timeout_s:.0f} s"
+        if proc.returncode != 0 or not dst.exists():
+            tail = (proc.stderr or "").strip().splitlines()[-1:] or [f"exit {proc.returncode}"]
+            return None, f"igl.qslim failed ({tail[0]})"
+        with np.load(dst) as d:
+            out = Mesh(d["vertices"], d["faces"])
+    if out.n_faces == 0 or out.n_faces > 1.05 * target_faces + 4:
+        return None, f"igl.qslim returned {out.n_faces} faces for a target of {target_faces}"
+    return out, ""
+
+
+def decimate(
+    mesh: Mesh,
+    target_faces: int,
+    *,
+    memory_limit_bytes: int = 8 * 1024**3,
+    timeout_s: float = 900.0,
+    fallback_agg: int = 2,
+) -> Decimation:
+    """QSlim ``mesh`` to at most ``target_faces`` faces, falling back to fast_simplification.
+
+    Parameters
+    ----------
+    mesh : Mesh
+    target_faces : int
+        ``>= mesh.n_faces`` returns the input unchanged.
+    memory_limit_bytes : int
+        Address-space cap of the igl.qslim child (0: none).
+    timeout_s : float
+        Wall-clock limit of the igl.qslim child.
+    fallback_agg : int
+        Aggressiveness of fast_simplification.
+
+    Returns
+    -------
+    Decimation
+    """
+    t0 = time.perf_counter()
+    target_faces = int(target_faces)
+    if target_faces >= mesh.n_faces:
+        return Decimation(mesh.n_faces, mesh, "none", 0.0)
+    if target_faces < 1:
+        raise ConfigError(f"target_faces must be >= 1, got {target_faces}")
+    out, why = _qslim_child(mesh, target_faces, memory_limit_bytes, timeout_s)
+    if out is not None:
+        return Decimation(target_faces, out, "qslim", time.perf_counter() - t0)
+    log.warning("%s; falling back to fast_simplification for %d faces", why, target_faces)
+    import fast_simplification
+
+    # a low aggressiveness can stop short of the target: raise it until the target is reached
+    for agg in range(int(fallback_agg), 11):
+        pts, tri = fast_simplification.simplify(
+            mesh.vertices,
+            mesh.faces,
+            target_reduction=1.0 - target_faces / mesh.n_faces,
+            agg=agg,
+        )
+        if len(tri) <= 1.05 * target_faces + 4:
+            break
+    if agg != fallback_agg:
+        why += f"; fast_simplification needed agg={agg} to reach the target"
+    return Decimation(
+        target_faces, Mesh(pts, tri), "fast_simplification", time.perf_counter() - t0, why
+    )
+
+
+# --- search -----------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class GridPoint:
+    """One (decimation target, bits) configuration that was sized, and maybe evaluated.
+
+    Attributes
+    ----------
+    fraction : float
+        Target as a fraction of the input's faces (the first grid fraction giving this target).
+    target_faces, faces, vertices : int
+        Requested and obtained face count; vertex count of the decimated mesh.
+    bits : int
+    n_bytes : int
+        Draco bytes.
+    decimator : str
+    d_pm, d_norm_deg : float or None
+        Search metric (``search_samples``), ``None`` if not evaluated.
+    """
+
+    fraction: float
+    target_faces: int
+    faces: int
+    vertices: int
+    bits: int
+    n_bytes: int
+    decimator: str
+    d_pm: float | None = None
+    d_norm_deg: float | None = None
+
+
+@dataclass(frozen=True)
+class QSDRCResult:
+    """The configuration QS-DRC picks for a budget, measured with the full metric.
+
+    Attributes
+    ----------
+    bytes : int
+        Length of ``data``, at most ``budget_bytes``.
+    faces, vertices : int
+        Of the decimated mesh that was coded.
+    bits : int
+        Draco quantization bits.
+    target_fraction : float
+    decimator : str
+    d_pm_x1e4, d_norm_deg, hausdorff_x1e4 : float
+        Full metric (``samples`` per direction) of the decoded mesh against the input.
+    search_d_pm_x1e4 : float
+        The search metric that ranked this configuration.
+    budget_bytes : int
+    seconds : float
+        Wall-clock time of the search call (work cached by earlier calls not included).
+    metrics : Metrics
+    data : bytes
+        The Draco bytes.
+    mesh : Mesh
+        The decoded mesh.
+    evaluated : tuple of GridPoint
+        Every configuration that fitted the budget, with its search metric.
+    """
+
+    bytes: int
+    faces: int
+    vertices: int
+    bits: int
+    target_fraction: float
+    decimator: str
+    d_pm_x1e4: float
+    d_norm_deg: float
+    hausdorff_x1e4: float
+    search_d_pm_x1e4: float
+    budget_bytes: int
+    seconds: float
+    metrics: Metrics = field(repr=False)
+    data: bytes = field(repr=False)
+    mesh: Mesh = field(repr=False)
+    evaluated: tuple[GridPoint, ...] = field(repr=False, default=())
+
+    def to_json_dict(self) -> dict[str, Any]:
+        """``bytes``, ``faces``, ``bits``, ``d_pm_x1e4``, ``d_norm_deg`` and the other scalars."""
+        return {
+            "bytes": self.bytes,
+            "faces": self.faces,
+            "bits": self.bits,
+            "d_pm_x1e4": self.d_pm_x1e4,
+            "d_norm_deg": self.d_norm_deg,
+            "hausdorff_x1e4": self.hausdorff_x1e4,
+            "vertices": self.vertices,
+            "target_fraction": self.target_fraction,
+            "decimator": self.decimator,
+            "budget_bytes": self.budget_bytes,
+            "search_d_pm_x1e4": self.search_d_pm_x1e4,
+            "seconds": self.seconds,
+        }
+
+
+class QSDRCSearch:
+    """The QS-DRC grid on one mesh, with every decimation, size and metric cached.
+
+    Parameters
+    ----------
+    mesh : Mesh
+        The input (also the metric's original).
+    config : QSDRCConfig
+    progress : bool
+        Show a tqdm bar during :meth:`run`.
+    """
+
+    def __init__(
+        self, mesh: Mesh, config: QSDRCConfig | None = None, *, progress: bool = True
+    ) -> None:
+        if mesh.n_faces == 0 or mesh.n_vertices == 0:
+            raise EmptyMeshError("QS-DRC needs a mesh with faces")
+        self.mesh = mesh
+        self.config = config or QSDRCConfig()
+        self.progress = progress
+        c = self.config
+        by_target: dict[int, float] = {}
+        for fr in sorted(c.face_fractions, reverse=True):
+            t = min(mesh.n_faces, max(c.min_faces, int(round(fr * mesh.n_faces))))
+            by_target.setdefault(t, fr)
+        self.targets: tuple[int, ...] = tuple(sorted(by_target))
+        self.fraction_of: dict[int, float] = by_target
+        self._decimations: dict[int, Decimation] = {}
+        self._data: dict[tuple[int, int], bytes] = {}
+        self._search: dict[tuple[int, int], Metrics] = {}
+        self._search_eval: ReferenceEvaluator | None = None
+        self._full_eval: ReferenceEvaluator | None = None
+
+    # cached pieces
+
+    def decimation(self, target_faces: int) -> Decimation:
+        """The decimated mesh for one target (computed once)."""
+        if target_faces not in self._decimations:
+            c = self.config
+            self._decimations[target_faces] = decimate(
+                self.mesh,
+                target_faces,
+                memory_limit_bytes=c.memory_limit_bytes,
+                timeout_s=c.qslim_timeout_s,
+                fallback_agg=c.fallback_agg,
+            )
+        return self._decimations[target_faces]
+
+    def data(self, target_faces: int, bits: int) -> bytes:
+        """Draco bytes of one configuration (computed once)."""
+        key = (target_faces, bits)
+        if key not in self._data:
+            dec = self.decimation(target_faces)
+            self._data[key] = draco_encode(dec.mesh, bits, self.config.compression_level)
+        return self._data[key]
+
+    def search_metrics(self, target_faces: int, bits: int) -> Metrics:
+        """Search metric of one configuration's decoded mesh (computed once)."""
+        key = (target_faces, bits)
+        if key not in self._search:
+            if self._search_eval is None:
+                c = self.config
+                self._search_eval = ReferenceEvaluator(
+                    self.mesh, samples=c.search_samples, seed=c.seed, oriented=c.oriented
+                )
+            self._search[key] = self._search_eval.evaluate(draco_decode(self.data(*key)))
+        return self._search[key]
+
+    def full_evaluator(self) -> ReferenceEvaluator:
+        """The evaluator with ``samples`` per direction (built once)."""
+        if self._full_eval is None:
+            c = self.config
+            if c.samples == c.search_samples and self._search_eval is not None:
+                self._full_eval = self._search_eval
+            else:
+                self._full_eval = ReferenceEvaluator(
+                    self.mesh, samples=c.samples, seed=c.seed, oriented=c.oriented
+                )
+        return self._full_eval
+
+    def grid_point(self, target_faces: int, bits: int, evaluate: bool = False) -> GridPoint:
+        """Size (and, with ``evaluate``, search metric) of one configuration."""
+        dec = self.decimation(target_faces)
+        n = len(self.data(target_faces, bits))
+        m = self.search_metrics(target_faces, bits) if evaluate else None
+        return GridPoint(
+            fraction=self.fraction_of[target_faces],
+            target_faces=target_faces,
+            faces=dec.mesh.n_faces,
+            vertices=dec.mesh.n_vertices,
+            bits=bits,
+            n_bytes=n,
+            decimator=dec.decimator,
+            d_pm=None if m is None else m.d_pm,
+            d_norm_deg=None if m is None else m.d_norm_deg,
+        )
+
+    # the search
+
+    def fitting(self, budget_bytes: int, bar: Any = None) -> list[tuple[int, int]]:
+        """Configurations whose Draco bytes fit, found with the monotone pruning."""
+        bits = self.config.bits
+        fits: list[tuple[int, int]] = []
+        for k, t in enumerate(self.targets):
+            if bar is not None:
+                bar.set_postfix_str(f"faces {t}")
+            row_fits = 0
+            for b in bits:
+                if len(self.data(t, b)) > budget_bytes:
+                    break
+                fits.append((t, b))
+                row_fits += 1
+            if bar is not None:
+                bar.update(len(bits) - row_fits)  # pruned (or the one that did not fit)
+            if row_fits == 0:
+                if bar is not None:
+                    bar.update(len(bits) * (len(self.targets) - k - 1))
+                break
+        return fits
+
+    def smallest(self) -> GridPoint:
+        """The smallest configuration of the grid (fewest faces, fewest bits)."""
+        return self.grid_point(self.targets[0], self.config.bits[0])
+
+    def run(self, budget_bytes: int | str) -> QSDRCResult:
+        """The lowest-d_pm configuration that fits ``budget_bytes``.
+
+        Raises
+        ------
+        BudgetError
+            When even the smallest configuration does not fit.
+        """
+        t0 = time.perf_counter()
+        budget = parse_size(budget_bytes)
+        c = self.config
+        total = len(self.targets) * len(c.bits)
+        with tqdm(
+            total=total, desc=f"QS-DRC {format_size(budget)}", unit="cfg",
+            disable=not self.progress, leave=False,
+        ) as bar:
+            fits = self.fitting(budget, bar)
+            if not fits:
+                s = self.smallest()
+                raise BudgetError(
+                    f"no QS-DRC configuration fits {format_size(budget)} ({budget} bytes): the "
+                    f"smallest, {s.faces} faces at {s.bits} bits, takes {s.n_bytes} bytes; "
+                    f"give a budget of at least {s.n_bytes} bytes"
+                )
+            points = []
+            for key in fits:
+                points.append(self.grid_point(*key, evaluate=True))
+                bar.update(1)
+        best = min(points, key=lambda p: (p.d_pm, p.n_bytes))
+        data = self.data(best.target_faces, best.bits)
+        recon = draco_decode(data)
+        m = self.full_evaluator().evaluate(recon)
+        return QSDRCResult(
+            bytes=len(data),
+            faces=best.faces,
+            vertices=best.vertices,
+            bits=best.bits,
+            target_fraction=best.fraction,
+            decimator=best.decimator,
+            d_pm_x1e4=m.d_pm * 1e4,
+            d_norm_deg=m.d_norm_deg,
+            hausdorff_x1e4=m.hausdorff * 1e4,
+            search_d_pm_x1e4=float(best.d_pm) * 1e4,
+            budget_bytes=budget,
+            seconds=time.perf_counter() - t0,
+            metrics=m,
+            data=data,
+            mesh=recon,
+            evaluated=tuple(points),
+        )
+
+
+def run_qsdrc(
+    mesh: Mesh,
+    budget_bytes: int | str,
+    *,
+    seed: int = 0,
+    search_samples: int = 100_000,
+    samples: int = 1_000_000,
+    progress: bool = True,
+    config: QSDRCConfig | None = None,
+) -> QSDRCResult:
+    """Tuned QS-DRC for one budget (what ``nmc baseline qsdrc MESH --size 85KB`` runs).
+
+    Parameters
+    ----------
+    mesh : Mesh
+    budget_bytes : int or str
+        Bytes, or a size string for :func:`nmc.units.parse_size` ("85KB").
+    seed : int
+        Seed of the metric's samples.
+    search_samples, samples : int
+        Samples per direction for ranking configurations, and for the reported metric.
+    progress : bool
+        tqdm progress bar.
+    config : QSDRCConfig, optional
+        Other settings; ``seed``, ``search_samples`` and ``samples`` override its fields.
+
+    Returns
+    -------
+    QSDRCResult
+
+    Raises
+    ------
+    BudgetError
+        When nothing in the grid fits the budget.
+    """
+    base = config or QSDRCConfig()
+    cfg = QSDRCConfig(
+        **{
+            **{f: getattr(base, f) for f in base.__dataclass_fields__},
+            "seed": seed,
+            "search_samples": search_samples,
+            "samples": samples,
+        }
+    )
+    return QSDRCSearch(mesh, cfg, progress=progress).run(budget_bytes)
+
+
+class QSDRCCodec(Codec):
+    """QS-DRC as a codec.
+
+    ``encode(mesh, budget_bytes=...)`` runs the grid search; ``encode(mesh, target_faces=...,
+    bits=...)`` codes one configuration. The bytes are plain Draco, so ``decode`` is Draco's.
+    """
+
+    name = "qs-drc"
+
+    def __init__(self, config: QSDRCConfig | None = None) -> None:
+        self.config = config or QSDRCConfig()
+
+    @property
+    def description(self) -> str:
+        c = self.config
+        return (
+            f"igl.qslim + Draco cl={c.compression_level}, grid of {len(c.face_fractions)} face "
+            f"targets x bits {c.bits[0]}-{c.bits[-1]}, lowest d_pm within the budget"
+        )
+
+    def encode(
+        self,
+        mesh: Mesh,
+        *,
+        budget_bytes: int | str | None = None,
+        target_faces: int | None = None,
+        bits: int | None = None,
+    ) -> bytes:
+        if budget_bytes is not None:
+            if target_faces is not None or bits is not None:
+                raise ConfigError("give either budget_bytes or target_faces and bits, not both")
+            return QSDRCSearch(mesh, self.config, progress=False).run(budget_bytes).data
+        if target_faces is None or bits is None:
+            raise ConfigError("QS-DRC needs budget_bytes, or both target_faces and bits")
+        c = self.config
+        dec = decimate(
+            mesh, target_faces, memory_limit_bytes=c.memory_limit_bytes,
+            timeout_s=c.qslim_timeout_s, fallback_agg=c.fallback_agg,
+        )
+        return draco_encode(dec.mesh, bits, c.compression_level)
+
+    def decode(self, data: bytes) -> Mesh:
+        return draco_decode(data)
