@@ -1,0 +1,293 @@
+"""Tests of nmc.field: model shapes, one-ring locality, batching, pruning, training, presets."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+from conftest import icosphere
+
+from nmc.errors import ConfigError, GeometryError, InvalidCoordinatesError
+from nmc.field import (
+    PRESETS,
+    DisplacementField,
+    FieldConfig,
+    FieldData,
+    Normalization,
+    Pruner,
+    TrainConfig,
+    density,
+    fit,
+    get_preset,
+    positional_encoding,
+    predict,
+)
+from nmc.field.prune import global_l1_masks
+from nmc.subdivide import edge_lengths, one_ring, subdivide
+
+SMALL = FieldConfig(hidden_layers=5, width=16, ring_layers=3, frequencies=4)
+
+
+def make_data(ico: int = 2, levels: int = 1) -> FieldData:
+    """Subdivided icosphere (scaled off the unit box) with a smooth radial displacement."""
+    v, f = icosphere(ico)
+    sd = subdivide(v * 3.0 + 1.0, f, levels)
+    p = sd.vertices
+    ip, ix = one_ring(sd.faces, len(p))
+    n = (p - 1.0) / 3.0
+    disp = 0.2 * np.sin(2.0 * p[:, :1]) * np.cos(3.0 * p[:, 1:2]) * n
+    return FieldData(p, disp, ip, ix, edge_lengths(p, ip, ix))
+
+
+@pytest.fixture(scope="module")
+def data() -> FieldData:
+    return make_data()
+
+
+def model_for(d: FieldData, cfg: FieldConfig = SMALL, seed: int = 0) -> DisplacementField:
+    torch.manual_seed(seed)
+    return DisplacementField(cfg, Normalization.from_data(d.positions, d.edge_lengths,
+                                                          d.displacements)).eval()
+
+
+def two_away(d: FieldData, i: int) -> tuple[int, int]:
+    """A neighbour j of i and a vertex k two edges from i (neither i nor a neighbour of i)."""
+    nb = set(d.indices[d.indptr[i]:d.indptr[i + 1]].tolist())
+    j = min(nb)
+    for k in d.indices[d.indptr[j]:d.indptr[j + 1]]:
+        if k != i and k not in nb:
+            return j, int(k)
+    raise AssertionError("no vertex two edges away")
+
+
+# --- model ----------------------------------------------------------------------------------
+
+
+def test_positional_encoding_eq1():
+    p = np.array([[0.25, -0.5, 0.1]])
+    g = positional_encoding(p, 3)
+    assert g.shape == (1, 18) and g.dtype == np.float32
+    for q in range(3):
+        np.testing.assert_allclose(g[0, 6 * q:6 * q + 3], np.sin(np.pi * p[0] * 2**q), atol=1e-7)
+        np.testing.assert_allclose(g[0, 6 * q + 3:6 * q + 6], np.cos(np.pi * p[0] * 2**q),
+                                   atol=1e-7)
+
+
+def test_shapes_and_normalization(data):
+    m = model_for(data)
+    gamma = m.encode(data.positions)
+    assert gamma.shape == (data.n, 6 * SMALL.frequencies) and gamma.dtype == torch.float32
+    unit = (data.positions - m.normalization.center) * m.normalization.scale
+    assert np.abs(unit).max() == pytest.approx(0.5)
+    g = m.graph(data.indptr, data.indices, data.edge_lengths)
+    assert m(gamma, g).shape == (data.n, 3)
+    rows = torch.arange(0, data.n, 7)
+    assert m(gamma, g, rows).shape == (len(rows), 3)
+    out = predict(m, data.positions, data.indptr, data.indices, data.edge_lengths)
+    assert out.shape == (data.n, 3) and out.dtype == np.float64
+    # edge weights average 1 with the default weighting
+    assert np.mean(data.edge_lengths * m.normalization.edge_scale) == pytest.approx(1.0)
+    # the normalization travels in the state dict
+    m2 = DisplacementField(SMALL, Normalization(np.zeros(3), 1.0, 1.0, 1.0))
+    m2.load_state_dict(m.state_dict())
+    np.testing.assert_array_equal(
+        predict(m2, data.positions, data.indptr, data.indices, data.edge_lengths), out)
+
+
+def test_parameter_count_paper_85kb(data):
+    m = model_for(data, PRESETS["paper-85KB"].field)
+    n = sum(p.numel() for p in m.parameters())
+    # 20 main layers of width 56 on a 60-d encoding, 4 auxiliary layers, LayerNorms, 3-d head
+    main = 60 * 56 + 56 + 19 * (56 * 56 + 56) + 20 * 2 * 56 + 56 * 3 + 3
+    aux = 60 * 56 + 56 + 3 * (56 * 56 + 56) + 3 * 2 * 56
+    assert n == main + aux
+
+
+def test_ring_uses_only_one_ring(data):
+    m = model_for(data)
+    i = 5
+    j, k = two_away(data, i)
+    base = predict(m, data.positions, data.indptr, data.indices, data.edge_lengths)
+
+    def moved(v: int) -> np.ndarray:
+        p = data.positions.copy()
+        p[v] += np.array([0.03, -0.02, 0.04])
+        return predict(m, p, data.indptr, data.indices, edge_lengths(p, data.indptr,
+                                                                      data.indices))
+
+    far = moved(k)
+    assert np.abs(far[k] - base[k]).max() > 1e-6  # the perturbation is felt where it is
+    np.testing.assert_array_equal(far[i], base[i])  # bit-identical two edges away
+    near = moved(j)
+    assert np.abs(near[i] - base[i]).max() > 1e-6
+
+
+def test_no_ring_is_pointwise(data):
+    m = model_for(data, replace(SMALL, ring_layers=0))
+    i = 5
+    j, _ = two_away(data, i)
+    p = data.positions.copy()
+    p[j] += 0.05
+    a = predict(m, data.positions, data.indptr, data.indices, data.edge_lengths)
+    b = predict(m, p, data.indptr, data.indices, edge_lengths(p, data.indptr, data.indices))
+    np.testing.assert_array_equal(a[i], b[i])
+    assert np.abs(a[j] - b[j]).max() > 1e-6
+
+
+@pytest.mark.parametrize("act", ["silu", "relu", "gelu"])
+def test_batch_forward_equals_full_graph(data, act):
+    m = model_for(data, replace(SMALL, activation=act))
+    gamma = m.encode(data.positions)
+    g = m.graph(data.indptr, data.indices, data.edge_lengths)
+    full = m(gamma, g)
+    rows = torch.from_numpy(np.random.default_rng(1).choice(data.n, 100, replace=False))
+    batch = m(gamma, g, rows)
+    torch.testing.assert_close(batch, full[rows], rtol=1e-5, atol=1e-6)
+    # and the gradients agree too
+    m.zero_grad()
+    m(gamma, g, rows).square().sum().backward()
+    gb = m.aux[0].weight.grad.clone()
+    m.zero_grad()
+    m(gamma, g)[rows].square().sum().backward()
+    torch.testing.assert_close(gb, m.aux[0].weight.grad, rtol=1e-4, atol=1e-5)
+
+
+def test_bad_inputs(data):
+    with pytest.raises(ConfigError):
+        FieldConfig(ring_layers=30, hidden_layers=20)
+    with pytest.raises(ConfigError):
+        FieldConfig(activation="tanh")
+    with pytest.raises(ConfigError):
+        TrainConfig(prune_density=0.0)
+    with pytest.raises(GeometryError):
+        FieldData(data.positions, data.displacements[:-1], data.indptr, data.indices,
+                  data.edge_lengths)
+    with pytest.raises(GeometryError):
+        FieldData(data.positions, data.displacements, data.indptr, data.indices + data.n,
+                  data.edge_lengths)
+    with pytest.raises(GeometryError):
+        FieldData(data.positions, data.displacements, data.indptr, data.indices,
+                  data.edge_lengths[:-1])
+    bad = data.positions.copy()
+    bad[0, 0] = np.nan
+    with pytest.raises(InvalidCoordinatesError):
+        FieldData(bad, data.displacements, data.indptr, data.indices, data.edge_lengths)
+    with pytest.raises(ConfigError):
+        fit(object(), SMALL, TrainConfig(epochs=1), progress=False)
+    if not torch.cuda.is_available():
+        with pytest.raises(ConfigError):
+            fit(data, SMALL, TrainConfig(epochs=1), device="cuda", progress=False)
+    with pytest.raises(ConfigError):
+        get_preset("paper-999KB")
+
+
+# --- pruning --------------------------------------------------------------------------------
+
+
+def test_global_l1_masks_keeps_largest():
+    w = [torch.tensor([[0.1, -3.0], [2.0, 0.0]]), torch.tensor([[-0.5, 4.0, 0.2]])]
+    m = global_l1_masks(w, None, 3)
+    assert m[0].tolist() == [[False, True], [True, False]]
+    assert m[1].tolist() == [[False, True, False]]
+    # already-pruned weights stay pruned even if they are large
+    m2 = global_l1_masks(w, [torch.tensor([[True, False], [True, True]]),
+                             torch.ones(1, 3, dtype=torch.bool)], 3)
+    assert not m2[0][0, 1] and int(sum(x.sum() for x in m2)) == 3
+
+
+def test_masks_hold_under_adamw(data):
+    m = model_for(data)
+    pruner = Pruner(m, 0.5 ** 0.2)
+    for _ in range(5):
+        pruner.step()
+    assert pruner.density() == pytest.approx(0.5, abs=0.01)
+    zeros = [p == 0 for p in pruner.params]
+    gamma = m.encode(data.positions)
+    g = m.graph(data.indptr, data.indices, data.edge_lengths)
+    opt = torch.optim.AdamW(m.parameters(), lr=1e-2)
+    for _ in range(5):
+        opt.zero_grad()
+        m(gamma, g).square().mean().backward()
+        opt.step()
+        pruner.apply()
+    for p, z in zip(pruner.params, zeros, strict=True):
+        assert torch.all(p[z] == 0)
+    # without the mask AdamW revives pruned weights
+    opt.zero_grad()
+    m(gamma, g).square().mean().backward()
+    opt.step()
+    assert density(m) > pruner.density() + 0.05
+
+
+def test_prune_schedule_scales():
+    assert TrainConfig().scaled_prune_epochs() == (200, 400, 600, 800, 1000)
+    assert TrainConfig(epochs=700).scaled_prune_epochs() == (40, 80, 120, 160, 200)
+    assert TrainConfig(prune_density=1.0).scaled_prune_epochs() == ()
+    assert TrainConfig().prune_keep == pytest.approx(0.8706, abs=1e-4)
+
+
+# --- training -------------------------------------------------------------------------------
+
+TINY_TRAIN = TrainConfig(epochs=12, batch_size=128, lr=3e-3, prune_epochs=(2, 4, 6, 8, 10),
+                         schedule_epochs=12, num_threads=1)
+
+
+def test_fit_prunes_to_half_and_zeros_stay_zero(data):
+    r = fit(data, SMALL, TINY_TRAIN, device="cpu", progress=False)
+    assert r.prune_epochs == (2, 4, 6, 8, 10)
+    assert r.density == pytest.approx(0.5, abs=0.01)
+    # epochs 11 and 12 trained after the last pruning step: the zeros are still exactly zero
+    assert density(r.model) == pytest.approx(r.density, abs=1e-9)
+    assert r.steps == 12 * int(np.ceil(data.n / 128))
+    assert r.loss_history.shape == (12,) and np.isfinite(r.loss_history).all()
+    assert r.steps_per_second > 0 and r.seconds_per_epoch > 0
+
+
+def test_fit_is_reproducible(data):
+    cfg = replace(TINY_TRAIN, epochs=4, prune_epochs=(2,), schedule_epochs=4)
+    a = fit(data, SMALL, cfg, device="cpu", seed=3, progress=False)
+    b = fit(data, SMALL, cfg, device="cpu", seed=3, progress=False)
+    c = fit(data, SMALL, cfg, device="cpu", seed=4, progress=False)
+    np.testing.assert_array_equal(a.loss_history, b.loss_history)
+    for (ka, va), (_, vb) in zip(a.model.state_dict().items(), b.model.state_dict().items(),
+                                 strict=True):
+        assert torch.equal(va, vb), ka
+    assert not np.array_equal(a.loss_history, c.loss_history)
+
+
+@pytest.mark.parametrize("batching", ["random", "patches"])
+def test_loss_goes_down(data, batching):
+    cfg = TrainConfig(epochs=60, batch_size=128, lr=3e-3, prune_density=1.0,
+                      batching=batching, num_threads=1)
+    r = fit(data, SMALL, cfg, device="cpu", progress=False)
+    assert r.loss_history[-1] < 0.3 * r.loss_history[0]
+    pred = predict(r.model, data.positions, data.indptr, data.indices, data.edge_lengths)
+    err = np.mean((pred - data.displacements) ** 2)
+    assert err < 0.3 * np.mean(data.displacements ** 2)
+
+
+# --- presets --------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name,v,s,l,k", [
+    ("paper-85KB", 2000, 2, 20, 56),
+    ("paper-130KB", 2500, 2, 24, 70),
+    ("paper-187KB", 3000, 3, 28, 82),
+    ("paper-260KB", 3500, 3, 32, 96),
+])
+def test_paper_presets(name, v, s, l, k):
+    p = PRESETS[name]
+    assert (p.coarse_vertices, p.subdivisions) == (v, s)
+    assert (p.field.hidden_layers, p.field.width) == (l, k)
+    assert p.field.ring_layers == 4 and p.field.frequencies == 10
+    t = p.train
+    assert (t.epochs, t.batch_size, t.lr, t.prune_density) == (3500, 2048, 1e-3, 0.5)
+    assert t.scaled_prune_epochs() == (200, 400, 600, 800, 1000)
+
+
+def test_other_presets():
+    assert {"fast", "smoke"} <= set(PRESETS)
+    assert PRESETS["fast"].train.epochs * 5 <= PRESETS["paper-85KB"].train.epochs
+    assert get_preset("paper-85KB", epochs=10).train.epochs == 10
