@@ -51,14 +51,9 @@ def cmd_example(args: argparse.Namespace) -> int:
 
 
 def cmd_inspect(args: argparse.Namespace) -> int:
-    from nmc.mesh.inspect import format_report, inspect_mesh
-    from nmc.mesh.io import load_mesh
+    from nmc.mesh.inspect import describe_file
 
-    report = inspect_mesh(load_mesh(args.mesh))
-    if args.json:
-        _print_json(report.to_dict())
-    else:
-        sys.stdout.write(format_report(report) + "\n")
+    sys.stdout.write(describe_file(args.mesh, as_json=args.json) + "\n")
     return 0
 
 
@@ -102,6 +97,112 @@ def cmd_baseline(args: argparse.Namespace) -> int:
             + (f" -> {out}" if out else "")
             + "\n"
         )
+    return 0
+
+
+def _write_atomic(out: Path, data: bytes) -> None:
+    """Write ``data`` to ``out`` through a temporary file, so a failure leaves no partial file."""
+    tmp = out.with_name(f".{out.name}.tmp")
+    tmp.write_bytes(data)
+    tmp.replace(out)
+
+
+def cmd_compress(args: argparse.Namespace) -> int:
+    from nmc.mesh.io import load_mesh
+    from nmc.rate import CompressConfig, compress
+    from nmc.units import format_size, parse_size
+
+    out = _out_path(args.output, args.force, [args.mesh])
+    cfg = CompressConfig(
+        codec=args.codec,
+        size=parse_size(args.size) if args.size else None,
+        preset=args.preset,
+        epochs=args.epochs,
+        device=args.device,
+        seed=args.seed,
+        neural_in_auto=True if args.with_neural else None,
+        base_coding=args.base_coding,
+        weight_bits=args.weight_bits,
+        progress=not args.json,
+    )
+    mesh = load_mesh(args.mesh)
+    enc = compress(mesh, cfg)
+    _write_atomic(out, enc.data)
+    if args.json:
+        _print_json({"output": str(out), "bytes": enc.n_bytes, "codec": enc.codec,
+                     "seconds": enc.seconds, "sections": enc.sections, "params": enc.params,
+                     "candidates": enc.candidates})
+    else:
+        sections = ", ".join(f"{k} {v}" for k, v in enc.sections.items())
+        sys.stdout.write(
+            f"wrote {out}: {format_size(enc.n_bytes)} ({enc.n_bytes} bytes; {sections}), "
+            f"codec {enc.codec}, {enc.seconds:.1f} s\n"
+        )
+    return 0
+
+
+def cmd_decompress(args: argparse.Namespace) -> int:
+    from nmc.codec import decompress
+    from nmc.errors import MeshFileNotFoundError
+    from nmc.mesh.io import save_mesh
+
+    src = Path(args.input)
+    if not src.is_file():
+        raise MeshFileNotFoundError(f"{src} does not exist or is not a file")
+    out = _out_path(args.output, args.force, [args.input])
+    mesh = decompress(src.read_bytes(), level=args.level, activation_bits=args.activation_bits)
+    save_mesh(out, mesh, overwrite=True)
+    sys.stdout.write(f"wrote {out} ({mesh.n_vertices} vertices, {mesh.n_faces} faces)\n")
+    return 0
+
+
+def cmd_info(args: argparse.Namespace) -> int:
+    from nmc.codec import info
+    from nmc.errors import MeshFileNotFoundError
+
+    src = Path(args.input)
+    if not src.is_file():
+        raise MeshFileNotFoundError(f"{src} does not exist or is not a file")
+    d = info(src.read_bytes())
+    if args.json:
+        _print_json(d)
+        return 0
+    lines = [f"{src}: nmc format {d['format_version']}, {d['file_bytes']} bytes, "
+             f"codec {d['codec']}, {d['subdivisions']} subdivisions",
+             f"  base mesh: {d['base_mesh_coding']} ({d['base_mesh_bits']} bits), "
+             f"{d['base_mesh_bytes']} bytes; displacements: {d['displacement_bytes']} bytes"]
+    if "network" in d:
+        n = d["network"]
+        lines.append(f"  network: {n['hidden_layers']} x {n['width']}, {n['ring_layers']} ring "
+                     f"layers, Q = {n['pe_frequencies']}, {n['activation']}, "
+                     f"{n['weight_bits']}-bit weights")
+    if "wavelet" in d:
+        lines.append("  wavelet: " + ", ".join(f"{k} {v:g}" if isinstance(v, float) else
+                                               f"{k} {v}" for k, v in d["wavelet"].items()))
+    lines.append("  bytes: " + ", ".join(f"{k} {v}" for k, v in d["parts"].items())
+                 + f" (sum {sum(d['parts'].values())})")
+    sys.stdout.write("\n".join(lines) + "\n")
+    return 0
+
+
+def cmd_remesh(args: argparse.Namespace) -> int:
+    from nmc.mesh.core import Mesh
+    from nmc.mesh.io import load_mesh, save_mesh
+    from nmc.remesh import ssp_remesh
+
+    out = _out_path(args.output, args.force, [args.mesh])
+    coarse_out = _out_path(args.coarse_out, args.force, [args.mesh]) if args.coarse_out else None
+    mesh = load_mesh(args.mesh)
+    res = ssp_remesh(mesh, args.coarse_vertices, args.subdivisions, cost=args.cost,
+                     progress=True)
+    fine = res.level(args.subdivisions)
+    save_mesh(out, fine, overwrite=True)
+    msg = f"wrote {out} ({fine.n_vertices} vertices, {fine.n_faces} faces; worst clamp " \
+          f"{res.worst_clamp:.1e})"
+    if coarse_out is not None:
+        save_mesh(coarse_out, Mesh(res.coarse.vertices, res.coarse.faces), overwrite=True)
+        msg += f"; coarse mesh {coarse_out} ({res.coarse.n_vertices} vertices)"
+    sys.stdout.write(msg + "\n")
     return 0
 
 
@@ -186,6 +287,60 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--seed", type=int, default=0, help="sampling seed (default: 0)")
     sp.add_argument("--force", action="store_true", help="overwrite the output if it exists")
     sp.add_argument("--json", action="store_true", help="print the result as JSON")
+
+    sp = add("compress", cmd_compress, "compress a mesh to an .nmc file",
+             "examples:\n  nmc compress armadillo.obj -o arm.nmc --size 32KB\n"
+             "  nmc compress armadillo.obj -o arm.nmc --codec neural --preset paper-85KB\n\n"
+             "--codec auto (default) tries the explicit wavelet coder and QSlim + Draco within\n"
+             "the budget (and the neural field with --with-neural, or when CUDA is present)\n"
+             "and keeps the lowest error. 1 KB = 1000 bytes.")
+    sp.add_argument("mesh", help="input mesh")
+    sp.add_argument("-o", "--output", required=True, help="output .nmc file")
+    sp.add_argument("--size", default=None, help="byte budget of the file, e.g. 32KB")
+    sp.add_argument("--preset", default=None,
+                    help="neural preset: paper-85KB, paper-130KB, paper-187KB, paper-260KB, "
+                         "fast, smoke")
+    sp.add_argument("--codec", default="auto", choices=["auto", "neural", "wavelet", "draco"],
+                    help="displacement coder (default: auto)")
+    sp.add_argument("--with-neural", action="store_true",
+                    help="auto: also train the neural field (minutes on a CPU)")
+    sp.add_argument("--epochs", type=int, default=None, help="neural training epochs")
+    sp.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"],
+                    help="neural training device (default: auto)")
+    sp.add_argument("--base-coding", default="draco", choices=["draco", "raw"],
+                    help="base mesh coding (raw: the paper's float32 layout; default: draco)")
+    sp.add_argument("--weight-bits", type=int, default=8, help="neural weight bits 4-8 (8)")
+    sp.add_argument("--seed", type=int, default=0, help="seed (default: 0)")
+    sp.add_argument("--force", action="store_true", help="overwrite the output if it exists")
+    sp.add_argument("--json", action="store_true", help="print the result as JSON")
+
+    sp = add("decompress", cmd_decompress, "reconstruct a mesh from an .nmc file",
+             "example:\n  nmc decompress arm.nmc -o arm.ply [--level 1]")
+    sp.add_argument("input", help=".nmc file")
+    sp.add_argument("-o", "--output", required=True, help="output mesh (.ply .obj .glb .drc)")
+    sp.add_argument("--level", type=int, default=None,
+                    help="subdivision level to decode, 0..s (default: s, the finest)")
+    sp.add_argument("--activation-bits", type=int, default=None,
+                    help="neural: quantize activations to this many bits at decode")
+    sp.add_argument("--force", action="store_true", help="overwrite the output if it exists")
+
+    sp = add("info", cmd_info, "show an .nmc file's header and bytes per section (no decoding)",
+             "example:\n  nmc info arm.nmc --json")
+    sp.add_argument("input", help=".nmc file")
+    sp.add_argument("--json", action="store_true", help="print JSON")
+
+    sp = add("remesh", cmd_remesh, "write the SSP ground-truth remesh (subdivided coarse mesh "
+             "with every vertex at its SSP image on the original)",
+             "example:\n  nmc remesh armadillo.obj --coarse-vertices 2000 --subdivisions 2 "
+             "-o gt.ply")
+    sp.add_argument("mesh", help="input mesh")
+    sp.add_argument("--coarse-vertices", type=int, required=True, help="coarse vertex count")
+    sp.add_argument("--subdivisions", type=int, required=True, help="midpoint subdivisions s")
+    sp.add_argument("-o", "--output", required=True, help="output remesh (.ply .obj ...)")
+    sp.add_argument("--coarse-out", default=None, help="also write the coarse mesh here")
+    sp.add_argument("--cost", default="qslim", choices=["qslim", "midpoint"],
+                    help="qslim (quadric, optimal placement) or midpoint (shortest edge)")
+    sp.add_argument("--force", action="store_true", help="overwrite the outputs if they exist")
 
     sp = add("render", cmd_render, "render meshes side by side from the same view to a PNG "
              "(headless; the first mesh defines the view frame)",

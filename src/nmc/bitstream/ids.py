@@ -23,6 +23,10 @@ class SectionId(IntEnum):
     """Per-tensor quantization parameters: bits, shape, zero point, scale."""
     METADATA = 4
     """Optional UTF-8 JSON (encoder version, seed, config). Never needed for decoding."""
+    DISPLACEMENTS = 5
+    """Explicitly coded displacements: the wavelet coefficient stream (CodecKind.WAVELET)."""
+    WELD = 6
+    """Groups of decoded vertices to merge after reconstruction (split non-manifold input)."""
 
 
 class CodecKind(IntEnum):

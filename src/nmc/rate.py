@@ -1,0 +1,333 @@
+"""Rate control and codec choice: hit a byte budget with the lowest error (beyond the paper).
+
+The paper fixes one configuration per compressed size (§4, hyper-parameter table). nmc instead
+searches, per mesh, for the configuration that fits a requested budget ``B``:
+
+* **wavelet** — for a few coarse sizes ``V`` (the base mesh taking roughly a quarter to a half of
+  ``B``), a subdivision depth ``s`` that brings the remesh to about the input's resolution, and
+  base-mesh quantizations of 10–12 bits, the quantization step is bisected so that the file is the
+  largest that fits ``B``; each candidate is decoded and scored with the search metric (fewer
+  samples than the reported one), and the lowest ``d_pm`` wins.
+* **neural** — ``V`` and ``s`` from the paper's table scaled to ``B``; the network size (``l``,
+  ``k`` at the paper's depth/width ratio) from a size model of the coded weights; after training,
+  a last magnitude pruning is bisected so that the file lands in ``[0.95 B, B]``.
+* **draco** — the tuned QS-DRC grid (:mod:`nmc.baselines.qsdrc`) inside an ``.nmc`` file.
+* **auto** — the candidates above (neural only when asked for, or when CUDA is present: on this
+  project's CPUs a training run costs minutes), scored with one shared
+  :class:`~nmc.metrics.ReferenceEvaluator`; the lowest ``d_pm`` is kept and its codec recorded in
+  the file.
+
+Every candidate's size and search error is returned in :attr:`nmc.codec.Encoded.candidates`.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from nmc.codec import (
+    CODECS,
+    Encoded,
+    NeuralParams,
+    Remesher,
+    WaveletParams,
+    encode_draco,
+    encode_neural,
+    encode_wavelet,
+)
+from nmc.errors import BudgetError, ConfigError
+from nmc.mesh.core import Mesh
+
+log = logging.getLogger(__name__)
+
+__all__ = ["CompressConfig", "compress", "field_parameters", "neural_params_for"]
+
+
+@dataclass(frozen=True)
+class CompressConfig:
+    """What ``nmc compress`` asks for.
+
+    Give ``size`` (rate control) or ``preset`` (a fixed neural configuration), or both (the
+    preset's network, fitted to the budget by pruning).
+    """
+
+    codec: str = "auto"
+    """``"auto"``, ``"neural"``, ``"wavelet"`` or ``"draco"``."""
+    size: int | None = None
+    """Byte budget of the whole file."""
+    preset: str | None = None
+    """Neural preset name (:data:`nmc.field.PRESETS`)."""
+    epochs: int | None = None
+    """Override of the neural training epochs."""
+    device: str = "auto"
+    """Training device for the neural field."""
+    seed: int = 0
+    """Seeds training and the search metric's samples."""
+    search_samples: int = 100_000
+    """Samples per direction of the metric that ranks candidates."""
+    neural_in_auto: bool | None = None
+    """Include the neural field in ``auto`` (None: only when CUDA is available)."""
+    base_coding: str = "draco"
+    """Base-mesh coding, ``"draco"`` or ``"raw"`` (the paper's)."""
+    weight_bits: int = 8
+    """Neural weight bit width (4–8)."""
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        if self.codec not in CODECS:
+            raise ConfigError(f"codec must be one of {', '.join(CODECS)}, got {self.codec!r}")
+        if self.size is None and self.preset is None:
+            raise ConfigError("give a byte budget (--size, e.g. 32KB) or a --preset")
+        if self.size is not None and self.size < 256:
+            raise ConfigError(f"a budget of {self.size} bytes is too small; give at least 256")
+        if self.preset is not None and self.codec not in ("auto", "neural"):
+            raise ConfigError("--preset selects a neural configuration; use --codec neural")
+        if self.epochs is not None and self.epochs < 1:
+            raise ConfigError(f"epochs must be >= 1, got {self.epochs}")
+        if not 4 <= self.weight_bits <= 8:
+            raise ConfigError(f"weight_bits must be in 4..8, got {self.weight_bits}")
+        if self.base_coding not in ("draco", "raw"):
+            raise ConfigError(f"base_coding must be 'draco' or 'raw', got {self.base_coding!r}")
+
+
+# --- search metric ----------------------------------------------------------------------------
+
+
+class _Scorer:
+    def __init__(self, mesh: Mesh, samples: int, seed: int) -> None:
+        from nmc.metrics import ReferenceEvaluator
+
+        self.ev = ReferenceEvaluator(mesh, samples=samples, seed=seed)
+
+    def __call__(self, enc: Encoded) -> float:
+        return float(self.ev.evaluate(enc.mesh).d_pm * 1e4)
+
+
+def _row(enc: Encoded, score: float, **kw) -> dict:
+    return {"codec": enc.codec, "bytes": enc.n_bytes, "search_d_pm_x1e4": score,
+            **{k: v for k, v in enc.params.items() if not isinstance(v, dict)}, **kw}
+
+
+# --- wavelet ----------------------------------------------------------------------------------
+
+#: Base-mesh bytes per coarse vertex (Draco, 11 bits), measured on the project's meshes; only
+#: used to place the candidate coarse sizes.
+BASE_BYTES_PER_VERTEX = 4.0
+
+
+def _wavelet_candidates(n_vertices: int, budget: int) -> list[tuple[int, int]]:
+    out = []
+    for frac in (0.25, 0.4, 0.55):
+        v = int(frac * budget / BASE_BYTES_PER_VERTEX)
+        v = max(min(64, n_vertices), min(v, max(4, n_vertices // 4)))
+        s = int(np.clip(round(math.log(max(1.0, 1.5 * n_vertices / v), 4)), 1, 4))
+        if (v, s) not in out:
+            out.append((v, s))
+    return out
+
+
+def _fit_wavelet_step(remesher: Remesher, params: WaveletParams, budget: int) -> Encoded | None:
+    """Bisect the quantization step for the largest file within ``budget`` (None if none fits)."""
+    from nmc.errors import NMCError
+
+    def size_at(step: float) -> int | None:
+        try:
+            p = replace(params, wavelet=replace(params.wavelet, step=step))
+            return encode_wavelet(remesher, p, decode=False).n_bytes
+        except NMCError:
+            return None
+
+    lo, hi = -20.0, -2.0  # log2 of the step, in the unit frame
+    s_hi = size_at(2.0**hi)
+    if s_hi is None or s_hi > budget:
+        return None
+    for _ in range(12):
+        mid = 0.5 * (lo + hi)
+        s = size_at(2.0**mid)
+        if s is not None and s <= budget:
+            hi = mid
+        else:
+            lo = mid
+    return encode_wavelet(remesher, replace(params, wavelet=replace(params.wavelet,
+                                                                     step=2.0**hi)))
+
+
+def _search_wavelet(remesher: Remesher, budget: int, cfg: CompressConfig, score: _Scorer,
+                    rows: list) -> tuple[Encoded, float] | None:
+    best = None
+    n = remesher.mesh.n_vertices
+    cands = _wavelet_candidates(n, budget)
+    for v, s in cands:
+        for bits in (10, 12):
+            enc = _fit_wavelet_step(remesher, WaveletParams(v, s, cfg.base_coding, bits), budget)
+            if enc is None:
+                continue
+            e = score(enc)
+            rows.append(_row(enc, e))
+            if best is None or e < best[1]:
+                best = (enc, e)
+    return best
+
+
+# --- neural -----------------------------------------------------------------------------------
+
+
+def field_parameters(hidden_layers: int, width: int, ring_layers: int, frequencies: int) -> int:
+    """Parameter count of a :class:`~nmc.field.DisplacementField` (all stored tensors)."""
+    k, d, g, l_ = width, 6 * frequencies, ring_layers, hidden_layers
+    main = (d * k + k) + (l_ - 1) * (k * k + k) + 2 * k * l_
+    aux = 0 if g == 0 else (d * k + k) + (g - 1) * (k * k + k) + 2 * k * (g - 1)
+    return main + aux + 3 * k + 3
+
+
+#: Coded bits per stored parameter at density 0.5 and 8 bits (Huffman/range over the centred
+#: symbols), measured on trained fields; the size model behind :func:`neural_params_for`.
+BITS_PER_PARAMETER = 4.2
+
+
+def neural_params_for(budget: int, n_vertices: int, cfg: CompressConfig) -> NeuralParams:
+    """A neural configuration whose expected file size is slightly above ``budget``.
+
+    The coarse size follows the paper's table (2000 vertices at 85 KB), scaled with the budget;
+    the network keeps the paper's depth/width ratio (l = 20, k = 56 at 85 KB) and is sized so the
+    coded weights fill what the base mesh leaves (then trimmed after training).
+    """
+    from nmc.field import FieldConfig, get_preset
+
+    v = int(np.clip(2000 * (budget / 85_000) ** 0.5, 100, max(100, n_vertices // 4)))
+    v = min(v, n_vertices)
+    s = int(np.clip(round(math.log(max(1.0, n_vertices / v), 4)), 1, 3))
+    base = v * BASE_BYTES_PER_VERTEX
+    weight_bytes = max(1000.0, budget - base - 200) * 1.05
+    best = (1, 8)
+    for k in range(8, 129, 2):
+        l_ = max(2, round(k * 20 / 56))
+        if field_parameters(l_, k, min(4, l_), 10) * BITS_PER_PARAMETER / 8 <= weight_bytes:
+            best = (l_, k)
+    l_, k = best
+    train = get_preset("fast").train
+    if cfg.epochs is not None:
+        train = replace(train, epochs=cfg.epochs)
+    return NeuralParams(coarse_vertices=v, subdivisions=s, base_coding=cfg.base_coding,
+                        base_bits=11, weight_bits=cfg.weight_bits,
+                        field=FieldConfig(hidden_layers=l_, width=k, ring_layers=min(4, l_)),
+                        train=train)
+
+
+def _fit_neural_budget(remesher: Remesher, params: NeuralParams, budget: int | None,
+                       cfg: CompressConfig) -> Encoded:
+    enc = encode_neural(remesher, params, device=cfg.device, seed=cfg.seed,
+                        progress=cfg.progress)
+    if budget is None or enc.n_bytes <= budget:
+        return enc
+    fitted = enc.fitted  # type: ignore[attr-defined]
+    lo, hi = 0.0, 1.0  # extra density: lo fits (after search), hi does not
+    best = None
+    for _ in range(10):
+        mid = 0.5 * (lo + hi)
+        e = encode_neural(remesher, replace(params, extra_density=mid), fitted=fitted,
+                          progress=False)
+        if e.n_bytes <= budget:
+            lo, best = mid, e
+            if e.n_bytes >= 0.97 * budget:
+                break
+        else:
+            hi = mid
+    if best is None:
+        raise BudgetError(
+            f"the neural field does not fit {budget} bytes even fully pruned (the base mesh "
+            "alone may be too large); give a larger --size or use --codec wavelet"
+        )
+    best.fitted = fitted  # type: ignore[attr-defined]
+    return best
+
+
+def _neural(remesher: Remesher, cfg: CompressConfig) -> Encoded:
+    from nmc.field import get_preset
+
+    if cfg.preset is not None:
+        p = get_preset(cfg.preset, **({"epochs": cfg.epochs} if cfg.epochs else {}))
+        params = NeuralParams(p.coarse_vertices, p.subdivisions, cfg.base_coding, 11,
+                              cfg.weight_bits, p.field, p.train)
+    else:
+        params = neural_params_for(cfg.size, remesher.mesh.n_vertices, cfg)
+    return _fit_neural_budget(remesher, params, cfg.size, cfg)
+
+
+# --- entry point ------------------------------------------------------------------------------
+
+
+def _cuda() -> bool:
+    try:
+        import torch
+
+        return bool(torch.cuda.is_available())
+    except ImportError:  # pragma: no cover - torch is a core dependency
+        return False
+
+
+def compress(mesh: Mesh, cfg: CompressConfig) -> Encoded:
+    """Compress ``mesh`` under ``cfg`` (see the module docstring).
+
+    Returns
+    -------
+    Encoded
+        The chosen file, its reconstruction and every candidate tried.
+
+    Raises
+    ------
+    BudgetError
+        When no codec fits the budget.
+    """
+    t0 = time.perf_counter()
+    remesher = Remesher(mesh, progress=cfg.progress)
+    rows: list[dict] = []
+    if cfg.codec == "neural" or (cfg.codec == "auto" and cfg.preset is not None):
+        enc = _neural(remesher, cfg)
+        enc.candidates = [_row(enc, float("nan"))]
+        enc.seconds = time.perf_counter() - t0
+        return enc
+    if cfg.codec == "draco":
+        enc = encode_draco(mesh, cfg.size, seed=cfg.seed, search_samples=cfg.search_samples,
+                           progress=cfg.progress)
+        enc.candidates = [_row(enc, float("nan"))]
+        enc.seconds = time.perf_counter() - t0
+        return enc
+    score = _Scorer(mesh, cfg.search_samples, cfg.seed)
+    found: list[tuple[Encoded, float]] = []
+    w = _search_wavelet(remesher, cfg.size, cfg, score, rows)
+    if w is not None:
+        found.append(w)
+    if cfg.codec == "auto":
+        try:
+            d = encode_draco(mesh, cfg.size, seed=cfg.seed, search_samples=cfg.search_samples)
+            e = score(d)
+            rows.append(_row(d, e))
+            found.append((d, e))
+        except BudgetError:
+            pass
+        use_neural = cfg.neural_in_auto if cfg.neural_in_auto is not None else _cuda()
+        if use_neural:
+            n = _neural(remesher, cfg)
+            e = score(n)
+            rows.append(_row(n, e))
+            found.append((n, e))
+    if not found:
+        raise BudgetError(
+            f"nothing fits {cfg.size} bytes: even the coarsest base mesh with the coarsest "
+            "displacements is larger; give a larger --size"
+        )
+    enc, _ = min(found, key=lambda t: t[1])
+    for r in rows:
+        r["chosen"] = False
+    for r in rows:
+        if r["codec"] == enc.codec and r["bytes"] == enc.n_bytes:
+            r["chosen"] = True
+            break
+    enc.candidates = rows
+    enc.seconds = time.perf_counter() - t0
+    return enc

@@ -1,0 +1,195 @@
+"""The codec end to end: compress -> .nmc -> decompress, info, levels, determinism, rate control."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from conftest import icosphere
+
+from nmc.bitstream import read_header
+from nmc.codec import NeuralParams, Remesher, WaveletParams, decompress, encode_neural, info
+from nmc.codec import encode_wavelet as _encode_wavelet
+from nmc.errors import BudgetError, ConfigError, CorruptFileError, NMCError
+from nmc.field import PRESETS
+from nmc.mesh.core import Mesh
+from nmc.metrics import evaluate
+from nmc.rate import CompressConfig, compress
+from nmc.wavelet import WaveletConfig
+
+
+def bumpy_sphere(level: int = 3, scale: float = 7.0) -> Mesh:
+    """An icosphere with radial relief, moved off the origin and scaled (tests the frame)."""
+    v, f = icosphere(level)
+    r = 1.0 + 0.08 * np.sin(5 * v[:, 0]) * np.cos(4 * v[:, 1]) + 0.04 * np.sin(9 * v[:, 2])
+    return Mesh(v * r[:, None] * scale + [10.0, -3.0, 2.0], f)
+
+
+@pytest.fixture(scope="module")
+def mesh() -> Mesh:
+    return bumpy_sphere()
+
+
+@pytest.fixture(scope="module")
+def remesher(mesh) -> Remesher:
+    return Remesher(mesh)
+
+
+@pytest.fixture(scope="module")
+def neural_file(remesher):
+    p = PRESETS["smoke"]
+    return encode_neural(remesher, NeuralParams(80, 2, field=p.field, train=p.train),
+                         progress=False)
+
+
+def test_wavelet_round_trip_in_input_frame(mesh, remesher):
+    enc = _encode_wavelet(remesher, WaveletParams(80, 2, wavelet=WaveletConfig(step=2e-4)))
+    out = decompress(enc.data)
+    assert np.array_equal(out.vertices, enc.mesh.vertices)
+    assert out.n_faces == remesher.remesh(80, 2).subdivision.faces.shape[0]
+    m = evaluate(mesh, out, samples=20_000)
+    # Much closer than the coarse base mesh alone, and in the input's units and position.
+    base = Mesh(remesher.frame.invert(remesher.remesh(80, 2).coded.vertices),
+                remesher.remesh(80, 2).coded.faces)
+    assert m.d_pm < 0.5 * evaluate(mesh, base, samples=20_000).d_pm
+    def box(m):
+        return np.r_[m.vertices.min(axis=0), m.vertices.max(axis=0)]
+
+    assert np.allclose(box(out), box(mesh), atol=0.02 * np.ptp(mesh.vertices, axis=0).max())
+
+
+def test_finer_step_means_more_bytes_less_error(mesh, remesher):
+    sizes, errors = [], []
+    for step in (4e-3, 1e-3, 2.5e-4):
+        e = _encode_wavelet(remesher, WaveletParams(80, 2, wavelet=WaveletConfig(step=step)))
+        sizes.append(e.n_bytes)
+        errors.append(evaluate(mesh, e.mesh, samples=20_000).d_pm)
+    assert sizes[0] < sizes[1] < sizes[2]
+    assert errors[0] > errors[2]
+
+
+def test_neural_round_trip_and_bit_identical_decodes(mesh, neural_file):
+    a = decompress(neural_file.data)
+    b = decompress(neural_file.data)
+    assert a.vertices.tobytes() == b.vertices.tobytes()
+    assert np.array_equal(a.faces, b.faces)
+    assert np.array_equal(a.vertices, neural_file.mesh.vertices)
+    assert np.isfinite(evaluate(mesh, a, samples=10_000).d_pm)
+
+
+def test_neural_pruned_weights_stay_zero(neural_file):
+    from nmc.bitstream import SectionId, read_container
+    from nmc.coding.quantize import decode_tensors, dequantize
+
+    c = read_container(neural_file.data)
+    ts = decode_tensors(c.section(SectionId.QUANT_PARAMS), c.section(SectionId.WEIGHTS))
+    weights = [dequantize(t) for t in ts if len(t.shape) == 2]
+    zeros = sum(int((w == 0).sum()) for w in weights) / sum(w.size for w in weights)
+    assert zeros == pytest.approx(1 - neural_file.params["density"], abs=0.02)
+    assert neural_file.params["density"] == pytest.approx(0.5, abs=0.02)
+
+
+def test_levels_are_a_prefix_of_the_finest_mesh(neural_file, remesher):
+    full = decompress(neural_file.data)
+    for level in (0, 1):
+        m = decompress(neural_file.data, level=level)
+        n = remesher.remesh(80, 2).subdivision.level_sizes[level]
+        assert m.n_vertices == n
+        assert np.allclose(m.vertices, full.vertices[:n], atol=1e-9)
+        assert m.faces.max() < n
+    with pytest.raises(ConfigError, match="level"):
+        decompress(neural_file.data, level=3)
+
+
+def test_dynamic_activation_quantization_changes_little(mesh, neural_file):
+    exact = decompress(neural_file.data)
+    q8 = decompress(neural_file.data, activation_bits=8)
+    assert not np.array_equal(exact.vertices, q8.vertices)
+    e0 = evaluate(mesh, exact, samples=10_000).d_pm
+    e8 = evaluate(mesh, q8, samples=10_000).d_pm
+    assert e8 < 1.5 * e0
+
+
+def test_info_sections_add_up(neural_file):
+    d = info(neural_file.data)
+    assert d["codec"] == "neural"
+    assert sum(d["parts"].values()) == d["file_bytes"] == len(neural_file.data)
+    assert d["base_mesh_bytes"] + d["displacement_bytes"] < d["file_bytes"]
+    assert d["network"]["hidden_layers"] == PRESETS["smoke"].field.hidden_layers
+    json.dumps(d)
+
+
+def test_rate_control_hits_the_budget(mesh):
+    budget = 1500
+    enc = compress(mesh, CompressConfig(codec="wavelet", size=budget, search_samples=10_000,
+                                        progress=False))
+    assert 0.95 * budget <= enc.n_bytes <= budget
+    assert enc.codec == "wavelet"
+    assert len(enc.candidates) >= 2
+
+
+def test_auto_keeps_the_lowest_error_and_records_it(mesh):
+    enc = compress(mesh, CompressConfig(codec="auto", size=4000, search_samples=10_000,
+                                        progress=False))
+    rows = enc.candidates
+    assert {r["codec"] for r in rows} >= {"wavelet", "draco"}
+    chosen = [r for r in rows if r["chosen"]]
+    assert len(chosen) == 1
+    assert chosen[0]["search_d_pm_x1e4"] == min(r["search_d_pm_x1e4"] for r in rows)
+    assert info(enc.data)["codec"] == enc.codec
+    assert enc.n_bytes <= 4000
+
+
+def test_draco_codec_in_container(mesh):
+    enc = compress(mesh, CompressConfig(codec="draco", size=6000, search_samples=10_000,
+                                        progress=False))
+    assert enc.n_bytes <= 6000
+    out = decompress(enc.data)
+    assert out.n_faces == enc.params["faces"]
+    with pytest.raises(ConfigError):
+        decompress(enc.data, level=1)
+
+
+def test_neural_rate_control_fits_budget(mesh, remesher):
+    from nmc.rate import _fit_neural_budget
+
+    p = PRESETS["smoke"]
+    params = NeuralParams(80, 2, field=replace(p.field, width=24), train=p.train)
+    cfg = CompressConfig(codec="neural", size=2500, progress=False)
+    enc = _fit_neural_budget(remesher, params, 2500, cfg)
+    assert 0.9 * 2500 <= enc.n_bytes <= 2500
+    assert enc.params["extra_density"] < 1
+
+
+def test_budget_too_small_is_a_clear_error(mesh):
+    with pytest.raises(BudgetError, match="--size"):
+        compress(mesh, CompressConfig(codec="wavelet", size=300, progress=False))
+
+
+def test_bad_configs():
+    with pytest.raises(ConfigError, match="--size"):
+        CompressConfig()
+    with pytest.raises(ConfigError, match="codec"):
+        CompressConfig(codec="zip", size=1000)
+    with pytest.raises(ConfigError, match="weight_bits"):
+        CompressConfig(size=1000, weight_bits=3)
+
+
+def test_corrupt_payload_with_valid_crc_is_an_nmc_error(neural_file):
+    from nmc.bitstream import SectionId, read_container, write_container
+
+    c = read_container(neural_file.data)
+    secs = [(s.id, s.payload) for s in c.sections]
+    secs = [(sid, p[: len(p) // 2] if sid == SectionId.BASE_MESH else p) for sid, p in secs]
+    with pytest.raises(CorruptFileError):
+        decompress(write_container(c.header, secs))
+    with pytest.raises(NMCError):
+        decompress(neural_file.data[:-3])
+
+
+def test_header_records_frame_and_codec(mesh, neural_file):
+    h = read_header(neural_file.data).header
+    assert h.scale == pytest.approx(1.0 / np.ptp(mesh.vertices, axis=0).max())
+    assert h.subdivisions == 2
