@@ -1,8 +1,9 @@
 """``nmc demo``: the whole job on the built-in example, with no input files.
 
-Generates the procedural example mesh, compresses it at two byte budgets with every codec that
-is available, decodes, scores each reconstruction against the original with :mod:`nmc.metrics`,
-and prints one table.
+Generates the procedural example mesh, compresses it at two byte budgets with nmc (``--codec
+auto``: rate control picks the configuration and the coder) and with the tuned QS-DRC baseline,
+decodes the ``.nmc`` files as a receiver would, scores every reconstruction against the original
+with the same :mod:`nmc.metrics` code, prints one table and renders original | nmc | QS-DRC.
 """
 
 from __future__ import annotations
@@ -59,6 +60,10 @@ def run_demo(quick: bool = False, output_dir: Path = Path("demo-output"), seed: 
              stream=sys.stdout) -> list[DemoRow]:
     """Run the demo and print its table to ``stream``; returns the rows."""
     from nmc.baselines.qsdrc import run_qsdrc
+    from nmc.codec import decompress
+    from nmc.metrics import ReferenceEvaluator
+    from nmc.rate import CompressConfig, compress
+    from nmc.render import render_side_by_side, save_png
 
     resolution, budgets, samples = DEMO_SETTINGS["quick" if quick else "full"]
     output_dir = Path(output_dir)
@@ -70,17 +75,48 @@ def run_demo(quick: bool = False, output_dir: Path = Path("demo-output"), seed: 
         f"built-in example: {mesh.n_vertices} vertices, {mesh.n_faces} faces -> {original_path}\n"
     )
     rows: list[DemoRow] = []
+    recon: dict[tuple[str, int], tuple] = {}
+    ev = ReferenceEvaluator(mesh, samples=samples, seed=seed)
     for budget in budgets:
+        kb = budget // 1000
+        t0 = time.perf_counter()
+        enc = compress(mesh, CompressConfig(codec="auto", size=budget, seed=seed))
+        dt = time.perf_counter() - t0
+        path = output_dir / f"nmc_{kb}KB.nmc"
+        path.write_bytes(enc.data)
+        dec = decompress(path.read_bytes())
+        save_mesh(output_dir / f"nmc_{kb}KB.ply", dec, overwrite=True)
+        m = ev.evaluate(dec).to_json_dict()
+        rows.append(DemoRow("nmc", budget, enc.n_bytes, _describe(enc), m["d_pm_x1e4"],
+                            m["d_norm_deg"], m["hausdorff_x1e4"], dt))
+        recon[("nmc", budget)] = (dec, enc.n_bytes, m["d_pm_x1e4"])
+
         t0 = time.perf_counter()
         res = run_qsdrc(mesh, budget, seed=seed, samples=samples, progress=True)
         dt = time.perf_counter() - t0
-        (output_dir / f"qsdrc_{budget // 1000}KB.drc").write_bytes(res.data)
-        save_mesh(output_dir / f"qsdrc_{budget // 1000}KB.ply", res.mesh, overwrite=True)
+        (output_dir / f"qsdrc_{kb}KB.drc").write_bytes(res.data)
+        save_mesh(output_dir / f"qsdrc_{kb}KB.ply", res.mesh, overwrite=True)
         rows.append(
             DemoRow("qs-drc", budget, res.bytes, f"{res.faces} faces, {res.bits} bits",
                     res.d_pm_x1e4, res.d_norm_deg, res.hausdorff_x1e4, dt)
         )
+        recon[("qs-drc", budget)] = (res.mesh, res.bytes, res.d_pm_x1e4)
     stream.write("\n" + format_table(rows) + "\n")
-    stream.write(f"\nfiles in {output_dir}/; 1 KB = 1000 bytes; "
-                 f"metric: {samples} samples each way\n")
+    budget = budgets[0]
+    png = output_dir / f"compare_{budget // 1000}KB.png"
+    panels = [mesh] + [recon[(c, budget)][0] for c in ("nmc", "qs-drc")]
+    labels = ["original"] + [f"{c} {recon[(c, budget)][1]} B, d_pm {recon[(c, budget)][2]:.2f}"
+                             for c in ("nmc", "qs-drc")]
+    save_png(png, render_side_by_side(panels, labels, size=400))
+    stream.write(f"\nfiles in {output_dir}/ (render: {png.name}); 1 KB = 1000 bytes; "
+                 f"metric: {samples} samples each way, d_pm and Hausdorff x1e4 of the "
+                 "bounding-box side\n")
     return rows
+
+
+def _describe(enc) -> str:
+    p = enc.params
+    if enc.codec == "draco":
+        return f"draco {p['faces']} faces, {p['bits']} bits"
+    return (f"{enc.codec} V={p['coarse_vertices']} s={p['subdivisions']} "
+            f"base {p['base_bits']}b")
