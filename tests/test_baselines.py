@@ -1,4 +1,5 @@
-"""Baseline codecs on small procedural meshes: Draco round trip, QS-DRC search and its errors."""
+"""Baseline codecs on small procedural meshes: Draco round trip, QS-DRC search, run_baseline and
+their errors."""
 
 from __future__ import annotations
 
@@ -7,6 +8,8 @@ import pytest
 from conftest import icosphere
 
 from nmc.baselines import (
+    DRACO_AUTO_BITS,
+    BaselineResult,
     Codec,
     DracoCodec,
     QSDRCCodec,
@@ -15,15 +18,18 @@ from nmc.baselines import (
     decimate,
     draco_decode,
     draco_encode,
+    run_baseline,
     run_qsdrc,
 )
 from nmc.errors import BitstreamError, BudgetError, ConfigError
 from nmc.mesh import Mesh
+from nmc.metrics import ReferenceEvaluator
 from nmc.units import parse_size
 
 # a shorter grid keeps the tests fast (each decimation target is one igl.qslim child process)
 SMALL = dict(search_samples=2000, samples=4000)
 GRID = dict(face_fractions=(1.0, 0.5, 0.25, 0.12, 0.06), bits=(8, 10, 12, 14), **SMALL)
+TINY = dict(face_fractions=(1.0, 0.25, 0.06), bits=(8, 10, 12), **SMALL)
 
 
 @pytest.fixture(scope="module")
@@ -104,8 +110,9 @@ def test_qsdrc_pruning_skips_unfit_configurations(ico):
     smallest = search.smallest().n_bytes
     r = search.run(smallest)  # exactly the smallest configuration fits
     assert r.bytes == smallest and len(r.evaluated) == 1
-    # only the first row was sized beyond its first entry; larger targets stopped at 8 bits
-    assert len(search._data) <= len(search.config.bits) + 1
+    # every target's row was sized, but stopped at its first bits that do not fit
+    assert len(search._data) <= len(search.targets) + 1
+    assert {t for t, _b in search._data} == set(search.targets)
 
 
 def test_run_qsdrc_and_codec(ico):
@@ -151,3 +158,87 @@ def test_config_validation():
         QSDRCConfig(bits=(40,))
     with pytest.raises(ConfigError):
         QSDRCConfig(samples=0)
+
+
+def test_qsdrc_pick_is_the_brute_force_minimum(ico):
+    # every grid point sized and measured independently of QSDRCSearch and its pruning
+    cfg = QSDRCConfig(**GRID)
+    ev = ReferenceEvaluator(ico, samples=cfg.search_samples, seed=cfg.seed)
+    full = len(draco_encode(ico, 16, 10))
+    budget = int(0.3 * full)
+    best = None
+    for fr in cfg.face_fractions:
+        coarse = decimate(ico, int(round(fr * ico.n_faces))).mesh
+        for b in cfg.bits:
+            data = draco_encode(coarse, b, 10)
+            if len(data) <= budget:
+                d = ev.evaluate(draco_decode(data)).d_pm
+                if best is None or (d, len(data)) < best[:2]:
+                    best = (d, len(data), coarse.n_faces, b)
+    assert best is not None
+    r = run_qsdrc(ico, budget, progress=False, config=cfg, **SMALL)
+    assert (r.faces, r.bits, r.bytes) == best[2:] + (best[1],)
+    assert r.search_d_pm_x1e4 == pytest.approx(best[0] * 1e4, rel=1e-12)
+
+
+JSON_KEYS = {"bytes", "faces", "bits", "d_pm_x1e4", "d_norm_deg", "hausdorff_x1e4"}
+
+
+def test_run_baseline_qsdrc(ico):
+    budget = 1500
+    r = run_baseline("qsdrc", ico, budget_bytes=budget, bits=None, seed=0, samples=4000,
+                     progress=False, search_samples=2000, config=QSDRCConfig(**TINY))
+    assert isinstance(r, BaselineResult) and r.codec == "qsdrc"
+    assert isinstance(r.data, bytes) and r.bytes == len(r.data) <= budget
+    ref = run_qsdrc(ico, budget, progress=False, config=QSDRCConfig(**TINY), **SMALL)
+    assert r.data == ref.data and r.bits == ref.bits and r.faces == ref.faces
+    js = r.to_json_dict()
+    assert JSON_KEYS <= set(js) and js["budget_bytes"] == budget
+    assert np.isfinite(js["d_pm_x1e4"]) and js["d_pm_x1e4"] > 0
+    assert js["hausdorff_x1e4"] >= js["d_pm_x1e4"] / 2
+    # bits restrict the grid; the alias and a size string are accepted
+    r10 = run_baseline("QS-DRC", ico, budget_bytes="1.5KB", bits=10, seed=0, samples=4000,
+                       progress=False, search_samples=2000, config=QSDRCConfig(**TINY))
+    assert r10.bits == 10 and r10.bytes <= 1500
+
+
+def test_run_baseline_draco_bits_and_budget(ico):
+    sizes = {b: len(draco_encode(ico, b, 10)) for b in DRACO_AUTO_BITS}
+    r = run_baseline("draco", ico, budget_bytes=None, bits=12, seed=0, samples=3000,
+                     progress=False)
+    assert r.bits == 12 and r.bytes == sizes[12] and r.budget_bytes is None
+    assert r.faces == ico.n_faces and r.vertices == ico.n_vertices
+    assert JSON_KEYS <= set(r.to_json_dict()) and r.d_pm_x1e4 < 10
+    # no bits: the largest bits <= 14 that fit
+    assert sizes[11] < sizes[12]
+    r11 = run_baseline("draco", ico, budget_bytes=sizes[11], bits=None, seed=0, samples=3000,
+                       progress=False)
+    assert r11.bits == 11 and r11.bytes == sizes[11]
+    r14 = run_baseline("draco", ico, budget_bytes=10 * sizes[14], bits=None, seed=0,
+                       samples=3000, progress=False)
+    assert r14.bits == 14
+    r_default = run_baseline("draco", ico, budget_bytes=None, bits=None, seed=0, samples=3000,
+                             progress=False)
+    assert r_default.bits == 14 and r_default.bytes == sizes[14]
+    assert r11.d_pm_x1e4 > r14.d_pm_x1e4  # coarser quantization, larger error
+
+
+def test_run_baseline_errors(ico):
+    kw = dict(seed=0, samples=1000, progress=False)
+    with pytest.raises(ConfigError, match="unknown baseline"):
+        run_baseline("zip", ico, budget_bytes=4000, bits=None, **kw)
+    with pytest.raises(ConfigError, match="needs a budget"):
+        run_baseline("qsdrc", ico, budget_bytes=None, bits=None, **kw)
+    for bad in (0, 31, 12.5, True, "12"):
+        with pytest.raises(ConfigError, match="bits must be"):
+            run_baseline("draco", ico, budget_bytes=None, bits=bad, **kw)
+    with pytest.raises(ConfigError, match="invalid size"):
+        run_baseline("draco", ico, budget_bytes="lots", bits=None, **kw)
+    smallest = len(draco_encode(ico, DRACO_AUTO_BITS[-1], 10))
+    with pytest.raises(BudgetError, match=rf"8 bits take {smallest} bytes; raise the budget"):
+        run_baseline("draco", ico, budget_bytes=smallest - 1, bits=None, **kw)
+    with pytest.raises(BudgetError, match="over the budget"):
+        run_baseline("draco", ico, budget_bytes=smallest, bits=14, **kw)
+    with pytest.raises(BudgetError, match="no QS-DRC configuration fits"):
+        run_baseline("qsdrc", ico, budget_bytes=50, bits=None, search_samples=1000,
+                     config=QSDRCConfig(**TINY), **kw)

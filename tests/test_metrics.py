@@ -9,7 +9,13 @@ from conftest import icosphere
 
 from nmc.errors import ConfigError, EmptyMeshError
 from nmc.mesh import Mesh, bbox_frame
-from nmc.metrics import ReferenceEvaluator, SurfaceIndex, evaluate, face_normals
+from nmc.metrics import (
+    ReferenceEvaluator,
+    SurfaceIndex,
+    evaluate,
+    face_normals,
+    morton_order,
+)
 
 N = 2000
 
@@ -228,3 +234,33 @@ def test_bad_input():
         evaluate(Mesh(v, f), Mesh(v, np.zeros((0, 3), dtype=np.int64)), samples=10)
     with pytest.raises(EmptyMeshError, match="zero area"):
         evaluate(Mesh(v, f), Mesh(v, np.array([[0, 0, 1]])), samples=10)
+
+
+def test_morton_order_is_a_local_permutation():
+    rng = np.random.default_rng(5)
+    pts = rng.uniform(-1, 1, (5000, 3))
+    o = morton_order(pts)
+    assert o.dtype == np.int64 and np.array_equal(np.sort(o), np.arange(len(pts)))
+    # consecutive points along the curve are much closer than in random order
+    step = np.linalg.norm(np.diff(pts[o], axis=0), axis=1).mean()
+    assert step < 0.2 * np.linalg.norm(np.diff(pts, axis=0), axis=1).mean()
+    # on an exact 1024^3 grid spanning the box, the octant with every coordinate below the
+    # middle comes first
+    g = np.vstack([[0, 0, 0], [1023, 1023, 1023], rng.integers(0, 1024, (3000, 3))]) / 1023
+    low = (g < 512 / 1023).all(1)
+    og = morton_order(g)
+    assert low[og[: low.sum()]].all() and not low[og[low.sum() :]].any()
+    assert len(morton_order(np.zeros((0, 3)))) == 0
+    assert np.array_equal(morton_order(np.ones((4, 3))), np.arange(4))  # one point: stable
+
+
+def test_closest_does_not_depend_on_query_order(pair):
+    orig, recon = pair
+    frame = bbox_frame(orig.vertices, orig.faces)
+    idx = SurfaceIndex(recon, frame)
+    pts = np.random.default_rng(1).uniform(-0.6, 0.6, (1000, 3))
+    perm = np.random.default_rng(2).permutation(len(pts))
+    d, n = idx.closest(pts, chunk=128)
+    dp, npm = idx.closest(pts[perm], chunk=1000)
+    np.testing.assert_array_equal(dp, d[perm])
+    np.testing.assert_array_equal(npm, n[perm])

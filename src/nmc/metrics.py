@@ -16,7 +16,10 @@ the project's exact definition (docs/baselines.md):
 * **Samples.** ``samples`` area-uniform points per direction from ``igl.random_points_on_mesh``;
   the original's samples use ``seed``, the reconstruction's ``seed + 1``.
 * **Closest points.** Exact point-to-triangle distances through one ``igl.AABB`` per mesh, queried
-  in chunks of ``chunk`` points so that memory stays bounded.
+  in chunks of ``chunk`` points so that memory stays bounded. Queries are issued in Morton
+  (Z-curve) order of their positions, so that consecutive queries walk the same tree nodes (about
+  3x faster than the sampler's random order on 1M samples); the results are returned in the
+  caller's order and do not depend on it.
 * **Normals.** The face normal of the sampled face against the face normal of the closest face.
   ``oriented=True`` (default) takes ``arccos(n_a . n_b)`` in [0°, 180°]; ``oriented=False`` takes
   ``arccos(|n_a . n_b|)`` in [0°, 90°], for reconstructions whose winding is not consistent with
@@ -51,12 +54,14 @@ from nmc.mesh.core import Frame, Mesh, bbox_frame
 
 __all__ = [
     "DEGENERATE_REL",
+    "MORTON_BITS",
     "DirectedMetrics",
     "Metrics",
     "SurfaceIndex",
     "ReferenceEvaluator",
     "evaluate",
     "face_normals",
+    "morton_order",
 ]
 
 log = logging.getLogger(__name__)
@@ -66,6 +71,46 @@ DEGENERATE_REL = 1e-14
 
 DEFAULT_CHUNK = 250_000
 """Closest-point queries per AABB call: about 250k x (8 + 8 + 24) bytes of outputs."""
+
+MORTON_BITS = 10
+"""Bits per axis of the Morton code that orders closest-point queries (a 1024^3 grid)."""
+
+
+def _spread_bits(q: np.ndarray) -> np.ndarray:
+    """Insert two zero bits between each of the low 10 bits of ``q`` (uint32 in, uint32 out)."""
+    q = (q | (q << np.uint32(16))) & np.uint32(0x030000FF)
+    q = (q | (q << np.uint32(8))) & np.uint32(0x0300F00F)
+    q = (q | (q << np.uint32(4))) & np.uint32(0x030C30C3)
+    return (q | (q << np.uint32(2))) & np.uint32(0x09249249)
+
+
+def morton_order(points: np.ndarray) -> np.ndarray:
+    """Permutation that sorts points along a Z-order curve over their bounding cube.
+
+    Parameters
+    ----------
+    points : (N, 3) float64
+
+    Returns
+    -------
+    order : (N,) int64
+        ``points[order]`` is in Morton order on a grid of ``2**MORTON_BITS`` cells per axis
+        (points in one cell keep their input order).
+    """
+    p = np.asarray(points, dtype=np.float64)
+    if len(p) == 0:
+        return np.zeros(0, dtype=np.int64)
+    top = 2**MORTON_BITS - 1
+    lo = p.min(axis=0)
+    side = float(np.ptp(p, axis=0).max())
+    scale = top / side if side > 0 else 0.0
+    q = np.clip((p - lo) * scale, 0, top).astype(np.uint32)
+    code = (
+        _spread_bits(q[:, 0])
+        | (_spread_bits(q[:, 1]) << np.uint32(1))
+        | (_spread_bits(q[:, 2]) << np.uint32(2))
+    )
+    return np.argsort(code, kind="stable").astype(np.int64, copy=False)
 
 
 @dataclass(frozen=True)
@@ -220,14 +265,17 @@ class SurfaceIndex:
         dist : (N,) float64
         normals : (N, 3) float64
         """
+        points = np.asarray(points, dtype=np.float64)
         n = len(points)
+        order = morton_order(points)
         dist = np.empty(n, dtype=np.float64)
         fidx = np.empty(n, dtype=np.int64)
         for s in range(0, n, chunk):
-            p = np.ascontiguousarray(points[s : s + chunk], dtype=np.float64)
+            rows = order[s : s + chunk]
+            p = np.ascontiguousarray(points[rows])
             sq, idx, _c = self.tree.squared_distance(self.vertices, self.faces, p)
-            dist[s : s + chunk] = np.sqrt(np.maximum(sq, 0.0))
-            fidx[s : s + chunk] = idx
+            dist[rows] = np.sqrt(np.maximum(sq, 0.0))
+            fidx[rows] = idx
         return dist, self.normals[fidx]
 
 

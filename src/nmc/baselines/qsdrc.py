@@ -16,9 +16,12 @@ winding ``igl.qslim`` allocates without bound. When the child fails (out of memo
 timeout, or an output that misses the target) that target falls back to
 ``fast_simplification.simplify``.
 
-Pruning. Draco bytes grow with the face count and with the bits, so for a budget the search walks
-the targets from the smallest up and the bits from 8 up, and stops a row (or the whole search) at
-the first configuration that does not fit; only fitting configurations are evaluated. Decimations,
+Pruning. For one decimated mesh Draco bytes grow with the bits, so each target's row of bits is
+walked from the fewest up and stops at the first configuration that does not fit; only fitting
+configurations are evaluated. Bytes do *not* always grow with the face count (Draco codes the
+regular connectivity of an undecimated or subdivided mesh in fewer bytes than the irregular one
+QSlim leaves, so 100% at 8 bits can be smaller than 50% at 8 bits), so every target's row is
+sized, none is skipped. Decimations,
 Draco bytes and search metrics are cached per (target, bits) in a :class:`QSDRCSearch`, so several
 budgets on one mesh share the work. The search metric uses ``search_samples`` samples per
 direction; the chosen configuration is then measured with the full ``samples``.
@@ -440,10 +443,14 @@ class QSDRCSearch:
     # the search
 
     def fitting(self, budget_bytes: int, bar: Any = None) -> list[tuple[int, int]]:
-        """Configurations whose Draco bytes fit, found with the monotone pruning."""
+        """Configurations whose Draco bytes fit: every target, bits pruned per target.
+
+        Each target's row stops at its first bits that do not fit (bytes grow with the bits of
+        one mesh); no target is skipped, since bytes need not grow with the face count.
+        """
         bits = self.config.bits
         fits: list[tuple[int, int]] = []
-        for k, t in enumerate(self.targets):
+        for t in self.targets:
             if bar is not None:
                 bar.set_postfix_str(f"faces {t}")
             row_fits = 0
@@ -454,15 +461,13 @@ class QSDRCSearch:
                 row_fits += 1
             if bar is not None:
                 bar.update(len(bits) - row_fits)  # pruned (or the one that did not fit)
-            if row_fits == 0:
-                if bar is not None:
-                    bar.update(len(bits) * (len(self.targets) - k - 1))
-                break
         return fits
 
     def smallest(self) -> GridPoint:
-        """The smallest configuration of the grid (fewest faces, fewest bits)."""
-        return self.grid_point(self.targets[0], self.config.bits[0])
+        """The configuration of the grid with the fewest Draco bytes (always at the fewest bits)."""
+        b = self.config.bits[0]
+        t = min(self.targets, key=lambda t: (len(self.data(t, b)), t))
+        return self.grid_point(t, b)
 
     def run(self, budget_bytes: int | str) -> QSDRCResult:
         """The lowest-d_pm configuration that fits ``budget_bytes``.
