@@ -1,0 +1,447 @@
+"""Tests of nmc.mesh.manifold: splitting to manifold pieces, orientation, weld groups, cracks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import icosphere, shared_path
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+from nmc.decimate.qslim import check_manifold, close_boundaries, edge_flaps
+from nmc.errors import ConfigError, CorruptFileError, NonManifoldError
+from nmc.mesh.core import Mesh
+from nmc.mesh.inspect import clean_mesh, inspect_mesh
+from nmc.mesh.manifold import (
+    CrackConfig,
+    ManifoldConfig,
+    WeldGroups,
+    boundary_vertices,
+    close_cracks,
+    crack_width,
+    decode_weld_groups,
+    encode_weld_groups,
+    make_manifold,
+    merge_groups,
+    restrict_groups,
+    split_nonmanifold,
+    weld,
+)
+
+# --- helpers ----------------------------------------------------------------------------------
+
+
+def assert_manifold(mesh: Mesh) -> None:
+    """Edge- and vertex-manifold, consistently wound, and accepted by the decimator's checks."""
+    r = inspect_mesh(mesh)
+    assert r.n_nonmanifold_edges == 0, r.nonmanifold_edge_sample
+    assert r.n_nonmanifold_vertices == 0, r.nonmanifold_vertex_sample
+    assert r.n_inconsistent_edges == 0
+    check_manifold(mesh.faces, mesh.n_vertices)
+    closed, _ = close_boundaries(mesh.faces, mesh.n_vertices)
+    edge_flaps(closed, mesh.n_vertices + 1)  # a boundary bowtie would fail here
+
+
+def assert_same_geometry(out: Mesh, smap, inp: Mesh) -> None:
+    """Every output face is its input face (same corner positions, winding up to a flip)."""
+    np.testing.assert_array_equal(out.vertices, inp.vertices[smap.vertex_source])
+    src = smap.vertex_source[out.faces]
+    orig = inp.faces[smap.face_source]
+    assert np.array_equal(np.sort(src, axis=1), np.sort(orig, axis=1))
+    same = np.all(src == orig, axis=1) | np.all(src == np.roll(orig, 1, axis=1), axis=1) | \
+        np.all(src == np.roll(orig, 2, axis=1), axis=1)
+    np.testing.assert_array_equal(same, ~smap.flipped)
+
+
+def grid(nx: int, ny: int) -> np.ndarray:
+    idx = np.arange(nx * ny).reshape(nx, ny)
+    a, b = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel()
+    c, d = idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
+    return np.concatenate([np.c_[a, b, c], np.c_[a, c, d]])
+
+
+def cone(apex_z: float, n: int = 6):
+    """A closed cone, outward: apex 0, rim 1..n at z=0, rim centre n+1."""
+    t = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    v = np.vstack([[0, 0, apex_z], np.c_[np.cos(t), np.sin(t), np.zeros(n)], [0, 0, 0]])
+    i = np.arange(n)
+    f = np.vstack([np.c_[np.zeros(n, int), 1 + i, 1 + (i + 1) % n],
+                   np.c_[np.full(n, n + 1), 1 + (i + 1) % n, 1 + i]])
+    return v, (f if apex_z > 0 else f[:, ::-1])
+
+
+def smooth_field(rng, x: np.ndarray) -> np.ndarray:
+    """A smooth (N,) field in [-1, 1] of (N, 3) positions (a few random plane waves)."""
+    k = rng.normal(size=(4, 3)) * 6.0
+    ph = rng.uniform(0, 2 * np.pi, 4)
+    return np.sin(x @ k.T + ph).mean(axis=1)
+
+
+def components(faces: np.ndarray, nv: int) -> np.ndarray:
+    a, b = faces.ravel(), faces[:, [1, 2, 0]].ravel()
+    g = coo_matrix((np.ones(len(a)), (a, b)), shape=(nv, nv))
+    return connected_components(g, directed=False)[1]
+
+
+# --- splitting --------------------------------------------------------------------------------
+
+
+def test_three_faces_on_one_edge():
+    v = np.array([[0, 0, 0], [1, 0, 0], [0.5, 1, 0], [0.5, -1, 0], [0.5, 0, 1]], float)
+    m = Mesh(v, [[0, 1, 2], [1, 0, 3], [0, 1, 4]])
+    assert inspect_mesh(m).n_nonmanifold_edges == 1
+    out, info = make_manifold(m)
+    assert_manifold(out)
+    assert_same_geometry(out, info.split_map, m)
+    assert (info.n_nonmanifold_edges, info.n_unpaired_faces, info.n_split_edges) == (1, 1, 1)
+    assert (info.n_split_vertices, info.n_added_vertices) == (2, 2)
+    assert info.split_map.groups().as_lists() == [[0, 1], [2, 3]]  # copies are consecutive
+    # The flat pair (faces 0 and 1) keeps the shared edge; the fin (face 2) is detached.
+    f = out.faces
+    assert len(set(f[0]) & set(f[1])) == 2 and len(set(f[2]) & set(f[0]) | set(f[2]) & set(f[1])) \
+        == 0
+
+
+def test_two_tetrahedra_sharing_an_edge_become_two_closed_solids():
+    # Edge (0, 1) is shared; tetra A on the +y side, tetra B on the -y side.
+    v = np.array([[0, 0, 0], [1, 0, 0], [0.5, 1, 0.2], [0.5, 1, -0.2],
+                  [0.5, -1, 0.2], [0.5, -1, -0.2]], float)
+    tet = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+
+    def outward(t, pts):
+        c = pts[np.unique(t)].mean(axis=0)
+        f = t.copy()
+        for i, (a, b, d) in enumerate(t):
+            n = np.cross(pts[b] - pts[a], pts[d] - pts[a])
+            if np.dot(n, pts[[a, b, d]].mean(axis=0) - c) < 0:
+                f[i] = [a, d, b]
+        return f
+
+    fa = outward(tet, v)
+    fb = outward(np.where(tet == 2, 4, np.where(tet == 3, 5, tet)), v)
+    m = Mesh(v, np.vstack([fa, fb]))
+    assert inspect_mesh(m).n_nonmanifold_edges == 1
+    out, info = make_manifold(m)
+    assert_manifold(out)
+    r = inspect_mesh(out)
+    # Pairing across the solid wedges keeps both tetrahedra closed.
+    assert r.n_boundary_edges == 0 and r.n_components == 2 and info.n_unpaired_faces == 0
+    assert r.signed_volume > 0 and info.n_flipped_faces == 0
+    assert info.split_map.groups().n_groups == 2
+
+
+def test_two_cones_sharing_a_vertex():
+    v1, f1 = cone(1.0)
+    v2, f2 = cone(-1.0)
+    f2 = np.where(f2 == 0, 0, f2 + len(v1) - 1)
+    v = np.vstack([v1, v2[1:]])
+    m = Mesh(v, np.vstack([f1, f2]))
+    assert inspect_mesh(m).n_nonmanifold_vertices == 1
+    out, info = make_manifold(m)
+    assert_manifold(out)
+    assert_same_geometry(out, info.split_map, m)
+    assert (info.n_split_vertices, info.n_added_vertices, info.n_split_edges) == (1, 1, 0)
+    groups = info.split_map.groups()
+    assert groups.as_lists() == [[0, 1]]
+    assert inspect_mesh(out).n_boundary_edges == 0
+    # Welding after independent perturbation puts the copies back together.
+    rng = np.random.default_rng(0)
+    moved = out.vertices + 1e-3 * rng.normal(size=out.vertices.shape)
+    w = weld(moved, groups)
+    np.testing.assert_array_equal(w[0], w[1])
+    np.testing.assert_allclose(w[0], moved[:2].mean(axis=0))
+    np.testing.assert_array_equal(np.delete(w, [0, 1], 0), np.delete(moved, [0, 1], 0))
+    mv, mf, vmap = merge_groups(out.vertices, out.faces, groups)
+    assert len(mv) == m.n_vertices and inspect_mesh(Mesh(mv, mf)).n_nonmanifold_vertices == 1
+    np.testing.assert_array_equal(mv[mf], v[m.faces])  # exactly the input again
+
+
+def test_bowtie():
+    v = np.array([[0, 0, 0], [1, 0.5, 0], [1, -0.5, 0], [-1, 0.5, 0], [-1, -0.5, 0]], float)
+    m = Mesh(v, [[0, 2, 1], [0, 3, 4]])
+    with pytest.raises(NonManifoldError):  # the decimator's own check refuses the input
+        edge_flaps(close_boundaries(m.faces, 5)[0], 6)
+    out, info = make_manifold(m)
+    assert_manifold(out)
+    assert out.n_vertices == 6 and info.n_split_vertices == 1
+
+
+def test_inconsistently_wound_strip():
+    n = 8
+    v = np.array([[i, j, 0] for i in range(n) for j in range(2)], float)
+    f = []
+    for i in range(n - 1):
+        a, b, c, d = 2 * i, 2 * i + 2, 2 * i + 3, 2 * i + 1
+        f += [[a, b, c], [a, c, d]]
+    f = np.array(f)
+    bad = [0, 6, 7]  # face 0 (where the search starts) is in the minority
+    f[bad] = f[bad][:, ::-1]
+    m = Mesh(v, f)
+    assert inspect_mesh(m).n_inconsistent_edges > 0
+    out, info = make_manifold(m)
+    assert_manifold(out)
+    assert_same_geometry(out, info.split_map, m)
+    # The minority was flipped; nothing was split.
+    assert info.n_flipped_faces == 3 and sorted(np.flatnonzero(info.split_map.flipped)) == bad
+    assert out.n_vertices == m.n_vertices and info.n_split_edges == 0
+    ref = np.cross(v[f[1, 1]] - v[f[1, 0]], v[f[1, 2]] - v[f[1, 0]])
+    nrm = np.cross(out.vertices[out.faces[:, 1]] - out.vertices[out.faces[:, 0]],
+                   out.vertices[out.faces[:, 2]] - out.vertices[out.faces[:, 0]])
+    assert np.all(nrm @ ref > 0)
+
+
+def mobius(n: int = 24) -> Mesh:
+    t = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    v = []
+    for a in t:
+        for s in (-0.3, 0.3):
+            r = 1 + s * np.cos(a / 2)
+            v.append([r * np.cos(a), r * np.sin(a), s * np.sin(a / 2)])
+    f = []
+    for i in range(n):
+        a, b = 2 * i, 2 * i + 1
+        c, d = (2 * i + 2, 2 * i + 3) if i < n - 1 else (1, 0)
+        f += [[a, c, b], [b, c, d]]
+    return Mesh(np.array(v), np.array(f))
+
+
+def test_moebius_strip_is_cut_or_refused():
+    m = mobius()
+    out, info = make_manifold(m)
+    assert_manifold(out)
+    assert info.n_orientation_cuts >= 1
+    with pytest.raises(NonManifoldError, match="non-orientable"):
+        split_nonmanifold(m, ManifoldConfig(non_orientable="raise"))
+    with pytest.raises(ConfigError):
+        split_nonmanifold(m, ManifoldConfig(non_orientable="ignore"))
+
+
+def test_manifold_input_is_unchanged(sphere):
+    v, f = sphere
+    m = Mesh(v, f)
+    out, info = make_manifold(m)
+    np.testing.assert_array_equal(out.vertices, v)
+    np.testing.assert_array_equal(out.faces, f)
+    assert info.split_map.groups().n_groups == 0
+    assert not info.split_map.flipped.any()
+
+
+def test_duplicate_and_repeated_index_faces_are_dropped():
+    v, f = icosphere(1)
+    f2 = np.vstack([f, f[5, ::-1], [[0, 0, 1]]])
+    out, info = make_manifold(Mesh(v, f2))
+    assert info.n_dropped_faces == 2 and out.n_faces == len(f)
+    assert_manifold(out)
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_random_face_soup_becomes_manifold(seed):
+    rng = np.random.default_rng(seed)
+    nv = 12 + seed
+    v = rng.normal(size=(nv, 3))
+    f = rng.integers(0, nv, size=(4 * nv, 3))
+    m = Mesh(v, f)
+    out, info = make_manifold(m)
+    assert out.n_faces > 0
+    assert_manifold(out)
+    assert_same_geometry(out, info.split_map, m)
+
+
+# --- weld groups storage ----------------------------------------------------------------------
+
+
+def test_weld_groups_round_trip_and_size():
+    v1, f1 = cone(1.0)
+    v2, f2 = cone(-1.0)
+    m = Mesh(np.vstack([v1, v2[1:]]), np.vstack([f1, np.where(f2 == 0, 0, f2 + len(v1) - 1)]))
+    _, info = make_manifold(m)
+    data = encode_weld_groups(info.split_map)
+    g = decode_weld_groups(data, len(info.split_map.vertex_source))
+    assert g.as_lists() == info.split_map.groups().as_lists()
+    assert len(data) == 5  # version, G, one gap, one size, one member gap
+    # General groups: interleaved members, unsorted input order of labels.
+    rng = np.random.default_rng(3)
+    labels = rng.integers(0, 400, size=1000)
+    from nmc.mesh.manifold import _groups_from_labels
+
+    groups = _groups_from_labels(labels)
+    back = decode_weld_groups(encode_weld_groups(groups), 1000)
+    np.testing.assert_array_equal(back.offsets, groups.offsets)
+    np.testing.assert_array_equal(back.members, groups.members)
+    for grp in groups.as_lists():
+        assert len(set(labels[grp])) == 1 and grp == sorted(grp)
+    empty = decode_weld_groups(encode_weld_groups(WeldGroups(np.zeros(1, np.int64),
+                                                             np.zeros(0, np.int64))), 10)
+    assert empty.n_groups == 0
+
+
+def test_weld_groups_reject_corrupt_data():
+    groups = WeldGroups(np.array([0, 2, 5]), np.array([1, 7, 2, 3, 9]))
+    data = encode_weld_groups(groups)
+    assert decode_weld_groups(data, 10).as_lists() == [[1, 7], [2, 3, 9]]
+    bad = [
+        data[:-1],  # ends early
+        b"\x02" + data[1:],  # unknown version
+        data[:-1] + b"\x80",  # unterminated varint
+        b"\x01\xff\xff\xff\xff\xff\xff\xff\xff\x7f",  # 2^63 groups announced
+        b"\x01" + b"\xff" * 12 + b"\x01",  # varint longer than 9 bytes
+        b"",
+    ]
+    for d in bad:
+        with pytest.raises(CorruptFileError):
+            decode_weld_groups(d, 10)
+    with pytest.raises(CorruptFileError):
+        decode_weld_groups(data, 9)  # member 9 out of range
+    with pytest.raises(CorruptFileError):  # vertex 3 in two groups
+        decode_weld_groups(bytes([1, 2, 2, 0, 0, 0, 0, 0]), 10)
+    rng = np.random.default_rng(0)
+    for _ in range(300):
+        d = bytes(rng.integers(0, 256, size=int(rng.integers(1, 40)), dtype=np.uint8))
+        try:
+            g = decode_weld_groups(d, 50)
+        except CorruptFileError:
+            continue
+        assert g.members.max(initial=0) < 50 and len(np.unique(g.members)) == len(g.members)
+
+
+def test_restrict_groups_to_surviving_vertices():
+    groups = WeldGroups(np.array([0, 3, 5]), np.array([0, 1, 2, 5, 6]))
+    # New vertices 0..4 stand for old 2, 9, 0, 6, 5: group {2, 0} and {6, 5} survive.
+    r = restrict_groups(groups, np.array([2, 9, 0, 6, 5]))
+    assert r.as_lists() == [[0, 2], [3, 4]]
+    r = restrict_groups(groups, np.array([1, 9, 5]))
+    assert r.n_groups == 0
+
+
+# --- crack closing ----------------------------------------------------------------------------
+
+
+def fin_on_plane(n: int = 31, m: int = 12) -> Mesh:
+    """A curved sheet with a curved fin standing on its y = 0 line (3 faces on each seam edge)."""
+    x, y = np.meshgrid(np.linspace(0, 1, n), np.linspace(-0.5, 0.5, n), indexing="ij")
+    sheet = np.c_[x.ravel(), y.ravel(), 0.1 * np.sin(3 * x.ravel()) * np.cos(2 * y.ravel())]
+    seam = np.arange(n) * n + n // 2
+    xs, zs = np.meshgrid(np.linspace(0, 1, n), np.linspace(0, 0.4, m), indexing="ij")
+    fin = np.c_[xs.ravel(), 0.05 * np.sin(4 * xs.ravel()) * zs.ravel(),
+                zs.ravel() + 0.1 * np.sin(3 * xs.ravel())].reshape(n, m, 3)
+    ids = np.empty((n, m), dtype=np.int64)
+    ids[:, 0] = seam
+    ids[:, 1:] = (len(sheet) + np.arange(n * (m - 1))).reshape(n, m - 1)
+    v = np.vstack([sheet, fin[:, 1:].reshape(-1, 3)])
+    return Mesh(v, np.vstack([grid(n, n), ids.ravel()[grid(n, m)]]))
+
+
+@pytest.fixture(scope="module")
+def fin_remeshed():
+    """The codec path up to the decoder: split, SSP remesh, map onto the original (level 2)."""
+    from nmc.remesh import ssp_remesh
+
+    m = fin_on_plane()
+    assert inspect_mesh(m).n_nonmanifold_edges == 30
+    out, info = make_manifold(m)
+    assert_manifold(out)
+    assert info.n_unpaired_faces == 30 and info.n_split_vertices == 31
+    res = ssp_remesh(out, 150, 2, progress=False)
+    return res.level(2)  # SSP targets: the perfect reconstruction of the two pieces
+
+
+@pytest.mark.parametrize("error", ["smooth", "rough"])
+def test_fin_split_then_remesh_then_close_cracks(fin_remeshed, error):
+    """Each piece gets its own reconstruction error; the seam closes far below it."""
+    rec = fin_remeshed
+    eps = 1e-3
+    lab = components(rec.faces, rec.n_vertices)
+    assert lab.max() == 1
+    rng = np.random.default_rng(5)
+    x = rec.vertices.copy()
+    if error == "smooth":  # independent smooth errors per piece, as two decodes would have
+        for c in range(2):
+            s = lab == c
+            x[s] += eps * np.stack([smooth_field(rng, rec.vertices[s]) for _ in range(3)], axis=1)
+    else:  # independent per-vertex errors: the sheet is rough at its own vertex spacing
+        d = rng.normal(size=x.shape)
+        x += eps * rng.uniform(-1, 1, size=(len(x), 1)) * d / np.linalg.norm(d, axis=1)[:, None]
+    err = np.linalg.norm(x - rec.vertices, axis=1)
+    before = crack_width(x, rec.faces, 3 * eps)
+    cx, cf, rep = close_cracks(x, rec.faces, 3 * eps)
+    after = crack_width(cx, cf, 3 * eps)
+    assert before > 0.5 * eps
+    assert after < 0.2 * eps < 0.5 * np.sqrt(np.mean(err ** 2))  # far below the error
+    assert rep.n_snapped > 10 and rep.max_move <= 3 * eps and rep.n_inserted > 20
+    # Without stitching, a rough sheet leaves gaps between the snapped border vertices.
+    sx, sf, _ = close_cracks(x, rec.faces, 3 * eps, CrackConfig(stitch=False))
+    assert np.array_equal(sf, rec.faces)
+    if error == "rough":
+        assert crack_width(sx, sf, 3 * eps) > 2 * after
+    # Only boundary vertices moved, mostly the fin's; the output is still a valid mesh.
+    moved = np.flatnonzero(np.linalg.norm(cx[: len(x)] - x, axis=1) > 0)
+    assert np.all(np.isin(moved, boundary_vertices(rec.faces, rec.n_vertices)[0]))
+    fin = np.argmax(np.bincount(lab, weights=rec.vertices[:, 2]) / np.bincount(lab))
+    assert np.mean(lab[moved] == fin) > 0.8
+    assert len(cx) == len(x) + rep.n_inserted
+    assert len(cf) == len(rec.faces) + rep.n_inserted
+    r = inspect_mesh(Mesh(cx, cf))
+    assert r.n_nonmanifold_edges == 0 and r.n_inconsistent_edges == 0
+    # No vertex ends up farther from the perfect surface than the reconstruction error allows.
+    assert np.linalg.norm(cx[: len(x)] - rec.vertices, axis=1).max() <= 2 * err.max()
+
+
+def two_facing_borders(eps: float, rng) -> tuple[np.ndarray, np.ndarray]:
+    """Two half-planes meeting at y = 0, sampled differently, each with its own smooth error."""
+    parts, faces, off = [], [], 0
+    for n, (y0, y1) in ((25, (-0.5, 0.0)), (18, (0.0, 0.5))):
+        x, y = np.meshgrid(np.linspace(0, 1, n), np.linspace(y0, y1, 9), indexing="ij")
+        p = np.c_[x.ravel(), y.ravel(), np.zeros(x.size)]
+        p += eps * np.stack([smooth_field(rng, p) for _ in range(3)], axis=1)
+        parts.append(p)
+        faces.append(grid(n, 9) + off)
+        off += len(p)
+    return np.vstack(parts), np.vstack(faces)
+
+
+def test_close_cracks_between_facing_borders():
+    eps = 2e-3
+    v, f = two_facing_borders(eps, np.random.default_rng(1))
+    before = crack_width(v, f, 4 * eps)
+    closed, f2, rep = close_cracks(v, f, 4 * eps)
+    assert np.array_equal(f2, f)  # both borders move: nothing to stitch
+    after = crack_width(closed, f, 4 * eps)
+    assert before > 0.5 * eps and after < 0.1 * eps
+    one, _, _ = close_cracks(v, f, 4 * eps, CrackConfig(iterations=1))
+    assert crack_width(one, f, 4 * eps) > after  # the rounds matter
+    # Outer borders (far from the other piece) do not move.
+    far = np.abs(v[:, 1]) > 0.1
+    np.testing.assert_array_equal(closed[far], v[far])
+    with pytest.raises(ConfigError):
+        close_cracks(v, f, 0.0)
+
+
+def test_close_cracks_leaves_a_closed_mesh_alone(sphere):
+    v, f = sphere
+    closed, f2, rep = close_cracks(v, f, 0.1)
+    np.testing.assert_array_equal(closed, v)
+    np.testing.assert_array_equal(f2, f)
+    assert rep.n_boundary_vertices == 0 and crack_width(v, f, 0.1) == 0.0
+
+
+# --- shared meshes ----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(("name", "merge"), [("beast.obj", False), ("happy_buddha.obj", True)])
+def test_shared_meshes_become_manifold_and_decimate(name, merge):
+    from nmc.decimate import decimate
+    from nmc.mesh.io import load_mesh
+
+    m = load_mesh(shared_path("meshes", name))
+    if merge:  # the file's duplicate positions hide its non-manifold edges
+        m, _ = clean_mesh(m, merge_duplicate_vertices=True, remove_degenerate=False,
+                          remove_duplicate_faces=False)
+    r = inspect_mesh(m)
+    assert r.n_nonmanifold_edges > 0
+    with pytest.raises(NonManifoldError):
+        decimate(m.vertices, m.faces, target_vertices=2000)
+    out, info = make_manifold(m)
+    assert_manifold(out)
+    assert info.n_split_vertices > 0
+    dec = decimate(out.vertices, out.faces, target_vertices=2000)
+    assert len(dec.vertices) <= 2000 and dec.reached
