@@ -174,6 +174,7 @@ def code_base_mesh(vertices: np.ndarray, faces: np.ndarray, method: str = "draco
         return CodedBaseMesh(data, "raw", 0, dv, df, ident_v, ident_f, np.zeros(len(f), np.int64))
     if method != "draco":
         raise ConfigError(f"base-mesh method must be one of {METHODS}, got {method!r}")
+    v = separate_coincident(v, f, bits)
     data = encode_draco(v, f, bits)
     dv, df = decode_draco(data)
     if len(dv) != len(v) or len(df) != len(f):
@@ -184,6 +185,47 @@ def code_base_mesh(vertices: np.ndarray, faces: np.ndarray, method: str = "draco
     vmap = _match_vertices(v, f, dv, df, bits)
     fmap, frot = _match_faces(f, df, vmap)
     return CodedBaseMesh(data, "draco", int(bits), dv, df, vmap, fmap, frot)
+
+
+def separate_coincident(vertices: np.ndarray, faces: np.ndarray, bits: int) -> np.ndarray:
+    """Move vertices that share a Draco grid cell apart, so Draco keeps every vertex.
+
+    Copies of a split non-manifold vertex (nmc.mesh.manifold) start at one position, and two
+    vertices that quantize to the same grid point may be merged by Draco's encoder. Every vertex
+    but the first of such a group is moved two grid steps towards the centroid of its faces (a
+    change far below the base mesh's own quantization error elsewhere, and one that the encoder
+    sees, since it works on the decoded base mesh).
+
+    Returns (V, 3) float64 (the input itself when nothing coincides).
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    lo = v.min(axis=0)
+    span = float((v.max(axis=0) - lo).max())
+    if not span > 0:
+        return v
+    step = span / ((1 << int(bits)) - 1)
+    cells = np.rint((v - lo) / step).astype(np.int64)
+    _, inv, counts = np.unique(cells, axis=0, return_inverse=True, return_counts=True)
+    inv = inv.reshape(-1)
+    if counts.max() <= 1:
+        return v
+    order = np.argsort(inv, kind="stable")
+    first = np.ones(len(v), dtype=bool)
+    first[order[1:]] = inv[order[1:]] != inv[order[:-1]]
+    move = np.flatnonzero((counts[inv] > 1) & ~first)
+    f = np.asarray(faces, dtype=np.int64)
+    centroid = v[f].mean(axis=1)
+    acc = np.zeros_like(v)
+    cnt = np.zeros(len(v))
+    for k in range(3):
+        np.add.at(acc, f[:, k], centroid)
+        np.add.at(cnt, f[:, k], 1.0)
+    target = np.divide(acc, cnt[:, None], out=v.copy(), where=cnt[:, None] > 0)
+    out = v.copy()
+    d = target[move] - v[move]
+    length = np.linalg.norm(d, axis=1, keepdims=True)
+    out[move] += np.divide(d, length, out=np.zeros_like(d), where=length > 0) * 2.0 * step
+    return out
 
 
 def _face_keys(faces: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:

@@ -82,7 +82,8 @@ def cmd_baseline(args: argparse.Namespace) -> int:
     out = _out_path(args.output, args.force, [args.mesh]) if args.output else None
     mesh = load_mesh(args.mesh)
     result = run_baseline(
-        args.codec, mesh, budget_bytes=parse_size(args.size), bits=args.bits, seed=args.seed,
+        args.codec, mesh, budget_bytes=parse_size(args.size) if args.size else None,
+        bits=args.bits, seed=args.seed,
         samples=args.samples, progress=not args.json,
     )
     if out is not None:

@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -128,9 +128,15 @@ class Remesher:
     def __init__(self, mesh: Mesh, progress: bool = False) -> None:
         if mesh.n_faces == 0:
             raise EmptyMeshError("the mesh has no faces; nothing to compress")
+        from nmc.mesh.manifold import make_manifold
+
         self.mesh = mesh
         self.frame: Frame = bbox_frame(mesh.vertices, mesh.faces)
-        self.unit = Mesh(self.frame.apply(mesh.vertices), mesh.faces)
+        manifold, self.manifold_info = make_manifold(Mesh(self.frame.apply(mesh.vertices),
+                                                          mesh.faces))
+        #: Whether non-manifold edges or vertices were split: the decoder then closes the seams.
+        self.split = self.manifold_info.n_added_vertices > 0
+        self.unit = manifold
         self.progress = progress
         self._decimations: dict[int, tuple[Any, float]] = {}
         self._remeshes: dict[tuple, Remesh] = {}
@@ -147,14 +153,28 @@ class Remesher:
         return self._decimations[coarse_vertices]
 
     def remesh(self, coarse_vertices: int, subdivisions: int, base_coding: str = "draco",
-               base_bits: int = 11) -> Remesh:
-        """Decimate, code the base mesh, subdivide the decoded base and map every vertex."""
+               base_bits: int = 11, targets: str = "ssp") -> Remesh:
+        """Decimate, code the base mesh, subdivide the decoded base and map every vertex.
+
+        ``targets="ssp"`` keeps the SSP images (the paper's); ``"normal"`` moves each one to
+        where the vertex's normal line meets the original (:mod:`nmc.targets`).
+        """
         from nmc.decimate import coarse_to_fine, fine_points
 
+        if targets not in ("ssp", "normal"):
+            raise ConfigError(f"targets must be 'ssp' or 'normal', got {targets!r}")
         key = (coarse_vertices, subdivisions, base_coding, base_bits if base_coding == "draco"
-               else 0)
+               else 0, targets)
         if key in self._remeshes:
             return self._remeshes[key]
+        if targets == "normal":
+            from nmc.targets import normal_targets
+
+            rm = self.remesh(coarse_vertices, subdivisions, base_coding, base_bits, "ssp")
+            pts, _ = normal_targets(rm.subdivision, rm.targets, self.unit)
+            rm = replace(rm, targets=pts)
+            self._remeshes[key] = rm
+            return rm
         if not 0 <= subdivisions <= 6:
             raise ConfigError(f"subdivisions must be in 0..6, got {subdivisions}")
         dec, seconds = self.decimation(coarse_vertices)
@@ -220,8 +240,9 @@ def _finish(codec: str, header: Header, sections: list[tuple[SectionId, bytes]],
     )
 
 
-def _base_header(rm: Remesh, frame: Frame, codec: CodecKind) -> dict[str, Any]:
+def _base_header(rm: Remesh, remesher: Remesher, codec: CodecKind) -> dict[str, Any]:
     coding = _BASE_CODING[rm.coded.method]
+    frame = remesher.frame
     return dict(
         codec=codec,
         subdivisions=rm.subdivisions,
@@ -230,6 +251,24 @@ def _base_header(rm: Remesh, frame: Frame, codec: CodecKind) -> dict[str, Any]:
         base_mesh_coding=coding,
         base_mesh_bits=rm.coded.bits,
     )
+
+
+def _seam_extra(remesher: Remesher) -> dict[str, int]:
+    return {"seams": 1} if remesher.split else {}
+
+
+#: Seam gaps the decoder closes, as a fraction of the mean edge of the decoded mesh.
+SEAM_TOLERANCE = 0.25
+
+
+def _close_seams(pts: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    from nmc.mesh.manifold import close_cracks
+
+    h = float(np.mean(np.linalg.norm(pts[faces[:, 0]] - pts[faces[:, 1]], axis=1)))
+    if not h > 0:
+        return pts, faces
+    v, f, _ = close_cracks(pts, faces, SEAM_TOLERANCE * h)
+    return v, f
 
 
 # --- neural field -----------------------------------------------------------------------------
@@ -327,7 +366,7 @@ def encode_neural(remesher: Remesher, params: NeuralParams, *, device: str = "au
     qparams, weights = encode_tensors(tensors)
     norm = model.normalization
     header = Header(
-        **_base_header(rm, remesher.frame, CodecKind.NEURAL_FIELD),
+        **_base_header(rm, remesher, CodecKind.NEURAL_FIELD),
         pe_frequencies=fcfg.frequencies,
         layers=fcfg.hidden_layers,
         width=fcfg.width,
@@ -335,6 +374,7 @@ def encode_neural(remesher: Remesher, params: NeuralParams, *, device: str = "au
         activation=_ACTIVATIONS[fcfg.activation],
         weight_bits=params.weight_bits,
         extra={
+            **_seam_extra(remesher),
             "f.cx": float(norm.center[0]),
             "f.cy": float(norm.center[1]),
             "f.cz": float(norm.center[2]),
@@ -391,6 +431,9 @@ class WaveletParams:
     base_coding: str = "draco"
     base_bits: int = 11
     wavelet: WaveletConfig = field(default_factory=WaveletConfig)
+    targets: str = "normal"
+    """``"normal"``: along the base normal (nmc.targets; measured better for the normal frame,
+    benchmarks/bm_wavelet_ablation.py) or ``"ssp"`` (the paper's targets)."""
 
 
 _WAVELET_FRAMES = {"normal": 0, "local": 1, "xyz": 2}
@@ -407,12 +450,13 @@ def encode_wavelet(remesher: Remesher, params: WaveletParams, decode: bool = Tru
 
     t0 = time.perf_counter()
     rm = remesher.remesh(params.coarse_vertices, params.subdivisions, params.base_coding,
-                         params.base_bits)
+                         params.base_bits, params.targets)
     w = params.wavelet
     stream, _ = encode_displacements(rm.displacements, rm.subdivision, w)
     header = Header(
-        **_base_header(rm, remesher.frame, CodecKind.WAVELET),
+        **_base_header(rm, remesher, CodecKind.WAVELET),
         extra={
+            **_seam_extra(remesher),
             "w.step": float(w.step),
             "w.lf": float(w.level_factor),
             "w.tf": float(w.tangent_factor),
@@ -430,6 +474,7 @@ def encode_wavelet(remesher: Remesher, params: WaveletParams, decode: bool = Tru
         "base_coding": params.base_coding,
         "base_bits": rm.coded.bits,
         "wavelet": asdict(w),
+        "targets": params.targets,
         "decimate_seconds": rm.decimate_seconds,
     }
     return _finish("wavelet", header, sections, desc, t0, decode)
@@ -659,6 +704,8 @@ def decompress(data: bytes, level: int | None = None, *,
     if not np.isfinite(pts).all():
         raise CorruptFileError("the decoded vertices are not finite")
     faces = sub.faces if level == s else subdivide(v, f, level).faces
+    if h.extra.get("seams") == 1:
+        pts, faces = _close_seams(pts, faces)
     frame = Frame(center=np.asarray(h.center, dtype=np.float64), scale=h.scale)
     return Mesh(frame.invert(pts), faces)
 

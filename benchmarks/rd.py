@@ -1,0 +1,177 @@
+"""Rate–distortion benchmark: nmc against the tuned QS-DRC baseline, same metric code.
+
+For each mesh and byte budget, every codec runs in its own child process (so peak memory is
+that run's own), and one JSON per (mesh, codec) collects the runs::
+
+    benchmarks/results/rd/<mesh>__<codec>.json
+    {"mesh": ..., "codec": ..., "vertices": V, "faces": F, "samples": N,
+     "runs": [{"budget": B, "bytes": ..., "d_pm_x1e4": ..., "d_norm_deg": ...,
+               "hausdorff_x1e4": ..., "encode_s": ..., "decode_s": ..., "peak_mb": ...,
+               "config": {...}}, ...]}
+
+The run is resumable: a (mesh, codec, budget) already in its JSON is skipped. Codecs:
+
+* ``nmc``          ``compress(--codec auto)``: rate control over the wavelet coder and Draco
+* ``nmc-wavelet``  the explicit wavelet coder alone
+* ``nmc-neural``   the neural field alone (rate-controlled, fast schedule; slow on a CPU)
+* ``qsdrc``        tuned QSlim + Draco (``nmc.baselines.run_qsdrc``)
+
+Usage::
+
+    python benchmarks/rd.py                       # default meshes x 8,16,32,85,130 KB
+    python benchmarks/rd.py --quick               # armadillo at 8 and 16 KB (<= 20 min)
+    python benchmarks/rd.py --meshes armadillo,igea --budgets 8,16 --codecs nmc,qsdrc
+    python benchmarks/report.py                   # tables, BD-rate, plots, README section
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED = REPO.parent / "shared" / "meshes"
+RESULTS = REPO / "benchmarks" / "results" / "rd"
+
+#: The ../shared meshes with >= 50k faces (SOURCES.md) plus the built-in example.
+DEFAULT_MESHES = ("armadillo", "lucy", "nefertiti", "igea", "horse", "stanford_dragon",
+                  "ogre", "koala", "stanford-bunny", "pizza", "example")
+DEFAULT_BUDGETS_KB = (8, 16, 32, 85, 130)
+CODECS = ("nmc", "nmc-wavelet", "nmc-neural", "qsdrc")
+EXTS = (".obj", ".ply", ".drc", ".off", ".stl", ".glb")
+
+
+def mesh_path(name: str) -> Path | None:
+    for ext in EXTS:
+        p = SHARED / f"{name}{ext}"
+        if p.exists():
+            return p
+    return None
+
+
+def load(name: str):
+    from nmc.mesh.io import load_mesh
+
+    if name == "example":
+        from nmc.example import example_mesh
+
+        return example_mesh("default")
+    p = mesh_path(name)
+    if p is None:
+        raise SystemExit(f"no mesh called {name!r} in {SHARED}")
+    return load_mesh(p)
+
+
+def run_one(name: str, codec: str, budget: int, samples: int, seed: int) -> dict:
+    """One encode/decode/evaluate in this process; returns the run record."""
+    from nmc.codec import decompress
+    from nmc.metrics import evaluate
+
+    mesh = load(name)
+    t0 = time.perf_counter()
+    if codec == "qsdrc":
+        from nmc.baselines import draco_decode, run_qsdrc
+
+        res = run_qsdrc(mesh, budget, seed=seed, samples=1000, progress=False)
+        enc_s = time.perf_counter() - t0
+        data = res.data
+        config = {"faces": res.faces, "vertices": res.vertices, "bits": res.bits,
+                  "target_fraction": res.target_fraction, "decimator": res.decimator}
+        t1 = time.perf_counter()
+        recon = draco_decode(data)
+    else:
+        from nmc.rate import CompressConfig, compress
+
+        which = {"nmc": "auto", "nmc-wavelet": "wavelet", "nmc-neural": "neural"}[codec]
+        enc = compress(mesh, CompressConfig(codec=which, size=budget, seed=seed,
+                                            progress=False))
+        enc_s = time.perf_counter() - t0
+        data = enc.data
+        config = {k: v for k, v in enc.params.items() if not k.startswith("_")}
+        config["chosen_codec"] = enc.codec
+        config["candidates"] = enc.candidates
+        t1 = time.perf_counter()
+        recon = decompress(data)
+    dec_s = time.perf_counter() - t1
+    m = evaluate(mesh, recon, samples=samples, seed=seed).to_json_dict()
+    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    return {"budget": budget, "bytes": len(data), **m, "encode_s": enc_s, "decode_s": dec_s,
+            "peak_mb": peak_mb, "config": config, "mesh_vertices": mesh.n_vertices,
+            "mesh_faces": mesh.n_faces}
+
+
+def result_file(name: str, codec: str) -> Path:
+    return RESULTS / f"{name}__{codec}.json"
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--meshes", default=",".join(DEFAULT_MESHES))
+    ap.add_argument("--budgets", default=",".join(map(str, DEFAULT_BUDGETS_KB)),
+                    help="budgets in KB (1 KB = 1000 bytes)")
+    ap.add_argument("--codecs", default="nmc,qsdrc")
+    ap.add_argument("--samples", type=int, default=1_000_000)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--quick", action="store_true", help="armadillo at 8 and 16 KB")
+    ap.add_argument("--timeout", type=float, default=7200, help="seconds per run")
+    ap.add_argument("--child", nargs=3, metavar=("MESH", "CODEC", "BUDGET"),
+                    help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.child:
+        name, codec, budget = args.child
+        rec = run_one(name, codec, int(budget), args.samples, args.seed)
+        sys.stdout.write("RESULT " + json.dumps(rec) + "\n")
+        return 0
+    meshes = ["armadillo"] if args.quick else args.meshes.split(",")
+    budgets = [8, 16] if args.quick else [int(b) for b in args.budgets.split(",")]
+    codecs = args.codecs.split(",")
+    for c in codecs:
+        if c not in CODECS:
+            raise SystemExit(f"unknown codec {c!r}; choose from {', '.join(CODECS)}")
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    for name in meshes:
+        if name != "example" and mesh_path(name) is None:
+            print(f"skip {name}: not in {SHARED}")
+            continue
+        for codec in codecs:
+            path = result_file(name, codec)
+            doc = json.loads(path.read_text()) if path.exists() else {
+                "mesh": name, "codec": codec, "samples": args.samples, "runs": []}
+            done = {r["budget"] for r in doc["runs"]}
+            for kb in budgets:
+                budget = kb * 1000
+                if budget in done:
+                    print(f"{name:>16} {codec:<12} {kb:>4} KB  (done)")
+                    continue
+                t0 = time.perf_counter()
+                proc = subprocess.run(
+                    [sys.executable, __file__, "--child", name, codec, str(budget),
+                     "--samples", str(args.samples), "--seed", str(args.seed)],
+                    capture_output=True, text=True, timeout=args.timeout,
+                )
+                lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
+                if proc.returncode != 0 or not lines:
+                    err = (proc.stderr.strip().splitlines() or ["?"])[-1]
+                    print(f"{name:>16} {codec:<12} {kb:>4} KB  FAILED: {err}")
+                    doc.setdefault("failures", []).append({"budget": budget, "error": err})
+                    path.write_text(json.dumps(doc, indent=1))
+                    continue
+                rec = json.loads(lines[-1][len("RESULT "):])
+                doc["vertices"], doc["faces"] = rec.pop("mesh_vertices"), rec.pop("mesh_faces")
+                doc["runs"] = sorted([*doc["runs"], rec], key=lambda r: r["budget"])
+                doc["failures"] = [f for f in doc.get("failures", []) if f["budget"] != budget]
+                path.write_text(json.dumps(doc, indent=1))
+                print(f"{name:>16} {codec:<12} {kb:>4} KB  {rec['bytes']:>7} B  "
+                      f"d_pm {rec['d_pm_x1e4']:8.3f}  d_norm {rec['d_norm_deg']:6.2f}  "
+                      f"enc {rec['encode_s']:6.1f} s  peak {rec['peak_mb']:6.0f} MB  "
+                      f"({time.perf_counter() - t0:.0f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
