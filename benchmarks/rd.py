@@ -98,6 +98,11 @@ def run_one(name: str, codec: str, budget: int, samples: int, seed: int) -> dict
         t1 = time.perf_counter()
         recon = decompress(data)
     dec_s = time.perf_counter() - t1
+    from nmc.mesh.io import save_mesh
+
+    (RESULTS / "meshes").mkdir(parents=True, exist_ok=True)
+    save_mesh(RESULTS / "meshes" / f"{name}__{codec}__{budget}.ply", recon,
+              overwrite=True)
     m = evaluate(mesh, recon, samples=samples, seed=seed).to_json_dict()
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     return {"budget": budget, "bytes": len(data), **m, "encode_s": enc_s, "decode_s": dec_s,

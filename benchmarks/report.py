@@ -1,0 +1,702 @@
+"""Rate–distortion report: tables, BD-rate, RD plots, runtimes and renders (paper §4, Tables 1–2).
+
+Reads every ``benchmarks/results/rd/<mesh>__<codec>.json`` written by ``benchmarks/rd.py`` and
+``benchmarks/ngf_reference.py`` and writes ``benchmarks/results/REPORT.md`` with
+
+* one table per metric layout of the paper: rows mesh × codec, columns budgets, cells
+  ``d_pm ×1e4 / d_norm °`` with the actual size in bytes; the best ``d_pm`` per (mesh, budget)
+  in bold; runs at sizes outside the budget grid (the NGF models) in an extra column;
+* the Bjøntegaard delta rate (BD-rate) of each nmc codec against QS-DRC per mesh, for d_pm and
+  for d_norm separately: log-rate is interpolated as a function of distortion on each curve
+  (monotone piecewise-cubic Hermite by default, or the classic cubic polynomial), and the mean
+  log-rate difference over the overlapping distortion interval is reported as a percentage
+  (negative: nmc needs fewer bytes for the same distortion);
+* per (mesh, budget) wins and losses of nmc against QS-DRC on d_pm at the same budget;
+* one RD plot per mesh (``rd_<mesh>.png``: x = KB, y = d_pm ×1e4 on a log scale, all codecs);
+* a runtime table (encode s, decode s, peak MB; means over budgets);
+* with ``--renders``, one image per mesh ``render_<mesh>.png`` (original | nmc | QS-DRC) from
+  decoded meshes saved as ``benchmarks/results/rd/meshes/<mesh>__<codec>__<budget>.ply``.
+
+``--readme README.md`` also replaces the text between ``<!-- results:begin -->`` and
+``<!-- results:end -->`` in that file with a compact results section.
+
+Usage::
+
+    python benchmarks/report.py [--results benchmarks/results/rd] [--out benchmarks/results]
+                                [--readme README.md] [--renders] [--render-budget KB]
+                                [--bd-method pchip|cubic]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from nmc.errors import ConfigError, NMCError
+
+REPO = Path(__file__).resolve().parents[1]
+RESULTS = REPO / "benchmarks" / "results" / "rd"
+OUT = REPO / "benchmarks" / "results"
+BEGIN = "<!-- results:begin -->"
+END = "<!-- results:end -->"
+
+#: display order and names of the codecs
+CODEC_ORDER = ("nmc", "nmc-wavelet", "nmc-neural", "qsdrc", "ngf")
+CODEC_LABEL = {"nmc": "nmc", "nmc-wavelet": "nmc-wavelet", "nmc-neural": "nmc-neural",
+               "qsdrc": "QS-DRC", "ngf": "NGF"}
+ANCHOR = "qsdrc"
+NMC_CODECS = ("nmc", "nmc-wavelet", "nmc-neural")
+METRICS = (("d_pm_x1e4", "d_pm"), ("d_norm_deg", "d_norm"))
+
+
+class ReportError(NMCError):
+    """The results or the README cannot be turned into a report as asked."""
+
+
+class MissingMarkersError(ReportError):
+    """The README lacks the results markers."""
+
+
+# --- loading ----------------------------------------------------------------------------------
+
+
+@dataclass
+class Series:
+    """All runs of one codec on one mesh.
+
+    Attributes
+    ----------
+    mesh, codec : str
+    runs : list of dict
+        Run records sorted by budget (schema of ``benchmarks/rd.py``).
+    failures : list of dict
+        ``{"budget", "error"}`` of runs that failed.
+    faces : int or None
+        Face count of the original mesh.
+    samples : int or None
+        Metric samples per direction.
+    """
+
+    mesh: str
+    codec: str
+    runs: list[dict]
+    failures: list[dict] = field(default_factory=list)
+    faces: int | None = None
+    samples: int | None = None
+
+    def by_budget(self) -> dict[int, dict]:
+        return {int(r["budget"]): r for r in self.runs}
+
+
+def load_results(folder: Path) -> list[Series]:
+    """Read every ``<mesh>__<codec>.json`` in ``folder``.
+
+    Returns
+    -------
+    list of Series, ordered by mesh name and then ``CODEC_ORDER``.
+    """
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise ReportError(f"no results folder {folder}: run benchmarks/rd.py first")
+    out = []
+    for p in sorted(folder.glob("*__*.json")):
+        try:
+            doc = json.loads(p.read_text())
+        except json.JSONDecodeError as e:
+            raise ReportError(f"{p} is not valid JSON ({e}); a run may still be writing it, "
+                              "re-run the report when it has finished") from e
+        runs = sorted(doc.get("runs", []), key=lambda r: r["budget"])
+        out.append(Series(doc["mesh"], doc["codec"], runs, doc.get("failures", []),
+                          doc.get("faces"), doc.get("samples")))
+    rank = {c: i for i, c in enumerate(CODEC_ORDER)}
+    out.sort(key=lambda s: (s.mesh, rank.get(s.codec, len(rank)), s.codec))
+    return out
+
+
+def _meshes(series: Iterable[Series]) -> list[str]:
+    return sorted({s.mesh for s in series})
+
+
+def _find(series: Sequence[Series], mesh: str, codec: str) -> Series | None:
+    for s in series:
+        if s.mesh == mesh and s.codec == codec:
+            return s
+    return None
+
+
+# --- BD-rate ----------------------------------------------------------------------------------
+
+
+def _pchip_slopes(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Fritsch–Carlson monotone slopes of the piecewise-cubic Hermite interpolant, (n,)."""
+    h = np.diff(x)
+    delta = np.diff(y) / h
+    n = len(x)
+    d = np.zeros(n)
+    if n == 2:
+        d[:] = delta[0]
+        return d
+    for k in range(1, n - 1):
+        if delta[k - 1] * delta[k] > 0:
+            w1 = 2 * h[k] + h[k - 1]
+            w2 = h[k] + 2 * h[k - 1]
+            d[k] = (w1 + w2) / (w1 / delta[k - 1] + w2 / delta[k])
+    # one-sided three-point end slopes, limited to keep the shape
+    for end, (h0, h1, d0, d1) in (
+        (0, (h[0], h[1], delta[0], delta[1])),
+        (n - 1, (h[-1], h[-2], delta[-1], delta[-2])),
+    ):
+        s = ((2 * h0 + h1) * d0 - h0 * d1) / (h0 + h1)
+        if np.sign(s) != np.sign(d0):
+            s = 0.0
+        elif np.sign(d0) != np.sign(d1) and abs(s) > abs(3 * d0):
+            s = 3 * d0
+        d[end] = s
+    return d
+
+
+def _pchip_integral(x: np.ndarray, y: np.ndarray, lo: float, hi: float) -> float:
+    """Exact integral over [lo, hi] (inside [x0, xn]) of the PCHIP interpolant of (x, y)."""
+    d = _pchip_slopes(x, y)
+
+    def primitive(t: float) -> float:
+        # integral from x[0] to t
+        k = int(np.clip(np.searchsorted(x, t, side="right") - 1, 0, len(x) - 2))
+        h = x[k + 1] - x[k]
+        full = np.diff(x)[:k] * (y[:k] + y[1:k + 1]) / 2 \
+            + np.diff(x)[:k] ** 2 * (d[:k] - d[1:k + 1]) / 12
+        s = (t - x[k]) / h
+        # integral over [0, s] of the Hermite basis functions, times h
+        h00 = s - s ** 3 + s ** 4 / 2
+        h10 = s ** 2 / 2 - 2 * s ** 3 / 3 + s ** 4 / 4
+        h01 = s ** 3 - s ** 4 / 2
+        h11 = -s ** 3 / 3 + s ** 4 / 4
+        part = h * (h00 * y[k] + h10 * h * d[k] + h01 * y[k + 1] + h11 * h * d[k + 1])
+        return float(full.sum() + part)
+
+    return primitive(hi) - primitive(lo)
+
+
+def _prepare(rate: Sequence[float], dist: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
+    """Distortion (sorted, unique) and mean log-rate at each distortion."""
+    r = np.asarray(rate, dtype=np.float64)
+    d = np.asarray(dist, dtype=np.float64)
+    ok = np.isfinite(r) & np.isfinite(d) & (r > 0)
+    r, d = r[ok], d[ok]
+    order = np.argsort(d, kind="stable")
+    d, lr = d[order], np.log(r[order])
+    uniq, inv = np.unique(d, return_inverse=True)
+    lr_mean = np.bincount(inv, weights=lr) / np.bincount(inv)
+    return uniq, lr_mean
+
+
+def bd_rate(rate_test: Sequence[float], dist_test: Sequence[float],
+            rate_anchor: Sequence[float], dist_anchor: Sequence[float], *,
+            method: str = "pchip", min_points: int | None = None) -> float | None:
+    """Bjøntegaard delta rate of a test curve against an anchor curve, in percent.
+
+    Log-rate is interpolated as a function of distortion on each curve, both interpolants are
+    integrated over the overlap of the two distortion ranges, and the mean difference is turned
+    back into a rate ratio: ``100 * (exp(mean(ln R_test - ln R_anchor)) - 1)``. A negative value
+    means the test codec needs that many percent fewer bytes for the same distortion. Works for
+    any distortion (lower is better or higher is better alike).
+
+    Parameters
+    ----------
+    rate_test, dist_test : (N,) float
+        Sizes (any unit, > 0) and distortions of the test codec's runs.
+    rate_anchor, dist_anchor : (M,) float
+        The same for the anchor codec.
+    method : {"pchip", "cubic"}
+        ``"pchip"``: monotone piecewise-cubic Hermite interpolation (Fritsch–Carlson), exact
+        integral; ``"cubic"``: the classic least-squares cubic polynomial in distortion.
+    min_points : int, optional
+        Distinct distortions each curve needs (default 3 for pchip, 4 for cubic).
+
+    Returns
+    -------
+    float or None
+        ``None`` when a curve has fewer than ``min_points`` distinct points or the distortion
+        ranges do not overlap.
+    """
+    if method not in ("pchip", "cubic"):
+        raise ConfigError(f"BD-rate method must be 'pchip' or 'cubic', got {method!r}")
+    need = min_points if min_points is not None else (3 if method == "pchip" else 4)
+    xa, ya = _prepare(rate_test, dist_test)
+    xb, yb = _prepare(rate_anchor, dist_anchor)
+    if len(xa) < need or len(xb) < need:
+        return None
+    lo, hi = max(xa[0], xb[0]), min(xa[-1], xb[-1])
+    if not hi > lo:
+        return None
+    if method == "pchip":
+        ia = _pchip_integral(xa, ya, lo, hi)
+        ib = _pchip_integral(xb, yb, lo, hi)
+    else:
+        pa = np.polyint(np.polyfit(xa, ya, 3))
+        pb = np.polyint(np.polyfit(xb, yb, 3))
+        ia = np.polyval(pa, hi) - np.polyval(pa, lo)
+        ib = np.polyval(pb, hi) - np.polyval(pb, lo)
+    mean_diff = (ia - ib) / (hi - lo)
+    return float(100.0 * (math.exp(mean_diff) - 1.0))
+
+
+@dataclass(frozen=True)
+class BDRow:
+    """BD-rate of one codec against the anchor on one mesh (percent, or None for n/a)."""
+
+    mesh: str
+    codec: str
+    d_pm: float | None
+    d_norm: float | None
+    points: int
+    anchor_points: int
+
+
+def bd_table(series: Sequence[Series], method: str = "pchip") -> list[BDRow]:
+    """BD-rate of every nmc codec against QS-DRC, per mesh that has both."""
+    rows = []
+    for mesh in _meshes(series):
+        anchor = _find(series, mesh, ANCHOR)
+        if anchor is None:
+            continue
+        for codec in NMC_CODECS:
+            test = _find(series, mesh, codec)
+            if test is None:
+                continue
+            vals = []
+            for key, _ in METRICS:
+                vals.append(bd_rate([r["bytes"] for r in test.runs], [r[key] for r in test.runs],
+                                    [r["bytes"] for r in anchor.runs],
+                                    [r[key] for r in anchor.runs], method=method))
+            rows.append(BDRow(mesh, codec, vals[0], vals[1], len(test.runs), len(anchor.runs)))
+    return rows
+
+
+# --- comparisons ------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """nmc against QS-DRC on d_pm at one (mesh, budget)."""
+
+    mesh: str
+    budget: int
+    nmc: float
+    qsdrc: float
+
+    @property
+    def result(self) -> str:
+        if self.nmc < self.qsdrc:
+            return "win"
+        return "loss" if self.nmc > self.qsdrc else "tie"
+
+
+def outcomes(series: Sequence[Series], codec: str = "nmc") -> list[Outcome]:
+    """Per (mesh, budget) where both ``codec`` and QS-DRC have a run, compare their d_pm."""
+    out = []
+    for mesh in _meshes(series):
+        a, b = _find(series, mesh, codec), _find(series, mesh, ANCHOR)
+        if a is None or b is None:
+            continue
+        ra, rb = a.by_budget(), b.by_budget()
+        for budget in sorted(set(ra) & set(rb)):
+            out.append(Outcome(mesh, budget, ra[budget]["d_pm_x1e4"], rb[budget]["d_pm_x1e4"]))
+    return out
+
+
+def wins_line(series: Sequence[Series], codec: str = "nmc") -> str:
+    """One sentence listing where ``codec`` beats and where it loses to QS-DRC on d_pm."""
+    res = outcomes(series, codec)
+    if not res:
+        return f"No (mesh, budget) has both {codec} and QS-DRC results yet."
+
+    def fmt(items: list[Outcome]) -> str:
+        return ", ".join(f"{o.mesh} @ {_kb(o.budget)} ({o.nmc:.2f} vs {o.qsdrc:.2f})"
+                         for o in items) or "none"
+
+    wins = [o for o in res if o.result == "win"]
+    losses = [o for o in res if o.result == "loss"]
+    ties = [o for o in res if o.result == "tie"]
+    line = (f"On d_pm ×1e4 at the same budget, {codec} beats QS-DRC in {len(wins)} of {len(res)} "
+            f"(mesh, budget) pairs: {fmt(wins)}. It loses in {len(losses)}: {fmt(losses)}.")
+    if ties:
+        line += f" Ties: {fmt(ties)}."
+    return line
+
+
+# --- tables -----------------------------------------------------------------------------------
+
+
+def _kb(nbytes: float) -> str:
+    kb = nbytes / 1000.0
+    return f"{kb:.0f} KB" if abs(kb - round(kb)) < 1e-9 else f"{kb:.1f} KB"
+
+
+def _num(x: float | None, fmt: str = "{:.2f}") -> str:
+    return "n/a" if x is None or (isinstance(x, float) and not math.isfinite(x)) else fmt.format(x)
+
+
+def _grid_budgets(series: Sequence[Series], mesh: str | None = None) -> list[int]:
+    """Budgets of the grid: those of every codec except NGF, whose sizes are fixed."""
+    return sorted({int(r["budget"]) for s in series if s.codec != "ngf"
+                   and (mesh is None or s.mesh == mesh) for r in s.runs}
+                  | {int(f["budget"]) for s in series if s.codec != "ngf"
+                     and (mesh is None or s.mesh == mesh) for f in s.failures})
+
+
+def rd_table(series: Sequence[Series], *, with_bytes: bool = True) -> str:
+    """Markdown table: rows mesh × codec, columns budgets, cells ``d_pm / d_norm``.
+
+    The best d_pm of each (mesh, budget) column is bold; a run over its budget is marked ``!``;
+    runs at sizes outside the grid (NGF) are listed in the last column.
+    """
+    budgets = _grid_budgets(series)
+    has_other = any(int(r["budget"]) not in budgets for s in series for r in s.runs)
+    head = ["mesh (faces)", "codec", *[_kb(b) for b in budgets]]
+    if has_other:
+        head.append("other sizes")
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for mesh in _meshes(series):
+        ms = [s for s in series if s.mesh == mesh]
+        best = {}
+        for b in budgets:
+            vals = [s.by_budget()[b]["d_pm_x1e4"] for s in ms if b in s.by_budget()]
+            best[b] = min(vals) if len(vals) > 1 else None
+        faces = next((s.faces for s in ms if s.faces), None)
+        for i, s in enumerate(ms):
+            name = (f"{mesh} ({faces:,})" if faces else mesh) if i == 0 else ""
+            cells = [name, CODEC_LABEL.get(s.codec, s.codec)]
+            runs = s.by_budget()
+            failed = {int(f["budget"]) for f in s.failures}
+            for b in budgets:
+                if b in runs:
+                    cells.append(_cell(runs[b], bold=best[b] is not None
+                                       and runs[b]["d_pm_x1e4"] == best[b], with_bytes=with_bytes))
+                else:
+                    cells.append("failed" if b in failed else "")
+            if has_other:
+                other = [r for bud, r in runs.items() if bud not in budgets]
+                cells.append("; ".join(_cell(r, with_bytes=True, at=True) for r in other))
+            lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def _cell(run: dict, *, bold: bool = False, with_bytes: bool = True, at: bool = False) -> str:
+    pm = f"{run['d_pm_x1e4']:.2f}"
+    if bold:
+        pm = f"**{pm}**"
+    txt = f"{pm} / {run['d_norm_deg']:.1f}°"
+    if at:
+        return f"{txt} @ {run['bytes']:,} B"
+    if run["bytes"] > run["budget"]:
+        txt += " !"
+    if with_bytes:
+        txt += f" ({run['bytes']:,} B)"
+    return txt
+
+
+def bd_markdown(rows: Sequence[BDRow], method: str) -> str:
+    """Markdown table of BD-rates."""
+    fit = ("monotone piecewise-cubic (PCHIP)" if method == "pchip"
+           else "cubic polynomial")
+    lines = [f"BD-rate against QS-DRC (log-rate vs distortion, {fit} fit over the overlapping "
+             "distortion interval; negative = fewer bytes than QS-DRC at equal distortion; "
+             "n/a = fewer common points than the fit needs or no overlap).", "",
+             "| mesh | codec | BD-rate (d_pm) | BD-rate (d_norm) | runs (codec / QS-DRC) |",
+             "|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r.mesh} | {CODEC_LABEL.get(r.codec, r.codec)} | "
+                     f"{_num(r.d_pm, '{:+.1f}%')} | {_num(r.d_norm, '{:+.1f}%')} | "
+                     f"{r.points} / {r.anchor_points} |")
+    if not rows:
+        lines.append("| (no mesh has both an nmc codec and QS-DRC) | | | | |")
+    return "\n".join(lines)
+
+
+def runtime_table(series: Sequence[Series]) -> str:
+    """Markdown table of mean encode s, decode s and peak MB per mesh × codec."""
+    lines = ["| mesh | codec | runs | encode s | decode s | peak MB |", "|---|---|---|---|---|---|"]
+
+    def mean(vals: list) -> float | None:
+        v = [float(x) for x in vals if x is not None]
+        return sum(v) / len(v) if v else None
+
+    for s in series:
+        lines.append(
+            f"| {s.mesh} | {CODEC_LABEL.get(s.codec, s.codec)} | {len(s.runs)} | "
+            f"{_num(mean([r.get('encode_s') for r in s.runs]), '{:.1f}')} | "
+            f"{_num(mean([r.get('decode_s') for r in s.runs]), '{:.3f}')} | "
+            f"{_num(mean([r.get('peak_mb') for r in s.runs]), '{:.0f}')} |")
+    return "\n".join(lines)
+
+
+# --- plots and renders ------------------------------------------------------------------------
+
+
+def plot_rd(series: Sequence[Series], out: Path) -> list[Path]:
+    """One PNG per mesh: d_pm ×1e4 (log) against KB, every codec. Returns the paths written."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.ticker import FuncFormatter
+
+    style = {"nmc": ("o-", "C0"), "nmc-wavelet": ("s--", "C2"), "nmc-neural": ("^--", "C4"),
+             "qsdrc": ("D-", "C3"), "ngf": ("*", "C1")}
+    paths = []
+    for mesh in _meshes(series):
+        fig, ax = plt.subplots(figsize=(6.4, 4.2), dpi=110)
+        for s in (s for s in series if s.mesh == mesh and s.runs):
+            fmt, color = style.get(s.codec, (".-", "k"))
+            kb = [r["bytes"] / 1000.0 for r in s.runs]
+            pm = [r["d_pm_x1e4"] for r in s.runs]
+            ax.plot(kb, pm, fmt, color=color, label=CODEC_LABEL.get(s.codec, s.codec),
+                    markersize=12 if s.codec == "ngf" else 6)
+        ax.set_yscale("log")
+        ticks = FuncFormatter(lambda y, _pos: f"{y:g}")
+        ax.yaxis.set_major_formatter(ticks)
+        ax.yaxis.set_minor_formatter(ticks)
+        ax.tick_params(axis="y", which="minor", labelsize=7)
+        ax.set_xlabel("size (KB, 1 KB = 1000 B)")
+        ax.set_ylabel("d_pm ×1e4 (log)")
+        ax.set_title(f"{mesh}: rate–distortion")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend()
+        fig.tight_layout()
+        p = out / f"rd_{mesh}.png"
+        fig.savefig(p)
+        plt.close(fig)
+        paths.append(p)
+    return paths
+
+
+def _load_original(mesh: str):
+    """The original mesh of ``benchmarks/rd.py`` (same lookup)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("rd", Path(__file__).with_name("rd.py"))
+    rd = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(rd)
+    return rd.load(mesh)
+
+
+def render_meshes(series: Sequence[Series], results: Path, out: Path,
+                  budget: int | None = None, size: int = 480) -> tuple[list[Path], list[str]]:
+    """Render original | nmc | QS-DRC per mesh from saved decoded meshes.
+
+    Looks for ``<results>/meshes/<mesh>__<codec>__<budget>.ply``. Without ``budget``, the
+    smallest budget at which both nmc and QS-DRC meshes exist is used.
+
+    Returns
+    -------
+    written : list of Path
+    notes : list of str
+        One line per mesh that could not be rendered, saying which files are missing.
+    """
+    from nmc.mesh.io import load_mesh
+    from nmc.render import render_side_by_side, save_png
+
+    folder = Path(results) / "meshes"
+    written, notes = [], []
+    for mesh in _meshes(series):
+        nmc, qs = _find(series, mesh, "nmc"), _find(series, mesh, ANCHOR)
+        if nmc is None or qs is None:
+            notes.append(f"{mesh}: no render, it needs both nmc and QS-DRC results")
+            continue
+        common = sorted(set(nmc.by_budget()) & set(qs.by_budget()))
+        if budget is not None:
+            common = [b for b in common if b == budget]
+        have = [b for b in common if all(
+            (folder / f"{mesh}__{c}__{b}.ply").exists() for c in ("nmc", ANCHOR))]
+        if not have:
+            want = budget if budget is not None else (common[0] if common else None)
+            where = f"{_rel(folder, REPO)}/{mesh}__{{nmc,qsdrc}}__{want}.ply"
+            notes.append(f"{mesh}: no render, {where} not found "
+                         "(benchmarks/rd.py does not save decoded meshes yet)")
+            continue
+        b = have[0]
+        orig = _load_original(mesh)
+        meshes, labels = [orig], [f"original ({orig.n_faces:,} faces)"]
+        for codec, s in (("nmc", nmc), (ANCHOR, qs)):
+            run = s.by_budget()[b]
+            meshes.append(load_mesh(folder / f"{mesh}__{codec}__{b}.ply"))
+            labels.append(f"{CODEC_LABEL[codec]}  {run['bytes']:,} B  "
+                          f"d_pm {run['d_pm_x1e4']:.2f}")
+        img = render_side_by_side(meshes, labels, size=size, reference=orig)
+        p = out / f"render_{mesh}.png"
+        save_png(p, img)
+        written.append(p)
+    return written, notes
+
+
+# --- documents --------------------------------------------------------------------------------
+
+
+def build_report(series: Sequence[Series], *, method: str = "pchip",
+                 plots: Sequence[Path] = (), renders: Sequence[Path] = (),
+                 notes: Sequence[str] = (), out: Path = OUT) -> str:
+    """The text of REPORT.md."""
+    samples = sorted(set(_samples(series)))
+    parts = [
+        "# Rate–distortion results",
+        "",
+        "Generated by `benchmarks/report.py` from `benchmarks/results/rd/*.json` "
+        f"({len(series)} files). Cells: d_pm ×1e4 / d_norm (degrees) with the actual size; "
+        "bold = lowest d_pm at that budget; `!` = over the budget. "
+        f"Samples per direction: {', '.join(f'{n:,}' for n in samples) or 'n/a'}. "
+        "1 KB = 1000 bytes.",
+        "",
+        "## d_pm / d_norm by budget",
+        "",
+        rd_table(series),
+        "",
+        "## BD-rate",
+        "",
+        bd_markdown(bd_table(series, method), method),
+        "",
+        "## nmc against QS-DRC per budget",
+        "",
+        wins_line(series),
+        "",
+        "## Runtime (means over budgets)",
+        "",
+        runtime_table(series),
+        "",
+    ]
+    if any(s.codec == "ngf" for s in series):
+        parts += ["NGF: pretrained models decoded on the CPU (`benchmarks/ngf_reference.py`); "
+                  "their size is the raw float32 `.bin` file, and they were not encoded here "
+                  "(NGF trains with CUDA), so encode time is n/a. NGF uses its own "
+                  "normalization, so each decoded surface is placed on the original by bounding "
+                  "boxes plus a 4-parameter scale/offset closest-point fit (the other codecs "
+                  "need no alignment), and its faces are re-oriented consistently before the "
+                  "oriented d_norm; both are recorded in the run's `config`.", ""]
+    if plots:
+        parts += ["## RD plots", ""]
+        parts += [f"![{p.stem}]({_rel(p, out)})" for p in plots]
+        parts.append("")
+    if renders or notes:
+        parts += ["## Renders (original | nmc | QS-DRC)", ""]
+        parts += [f"![{p.stem}]({_rel(p, out)})" for p in renders]
+        parts += [f"- {n}" for n in notes]
+        parts.append("")
+    return "\n".join(parts)
+
+
+def _samples(series: Sequence[Series]) -> list[int]:
+    return [int(s.samples) for s in series if s.samples]
+
+
+def _rel(p: Path, base: Path) -> str:
+    try:
+        return str(Path(p).resolve().relative_to(Path(base).resolve()))
+    except ValueError:
+        return str(p)
+
+
+def readme_section(series: Sequence[Series], method: str = "pchip",
+                   report_link: str = "benchmarks/results/REPORT.md") -> str:
+    """The compact results section placed between the README markers."""
+    return "\n".join([
+        "",
+        "d_pm ×1e4 / d_norm (degrees); bold = lowest d_pm at that budget. Full tables, plots, "
+        f"runtimes: [{report_link}]({report_link}).",
+        "",
+        rd_table(series, with_bytes=False),
+        "",
+        bd_markdown(bd_table(series, method), method),
+        "",
+        wins_line(series),
+        "",
+    ])
+
+
+def replace_between_markers(text: str, content: str, source: str = "README") -> str:
+    """Replace what lies between ``BEGIN`` and ``END`` in ``text`` with ``content``.
+
+    Raises
+    ------
+    MissingMarkersError
+        If either marker is missing, or they are out of order.
+    """
+    i, j = text.find(BEGIN), text.find(END)
+    if i < 0 or j < 0 or j < i:
+        raise MissingMarkersError(
+            f"{source} has no '{BEGIN}' ... '{END}' pair: add the two markers, each on its own "
+            "line, where the results section should go, then re-run with --readme")
+    return text[: i + len(BEGIN)] + "\n" + content.strip("\n") + "\n" + text[j:]
+
+
+def update_readme(path: Path, series: Sequence[Series], method: str = "pchip") -> None:
+    """Rewrite the results section of the README at ``path`` in place."""
+    path = Path(path)
+    text = path.read_text()
+    path.write_text(replace_between_markers(text, readme_section(series, method), str(path)))
+
+
+def write_report(results: Path = RESULTS, out: Path = OUT, *, method: str = "pchip",
+                 plots: bool = True, renders: bool = False,
+                 render_budget: int | None = None,
+                 series: Sequence[Series] | None = None) -> Path:
+    """Write plots (and renders) and ``REPORT.md`` into ``out``.
+
+    ``series`` defaults to ``load_results(results)``; pass it to write several outputs from one
+    snapshot while a benchmark is still adding files.
+    """
+    series = load_results(results) if series is None else list(series)
+    if not series:
+        raise ReportError(f"no <mesh>__<codec>.json files in {results}: run benchmarks/rd.py")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    plot_paths = plot_rd(series, out) if plots else []
+    render_paths, notes = (render_meshes(series, results, out, render_budget)
+                           if renders else ([], []))
+    if not renders:
+        render_paths = sorted(p for p in out.glob("render_*.png")
+                              if p.stem[len("render_"):] in _meshes(series))
+    report = out / "REPORT.md"
+    report.write_text(build_report(series, method=method, plots=plot_paths,
+                                   renders=render_paths, notes=notes, out=out))
+    for n in notes:
+        print(n)
+    return report
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--results", type=Path, default=RESULTS)
+    ap.add_argument("--out", type=Path, default=OUT)
+    ap.add_argument("--readme", type=Path, help="README to update between the results markers")
+    ap.add_argument("--renders", action="store_true",
+                    help="render original | nmc | QS-DRC from results/rd/meshes/*.ply")
+    ap.add_argument("--render-budget", type=float, help="budget to render, in KB")
+    ap.add_argument("--bd-method", choices=("pchip", "cubic"), default="pchip")
+    ap.add_argument("--no-plots", action="store_true")
+    args = ap.parse_args(argv)
+    try:
+        rb = None if args.render_budget is None else int(round(args.render_budget * 1000))
+        series = load_results(args.results)
+        report = write_report(args.results, args.out, method=args.bd_method,
+                              plots=not args.no_plots, renders=args.renders, render_budget=rb,
+                              series=series)
+        print(f"wrote {report}")
+        print(wins_line(series))
+        if args.readme:
+            update_readme(args.readme, series, args.bd_method)
+            print(f"updated {args.readme}")
+    except NMCError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

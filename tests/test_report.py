@@ -1,0 +1,202 @@
+"""benchmarks/report.py: BD-rate (Bjøntegaard) on synthetic curves, tables, README markers."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import icosphere
+
+from nmc.errors import ConfigError
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _load_report():
+    spec = importlib.util.spec_from_file_location("report", REPO / "benchmarks" / "report.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["report"] = mod  # dataclasses look their module up here
+    spec.loader.exec_module(mod)
+    return mod
+
+
+report = _load_report()
+
+RATES = np.array([8_000, 16_000, 32_000, 64_000, 130_000], dtype=float)
+DIST = 40.0 / np.sqrt(RATES / 1000.0)  # a smooth decreasing RD curve (d_pm-like)
+
+
+# --- BD-rate ----------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("method", ["pchip", "cubic"])
+def test_bd_rate_identical_curves_is_zero(method):
+    assert report.bd_rate(RATES, DIST, RATES, DIST, method=method) == pytest.approx(0, abs=1e-9)
+
+
+@pytest.mark.parametrize("method", ["pchip", "cubic"])
+@pytest.mark.parametrize("factor, expected", [(0.5, -50.0), (2.0, 100.0), (0.8, -20.0)])
+def test_bd_rate_scaled_rate(method, factor, expected):
+    got = report.bd_rate(RATES * factor, DIST, RATES, DIST, method=method)
+    assert got == pytest.approx(expected, abs=1e-6)
+
+
+def test_bd_rate_half_rate_on_a_different_budget_grid():
+    # the test codec's points sit at other distortions; same underlying curve at half the rate
+    rt = np.array([5_000, 11_000, 23_000, 47_000, 90_000], dtype=float)
+    dt = 40.0 / np.sqrt(2 * rt / 1000.0)
+    got = report.bd_rate(rt, dt, RATES, DIST, method="pchip")
+    assert got == pytest.approx(-50.0, abs=2.0)
+    assert report.bd_rate(rt, dt, RATES, DIST, method="cubic") == pytest.approx(-50.0, abs=2.0)
+
+
+def test_bd_rate_sign_and_order_independence():
+    perm = np.array([3, 0, 4, 1, 2])
+    worse = report.bd_rate(RATES * 1.3, DIST, RATES, DIST)
+    assert worse > 0
+    assert report.bd_rate(RATES[perm] * 1.3, DIST[perm], RATES, DIST) == pytest.approx(worse)
+
+
+def test_bd_rate_pchip_integral_matches_scipy():
+    from scipy.interpolate import PchipInterpolator
+
+    x = np.array([0.3, 1.0, 1.7, 4.0, 9.0])
+    y = np.array([5.0, 3.2, 3.1, 1.0, 0.2])
+    want = PchipInterpolator(x, y).integrate(0.5, 6.0)
+    assert report._pchip_integral(x, y, 0.5, 6.0) == pytest.approx(want, rel=1e-12)
+
+
+def test_bd_rate_not_available():
+    assert report.bd_rate(RATES[:2], DIST[:2], RATES, DIST) is None  # too few points
+    assert report.bd_rate(RATES[:3], DIST[:3], RATES, DIST, method="cubic") is None
+    assert report.bd_rate(RATES[:3], DIST[:3], RATES, DIST, method="pchip") is not None
+    assert report.bd_rate(RATES, DIST + 100, RATES, DIST) is None  # no distortion overlap
+    with pytest.raises(ConfigError, match="pchip"):
+        report.bd_rate(RATES, DIST, RATES, DIST, method="linear")
+
+
+# --- synthetic results folder -----------------------------------------------------------------
+
+
+def _run(budget, nbytes, d_pm, d_norm, enc=1.0):
+    return {"budget": budget, "bytes": nbytes, "d_pm_x1e4": d_pm, "d_norm_deg": d_norm,
+            "hausdorff_x1e4": 10 * d_pm, "encode_s": enc, "decode_s": 0.1, "peak_mb": 100.0,
+            "config": {}}
+
+
+@pytest.fixture
+def results(tmp_path):
+    rd = tmp_path / "rd"
+    rd.mkdir()
+    budgets = [8000, 16000, 32000, 64000]
+    nmc = [_run(b, b - 5, d, 10 - i, 60.0) for i, (b, d) in
+           enumerate(zip(budgets, [5.0, 3.0, 2.5, 0.4]))]
+    qs = [_run(b, b - 20, d, 11 - i, 20.0) for i, (b, d) in
+          enumerate(zip(budgets, [7.0, 4.0, 1.0, 0.3]))]
+    ngf = [_run(159_968, 159_968, 4.1, 3.0, None)]
+    docs = {"toy__nmc": ("nmc", nmc), "toy__qsdrc": ("qsdrc", qs), "toy__ngf": ("ngf", ngf),
+            "solo__qsdrc": ("qsdrc", qs[:2])}
+    for name, (codec, runs) in docs.items():
+        doc = {"mesh": name.split("__")[0], "codec": codec, "vertices": 100, "faces": 196,
+               "samples": 1000, "runs": runs}
+        if name == "toy__nmc":
+            doc["failures"] = [{"budget": 130000, "error": "boom"}]
+        (rd / f"{name}.json").write_text(json.dumps(doc))
+    return rd
+
+
+def test_table_layout(results):
+    series = report.load_results(results)
+    table = report.rd_table(series)
+    lines = table.splitlines()
+    assert lines[0].split(" | ")[2:] == ["8 KB", "16 KB", "32 KB", "64 KB", "130 KB",
+                                         "other sizes |"]
+    row = next(ln for ln in lines if "| nmc |" in ln)
+    assert "**5.00** / 10.0° (7,995 B)" in row  # nmc best at 8 KB
+    assert "2.50 / 8.0°" in row and "**2.50**" not in row  # QS-DRC best at 32 KB
+    assert row.rstrip(" |").endswith("failed")
+    ngf_row = next(ln for ln in lines if "| NGF |" in ln)
+    assert "4.10 / 3.0° @ 159,968 B" in ngf_row
+    assert "toy (196)" in table and "solo (196)" in table
+
+
+def test_wins_and_losses_per_budget(results):
+    series = report.load_results(results)
+    res = {(o.mesh, o.budget): o.result for o in report.outcomes(series)}
+    assert res == {("toy", 8000): "win", ("toy", 16000): "win", ("toy", 32000): "loss",
+                   ("toy", 64000): "loss"}
+    line = report.wins_line(series)
+    assert "beats QS-DRC in 2 of 4" in line and "loses in 2" in line
+    assert "toy @ 32 KB (2.50 vs 1.00)" in line
+
+
+def test_bd_table_and_runtime(results):
+    series = report.load_results(results)
+    rows = report.bd_table(series)
+    assert [(r.mesh, r.codec) for r in rows] == [("toy", "nmc")]
+    assert rows[0].d_pm is not None and rows[0].d_norm is not None
+    assert rows[0].d_norm < 0  # nmc's d_norm is 1 degree lower at every rate
+    assert "n/a" in report.bd_markdown(
+        report.bd_table(series, method="cubic") + [report.BDRow("x", "nmc", None, None, 2, 2)],
+        "cubic")
+    rt = report.runtime_table(series)
+    assert "| toy | NGF | 1 | n/a | 0.100 | 100 |" in rt
+    assert "| toy | nmc | 4 | 60.0 |" in rt
+
+
+def test_readme_markers(results, tmp_path, capsys):
+    series = report.load_results(results)
+    text = f"# title\n\nintro\n\n{report.BEGIN}\nold stuff\n{report.END}\n\ntail\n"
+    new = report.replace_between_markers(text, report.readme_section(series))
+    assert new.startswith("# title\n\nintro\n\n" + report.BEGIN + "\n")
+    assert new.endswith(report.END + "\n\ntail\n")
+    assert "old stuff" not in new and "beats QS-DRC in 2 of 4" in new
+    # idempotent
+    assert report.replace_between_markers(new, report.readme_section(series)) == new
+    with pytest.raises(report.MissingMarkersError, match="add the two markers"):
+        report.replace_between_markers("# no markers\n", "x")
+
+    readme = tmp_path / "README.md"
+    readme.write_text("# no markers here\n")
+    rc = report.main(["--results", str(results), "--out", str(tmp_path / "out"),
+                      "--readme", str(readme), "--no-plots"])
+    assert rc == 2
+    assert "add the two markers" in capsys.readouterr().err
+    assert readme.read_text() == "# no markers here\n"
+
+    readme.write_text(text)
+    assert report.main(["--results", str(results), "--out", str(tmp_path / "out"),
+                        "--readme", str(readme), "--no-plots"]) == 0
+    assert "| toy (196) | nmc |" in readme.read_text()
+    assert (tmp_path / "out" / "REPORT.md").exists()
+
+
+def test_report_with_plots_and_missing_renders(results, tmp_path):
+    out = tmp_path / "out"
+    path = report.write_report(results, out, renders=True)
+    text = path.read_text()
+    assert (out / "rd_toy.png").stat().st_size > 1000
+    assert "![rd_toy](rd_toy.png)" in text
+    assert "toy: no render" in text and "toy__{nmc,qsdrc}__8000.ply" in text
+
+
+def test_renders_from_saved_meshes(results, tmp_path, monkeypatch):
+    from nmc.mesh import Mesh
+    from nmc.mesh.io import save_mesh
+
+    v, f = icosphere(2)
+    (results / "meshes").mkdir()
+    for codec in ("nmc", "qsdrc"):
+        save_mesh(results / "meshes" / f"toy__{codec}__16000.ply", Mesh(v * 0.98, f))
+    monkeypatch.setattr(report, "_load_original", lambda mesh: Mesh(v, f))
+    series = report.load_results(results)
+    written, notes = report.render_meshes(series, results, tmp_path, size=64)
+    assert written == [tmp_path / "render_toy.png"]
+    assert notes == ["solo: no render, it needs both nmc and QS-DRC results"]
+    from PIL import Image
+
+    assert Image.open(written[0]).size[0] == 3 * 64
