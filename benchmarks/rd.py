@@ -1,7 +1,8 @@
 """Rate–distortion benchmark: nmc against the tuned QS-DRC baseline, same metric code.
 
-For each mesh and byte budget, every codec runs in its own child process (so peak memory is
-that run's own), and one JSON per (mesh, codec) collects the runs::
+Each (mesh, codec) runs in its own child process, which goes through the budgets in increasing
+order and shares decimations between them (``peak_mb`` is that process's peak so far), and one
+JSON per (mesh, codec) collects the runs::
 
     benchmarks/results/rd/<mesh>__<codec>.json
     {"mesh": ..., "codec": ..., "vertices": V, "faces": F, "samples": N,
@@ -67,47 +68,62 @@ def load(name: str):
     return load_mesh(p)
 
 
-def run_one(name: str, codec: str, budget: int, samples: int, seed: int) -> dict:
-    """One encode/decode/evaluate in this process; returns the run record."""
-    from nmc.codec import decompress
-    from nmc.metrics import evaluate
+class Runner:
+    """One mesh and codec in this process; decimations are shared across its budgets."""
 
-    mesh = load(name)
-    t0 = time.perf_counter()
-    if codec == "qsdrc":
-        from nmc.baselines import draco_decode, run_qsdrc
+    def __init__(self, name: str, codec: str, samples: int, seed: int) -> None:
+        from nmc.metrics import ReferenceEvaluator
 
-        res = run_qsdrc(mesh, budget, seed=seed, samples=1000, progress=False)
-        enc_s = time.perf_counter() - t0
-        data = res.data
-        config = {"faces": res.faces, "vertices": res.vertices, "bits": res.bits,
-                  "target_fraction": res.target_fraction, "decimator": res.decimator}
-        t1 = time.perf_counter()
-        recon = draco_decode(data)
-    else:
-        from nmc.rate import CompressConfig, compress
+        self.name, self.codec, self.seed = name, codec, seed
+        self.mesh = load(name)
+        self.ev = ReferenceEvaluator(self.mesh, samples=samples, seed=seed)
+        self.remesher = None
+        self.search = None
 
-        which = {"nmc": "auto", "nmc-wavelet": "wavelet", "nmc-neural": "neural"}[codec]
-        enc = compress(mesh, CompressConfig(codec=which, size=budget, seed=seed,
-                                            progress=False))
-        enc_s = time.perf_counter() - t0
-        data = enc.data
-        config = {k: v for k, v in enc.params.items() if not k.startswith("_")}
-        config["chosen_codec"] = enc.codec
-        config["candidates"] = enc.candidates
-        t1 = time.perf_counter()
-        recon = decompress(data)
-    dec_s = time.perf_counter() - t1
-    from nmc.mesh.io import save_mesh
+    def run(self, budget: int) -> dict:
+        """Encode, decode and evaluate at one budget; returns the run record."""
+        from nmc.codec import Remesher, decompress, qsdrc_search
+        from nmc.mesh.io import save_mesh
 
-    (RESULTS / "meshes").mkdir(parents=True, exist_ok=True)
-    save_mesh(RESULTS / "meshes" / f"{name}__{codec}__{budget}.ply", recon,
-              overwrite=True)
-    m = evaluate(mesh, recon, samples=samples, seed=seed).to_json_dict()
-    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-    return {"budget": budget, "bytes": len(data), **m, "encode_s": enc_s, "decode_s": dec_s,
-            "peak_mb": peak_mb, "config": config, "mesh_vertices": mesh.n_vertices,
-            "mesh_faces": mesh.n_faces}
+        mesh = self.mesh
+        t0 = time.perf_counter()
+        if self.codec in ("qsdrc", "nmc") and self.search is None:
+            self.search = qsdrc_search(mesh, seed=self.seed)
+        if self.codec == "qsdrc":
+            from nmc.baselines import draco_decode
+
+            res = self.search.run(budget)
+            enc_s = time.perf_counter() - t0
+            data = res.data
+            config = {"faces": res.faces, "vertices": res.vertices, "bits": res.bits,
+                      "target_fraction": res.target_fraction, "decimator": res.decimator}
+            t1 = time.perf_counter()
+            recon = draco_decode(data)
+        else:
+            from nmc.rate import CompressConfig, compress
+
+            if self.remesher is None:
+                self.remesher = Remesher(mesh)
+            which = {"nmc": "auto", "nmc-wavelet": "wavelet", "nmc-neural": "neural"}[self.codec]
+            enc = compress(mesh, CompressConfig(codec=which, size=budget, seed=self.seed,
+                                                progress=False),
+                           remesher=self.remesher, qsdrc=self.search)
+            enc_s = time.perf_counter() - t0
+            data = enc.data
+            config = {k: v for k, v in enc.params.items() if not k.startswith("_")}
+            config["chosen_codec"] = enc.codec
+            config["candidates"] = enc.candidates
+            t1 = time.perf_counter()
+            recon = decompress(data)
+        dec_s = time.perf_counter() - t1
+        (RESULTS / "meshes").mkdir(parents=True, exist_ok=True)
+        save_mesh(RESULTS / "meshes" / f"{self.name}__{self.codec}__{budget}.ply", recon,
+                  overwrite=True)
+        m = self.ev.evaluate(recon).to_json_dict()
+        peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+        return {"budget": budget, "bytes": len(data), **m, "encode_s": enc_s,
+                "decode_s": dec_s, "peak_mb": peak_mb, "config": config,
+                "mesh_vertices": mesh.n_vertices, "mesh_faces": mesh.n_faces}
 
 
 def result_file(name: str, codec: str) -> Path:
@@ -123,14 +139,19 @@ def main(argv=None) -> int:
     ap.add_argument("--samples", type=int, default=1_000_000)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--quick", action="store_true", help="armadillo at 8 and 16 KB")
-    ap.add_argument("--timeout", type=float, default=7200, help="seconds per run")
-    ap.add_argument("--child", nargs=3, metavar=("MESH", "CODEC", "BUDGET"),
+    ap.add_argument("--child", nargs=3, metavar=("MESH", "CODEC", "BUDGETS"),
                     help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.child:
-        name, codec, budget = args.child
-        rec = run_one(name, codec, int(budget), args.samples, args.seed)
-        sys.stdout.write("RESULT " + json.dumps(rec) + "\n")
+        name, codec, budgets = args.child
+        runner = Runner(name, codec, args.samples, args.seed)
+        for b in budgets.split(","):
+            try:
+                rec = runner.run(int(b))
+            except Exception as e:  # noqa: BLE001 - reported per budget, the others go on
+                rec = {"budget": int(b), "error": f"{type(e).__name__}: {e}"}
+            sys.stdout.write("RESULT " + json.dumps(rec) + "\n")
+            sys.stdout.flush()
         return 0
     meshes = ["armadillo"] if args.quick else args.meshes.split(",")
     budgets = [8, 16] if args.quick else [int(b) for b in args.budgets.split(",")]
@@ -148,25 +169,29 @@ def main(argv=None) -> int:
             doc = json.loads(path.read_text()) if path.exists() else {
                 "mesh": name, "codec": codec, "samples": args.samples, "runs": []}
             done = {r["budget"] for r in doc["runs"]}
+            todo = [kb * 1000 for kb in budgets if kb * 1000 not in done]
             for kb in budgets:
-                budget = kb * 1000
-                if budget in done:
+                if kb * 1000 in done:
                     print(f"{name:>16} {codec:<12} {kb:>4} KB  (done)")
+            if not todo:
+                continue
+            t0 = time.perf_counter()
+            proc = subprocess.Popen(
+                [sys.executable, __file__, "--child", name, codec, ",".join(map(str, todo)),
+                 "--samples", str(args.samples), "--seed", str(args.seed)],
+                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+            )
+            for line in proc.stdout:
+                if not line.startswith("RESULT "):
                     continue
-                t0 = time.perf_counter()
-                proc = subprocess.run(
-                    [sys.executable, __file__, "--child", name, codec, str(budget),
-                     "--samples", str(args.samples), "--seed", str(args.seed)],
-                    capture_output=True, text=True, timeout=args.timeout,
-                )
-                lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
-                if proc.returncode != 0 or not lines:
-                    err = (proc.stderr.strip().splitlines() or ["?"])[-1]
-                    print(f"{name:>16} {codec:<12} {kb:>4} KB  FAILED: {err}")
-                    doc.setdefault("failures", []).append({"budget": budget, "error": err})
+                rec = json.loads(line[len("RESULT "):])
+                budget = rec["budget"]
+                kb = budget // 1000
+                if "error" in rec:
+                    print(f"{name:>16} {codec:<12} {kb:>4} KB  FAILED: {rec['error']}")
+                    doc.setdefault("failures", []).append(rec)
                     path.write_text(json.dumps(doc, indent=1))
                     continue
-                rec = json.loads(lines[-1][len("RESULT "):])
                 doc["vertices"], doc["faces"] = rec.pop("mesh_vertices"), rec.pop("mesh_faces")
                 doc["runs"] = sorted([*doc["runs"], rec], key=lambda r: r["budget"])
                 doc["failures"] = [f for f in doc.get("failures", []) if f["budget"] != budget]
@@ -174,7 +199,11 @@ def main(argv=None) -> int:
                 print(f"{name:>16} {codec:<12} {kb:>4} KB  {rec['bytes']:>7} B  "
                       f"d_pm {rec['d_pm_x1e4']:8.3f}  d_norm {rec['d_norm_deg']:6.2f}  "
                       f"enc {rec['encode_s']:6.1f} s  peak {rec['peak_mb']:6.0f} MB  "
-                      f"({time.perf_counter() - t0:.0f} s)")
+                      f"({time.perf_counter() - t0:.0f} s)", flush=True)
+            proc.wait()
+            if proc.returncode:
+                err = (proc.stderr.read().strip().splitlines() or ["?"])[-1]
+                print(f"{name:>16} {codec:<12} child failed: {err}")
     return 0
 
 

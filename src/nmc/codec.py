@@ -58,6 +58,7 @@ __all__ = [
     "decompress",
     "encode_draco",
     "encode_neural",
+    "qsdrc_search",
     "encode_wavelet",
     "info",
 ]
@@ -483,19 +484,28 @@ def encode_wavelet(remesher: Remesher, params: WaveletParams, decode: bool = Tru
 # --- plain decimation + Draco -----------------------------------------------------------------
 
 
+def qsdrc_search(mesh: Mesh, *, seed: int = 0, search_samples: int = 100_000,
+                 progress: bool = False):
+    """A :class:`~nmc.baselines.QSDRCSearch` for ``mesh`` (reusable across budgets)."""
+    from nmc.baselines import QSDRCConfig, QSDRCSearch
+
+    cfg = QSDRCConfig(seed=seed, search_samples=search_samples, samples=search_samples)
+    return QSDRCSearch(mesh, cfg, progress=progress)
+
+
 def encode_draco(mesh: Mesh, budget_bytes: int, *, seed: int = 0, search_samples: int = 100_000,
-                 progress: bool = False) -> Encoded:
+                 progress: bool = False, search=None) -> Encoded:
     """The tuned QS-DRC baseline inside an ``.nmc`` file (CodecKind.DRACO).
 
-    The grid search of :func:`nmc.baselines.run_qsdrc` runs with the budget minus the container's
-    own overhead, so the whole file fits ``budget_bytes``.
+    The grid search of :mod:`nmc.baselines.qsdrc` runs with the budget minus the container's own
+    overhead, so the whole file fits ``budget_bytes``. ``search`` (from :func:`qsdrc_search`)
+    reuses decimations and scores across budgets.
     """
-    from nmc.baselines import run_qsdrc
-
     t0 = time.perf_counter()
     overhead = len(write_container(_draco_header(0), [(SectionId.BASE_MESH, b"")]))
-    res = run_qsdrc(mesh, budget_bytes - overhead, seed=seed, search_samples=search_samples,
-                    samples=search_samples, progress=progress)
+    if search is None:
+        search = qsdrc_search(mesh, seed=seed, search_samples=search_samples, progress=progress)
+    res = search.run(budget_bytes - overhead)
     header = _draco_header(res.bits)
     sections = [(SectionId.BASE_MESH, res.data)]
     desc = {"codec": "draco", "faces": res.faces, "vertices": res.vertices, "bits": res.bits,

@@ -270,8 +270,13 @@ def _cuda() -> bool:
         return False
 
 
-def compress(mesh: Mesh, cfg: CompressConfig) -> Encoded:
+def compress(mesh: Mesh, cfg: CompressConfig, *, remesher: Remesher | None = None,
+             qsdrc=None) -> Encoded:
     """Compress ``mesh`` under ``cfg`` (see the module docstring).
+
+    ``remesher`` (a :class:`~nmc.codec.Remesher` of ``mesh``) and ``qsdrc`` (a
+    :func:`~nmc.codec.qsdrc_search` of it) carry decimations over from earlier calls, e.g. when
+    one mesh is compressed at several budgets.
 
     Returns
     -------
@@ -284,7 +289,7 @@ def compress(mesh: Mesh, cfg: CompressConfig) -> Encoded:
         When no codec fits the budget.
     """
     t0 = time.perf_counter()
-    remesher = Remesher(mesh, progress=cfg.progress)
+    remesher = remesher or Remesher(mesh, progress=cfg.progress)
     rows: list[dict] = []
     if cfg.codec == "neural" or (cfg.codec == "auto" and cfg.preset is not None):
         enc = _neural(remesher, cfg)
@@ -293,7 +298,7 @@ def compress(mesh: Mesh, cfg: CompressConfig) -> Encoded:
         return enc
     if cfg.codec == "draco":
         enc = encode_draco(mesh, cfg.size, seed=cfg.seed, search_samples=cfg.search_samples,
-                           progress=cfg.progress)
+                           progress=cfg.progress, search=qsdrc)
         enc.candidates = [_row(enc, float("nan"))]
         enc.seconds = time.perf_counter() - t0
         return enc
@@ -304,7 +309,8 @@ def compress(mesh: Mesh, cfg: CompressConfig) -> Encoded:
         found.append(w)
     if cfg.codec == "auto":
         try:
-            d = encode_draco(mesh, cfg.size, seed=cfg.seed, search_samples=cfg.search_samples)
+            d = encode_draco(mesh, cfg.size, seed=cfg.seed, search_samples=cfg.search_samples,
+                             search=qsdrc)
             e = score(d)
             rows.append(_row(d, e))
             found.append((d, e))

@@ -1,0 +1,91 @@
+"""Ablation of the explicit displacement coder's levers at a fixed budget (one row per lever).
+
+Fixed remesh (default armadillo, V_coarse = 1000, s = 3, Draco base at 10 bits); for every
+variant the quantization step is bisected so the file is the largest within the budget
+(:func:`nmc.rate._fit_wavelet_step`), then decoded and scored with the full metric.
+
+Variants: the displacement parametrization (frame ``normal`` / ``local`` / ``xyz``, targets
+``ssp`` / ``normal``), the lifting update step on/off, the dead-zone rounding offset, the per-level
+step growth, and the base-mesh bits.
+
+Usage: python benchmarks/bm_wavelet_ablation.py [--mesh armadillo] [--budget 16] [--coarse 1000]
+       [--levels 3] [--samples 1000000]
+Writes benchmarks/results/ablation/wavelet_<mesh>_<budget>KB.json and prints a Markdown table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from dataclasses import replace
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED = REPO.parent / "shared" / "meshes"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--mesh", default="armadillo")
+    ap.add_argument("--budget", type=int, default=16, help="KB")
+    ap.add_argument("--coarse", type=int, default=1000)
+    ap.add_argument("--levels", type=int, default=3)
+    ap.add_argument("--samples", type=int, default=1_000_000)
+    args = ap.parse_args()
+
+    from nmc.codec import Remesher, WaveletParams
+    from nmc.mesh.io import load_mesh
+    from nmc.metrics import ReferenceEvaluator
+    from nmc.rate import _fit_wavelet_step
+    from nmc.wavelet import WaveletConfig
+
+    path = next(p for p in SHARED.glob(f"{args.mesh}.*"))
+    mesh = load_mesh(path)
+    ev = ReferenceEvaluator(mesh, samples=args.samples)
+    rem = Remesher(mesh)
+    budget = args.budget * 1000
+    base = WaveletParams(args.coarse, args.levels, "draco", 10, WaveletConfig(frame="normal"),
+                         "normal")
+    w = base.wavelet
+    variants = {
+        "nmc default (normal frame, normal targets)": base,
+        "paper targets (SSP), normal frame": replace(base, targets="ssp"),
+        "SSP targets, local frame (n, t, b)": replace(base, targets="ssp",
+                                                      wavelet=replace(w, frame="local")),
+        "SSP targets, xyz frame": replace(base, targets="ssp", wavelet=replace(w, frame="xyz")),
+        "no lifting update": replace(base, wavelet=replace(w, update=0.0)),
+        "plain rounding (no dead zone)": replace(base, wavelet=replace(w, deadzone=0.5)),
+        "level factor 1.5": replace(base, wavelet=replace(w, level_factor=1.5)),
+        "level factor 3": replace(base, wavelet=replace(w, level_factor=3.0)),
+        "base mesh 12 bits": replace(base, base_bits=12),
+    }
+    rows = []
+    for name, params in variants.items():
+        t0 = time.perf_counter()
+        enc = _fit_wavelet_step(rem, params, budget)
+        if enc is None:
+            rows.append({"variant": name, "fits": False})
+            continue
+        m = ev.evaluate(enc.mesh).to_json_dict()
+        rows.append({"variant": name, "bytes": enc.n_bytes, **m,
+                     "step": enc.params["wavelet"]["step"], "seconds": time.perf_counter() - t0})
+        print(json.dumps(rows[-1]), flush=True)
+    out = REPO / "benchmarks" / "results" / "ablation" / f"wavelet_{args.mesh}_{args.budget}KB.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({"mesh": args.mesh, "budget": budget, "coarse": args.coarse,
+                               "levels": args.levels, "samples": args.samples, "rows": rows},
+                              indent=1))
+    print(f"\n| variant ({args.mesh}, {args.budget} KB, V={args.coarse}, s={args.levels}) "
+          "| bytes | d_pm x1e4 | d_norm ° |")
+    print("|---|---|---|---|")
+    for r in rows:
+        if r.get("fits") is False:
+            print(f"| {r['variant']} | does not fit | | |")
+        else:
+            print(f"| {r['variant']} | {r['bytes']} | {r['d_pm_x1e4']:.3f} | "
+                  f"{r['d_norm_deg']:.2f} |")
+
+
+if __name__ == "__main__":
+    main()
