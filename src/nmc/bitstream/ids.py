@@ -25,8 +25,6 @@ class SectionId(IntEnum):
     """Optional UTF-8 JSON (encoder version, seed, config). Never needed for decoding."""
     DISPLACEMENTS = 5
     """Explicitly coded displacements: the wavelet coefficient stream (CodecKind.WAVELET)."""
-    WELD = 6
-    """Groups of decoded vertices to merge after reconstruction (split non-manifold input)."""
 
 
 class CodecKind(IntEnum):
