@@ -144,7 +144,7 @@ def cmd_compress(args: argparse.Namespace) -> int:
 
 def cmd_decompress(args: argparse.Namespace) -> int:
     from nmc.codec import decompress
-    from nmc.errors import MeshFileNotFoundError
+    from nmc.mesh.io import MeshFileNotFoundError
     from nmc.mesh.io import save_mesh
 
     src = Path(args.input)
@@ -159,7 +159,7 @@ def cmd_decompress(args: argparse.Namespace) -> int:
 
 def cmd_info(args: argparse.Namespace) -> int:
     from nmc.codec import info
-    from nmc.errors import MeshFileNotFoundError
+    from nmc.mesh.io import MeshFileNotFoundError
 
     src = Path(args.input)
     if not src.is_file():

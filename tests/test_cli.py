@@ -1,0 +1,99 @@
+"""The command line end to end, on small procedural meshes written to a temporary folder."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from conftest import icosphere
+
+from nmc.cli import main
+from nmc.mesh.core import Mesh
+from nmc.mesh.io import load_mesh, save_mesh
+
+
+@pytest.fixture(scope="module")
+def mesh_file(tmp_path_factory):
+    v, f = icosphere(3)
+    v = v * (1 + 0.08 * np.sin(5 * v[:, :1]) * np.cos(3 * v[:, 1:2]))
+    path = tmp_path_factory.mktemp("cli") / "bumpy.ply"
+    save_mesh(path, Mesh(v * 3.0, f))
+    return path
+
+
+def run(capsys, *argv):
+    code = main([str(a) for a in argv])
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_compress_info_decompress_eval(capsys, tmp_path, mesh_file):
+    nmc_path = tmp_path / "out.nmc"
+    code, out, err = run(capsys, "compress", mesh_file, "-o", nmc_path, "--size", "2KB",
+                         "--codec", "wavelet", "--json")
+    assert code == 0, err
+    d = json.loads(out)
+    assert d["bytes"] == nmc_path.stat().st_size <= 2000
+    code, out, _ = run(capsys, "info", nmc_path, "--json")
+    assert code == 0
+    i = json.loads(out)
+    assert sum(i["parts"].values()) == i["file_bytes"] == nmc_path.stat().st_size
+    code, out, _ = run(capsys, "info", nmc_path)
+    assert "base mesh" in out and "sum" in out
+    ply = tmp_path / "out.ply"
+    code, _, err = run(capsys, "decompress", nmc_path, "-o", ply)
+    assert code == 0, err
+    rec = load_mesh(ply)
+    assert rec.n_faces > 0
+    code, out, _ = run(capsys, "eval", mesh_file, ply, "--samples", "5000", "--json")
+    assert code == 0
+    assert set(json.loads(out)) == {"d_pm_x1e4", "d_norm_deg", "hausdorff_x1e4"}
+    lod = tmp_path / "lod0.ply"
+    code, _, _ = run(capsys, "decompress", nmc_path, "-o", lod, "--level", "0")
+    assert code == 0
+    assert load_mesh(lod).n_faces < rec.n_faces
+
+
+def test_refuses_to_overwrite(capsys, tmp_path, mesh_file):
+    out = tmp_path / "x.nmc"
+    out.write_bytes(b"precious")
+    code, _, err = run(capsys, "compress", mesh_file, "-o", out, "--size", "2KB", "--codec",
+                       "wavelet")
+    assert code == 2 and "--force" in err
+    assert out.read_bytes() == b"precious"
+    code, _, err = run(capsys, "compress", mesh_file, "-o", mesh_file, "--size", "2KB",
+                       "--force")
+    assert code == 2 and "input" in err
+
+
+def test_bad_inputs_are_one_line_errors(capsys, tmp_path, mesh_file):
+    junk = tmp_path / "junk.nmc"
+    junk.write_bytes(b"hello world, not an nmc file")
+    code, _, err = run(capsys, "decompress", junk, "-o", tmp_path / "j.ply")
+    assert code == 2 and err.startswith("nmc: error:") and err.count("\n") == 1
+    code, _, err = run(capsys, "info", tmp_path / "missing.nmc")
+    assert code == 2 and "does not exist" in err
+    empty = tmp_path / "empty.obj"
+    empty.write_text("")
+    code, _, err = run(capsys, "compress", empty, "-o", tmp_path / "e.nmc", "--size", "8KB")
+    assert code == 2 and err.startswith("nmc: error:")
+    code, _, err = run(capsys, "compress", mesh_file, "-o", tmp_path / "n.nmc")
+    assert code == 2 and "--size" in err
+    assert not (tmp_path / "n.nmc").exists()
+
+
+def test_baseline_and_remesh(capsys, tmp_path, mesh_file):
+    drc = tmp_path / "b.drc"
+    code, out, err = run(capsys, "baseline", "qsdrc", mesh_file, "--size", "3KB", "-o", drc,
+                         "--samples", "5000", "--json")
+    assert code == 0, err
+    d = json.loads(out)
+    assert {"bytes", "faces", "bits", "d_pm_x1e4", "d_norm_deg"} <= set(d)
+    assert d["bytes"] == drc.stat().st_size <= 3000
+    gt = tmp_path / "gt.ply"
+    coarse = tmp_path / "coarse.ply"
+    code, _, err = run(capsys, "remesh", mesh_file, "--coarse-vertices", "100",
+                       "--subdivisions", "2", "-o", gt, "--coarse-out", coarse)
+    assert code == 0, err
+    assert load_mesh(gt).n_faces == 16 * load_mesh(coarse).n_faces
