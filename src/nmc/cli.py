@@ -144,8 +144,7 @@ def cmd_compress(args: argparse.Namespace) -> int:
 
 def cmd_decompress(args: argparse.Namespace) -> int:
     from nmc.codec import decompress
-    from nmc.mesh.io import MeshFileNotFoundError
-    from nmc.mesh.io import save_mesh
+    from nmc.mesh.io import MeshFileNotFoundError, save_mesh
 
     src = Path(args.input)
     if not src.is_file():
