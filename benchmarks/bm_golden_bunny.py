@@ -4,7 +4,9 @@ Runs shortest-edge + midpoint SSP decimation of
 ``../shared/golden/ssp-midpoint-bunny/input_bunny.obj``
 to 500 faces, subdivides twice, maps every vertex onto the input, and compares levels 0..2 with
 ``output_s{0,1,2}.obj`` as point sets (nearest-neighbour distance both ways), relative to the bbox
-diagonal of the input. Usage: ``python benchmarks/bm_golden_bunny.py``.
+diagonal of the input. It also matches each vertex to its nearest reference vertex and counts the
+faces (as oriented triangles) that the two meshes do not share. Writes
+``benchmarks/results/ssp_golden_bunny.json``. Usage: ``python benchmarks/bm_golden_bunny.py``.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from nmc.mesh.io import load_mesh
 from nmc.subdivide import subdivide
 
 GOLDEN = Path(__file__).resolve().parents[2] / "shared" / "golden" / "ssp-midpoint-bunny"
+OUT = Path(__file__).resolve().parent / "results" / "ssp_golden_bunny.json"
 
 
 def point_set_distance(a: np.ndarray, b: np.ndarray) -> float:
@@ -31,6 +34,20 @@ def point_set_distance(a: np.ndarray, b: np.ndarray) -> float:
     da, _ = cKDTree(b).query(a)
     db, _ = cKDTree(a).query(b)
     return float(max(da.max(), db.max()))
+
+
+def _canonical(faces: np.ndarray) -> set:
+    """Oriented triangles as rotation-invariant tuples (smallest index first)."""
+    r = np.argmin(faces, axis=1)
+    rows = np.stack([faces[np.arange(len(faces)), (r + k) % 3] for k in range(3)], axis=1)
+    return set(map(tuple, rows.tolist()))
+
+
+def face_mismatch(pts: np.ndarray, faces: np.ndarray, ref_pts: np.ndarray,
+                  ref_faces: np.ndarray) -> int:
+    """Faces of one mesh missing from the other once vertices are matched by nearest neighbour."""
+    _, idx = cKDTree(ref_pts).query(pts)
+    return len(_canonical(idx[faces]) ^ _canonical(ref_faces))
 
 
 def run(golden: Path = GOLDEN) -> dict:
@@ -50,8 +67,11 @@ def run(golden: Path = GOLDEN) -> dict:
         n = sub.level_sizes[level]
         nf = len(dec.faces) * 4**level
         err = point_set_distance(pts[:n], ref.vertices) / diag
+        faces = subdivide(dec.vertices, dec.faces, level).faces
         out["levels"][f"s{level}"] = {"V": n, "F": nf, "ref_V": ref.n_vertices,
-                                      "ref_F": ref.n_faces, "max_rel_dist": err}
+                                      "ref_F": ref.n_faces, "max_rel_dist": err,
+                                      "faces_not_shared": face_mismatch(pts[:n], faces,
+                                                                        ref.vertices, ref.faces)}
     out["pass"] = all(v["max_rel_dist"] <= 1e-6 and v["V"] == v["ref_V"]
                       for v in out["levels"].values())
     return out
@@ -60,5 +80,10 @@ def run(golden: Path = GOLDEN) -> dict:
 if __name__ == "__main__":
     if not GOLDEN.exists():
         sys.exit(f"needs {GOLDEN}")
-    print(f"numba warmup/compile: {warmup():.2f} s")
-    print(json.dumps(run(), indent=2))
+    t_warm = warmup()
+    print(f"numba warmup/compile: {t_warm:.2f} s")
+    res = {"numba_warmup_s": t_warm, **run()}
+    print(json.dumps(res, indent=2))
+    OUT.parent.mkdir(parents=True, exist_ok=True)
+    OUT.write_text(json.dumps(res, indent=2) + "\n")
+    print(f"wrote {OUT}")

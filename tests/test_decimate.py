@@ -137,19 +137,29 @@ def test_quadric_matches_brute_force():
 
 def test_heap_pops_in_lexicographic_order():
     rng = np.random.default_rng(0)
-    n = 500
-    cost = rng.integers(0, 20, n).astype(float)
-    edge = rng.integers(0, 50, n)
-    stamp = np.arange(n)
-    hc, he, hs = np.empty(n), np.empty(n, np.int64), np.empty(n, np.int64)
+    n = 300
+    hc, he = np.empty(n), np.empty(n, np.int64)
+    pos = np.full(n, -1, np.int64)
+    ref = {}
     size = 0
-    for i in range(n):
-        size = Q.heap_push(hc, he, hs, size, cost[i], edge[i], stamp[i])
+    # random inserts, cost changes (up and down) and removals, ties in cost included
+    for _ in range(3000):
+        e = int(rng.integers(0, n))
+        if rng.random() < 0.2:
+            size = Q.heap_remove(hc, he, pos, size, e)
+            ref.pop(e, None)
+        else:
+            c = float(rng.integers(0, 20)) if rng.random() < 0.9 else np.inf
+            size = Q.heap_set(hc, he, pos, size, e, c)
+            ref[e] = c
+        assert size == len(ref)
+    assert all(pos[he[i]] == i for i in range(size))
     got = []
     while size:
-        got.append((hc[0], he[0], hs[0]))
-        size = Q.heap_pop(hc, he, hs, size)
-    assert got == sorted(zip(cost, edge, stamp, strict=True))
+        got.append((hc[0], int(he[0])))
+        size = Q.heap_pop(hc, he, pos, size)
+    assert got == sorted((c, e) for e, c in ref.items())
+    assert np.all(pos == -1)
 
 
 # --- decimation -------------------------------------------------------------------------------
@@ -202,7 +212,26 @@ def test_bowtie_vertex_is_refused():
     # glue vertex 0 of the second sphere onto vertex 0 of the first (an interior bowtie)
     f2[f2 == len(v)] = 0
     with pytest.raises(NonManifoldError, match="non-manifold vertices"):
-        decimate(v2, f2, target_vertices=10)
+        decimate(v2, f2, target_vertices=10, config=SSPConfig(split_nonmanifold_vertices=False))
+    # by default the vertex is split into one copy per fan, and both spheres decimate
+    dec = decimate(v2, f2, target_vertices=20)
+    assert dec.split == 1 and dec.reached and len(dec.fine_vertices) == 2 * len(v) - 1 + 1
+    assert np.array_equal(dec.fine_vertices[-1], v2[0])
+
+
+def test_boundary_bowtie_is_split():
+    # two bordered grids sharing one corner vertex: two boundary loops meet there
+    v, f = grid(6)
+    corner = 35  # (1, 1)
+    v2 = np.vstack([v, v[1:] + [1.0, 1.0, 0.0]])
+    f2 = f + len(v) - 1
+    f2[f == 0] = corner
+    dec = decimate(np.asarray(v2), np.vstack([f, f2]), target_vertices=20,
+                   config=SSPConfig(boundary_quality=0.1))
+    assert dec.split == 1 and dec.reached
+    with pytest.raises(NonManifoldError):
+        decimate(v2, np.vstack([f, f2]), target_vertices=20,
+                 config=SSPConfig(split_nonmanifold_vertices=False))
 
 
 def test_inconsistent_orientation_is_refused():
@@ -232,3 +261,13 @@ def test_bad_options():
         decimate(v, f, target_vertices=10, cost="nope")
     with pytest.raises(ConfigError):
         decimate(v, f)
+
+
+def test_non_manifold_error_names_input_vertices():
+    v, f = icosphere(1)
+    # an unreferenced vertex in front shifts every index by one during cleaning
+    v2 = np.vstack([[[5.0, 5.0, 5.0]], v, [[0.0, 0.0, 2.0]]])
+    e = f[0, :2] + 1
+    bad = np.vstack([f + 1, [[e[0], e[1], len(v) + 1]]])
+    with pytest.raises(NonManifoldError, match=rf"\({min(e)}, {max(e)}\)"):
+        decimate(v2, bad, target_vertices=10)

@@ -98,3 +98,17 @@ def test_golden_midpoint_bunny():
         da, _ = cKDTree(ref).query(pts[:n])
         db, _ = cKDTree(pts[:n]).query(ref)
         assert max(da.max(), db.max()) <= 1e-6 * diag
+
+
+def test_one_decimation_serves_several_levels():
+    from nmc.decimate import decimate
+    from nmc.remesh import remesh_from_decimation
+
+    v, f = torus()
+    dec = decimate(v, f, target_vertices=40)
+    direct = ssp_remesh(Mesh(v, f), 40, 2, progress=False)
+    for s in (1, 2):
+        res = remesh_from_decimation(dec, s)
+        assert res.subdivision.levels == s
+        assert len(res.targets) == res.subdivision.level_sizes[-1]
+    assert res.targets.tobytes() == direct.targets.tobytes()

@@ -109,7 +109,16 @@ MESHES = {
     "torus": torus,
     "grid_hole": lambda: grid(14, hole=True),
     "two_spheres": two_spheres,
+    "holed_components": lambda: _two_holed_grids(),
 }
+
+
+def _two_holed_grids():
+    """Two separate bordered grids with a hole each: several components and several loops."""
+    v, f = grid(12, hole=True)
+    v2 = v + [0.0, 0.0, 0.5]
+    v2[:, 2] += 0.05 * np.sin(3 * v[:, 0])
+    return np.vstack([v, v2]), np.vstack([f, f + len(v)])
 
 
 @pytest.mark.parametrize("name", list(MESHES))
@@ -199,3 +208,54 @@ def test_query_rejects_bad_input():
         coarse_to_fine(dec, np.array([len(dec.faces)]), np.array([[1.0, 0, 0]]))
     with pytest.raises(GeometryError):
         fine_to_coarse(dec, np.array([0, 1]), np.array([[1.0, 0, 0]]))
+
+
+def _quantized_torus():
+    """A torus with one coincident vertex pair and one collinear (zero-area) face, as position
+    quantization leaves them; the other faces are unchanged."""
+    v, f = torus()
+    v = v.copy()
+    a, b = f[0, 0], f[0, 1]
+    v[b] = v[a]  # edge (a, b) has zero length: two zero-area faces
+    p, q, r = f[100]
+    v[q] = 0.5 * (v[p] + v[r])  # face 100 is a segment
+    return v, f
+
+
+def test_quantized_input_is_welded_and_degenerate_faces_collapse():
+    v, f = _quantized_torus()
+    dec = decimate(v, f, target_vertices=40)
+    assert dec.reached and dec.welded == 1
+    assert len(dec.fine_faces) == len(f) - 2
+    # the welded mesh is the same point set: every input vertex has a survivor at its position
+    assert np.array_equal(dec.fine_vertices[dec.input_to_fine], v)
+    # the collinear face took part in a collapse (it has records and no coarse face)
+    deg = int(np.flatnonzero(dec.fine_face_ids == 100)[0])
+    assert dec.face_rec_off[deg + 1] > dec.face_rec_off[deg]
+    assert dec.face_to_coarse[deg] == -1
+    pre, post = S.record_uv_areas(dec)
+    assert pre.min() >= 1e-10 and post.min() >= 1e-10
+    fq, bq = vertex_queries(dec.fine_faces, len(dec.fine_vertices))
+    c = fine_to_coarse(dec, fq, bq)
+    back = coarse_to_fine(dec, c.face, c.barycentric)
+    assert np.abs(fine_points(dec, back.face, back.barycentric) - dec.fine_vertices).max() < 1e-12
+
+
+def test_without_welding_a_zero_length_edge_is_never_collapsed():
+    v, f = _quantized_torus()
+    dec = decimate(v, f, target_vertices=40, config=SSPConfig(weld_coincident=False))
+    assert dec.welded == 0
+    a, b = f[0, :2]
+    flaps = np.flatnonzero((f == a).any(1) & (f == b).any(1))
+    # a zero-area face on the zero-length edge is left in the coarse mesh
+    assert len(flaps) == 2 and np.any(dec.face_to_coarse[flaps] >= 0)
+
+
+@pytest.mark.parametrize("last_angle, simple", [(350.0, True), (360.0, False)])
+def test_boundary_loop_that_folds_onto_itself_is_detected(last_angle, simple):
+    # an open fan around vertex 0; at 360 degrees its first and last radial edges coincide
+    ang = np.radians([0.0, 90.0, 180.0, 270.0, last_angle])
+    rad = np.array([1.0, 1.0, 1.0, 1.0, 2.0])
+    uv = np.vstack([[0.0, 0.0], np.c_[rad * np.cos(ang), rad * np.sin(ang)]])
+    lf = np.array([[0, 1, 2], [0, 2, 3], [0, 3, 4], [0, 4, 5]], dtype=np.int64)
+    assert S._boundary_simple(lf, len(lf), uv.ravel().copy()) == simple

@@ -133,6 +133,31 @@ def ssp_remesh(mesh: Mesh, coarse_vertices: int, subdivisions: int, *, cost: str
     """
     dec = decimate(mesh.vertices, mesh.faces, target_vertices=coarse_vertices, cost=cost,
                    config=config, progress=progress)
+    return remesh_from_decimation(dec, subdivisions)
+
+
+def remesh_from_decimation(dec: Decimation, subdivisions: int) -> RemeshResult:
+    """Subdivide an existing SSP decimation ``s`` times and map every vertex onto the original.
+
+    The decimation is the expensive part of :func:`ssp_remesh`; this reuses one for several
+    subdivision levels (e.g. a sweep over ``s``).
+
+    Parameters
+    ----------
+    dec : Decimation
+        Result of :func:`nmc.decimate.decimate` on the original mesh.
+    subdivisions : int
+        Number of midpoint subdivisions s.
+
+    Returns
+    -------
+    RemeshResult
+
+    Raises
+    ------
+    GeometryError
+        If the SSP map fails its tolerance.
+    """
     coarse = Mesh(dec.vertices, dec.faces)
     sub = subdivide(coarse.vertices, coarse.faces, subdivisions)
     mapped = coarse_to_fine(dec, sub.coarse_face, sub.barycentric)

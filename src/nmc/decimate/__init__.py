@@ -6,6 +6,7 @@ Public API::
              config=SSPConfig(), progress=False, callback=None) -> Decimation
     coarse_to_fine(dec, coarse_face, barycentric) -> MappedPoints
     fine_to_coarse(dec, fine_face, barycentric) -> MappedPoints
+    record_uv_areas(dec) -> (pre, post)       signed UV areas of every record's faces
 """
 
 from nmc.decimate.query import (
@@ -17,7 +18,15 @@ from nmc.decimate.query import (
     fine_to_coarse,
     vertex_queries,
 )
-from nmc.decimate.ssp import Decimation, SSPConfig, clean_for_decimation, decimate, warmup
+from nmc.decimate.ssp import (
+    Decimation,
+    SSPConfig,
+    clean_for_decimation,
+    decimate,
+    record_uv_areas,
+    split_nonmanifold_vertices,
+    warmup,
+)
 
 __all__ = [
     "CLAMP_TOLERANCE",
@@ -30,6 +39,8 @@ __all__ = [
     "decimate",
     "fine_points",
     "fine_to_coarse",
+    "record_uv_areas",
+    "split_nonmanifold_vertices",
     "vertex_queries",
     "warmup",
 ]

@@ -70,7 +70,8 @@ def close_boundaries(faces: np.ndarray, n_vertices: int) -> tuple[np.ndarray, in
     return np.concatenate([f, phony.astype(np.int64)]), int(bnd.sum())
 
 
-def check_manifold(faces: np.ndarray, n_vertices: int, max_report: int = 5) -> None:
+def check_manifold(faces: np.ndarray, n_vertices: int, max_report: int = 5,
+                   vertex_ids: np.ndarray | None = None) -> None:
     """Raise :class:`NonManifoldError` unless the faces are edge-manifold and consistently oriented.
 
     Parameters
@@ -79,7 +80,10 @@ def check_manifold(faces: np.ndarray, n_vertices: int, max_report: int = 5) -> N
     n_vertices : int
     max_report : int
         How many offending edges to name in the message.
+    vertex_ids : (V,) int, optional
+        Input index of every vertex, so that the message names the caller's vertices.
     """
+    ids = np.arange(n_vertices) if vertex_ids is None else np.asarray(vertex_ids)
     f = np.asarray(faces, dtype=np.int64)
     src = np.concatenate([f[:, 0], f[:, 1], f[:, 2]])
     dst = np.concatenate([f[:, 1], f[:, 2], f[:, 0]])
@@ -88,17 +92,17 @@ def check_manifold(faces: np.ndarray, n_vertices: int, max_report: int = 5) -> N
     uniq, inv, counts = np.unique(key, return_inverse=True, return_counts=True)
     bad = np.flatnonzero(counts > 2)
     if len(bad):
-        pairs = [(int(k // n), int(k % n)) for k in uniq[bad[:max_report]]]
+        pairs = [(int(ids[k // n]), int(ids[k % n])) for k in uniq[bad[:max_report]]]
         raise NonManifoldError(
             f"the mesh has {len(bad)} non-manifold edges (shared by more than two faces), e.g. "
-            f"vertex pairs {pairs}; SSP decimation needs an edge-manifold mesh: split those "
+            f"input vertex pairs {pairs}; SSP decimation needs an edge-manifold mesh: split those "
             "edges or remove the extra faces first"
         )
     directed = src * n + dst
     ud, dcounts = np.unique(directed, return_counts=True)
     dup = np.flatnonzero(dcounts > 1)
     if len(dup):
-        pairs = [(int(k // n), int(k % n)) for k in ud[dup[:max_report]]]
+        pairs = [(int(ids[k // n]), int(ids[k % n])) for k in ud[dup[:max_report]]]
         raise NonManifoldError(
             f"the mesh has {len(dup)} edges used twice in the same direction (inconsistent "
             f"orientation or a non-orientable surface), e.g. {pairs}; orient the faces "
@@ -395,89 +399,109 @@ def edge_cost(mode, a, b, inf_vertex, x, q, out_p):
     return cost
 
 
-# --- priority queue (binary min-heap on (cost, edge, stamp), lazy deletion) --------------------
+# --- priority queue (indexed binary min-heap on (cost, edge)) ---------------------------------
+#
+# Every live edge has exactly one entry; ``pos[e]`` is its slot (-1: not in the heap). Updating an
+# edge's cost moves its entry in place, so the heap never holds stale entries and stays at most
+# E long. Ties in cost break by the smaller edge id, the order of the reference method's
+# (cost, edge, timestamp) heap with lazy deletion.
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _before(c1, e1, c2, e2):
+    return c1 < c2 or (c1 == c2 and e1 < e2)
 
 
 @njit(cache=True, error_model="numpy")
-def _less(c1, e1, s1, c2, e2, s2):
-    if c1 < c2:
-        return True
-    if c1 > c2:
-        return False
-    if e1 < e2:
-        return True
-    if e1 > e2:
-        return False
-    return s1 < s2
-
-
-@njit(cache=True, error_model="numpy")
-def heap_push(hc, he, hs, n, cost, edge, stamp):
-    """Push into a heap of size ``n`` (capacity must allow it); returns the new size."""
-    i = n
-    hc[i] = cost
-    he[i] = edge
-    hs[i] = stamp
+def _sift_up(hc, he, pos, i):
+    c = hc[i]
+    e = he[i]
     while i > 0:
-        p = (i - 1) // 2
-        if _less(hc[i], he[i], hs[i], hc[p], he[p], hs[p]):
-            hc[i], hc[p] = hc[p], hc[i]
-            he[i], he[p] = he[p], he[i]
-            hs[i], hs[p] = hs[p], hs[i]
+        p = (i - 1) >> 1
+        if _before(c, e, hc[p], he[p]):
+            hc[i] = hc[p]
+            he[i] = he[p]
+            pos[he[i]] = i
             i = p
         else:
             break
-    return n + 1
+    hc[i] = c
+    he[i] = e
+    pos[e] = i
 
 
 @njit(cache=True, error_model="numpy")
-def _sift_down(hc, he, hs, n, i):
+def _sift_down(hc, he, pos, n, i):
+    c = hc[i]
+    e = he[i]
     while True:
         lc = 2 * i + 1
         if lc >= n:
             break
         m = lc
         rc = lc + 1
-        if rc < n and _less(hc[rc], he[rc], hs[rc], hc[lc], he[lc], hs[lc]):
+        if rc < n and _before(hc[rc], he[rc], hc[lc], he[lc]):
             m = rc
-        if _less(hc[m], he[m], hs[m], hc[i], he[i], hs[i]):
-            hc[i], hc[m] = hc[m], hc[i]
-            he[i], he[m] = he[m], he[i]
-            hs[i], hs[m] = hs[m], hs[i]
+        if _before(hc[m], he[m], c, e):
+            hc[i] = hc[m]
+            he[i] = he[m]
+            pos[he[i]] = i
             i = m
         else:
             break
+    hc[i] = c
+    he[i] = e
+    pos[e] = i
 
 
 @njit(cache=True, error_model="numpy")
-def heap_pop(hc, he, hs, n):
-    """Remove the top of a heap of size ``n`` (read it first); returns the new size."""
-    n -= 1
-    hc[0] = hc[n]
-    he[0] = he[n]
-    hs[0] = hs[n]
-    _sift_down(hc, he, hs, n, 0)
+def heap_build(hc, he, pos, n):
+    """Heapify the first ``n`` entries in place and fill ``pos``."""
+    for i in range(n):
+        pos[he[i]] = i
+    for i in range(n // 2 - 1, -1, -1):
+        _sift_down(hc, he, pos, n, i)
+
+
+@njit(cache=True, error_model="numpy")
+def heap_set(hc, he, pos, n, edge, cost):
+    """Insert ``edge`` with ``cost`` or change its cost; returns the new size."""
+    i = pos[edge]
+    if i < 0:
+        hc[n] = cost
+        he[n] = edge
+        _sift_up(hc, he, pos, n)
+        return n + 1
+    old = hc[i]
+    hc[i] = cost
+    if cost < old:
+        _sift_up(hc, he, pos, i)
+    else:
+        _sift_down(hc, he, pos, n, i)
     return n
 
 
 @njit(cache=True, error_model="numpy")
-def heap_compact(hc, he, hs, n, stamp):
-    """Drop stale entries (stamp mismatch) and re-heapify in place; returns the new size."""
-    m = 0
-    for i in range(n):
-        e = he[i]
-        if hs[i] == stamp[e]:
-            hc[m] = hc[i]
-            he[m] = he[i]
-            hs[m] = hs[i]
-            m += 1
-    for i in range(m // 2 - 1, -1, -1):
-        _sift_down(hc, he, hs, m, i)
-    return m
+def heap_remove(hc, he, pos, n, edge):
+    """Remove ``edge`` if it is in the heap; returns the new size."""
+    i = pos[edge]
+    if i < 0:
+        return n
+    pos[edge] = -1
+    n -= 1
+    if i == n:
+        return n
+    hc[i] = hc[n]
+    he[i] = he[n]
+    pos[he[i]] = i
+    if i > 0 and _before(hc[i], he[i], hc[(i - 1) >> 1], he[(i - 1) >> 1]):
+        _sift_up(hc, he, pos, i)
+    else:
+        _sift_down(hc, he, pos, n, i)
+    return n
 
 
 @njit(cache=True, error_model="numpy")
-def heap_build(hc, he, hs, n):
-    """Heapify the first ``n`` entries in place."""
-    for i in range(n // 2 - 1, -1, -1):
-        _sift_down(hc, he, hs, n, i)
+def heap_pop(hc, he, pos, n):
+    """Remove the top entry (read ``hc[0]``, ``he[0]`` first); returns the new size."""
+    return heap_remove(hc, he, pos, n, he[0])

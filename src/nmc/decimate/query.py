@@ -15,7 +15,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from nmc.decimate.ssp import Decimation
 from nmc.errors import GeometryError
@@ -47,53 +47,47 @@ class MappedPoints:
     steps: np.ndarray
 
 
-@njit(cache=True, error_model="numpy")
-def _bary2(px, py, ax, ay, bx, by, cx, cy, out):
-    den = (bx - ax) * (cy - ay) - (cx - ax) * (by - ay)
-    out[0] = ((bx - px) * (cy - py) - (cx - px) * (by - py)) / den
-    out[1] = ((cx - px) * (ay - py) - (ax - px) * (cy - py)) / den
-    out[2] = ((ax - px) * (by - py) - (bx - px) * (ay - py)) / den
-
-
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _lookup(labels, o, k, v):
-    lo, hi = o, o + k
-    while lo < hi:
-        mid = (lo + hi) // 2
-        if labels[mid] < v:
-            lo = mid + 1
-        else:
-            hi = mid
-    if lo < o + k and labels[lo] == v:
-        return lo - o
+    """Position of label ``v`` in the record's ascending label list (linear scan, k ~ 9)."""
+    for i in range(k):
+        if labels[o + i] == v:
+            return i
     return -1
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
+def _min3(a, b, c):
+    m = a if a < b else b
+    return m if m < c else c
+
+
+@njit(cache=True, error_model="numpy", parallel=True)
 def _coarse_to_fine(start_face, start_labels, bary, label_off, labels, uv, new_uv, b, face_off,
                     face_ids, face_local, face_rec_off, face_rec, out_face, out_bary, out_steps,
-                    worst):
+                    status, worst):
+    """Backward walk of every query (parallel over queries); per-query status and clamp."""
     n = start_face.shape[0]
     nrec = label_off.shape[0] - 1
-    lb = np.empty(3, dtype=np.int64)
-    loc = np.empty(3, dtype=np.int64)
-    beta = np.empty(3)
-    cand = np.empty(3)
-    best = np.empty(3)
-    for qi in range(n):
+    for qi in prange(n):
         f = start_face[qi]
-        for c in range(3):
-            lb[c] = start_labels[qi, c]
-            beta[c] = bary[qi, c]
+        l0 = start_labels[qi, 0]
+        l1 = start_labels[qi, 1]
+        l2 = start_labels[qi, 2]
+        w0 = bary[qi, 0]
+        w1 = bary[qi, 1]
+        w2 = bary[qi, 2]
         last = nrec
         steps = 0
+        bad = 0
+        wq = 0.0
         while True:
             # Largest record of face f below `last`.
             lo = face_rec_off[f]
-            hi = face_rec_off[f + 1]
-            a, z = lo, hi
+            a = lo
+            z = face_rec_off[f + 1]
             while a < z:
-                mid = (a + z) // 2
+                mid = (a + z) >> 1
                 if face_rec[mid] < last:
                     a = mid + 1
                 else:
@@ -106,83 +100,112 @@ def _coarse_to_fine(start_face, start_labels, bary, label_off, labels, uv, new_u
             o = label_off[r]
             k = label_off[r + 1] - o
             b0 = b[r, 0]
-            for c in range(3):
-                li = _lookup(labels, o, k, lb[c])
-                if li < 0:
-                    return 2, qi
-                loc[c] = li
+            i0 = _lookup(labels, o, k, l0)
+            i1 = _lookup(labels, o, k, l1)
+            i2 = _lookup(labels, o, k, l2)
+            if i0 < 0 or i1 < 0 or i2 < 0:
+                bad = 2
+                break
+            # Point in the record's post UV (row b0 is the merged vertex).
             px = 0.0
             py = 0.0
-            for c in range(3):
-                li = loc[c]
-                if li == b0:
-                    ux, uy = new_uv[r, 0], new_uv[r, 1]
-                else:
-                    ux, uy = uv[o + li, 0], uv[o + li, 1]
-                px += beta[c] * ux
-                py += beta[c] * uy
+            if i0 == b0:
+                px += w0 * new_uv[r, 0]
+                py += w0 * new_uv[r, 1]
+            else:
+                px += w0 * uv[o + i0, 0]
+                py += w0 * uv[o + i0, 1]
+            if i1 == b0:
+                px += w1 * new_uv[r, 0]
+                py += w1 * new_uv[r, 1]
+            else:
+                px += w1 * uv[o + i1, 0]
+                py += w1 * uv[o + i1, 1]
+            if i2 == b0:
+                px += w2 * new_uv[r, 0]
+                py += w2 * new_uv[r, 1]
+            else:
+                px += w2 * uv[o + i2, 0]
+                py += w2 * uv[o + i2, 1]
+            # Locate it among the pre faces: largest minimum barycentric.
             fo = face_off[r]
             nf = face_off[r + 1] - fo
             bestmin = -np.inf
             bestt = -1
+            c0 = 0.0
+            c1 = 0.0
+            c2 = 0.0
             for t in range(nf):
-                i0 = face_local[fo + t, 0]
-                i1 = face_local[fo + t, 1]
-                i2 = face_local[fo + t, 2]
-                _bary2(px, py, uv[o + i0, 0], uv[o + i0, 1], uv[o + i1, 0], uv[o + i1, 1],
-                       uv[o + i2, 0], uv[o + i2, 1], cand)
-                mn = min(cand[0], min(cand[1], cand[2]))
+                j0 = o + face_local[fo + t, 0]
+                j1 = o + face_local[fo + t, 1]
+                j2 = o + face_local[fo + t, 2]
+                ax = uv[j0, 0]
+                ay = uv[j0, 1]
+                bx = uv[j1, 0]
+                by = uv[j1, 1]
+                cx = uv[j2, 0]
+                cy = uv[j2, 1]
+                den = (bx - ax) * (cy - ay) - (cx - ax) * (by - ay)
+                e0 = ((bx - px) * (cy - py) - (cx - px) * (by - py)) / den
+                e1 = ((cx - px) * (ay - py) - (ax - px) * (cy - py)) / den
+                e2 = ((ax - px) * (by - py) - (bx - px) * (ay - py)) / den
+                mn = _min3(e0, e1, e2)
                 if mn > bestmin:
                     bestmin = mn
                     bestt = t
-                    best[0] = cand[0]
-                    best[1] = cand[1]
-                    best[2] = cand[2]
+                    c0 = e0
+                    c1 = e1
+                    c2 = e2
             if bestt < 0 or not (bestmin > -1.0):
-                return 1, qi
-            ssum = 0.0
-            for c in range(3):
-                if best[c] < 0.0:
-                    if -best[c] > worst[0]:
-                        worst[0] = -best[c]
-                    best[c] = 0.0
-                ssum += best[c]
-            for c in range(3):
-                beta[c] = best[c] / ssum
-                lb[c] = labels[o + face_local[fo + bestt, c]]
+                bad = 1
+                break
+            if bestmin < 0.0:
+                if -bestmin > wq:
+                    wq = -bestmin
+                c0 = max(c0, 0.0)
+                c1 = max(c1, 0.0)
+                c2 = max(c2, 0.0)
+            ssum = c0 + c1 + c2
+            w0 = c0 / ssum
+            w1 = c1 / ssum
+            w2 = c2 / ssum
+            l0 = labels[o + face_local[fo + bestt, 0]]
+            l1 = labels[o + face_local[fo + bestt, 1]]
+            l2 = labels[o + face_local[fo + bestt, 2]]
             f = face_ids[fo + bestt]
+        status[qi] = bad
+        worst[qi] = wq
         out_face[qi] = f
-        for c in range(3):
-            out_bary[qi, c] = beta[c]
+        out_bary[qi, 0] = w0
+        out_bary[qi, 1] = w1
+        out_bary[qi, 2] = w2
         out_steps[qi] = steps
-    return 0, 0
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", parallel=True)
 def _fine_to_coarse(start_face, start_labels, bary, label_off, labels, uv, new_uv, b, face_off,
                     face_ids, face_local, face_rec_off, face_rec, out_face, out_labels, out_bary,
-                    out_steps, worst):
+                    out_steps, status, worst):
+    """Forward walk of every query (parallel over queries); per-query status and clamp."""
     n = start_face.shape[0]
-    lb = np.empty(3, dtype=np.int64)
-    loc = np.empty(3, dtype=np.int64)
-    beta = np.empty(3)
-    cand = np.empty(3)
-    best = np.empty(3)
-    post = np.empty(3, dtype=np.int64)
-    bestpost = np.empty(3, dtype=np.int64)
-    for qi in range(n):
+    for qi in prange(n):
         f = start_face[qi]
-        for c in range(3):
-            lb[c] = start_labels[qi, c]
-            beta[c] = bary[qi, c]
+        l0 = start_labels[qi, 0]
+        l1 = start_labels[qi, 1]
+        l2 = start_labels[qi, 2]
+        w0 = bary[qi, 0]
+        w1 = bary[qi, 1]
+        w2 = bary[qi, 2]
         last = -1
         steps = 0
+        bad = 0
+        wq = 0.0
         while True:
-            lo = face_rec_off[f]
+            a = face_rec_off[f]
             hi = face_rec_off[f + 1]
-            a, z = lo, hi
+            z = hi
             while a < z:
-                mid = (a + z) // 2
+                mid = (a + z) >> 1
                 if face_rec[mid] <= last:
                     a = mid + 1
                 else:
@@ -196,63 +219,100 @@ def _fine_to_coarse(start_face, start_labels, bary, label_off, labels, uv, new_u
             k = label_off[r + 1] - o
             b0 = b[r, 0]
             b1 = b[r, 1]
-            for c in range(3):
-                li = _lookup(labels, o, k, lb[c])
-                if li < 0:
-                    return 2, qi
-                loc[c] = li
-            px = 0.0
-            py = 0.0
-            for c in range(3):
-                px += beta[c] * uv[o + loc[c], 0]
-                py += beta[c] * uv[o + loc[c], 1]
+            i0 = _lookup(labels, o, k, l0)
+            i1 = _lookup(labels, o, k, l1)
+            i2 = _lookup(labels, o, k, l2)
+            if i0 < 0 or i1 < 0 or i2 < 0:
+                bad = 2
+                break
+            px = w0 * uv[o + i0, 0] + w1 * uv[o + i1, 0] + w2 * uv[o + i2, 0]
+            py = w0 * uv[o + i0, 1] + w1 * uv[o + i1, 1] + w2 * uv[o + i2, 1]
+            nx = new_uv[r, 0]
+            ny = new_uv[r, 1]
             fo = face_off[r]
             nf = face_off[r + 1] - fo
             bestmin = -np.inf
             bestt = -1
+            c0 = 0.0
+            c1 = 0.0
+            c2 = 0.0
             for t in range(nf):
-                hb0 = False
-                hb1 = False
-                for c in range(3):
-                    v = face_local[fo + t, c]
-                    hb0 = hb0 or v == b0
-                    hb1 = hb1 or v == b1
-                    post[c] = b0 if v == b1 else v
-                if hb0 and hb1:
-                    continue
-                ax = new_uv[r, 0] if post[0] == b0 else uv[o + post[0], 0]
-                ay = new_uv[r, 1] if post[0] == b0 else uv[o + post[0], 1]
-                bx = new_uv[r, 0] if post[1] == b0 else uv[o + post[1], 0]
-                by = new_uv[r, 1] if post[1] == b0 else uv[o + post[1], 1]
-                cx = new_uv[r, 0] if post[2] == b0 else uv[o + post[2], 0]
-                cy = new_uv[r, 1] if post[2] == b0 else uv[o + post[2], 1]
-                _bary2(px, py, ax, ay, bx, by, cx, cy, cand)
-                mn = min(cand[0], min(cand[1], cand[2]))
+                v0 = face_local[fo + t, 0]
+                v1 = face_local[fo + t, 1]
+                v2 = face_local[fo + t, 2]
+                h0 = v0 == b0 or v1 == b0 or v2 == b0
+                h1 = v0 == b1 or v1 == b1 or v2 == b1
+                if h0 and h1:
+                    continue  # collapsed with the edge: not a post face
+                # Post corners: b1 becomes b0, which sits at the merged vertex's UV.
+                if v0 == b0 or v0 == b1:
+                    ax = nx
+                    ay = ny
+                else:
+                    ax = uv[o + v0, 0]
+                    ay = uv[o + v0, 1]
+                if v1 == b0 or v1 == b1:
+                    bx = nx
+                    by = ny
+                else:
+                    bx = uv[o + v1, 0]
+                    by = uv[o + v1, 1]
+                if v2 == b0 or v2 == b1:
+                    cx = nx
+                    cy = ny
+                else:
+                    cx = uv[o + v2, 0]
+                    cy = uv[o + v2, 1]
+                den = (bx - ax) * (cy - ay) - (cx - ax) * (by - ay)
+                e0 = ((bx - px) * (cy - py) - (cx - px) * (by - py)) / den
+                e1 = ((cx - px) * (ay - py) - (ax - px) * (cy - py)) / den
+                e2 = ((ax - px) * (by - py) - (bx - px) * (ay - py)) / den
+                mn = _min3(e0, e1, e2)
                 if mn > bestmin:
                     bestmin = mn
                     bestt = t
-                    for c in range(3):
-                        best[c] = cand[c]
-                        bestpost[c] = post[c]
+                    c0 = e0
+                    c1 = e1
+                    c2 = e2
             if bestt < 0 or not (bestmin > -1.0):
-                return 1, qi
-            ssum = 0.0
-            for c in range(3):
-                if best[c] < 0.0:
-                    if -best[c] > worst[0]:
-                        worst[0] = -best[c]
-                    best[c] = 0.0
-                ssum += best[c]
-            for c in range(3):
-                beta[c] = best[c] / ssum
-                lb[c] = labels[o + bestpost[c]]
+                bad = 1
+                break
+            if bestmin < 0.0:
+                if -bestmin > wq:
+                    wq = -bestmin
+                c0 = max(c0, 0.0)
+                c1 = max(c1, 0.0)
+                c2 = max(c2, 0.0)
+            ssum = c0 + c1 + c2
+            w0 = c0 / ssum
+            w1 = c1 / ssum
+            w2 = c2 / ssum
+            v0 = face_local[fo + bestt, 0]
+            v1 = face_local[fo + bestt, 1]
+            v2 = face_local[fo + bestt, 2]
+            l0 = labels[o + (b0 if v0 == b1 else v0)]
+            l1 = labels[o + (b0 if v1 == b1 else v1)]
+            l2 = labels[o + (b0 if v2 == b1 else v2)]
             f = face_ids[fo + bestt]
+        status[qi] = bad
+        worst[qi] = wq
         out_face[qi] = f
-        for c in range(3):
-            out_labels[qi, c] = lb[c]
-            out_bary[qi, c] = beta[c]
+        out_labels[qi, 0] = l0
+        out_labels[qi, 1] = l1
+        out_labels[qi, 2] = l2
+        out_bary[qi, 0] = w0
+        out_bary[qi, 1] = w1
+        out_bary[qi, 2] = w2
         out_steps[qi] = steps
-    return 0, 0
+
+
+def _status(status: np.ndarray, worst: np.ndarray) -> tuple[int, int, float]:
+    """First failing query (code, index) and the worst clamp over all queries."""
+    badq = np.flatnonzero(status)
+    w = float(worst.max()) if len(worst) else 0.0
+    if len(badq):
+        return int(status[badq[0]]), int(badq[0]), w
+    return 0, 0, w
 
 
 def _raise(code: int, qi: int, worst: float, direction: str) -> None:
@@ -288,6 +348,26 @@ def _check_bary(face: np.ndarray, bary: np.ndarray, n_faces: int) -> tuple[np.nd
     return face, bary
 
 
+#: Batches at least this large are walked in face order (records of nearby faces share cache
+#: lines, which makes a random batch several times faster) and returned in the caller's order.
+SORT_MIN = 4096
+
+
+def _locality_order(face: np.ndarray) -> np.ndarray | None:
+    if len(face) < SORT_MIN or bool(np.all(face[1:] >= face[:-1])):
+        return None
+    return np.argsort(face, kind="stable")
+
+
+def _unpermute(order: np.ndarray, *arrays: np.ndarray) -> tuple[np.ndarray, ...]:
+    out = []
+    for a in arrays:
+        r = np.empty_like(a)
+        r[order] = a
+        out.append(r)
+    return tuple(out)
+
+
 def coarse_to_fine(dec: Decimation, coarse_face: np.ndarray, barycentric: np.ndarray
                    ) -> MappedPoints:
     """Map points of the coarse surface to the original (cleaned) surface.
@@ -312,17 +392,25 @@ def coarse_to_fine(dec: Decimation, coarse_face: np.ndarray, barycentric: np.nda
         If a point cannot be located, or a clamp exceeds :data:`CLAMP_TOLERANCE`.
     """
     g, bary = _check_bary(coarse_face, barycentric, len(dec.faces))
-    start_face = dec.face_birth[g]
-    start_labels = dec.vertex_labels[dec.faces[g]]
+    order = _locality_order(g)
+    gs = g if order is None else g[order]
+    bs = bary if order is None else bary[order]
+    start_face = dec.face_birth[gs]
+    start_labels = dec.vertex_labels[dec.faces[gs]]
     n = len(g)
     out_face = np.empty(n, dtype=np.int64)
     out_bary = np.empty((n, 3))
     steps = np.empty(n, dtype=np.int64)
-    worst = np.zeros(1)
-    code, qi = _coarse_to_fine(start_face, start_labels, bary, *_records(dec), out_face,
-                               out_bary, steps, worst)
-    _raise(int(code), int(qi), float(worst[0]), "coarse->fine")
-    return MappedPoints(out_face, out_bary, float(worst[0]), steps)
+    status = np.empty(n, dtype=np.int8)
+    worst = np.empty(n)
+    _coarse_to_fine(start_face, start_labels, bs, *_records(dec), out_face, out_bary, steps,
+                    status, worst)
+    code, qi, w = _status(status, worst)
+    if order is not None:
+        qi = int(order[qi])
+        out_face, out_bary, steps = _unpermute(order, out_face, out_bary, steps)
+    _raise(code, qi, w, "coarse->fine")
+    return MappedPoints(out_face, out_bary, w, steps)
 
 
 def fine_to_coarse(dec: Decimation, fine_face: np.ndarray, barycentric: np.ndarray
@@ -348,16 +436,25 @@ def fine_to_coarse(dec: Decimation, fine_face: np.ndarray, barycentric: np.ndarr
         If a point cannot be located, or a clamp exceeds :data:`CLAMP_TOLERANCE`.
     """
     f, bary = _check_bary(fine_face, barycentric, len(dec.fine_faces))
+    order = _locality_order(f)
+    if order is not None:
+        f, bary = f[order], bary[order]
     start_labels = dec.fine_faces[f]
     n = len(f)
     out_face = np.empty(n, dtype=np.int64)
     out_labels = np.empty((n, 3), dtype=np.int64)
     out_bary = np.empty((n, 3))
     steps = np.empty(n, dtype=np.int64)
-    worst = np.zeros(1)
-    code, qi = _fine_to_coarse(f, start_labels, bary, *_records(dec), out_face, out_labels,
-                               out_bary, steps, worst)
-    _raise(int(code), int(qi), float(worst[0]), "fine->coarse")
+    status = np.empty(n, dtype=np.int8)
+    worst = np.empty(n)
+    _fine_to_coarse(f, start_labels, bary, *_records(dec), out_face, out_labels, out_bary, steps,
+                    status, worst)
+    code, qi, w = _status(status, worst)
+    if order is not None:
+        qi = int(order[qi])
+        out_face, out_bary, steps, out_labels = _unpermute(order, out_face, out_bary, steps,
+                                                           out_labels)
+    _raise(code, qi, w, "fine->coarse")
     coarse = dec.face_to_coarse[out_face]
     if np.any(coarse < 0):
         raise GeometryError("fine->coarse ended on a collapsed face: the records are inconsistent")
@@ -365,7 +462,7 @@ def fine_to_coarse(dec: Decimation, fine_face: np.ndarray, barycentric: np.ndarr
     expect = dec.vertex_labels[dec.faces[coarse]]
     if not np.array_equal(expect, out_labels):
         raise GeometryError("fine->coarse labels do not match the coarse faces")
-    return MappedPoints(coarse, out_bary, float(worst[0]), steps)
+    return MappedPoints(coarse, out_bary, w, steps)
 
 
 def fine_points(dec: Decimation, face: np.ndarray, barycentric: np.ndarray) -> np.ndarray:

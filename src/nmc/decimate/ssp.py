@@ -10,7 +10,9 @@ bijection between the coarse and the original surface (queries: :mod:`nmc.decima
 
 Pipeline::
 
-    input (V, F) --clean--> manifold mesh --close holes with the infinity vertex-->
+    input (V, F) --clean (degenerate/duplicate faces, unreferenced vertices)-->
+    --split non-manifold vertices--> --weld coincident vertices (topology-checked collapses)-->
+    manifold mesh --close holes with the infinity vertex-->
     quadrics + edge costs --greedy loop: pop cheapest edge
         link test -> pre patch -> joint LSCM (cases 0/1/2) -> checks -> record -> collapse
     --> coarse mesh + collapse records (CSR) + face -> record index
@@ -33,7 +35,7 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numba import njit
@@ -41,6 +43,7 @@ from numba import njit
 from nmc.decimate.qslim import (
     COST_MIDPOINT,
     COST_QSLIM,
+    COST_ZERO_LENGTH,
     check_manifold,
     check_vertex_fans,
     close_boundaries,
@@ -48,9 +51,9 @@ from nmc.decimate.qslim import (
     edge_flaps,
     fan,
     heap_build,
-    heap_compact,
     heap_pop,
-    heap_push,
+    heap_remove,
+    heap_set,
     vertex_quadrics,
 )
 from nmc.errors import ConfigError, EmptyMeshError, MeshError, NonManifoldError
@@ -70,14 +73,18 @@ REJECT_NAMES = (
     "uv_quality",
     "solve",           # reduced LSCM system not positive definite
     "topology",        # endpoint is the infinity vertex, or a broken fan
+    "uv_boundary",     # the pre patch's UV boundary polygon is not simple (it overlaps itself)
 )
-_R_LINK, _R_SMALL, _R_LARGE, _R_BQ, _R_NAN, _R_AREA, _R_ANGLE, _R_UVQ, _R_SOLVE, _R_TOPO = range(
-    1, 11
-)
+(_R_LINK, _R_SMALL, _R_LARGE, _R_BQ, _R_NAN, _R_AREA, _R_ANGLE, _R_UVQ, _R_SOLVE, _R_TOPO,
+ _R_BPOLY) = range(1, 12)
 
 # State counters.
 _S_NREC, _S_NV, _S_NF, _S_HEAP, _S_FACES, _S_VERTS, _S_STATUS, _S_ATTEMPTS = range(8)
 _N_STATE = 8
+#: A 3D face is degenerate when ``|cross(e1, e2)| <= DEGENERATE_3D * longest_edge**2``. Such faces
+#: (e.g. from position quantization) are left out of the conformal energy and of the UV quality
+#: test; their UV triangles must still have positive area.
+DEGENERATE_3D = 1e-12
 STATUS_RUNNING, STATUS_REACHED, STATUS_STALLED = 0, 1, 2
 
 
@@ -106,6 +113,15 @@ class SSPConfig:
         Largest patch (vertices or faces) a collapse may have; larger ones are rejected.
     ssp : bool
         If false, run plain decimation without flattening or records (for tests and timing).
+    weld_coincident : bool
+        Before decimating, collapse edges whose endpoints coincide exactly (as left by position
+        quantization, e.g. Draco), wherever the link condition allows. Such edges make the
+        conformal flattening singular, so no SSP collapse could ever remove them. The welded mesh
+        has the same point set as the input; ``Decimation.fine_*`` describe it.
+    split_nonmanifold_vertices : bool
+        Give every fan of a non-manifold vertex (two boundary loops or two closed fans meeting at
+        one vertex) its own copy of the vertex instead of refusing the mesh. Non-manifold edges
+        are always refused.
     """
 
     boundary_quality: float = 0.3
@@ -116,6 +132,8 @@ class SSPConfig:
     regularizer_relative: bool = True
     max_patch: int = 120
     ssp: bool = True
+    weld_coincident: bool = True
+    split_nonmanifold_vertices: bool = True
 
 
 @dataclass
@@ -150,6 +168,13 @@ class Decimation:
         Rejected collapse attempts by reason.
     timings : dict[str, float]
         Seconds spent in setup, compile (first call only) and the greedy loop.
+    input_to_fine : (V_in,) int64 or None
+        Cleaned vertex of every input vertex (coincident vertices welded into one share it; -1 for
+        unreferenced input vertices).
+    welded : int
+        Number of coincident-vertex edges collapsed before decimation.
+    split : int
+        Number of vertex copies added to make non-manifold vertices manifold.
     """
 
     vertices: np.ndarray
@@ -175,6 +200,9 @@ class Decimation:
     cost: str
     rejections: dict = field(default_factory=dict)
     timings: dict = field(default_factory=dict)
+    input_to_fine: np.ndarray | None = None
+    welded: int = 0
+    split: int = 0
 
     @property
     def n_records(self) -> int:
@@ -242,11 +270,29 @@ def _quality3(ax, ay, az, bx, by, bz, cx, cy, cz):
 
 
 @njit(cache=True, error_model="numpy")
+def _degenerate3(a, b, c):
+    """Whether the 3D triangle (a, b, c) has no area to working precision (see DEGENERATE_3D)."""
+    ux, uy, uz = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+    vx, vy, vz = c[0] - a[0], c[1] - a[1], c[2] - a[2]
+    wx, wy, wz = c[0] - b[0], c[1] - b[1], c[2] - b[2]
+    crx = uy * vz - uz * vy
+    cry = uz * vx - ux * vz
+    crz = ux * vy - uy * vx
+    l2 = max(ux * ux + uy * uy + uz * uz, max(vx * vx + vy * vy + vz * vz,
+                                              wx * wx + wy * wy + wz * wz))
+    return np.sqrt(crx * crx + cry * cry + crz * crz) <= DEGENERATE_3D * l2
+
+
+@njit(cache=True, error_model="numpy")
 def _add_face_energy(m, s0, s1, s2, p):
     """Add one face's conformal energy E_D - A (as phi^T M phi) for slots s0, s1, s2.
 
-    ``p`` (3, 3) holds the face's 3D corners; the cotangents come from it.
+    ``p`` (3, 3) holds the face's 3D corners; the cotangents come from it. A face without 3D
+    area has no conformal energy (its cotangents are infinite) and adds nothing; its UV triangle
+    is then set by its neighbours.
     """
+    if _degenerate3(p[0], p[1], p[2]):
+        return
     sl = (s0, s1, s2)
     for c in range(3):
         c1 = (c + 1) % 3
@@ -389,7 +435,77 @@ def _corner_angle(ax, ay, bx, by, cx, cy):
 
 
 @njit(cache=True, error_model="numpy")
-def _check_uv(k, lf, npre, post, npost, b0, b1, new_slot, phi, params):
+def _orient(ax, ay, bx, by, cx, cy):
+    return (bx - ax) * (cy - ay) - (cx - ax) * (by - ay)
+
+
+@njit(cache=True, error_model="numpy")
+def _boundary_simple(lf, npre, phi):
+    """Whether the UV boundary loop of the pre patch is a simple polygon.
+
+    Positive face areas and the angle sums do not exclude a patch whose boundary touches or
+    overlaps itself: e.g. a mesh-boundary vertex whose faces span a full turn, so that its two
+    boundary edges coincide. Point location would then be ambiguous. Non-adjacent boundary edges
+    must not meet (touching counts); adjacent ones must not fold onto each other.
+    """
+    nb = 0
+    bi = np.empty(3 * npre, dtype=np.int64)
+    bj = np.empty(3 * npre, dtype=np.int64)
+    for t in range(npre):
+        for c in range(3):
+            i = lf[t, c]
+            j = lf[t, (c + 1) % 3]
+            twin = False
+            for t2 in range(npre):
+                for c2 in range(3):
+                    if lf[t2, c2] == j and lf[t2, (c2 + 1) % 3] == i:
+                        twin = True
+            if not twin:
+                bi[nb] = i
+                bj[nb] = j
+                nb += 1
+    for u in range(nb):
+        p0, p1 = bi[u], bj[u]
+        ax, ay, bx, by = phi[2 * p0], phi[2 * p0 + 1], phi[2 * p1], phi[2 * p1 + 1]
+        for w in range(u + 1, nb):
+            q0, q1 = bi[w], bj[w]
+            cx, cy, dx, dy = phi[2 * q0], phi[2 * q0 + 1], phi[2 * q1], phi[2 * q1 + 1]
+            shared = (p0 == q0) + (p0 == q1) + (p1 == q0) + (p1 == q1)
+            if shared >= 2:
+                return False  # the same edge twice: not a disc
+            if shared == 1:
+                # Common vertex o, far ends e and g: reject if they point the same way.
+                if p0 == q0 or p0 == q1:
+                    ox, oy, ex, ey = ax, ay, bx, by
+                else:
+                    ox, oy, ex, ey = bx, by, ax, ay
+                if p0 == q0 or p1 == q0:
+                    gx, gy = dx, dy
+                else:
+                    gx, gy = cx, cy
+                ux, uy, vx, vy = ex - ox, ey - oy, gx - ox, gy - oy
+                cr = ux * vy - uy * vx
+                dt = ux * vx + uy * vy
+                if dt > 0.0 and abs(cr) <= 1e-9 * dt:
+                    return False
+                continue
+            o1 = _orient(ax, ay, bx, by, cx, cy)
+            o2 = _orient(ax, ay, bx, by, dx, dy)
+            o3 = _orient(cx, cy, dx, dy, ax, ay)
+            o4 = _orient(cx, cy, dx, dy, bx, by)
+            if o1 * o2 <= 0.0 and o3 * o4 <= 0.0:
+                if o1 == 0.0 and o2 == 0.0:
+                    # Collinear: they meet only if their extents along the line overlap.
+                    if max(ax, bx) < min(cx, dx) or max(cx, dx) < min(ax, bx):
+                        continue
+                    if max(ay, by) < min(cy, dy) or max(cy, dy) < min(ay, by):
+                        continue
+                return False
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def _check_uv(k, lf, npre, post, npost, b0, b1, new_slot, phi, params, lpos, pnew):
     for i in range(2 * (k + 1)):
         if np.isnan(phi[i]):
             return _R_NAN
@@ -400,8 +516,9 @@ def _check_uv(k, lf, npre, post, npost, b0, b1, new_slot, phi, params):
     sa1 = 0.0
     for t in range(npre):
         i, j, h = lf[t, 0], lf[t, 1], lf[t, 2]
+        mq = 0.0 if _degenerate3(lpos[i], lpos[j], lpos[h]) else min_q
         code = _uv_face_ok(phi[2 * i], phi[2 * i + 1], phi[2 * j], phi[2 * j + 1],
-                           phi[2 * h], phi[2 * h + 1], min_area, min_q)
+                           phi[2 * h], phi[2 * h + 1], min_area, mq)
         if code != 0:
             return code
         for c in range(3):
@@ -417,14 +534,20 @@ def _check_uv(k, lf, npre, post, npost, b0, b1, new_slot, phi, params):
                     sa1 += ang
     if sa0 > max_angle or sa1 > max_angle:
         return _R_ANGLE
+    if not _boundary_simple(lf, npre, phi):
+        return _R_BPOLY
     sn = 0.0
     sl = np.empty(3, dtype=np.int64)
     for t in range(npost):
         for c in range(3):
             sl[c] = new_slot if post[t, c] == b0 else post[t, c]
         i, j, h = sl[0], sl[1], sl[2]
+        pa = pnew if post[t, 0] == b0 else lpos[post[t, 0]]
+        pb = pnew if post[t, 1] == b0 else lpos[post[t, 1]]
+        pc = pnew if post[t, 2] == b0 else lpos[post[t, 2]]
+        mq = 0.0 if _degenerate3(pa, pb, pc) else min_q
         code = _uv_face_ok(phi[2 * i], phi[2 * i + 1], phi[2 * j], phi[2 * j + 1],
-                           phi[2 * h], phi[2 * h + 1], min_area, min_q)
+                           phi[2 * h], phi[2 * h + 1], min_area, mq)
         if code != 0:
             return code
         for c in range(3):
@@ -529,14 +652,16 @@ def _flatten(k, lf, npre, post, npost, lpos, pnew, b0, b1, s_bnd, d_bnd, edge_bn
                                 m, r, rhs, free, phi_best)
         if code != 0:
             return code, 0
-        return _check_uv(k, lf, npre, post, npost, b0, b1, k, phi_best, params), k
+        return _check_uv(k, lf, npre, post, npost, b0, b1, k, phi_best, params, lpos,
+                         pnew), k
     if nb == 1:
         w = b0 if s_bnd else b1
         code = _solve_candidate(k, lf, npre, post, npost, lpos, pnew, b0, b1, w, xfix, 0,
                                 m, r, rhs, free, phi_best)
         if code != 0:
             return code, 0
-        return _check_uv(k, lf, npre, post, npost, b0, b1, w, phi_best, params), w
+        return _check_uv(k, lf, npre, post, npost, b0, b1, w, phi_best, params, lpos,
+                         pnew), w
     if not edge_bnd:
         return _R_LINK, 0
     # Case 2: the collapsed edge is on the boundary; three candidate solves.
@@ -576,19 +701,13 @@ def _flatten(k, lf, npre, post, npost, lpos, pnew, b0, b1, s_bnd, d_bnd, edge_bn
                 phi_best[i] = phi[i]
     if best_slot < 0:
         return best_code, 0
-    return _check_uv(k, lf, npre, post, npost, b0, b1, best_slot, phi_best, params), best_slot
-
-
-@njit(cache=True, error_model="numpy")
-def _ensure_heap(hc, he, hs, n, stamp, need):
-    if n + need > hc.shape[0]:
-        n = heap_compact(hc, he, hs, n, stamp)
-    return n
+    return _check_uv(k, lf, npre, post, npost, b0, b1, best_slot, phi_best, params,
+                     lpos, pnew), best_slot
 
 
 @njit(cache=True, error_model="numpy")
 def _run(x, faces, n_real_faces, inf_v, edges, emap, ef, ei, q, ecost, eplace, stamp, visit,
-         hc, he, hs, state, rej, mode, target_faces, target_vertices, max_collapses, params,
+         hc, he, hpos, state, rej, mode, target_faces, target_vertices, max_collapses, params,
          do_ssp, max_patch, lab_off, lab, ruv, rnew, rb, fc_off, fc_id, fc_loc):
     """Greedy collapse loop; runs at most ``max_collapses`` successful collapses and returns.
 
@@ -615,6 +734,7 @@ def _run(x, faces, n_real_faces, inf_v, edges, emap, ef, ei, q, ecost, eplace, s
     pnew = np.empty(3)
     ptmp = np.empty(3)
     fs_sv = np.empty(2, dtype=np.int64)
+    killed = np.empty(2, dtype=np.int64)
     done = 0
     while done < max_collapses:
         if target_faces >= 0 and state[_S_FACES] <= target_faces:
@@ -629,9 +749,8 @@ def _run(x, faces, n_real_faces, inf_v, edges, emap, ef, ei, q, ecost, eplace, s
             if hc[0] == np.inf:
                 break
             ce = he[0]
-            cs = hs[0]
-            state[_S_HEAP] = heap_pop(hc, he, hs, state[_S_HEAP])
-            if cs == stamp[ce]:
+            state[_S_HEAP] = heap_pop(hc, he, hpos, state[_S_HEAP])
+            if stamp[ce] >= 0:
                 e = ce
                 break
         if e < 0:
@@ -643,21 +762,20 @@ def _run(x, faces, n_real_faces, inf_v, edges, emap, ef, ei, q, ecost, eplace, s
         code = _attempt(e, x, q, faces, n_real_faces, inf_v, edges, emap, ef, ei, eplace, stamp,
                         state, params, do_ssp, max_patch, lab_off, lab, ruv, rnew, rb, fc_off,
                         fc_id, fc_loc, fs, fd, ns, nd, pre, loc, lf, post, lpos, m, rr, rhs, free,
-                        phi, phi_best, xfix, pnew)
+                        phi, phi_best, xfix, pnew, killed)
         if code > 0:
             rej[code] += 1
-            ecost[e] = np.inf  # the valid heap entry of e is now +inf
-            stamp[e] += 1
-            state[_S_HEAP] = _ensure_heap(hc, he, hs, state[_S_HEAP], stamp, 1)
-            state[_S_HEAP] = heap_push(hc, he, hs, state[_S_HEAP], np.inf, e, stamp[e])
+            ecost[e] = np.inf  # back into the queue at +inf until a neighbour refreshes it
+            state[_S_HEAP] = heap_set(hc, he, hpos, state[_S_HEAP], e, np.inf)
             continue
+        for t in range(2):
+            state[_S_HEAP] = heap_remove(hc, he, hpos, state[_S_HEAP], killed[t])
         nfs = -code // 100000
         nfd = -code % 100000
         sv = min(fs_sv[0], fs_sv[1])
         done += 1
         # Refresh every edge of the faces around the two endpoints that are still alive.
         tag = state[_S_ATTEMPTS]
-        state[_S_HEAP] = _ensure_heap(hc, he, hs, state[_S_HEAP], stamp, 3 * (nfs + nfd))
         for t in range(nfs + nfd):
             f = fs[t] if t < nfs else fd[t - nfs]
             if faces[f, 0] < 0:
@@ -678,15 +796,18 @@ def _run(x, faces, n_real_faces, inf_v, edges, emap, ef, ei, q, ecost, eplace, s
                 eplace[ed, 0] = ptmp[0]
                 eplace[ed, 1] = ptmp[1]
                 eplace[ed, 2] = ptmp[2]
-                stamp[ed] += 1
-                state[_S_HEAP] = heap_push(hc, he, hs, state[_S_HEAP], cost, ed, stamp[ed])
+                state[_S_HEAP] = heap_set(hc, he, hpos, state[_S_HEAP], ed, cost)
 
 
 @njit(cache=True, error_model="numpy")
 def _attempt(e, x, q, faces, n_real_faces, inf_v, edges, emap, ef, ei, eplace, stamp, state,
              params, do_ssp, max_patch, lab_off, lab, ruv, rnew, rb, fc_off, fc_id, fc_loc, fs,
-             fd, ns, nd, pre, loc, lf, post, lpos, m, rr, rhs, free, phi, phi_best, xfix, pnew):
-    """Try to collapse edge ``e``; returns a rejection code > 0, or -(100000 nfs + nfd)."""
+             fd, ns, nd, pre, loc, lf, post, lpos, m, rr, rhs, free, phi, phi_best, xfix, pnew,
+             killed):
+    """Try to collapse edge ``e``; returns a rejection code > 0, or -(100000 nfs + nfd).
+
+    On success ``killed`` receives the two side edges that the collapse merged away.
+    """
     s = min(edges[e, 0], edges[e, 1])
     d = max(edges[e, 0], edges[e, 1])
     if d == inf_v or s == d or s < 0:
@@ -814,7 +935,7 @@ def _attempt(e, x, q, faces, n_real_faces, inf_v, edges, emap, ef, ei, eplace, s
         state[_S_NF] = of + npre
         lab_off[r + 1] = o + k
         fc_off[r + 1] = of + npre
-    _collapse(e, s, d, faces, edges, emap, ef, ei, fd, nfd, stamp)
+    _collapse(e, s, d, faces, edges, emap, ef, ei, fd, nfd, stamp, killed)
     x[s, 0] = p0
     x[s, 1] = p1
     x[s, 2] = p2
@@ -834,8 +955,11 @@ def _attempt(e, x, q, faces, n_real_faces, inf_v, edges, emap, ef, ei, eplace, s
 
 
 @njit(cache=True, error_model="numpy")
-def _collapse(e, s, d, faces, edges, emap, ef, ei, fd, nfd, stamp):
-    """Collapse edge e = (s, d) into s: kill its two faces and the two d-side edges."""
+def _collapse(e, s, d, faces, edges, emap, ef, ei, fd, nfd, stamp, killed):
+    """Collapse edge e = (s, d) into s: kill its two faces and the two d-side edges.
+
+    Dead edges get ``stamp`` -1; the two killed side edges are written to ``killed``.
+    """
     for side in range(2):
         f = ef[e, side]
         cs = -1
@@ -862,6 +986,7 @@ def _collapse(e, s, d, faces, edges, emap, ef, ei, fd, nfd, stamp):
         edges[kill, 0] = -1
         edges[kill, 1] = -1
         stamp[kill] = -1
+        killed[side] = kill
         ef[kill, 0] = -1
         ef[kill, 1] = -1
     fa = ef[e, 0]
@@ -890,7 +1015,7 @@ def _collapse(e, s, d, faces, edges, emap, ef, ei, fd, nfd, stamp):
 
 
 @njit(cache=True, error_model="numpy")
-def _initial_costs(mode, edges, inf_v, x, q, ecost, eplace, hc, he, hs):
+def _initial_costs(mode, edges, inf_v, x, q, ecost, eplace, hc, he, hpos):
     ptmp = np.empty(3)
     ne = edges.shape[0]
     for ed in range(ne):
@@ -901,8 +1026,7 @@ def _initial_costs(mode, edges, inf_v, x, q, ecost, eplace, hc, he, hs):
         eplace[ed, 2] = ptmp[2]
         hc[ed] = c
         he[ed] = ed
-        hs[ed] = 0
-    heap_build(hc, he, hs, ne)
+    heap_build(hc, he, hpos, ne)
 
 
 # --- cleaning ---------------------------------------------------------------------------------
@@ -934,12 +1058,18 @@ def clean_for_decimation(vertices: np.ndarray, faces: np.ndarray):
         raise MeshError(
             f"face indices must lie in 0..{len(v) - 1}, found {f.min()}..{f.max()}"
         )
-    if not np.all(np.isfinite(v[np.unique(f)])):
+    referenced = np.zeros(len(v), dtype=bool)
+    referenced[f.ravel()] = True
+    if not np.all(np.isfinite(v[referenced])):
         raise MeshError("vertex coordinates contain NaN or infinity; fix the input mesh")
     ok = (f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 2] != f[:, 0])
     keep = np.flatnonzero(ok)
     srt = np.sort(f[keep], axis=1)
-    _, first = np.unique(srt, axis=0, return_index=True)
+    n = np.int64(len(v))
+    if len(v) < 2**21:  # one int64 key per face: (a n + b) n + c < 2^63
+        _, first = np.unique((srt[:, 0] * n + srt[:, 1]) * n + srt[:, 2], return_index=True)
+    else:
+        _, first = np.unique(srt, axis=0, return_index=True)
     keep = keep[np.sort(first)]
     fk = f[keep]
     used = np.zeros(len(v), dtype=bool)
@@ -948,6 +1078,153 @@ def clean_for_decimation(vertices: np.ndarray, faces: np.ndarray):
     remap = np.full(len(v), -1, dtype=np.int64)
     remap[vids] = np.arange(len(vids))
     return v[vids].copy(), remap[fk], vids.astype(np.int64), keep.astype(np.int64)
+
+
+# --- record validation ------------------------------------------------------------------------
+
+
+def record_uv_areas(dec: Decimation) -> tuple[np.ndarray, np.ndarray]:
+    """Signed UV cross products (twice the area) of every pre and post face of every record.
+
+    Parameters
+    ----------
+    dec : Decimation
+
+    Returns
+    -------
+    pre : (sum f,) float64
+        One value per pre face, in record order. Positive means correctly oriented.
+    post : (sum f - dropped,) float64
+        One value per post face (pre faces without both b0 and b1, b1 relabelled to b0, the
+        merged vertex at ``new_uv``). Every value is at least ``SSPConfig.uv_min_area`` for a
+        valid decimation.
+    """
+    nrec = dec.n_records
+    rec = np.repeat(np.arange(nrec), np.diff(dec.face_off))
+    fl = dec.face_local.astype(np.int64)
+    base = dec.label_off[:-1][rec][:, None]
+    t = dec.uv[base + fl]
+    pre = _cross2(t)
+    b0 = dec.b[rec, 0].astype(np.int64)[:, None]
+    b1 = dec.b[rec, 1].astype(np.int64)[:, None]
+    keep = ~((fl == b0).any(axis=1) & (fl == b1).any(axis=1))
+    post_l = np.where(fl == b1, b0, fl)[keep]
+    tp = dec.uv[base[keep] + post_l]
+    is_new = post_l == b0[keep]
+    tp[is_new] = dec.new_uv[np.broadcast_to(rec[keep][:, None], is_new.shape)[is_new]]
+    return pre, _cross2(tp)
+
+
+def _cross2(t: np.ndarray) -> np.ndarray:
+    return ((t[:, 1, 0] - t[:, 0, 0]) * (t[:, 2, 1] - t[:, 0, 1])
+            - (t[:, 2, 0] - t[:, 0, 0]) * (t[:, 1, 1] - t[:, 0, 1]))
+
+
+def split_nonmanifold_vertices(faces: np.ndarray, n_vertices: int
+                               ) -> tuple[np.ndarray, np.ndarray]:
+    """Give every fan of faces around a vertex its own vertex.
+
+    Parameters
+    ----------
+    faces : (F, 3) int64
+        Edge-manifold, consistently oriented faces.
+    n_vertices : int
+
+    Returns
+    -------
+    faces : (F, 3) int64
+        The same faces; corners in the second, third, ... fan of a vertex use new vertices.
+    source : (V', 3) int64
+        Original vertex of every vertex (``source[:V]`` is the identity); positions are copied.
+    """
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+
+    f = np.asarray(faces, dtype=np.int64)
+    a = f.ravel()  # corner k = 3 face + c sits at a[k]; half-edge k runs a[k] -> b[k]
+    b = f[:, [1, 2, 0]].ravel()
+    n = np.int64(n_vertices)
+    key = a * n + b
+    order = np.argsort(key)
+    want = b * n + a
+    pos = np.minimum(np.searchsorted(key[order], want), len(key) - 1)
+    has = key[order][pos] == want
+    h = np.flatnonzero(has)
+    g = order[pos[has]]  # twin half-edge b -> a
+
+    def nxt(k):
+        return (k // 3) * 3 + (k % 3 + 1) % 3
+
+    # Corners at a: h and nxt(g); corners at b: nxt(h) and g. They belong to the same fan.
+    rows = np.concatenate([h, nxt(h)])
+    cols = np.concatenate([nxt(g), g])
+    m = sp.coo_matrix((np.ones(len(rows), dtype=np.int8), (rows, cols)), shape=(len(a), len(a)))
+    _, fan_of = connected_components(m, directed=False)
+    pair = np.stack([a, fan_of], axis=1)
+    uniq, inv = np.unique(pair, axis=0, return_inverse=True)
+    inv = inv.ravel()
+    first = np.r_[True, uniq[1:, 0] != uniq[:-1, 0]]
+    new_id = np.where(first, uniq[:, 0], 0)
+    extra = np.flatnonzero(~first)
+    new_id[extra] = n_vertices + np.arange(len(extra))
+    source = np.concatenate([np.arange(n_vertices), uniq[extra, 0]])
+    return new_id[inv].reshape(-1, 3), source
+
+
+def _connectivity(v: np.ndarray, f: np.ndarray, vids: np.ndarray):
+    """Manifold checks, the infinity-vertex closure and edge flaps of a cleaned mesh."""
+    nv = len(v)
+    check_manifold(f, nv, vertex_ids=vids)
+    closed, _nb = close_boundaries(f, nv)
+    edges, emap, ef, ei = edge_flaps(closed, nv + 1)
+    bad = np.empty(5, dtype=np.int64)
+    nbad = check_vertex_fans(closed, nv, emap, ef, bad)
+    if nbad:
+        raise NonManifoldError(
+            f"the mesh has {nbad} non-manifold vertices (faces around them form more than one "
+            f"fan), e.g. vertices {[int(i) for i in vids[bad[:min(nbad, 5)]]]} of the input; "
+            "split them first"
+        )
+    return closed, edges, emap, ef, ei
+
+
+def _weld_coincident(v, f, closed, edges, emap, ef, ei, cfg):
+    """Collapse every edge with coincident endpoints that the link condition allows.
+
+    Returns None if there is no such edge, else ``(keep_v, keep_f, faces, fine_of, n)``: the kept
+    vertex and face indices, the welded faces in kept-vertex numbering, the kept-vertex index of
+    every vertex of ``v`` (its survivor, at the same position), and the number of welds.
+    """
+    nv, nf = len(v), len(f)
+    a = edges[:, 0]
+    b = np.minimum(edges[:, 1], nv - 1)
+    zero = (edges[:, 1] < nv) & np.all(v[a] == v[b], axis=1)
+    if not np.any(zero):
+        return None
+    x = np.vstack([v, np.full((1, 3), np.inf)])
+    q = np.zeros((nv + 1, 10))
+    out = _decimate_arrays(x, closed, nf, nv, edges, emap, ef, ei, q, COST_ZERO_LENGTH, -1, -1,
+                           replace(cfg, ssp=False), False, None, time.perf_counter(), quiet=True)
+    faces_end = out[10]
+    keep_f = np.flatnonzero(faces_end[:nf, 0] >= 0)
+    fw = faces_end[keep_f]
+    keep_v = np.unique(fw.ravel())
+    remap = np.full(nv + 1, -1, dtype=np.int64)
+    remap[keep_v] = np.arange(len(keep_v))
+    # Survivor of every vertex: through the corners of surviving faces, else by position.
+    fine_of = np.full(nv, -1, dtype=np.int64)
+    fine_of[f[keep_f].ravel()] = remap[fw.ravel()]
+    lost = np.flatnonzero(fine_of < 0)
+    if len(lost):
+        _, inv = np.unique(np.vstack([v[keep_v], v[lost]]), axis=0, return_inverse=True)
+        inv = inv.ravel()
+        first = np.full(inv.max() + 1, -1, dtype=np.int64)
+        first[inv[: len(keep_v)][::-1]] = np.arange(len(keep_v))[::-1]
+        fine_of[lost] = first[inv[len(keep_v):]]
+    n = int(nv - len(keep_v))
+    log.info("welded %d coincident vertex pairs before decimation (%d edges of zero length)",
+             n, int(zero.sum()))
+    return keep_v, keep_f, remap[fw], fine_of, n
 
 
 # --- driver -----------------------------------------------------------------------------------
@@ -1006,17 +1283,31 @@ def decimate(vertices: np.ndarray, faces: np.ndarray, *, target_vertices: int | 
         raise ConfigError(f"target_vertices must be at least 4, got {target_vertices}")
     if target_faces is not None and tf < 4:
         raise ConfigError(f"target_faces must be at least 4, got {target_faces}")
-    check_manifold(f, nv)
-    closed, _nb = close_boundaries(f, nv)
-    edges, emap, ef, ei = edge_flaps(closed, nv + 1)
-    bad = np.empty(5, dtype=np.int64)
-    nbad = check_vertex_fans(closed, nv, emap, ef, bad)
-    if nbad:
-        raise NonManifoldError(
-            f"the mesh has {nbad} non-manifold vertices (faces around them form more than one "
-            f"fan), e.g. vertices {[int(i) for i in vids[bad[:min(nbad, 5)]]]} of the input; "
-            "split them first"
-        )
+    check_manifold(f, nv, vertex_ids=vids)
+    input_to_fine = np.full(len(np.asarray(vertices).reshape(-1, 3)), -1, dtype=np.int64)
+    input_to_fine[vids] = np.arange(nv)
+    n_split = 0
+    try:
+        closed, edges, emap, ef, ei = _connectivity(v, f, vids)
+    except NonManifoldError:
+        if not cfg.split_nonmanifold_vertices:
+            raise
+        f, src = split_nonmanifold_vertices(f, nv)
+        n_split = len(src) - nv
+        log.info("split %d non-manifold vertex fans into separate vertices", n_split)
+        v, vids = v[src], vids[src]
+        nv = len(v)
+        closed, edges, emap, ef, ei = _connectivity(v, f, vids)
+    welded = 0
+    if cfg.weld_coincident:
+        w_out = _weld_coincident(v, f, closed, edges, emap, ef, ei, cfg)
+        if w_out is not None:
+            keep_v, keep_f, f, fine_of, welded = w_out
+            input_to_fine = np.where(input_to_fine >= 0, fine_of[np.maximum(input_to_fine, 0)],
+                                     -1)
+            v, vids, fids = v[keep_v], vids[keep_v], fids[keep_f]
+            nv, nf = len(v), len(f)
+            closed, edges, emap, ef, ei = _connectivity(v, f, vids)
     diag = float(np.linalg.norm(v.max(axis=0) - v.min(axis=0)))
     w = cfg.regularizer * (diag * diag if cfg.regularizer_relative and diag > 0 else 1.0)
     q = vertex_quadrics(v, closed, nf, w)
@@ -1069,17 +1360,19 @@ def decimate(vertices: np.ndarray, faces: np.ndarray, *, target_vertices: int | 
         cost=cost,
         rejections=rejections,
         timings=timings,
+        input_to_fine=input_to_fine,
+        welded=welded,
+        split=n_split,
     )
 
 
 def _decimate_arrays(x, closed, nf, nv, edges, emap, ef, ei, q, mode, tf, tv, cfg, progress,
-                     callback, t0):
+                     callback, t0, quiet=False):
     global _COMPILED
     ne = len(edges)
-    cap = 2 * ne + 64 * cfg.max_patch + 1024
-    hc = np.empty(cap)
-    he = np.empty(cap, dtype=np.int64)
-    hs = np.empty(cap, dtype=np.int64)
+    hc = np.empty(ne)
+    he = np.empty(ne, dtype=np.int64)
+    hpos = np.full(ne, -1, dtype=np.int64)
     ecost = np.empty(ne)
     eplace = np.empty((ne, 3))
     stamp = np.zeros(ne, dtype=np.int64)
@@ -1087,7 +1380,7 @@ def _decimate_arrays(x, closed, nf, nv, edges, emap, ef, ei, q, mode, tf, tv, cf
     faces = closed.copy()
     x = x.copy()
     tc = time.perf_counter()
-    _initial_costs(mode, edges, nv, x, q, ecost, eplace, hc, he, hs)
+    _initial_costs(mode, edges, nv, x, q, ecost, eplace, hc, he, hpos)
     t_init = time.perf_counter() - tc
     state = np.zeros(_N_STATE, dtype=np.int64)
     state[_S_HEAP] = ne
@@ -1143,7 +1436,7 @@ def _decimate_arrays(x, closed, nf, nv, edges, emap, ef, ei, q, mode, tf, tv, cf
         before = int(state[_S_VERTS])
         ts = time.perf_counter()
         n_run = 1 if (first and not _COMPILED) else chunk
-        _run(x, faces, nf, nv, edges, emap, ef, ei, q, ecost, eplace, stamp, visit, hc, he, hs,
+        _run(x, faces, nf, nv, edges, emap, ef, ei, q, ecost, eplace, stamp, visit, hc, he, hpos,
              state, rej, mode, tf, tv, n_run, params, do_ssp, mp, lab_off, lab, ruv, rnew, rb,
              fc_off, fc_id, fc_loc)
         dt = time.perf_counter() - ts
@@ -1160,7 +1453,7 @@ def _decimate_arrays(x, closed, nf, nv, edges, emap, ef, ei, q, mode, tf, tv, cf
             callback(nv - int(state[_S_VERTS]), expected)
     if bar is not None:
         bar.close()
-    if state[_S_STATUS] == STATUS_STALLED:
+    if state[_S_STATUS] == STATUS_STALLED and not quiet:
         log.warning(
             "SSP decimation stopped early at %d vertices / %d faces (target not reached): no "
             "valid collapse left; rejections %s", int(state[_S_VERTS]), int(state[_S_FACES]),
