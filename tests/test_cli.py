@@ -97,3 +97,21 @@ def test_baseline_and_remesh(capsys, tmp_path, mesh_file):
                        "--subdivisions", "2", "-o", gt, "--coarse-out", coarse)
     assert code == 0, err
     assert load_mesh(gt).n_faces == 16 * load_mesh(coarse).n_faces
+
+
+def test_compress_batch_resumes_and_reports_failures(capsys, tmp_path, mesh_file):
+    src = tmp_path / "in"
+    src.mkdir()
+    (src / "a.ply").write_bytes(mesh_file.read_bytes())
+    (src / "bad.obj").write_text("")
+    out = tmp_path / "out"
+    code, text, _ = run(capsys, "compress-batch", src, "-o", out, "--size", "2KB", "--codec",
+                        "wavelet")
+    assert code == 1
+    assert "a.ply" in text and "bad.obj" in text and "failed" in text
+    first = (out / "a.nmc").read_bytes()
+    code, text, _ = run(capsys, "compress-batch", src, "-o", out, "--size", "2KB", "--codec",
+                        "wavelet", "--json")
+    rows = {r["input"].rsplit("/", 1)[-1]: r for r in json.loads(text)}
+    assert rows["a.ply"]["status"] == "skipped" and rows["bad.obj"]["status"] == "failed"
+    assert (out / "a.nmc").read_bytes() == first

@@ -224,7 +224,16 @@ def separate_coincident(vertices: np.ndarray, faces: np.ndarray, bits: int) -> n
     out = v.copy()
     d = target[move] - v[move]
     length = np.linalg.norm(d, axis=1, keepdims=True)
-    out[move] += np.divide(d, length, out=np.zeros_like(d), where=length > 0) * 2.0 * step
+    unit = np.divide(d, length, out=np.zeros_like(d), where=length > 0)
+    # Copies whose faces have no area (their centroid is the vertex itself) move along a fixed
+    # axis, a different one and a larger step for each further copy in the group.
+    flat = length[:, 0] <= 0.5 * step
+    rank = np.empty(len(v), dtype=np.int64)
+    rank[order] = np.arange(len(v)) - np.searchsorted(inv[order], inv[order])
+    r = rank[move]
+    axes = np.eye(3)[r % 3] * (1 + r // 3)[:, None]
+    unit[flat] = axes[flat]
+    out[move] += unit * 2.0 * step
     return out
 
 

@@ -142,6 +142,27 @@ def cmd_compress(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_compress_batch(args: argparse.Namespace) -> int:
+    from nmc.batch import compress_batch
+    from nmc.rate import CompressConfig
+    from nmc.units import parse_size
+
+    cfg = CompressConfig(
+        codec=args.codec,
+        size=parse_size(args.size) if args.size else None,
+        preset=args.preset,
+        seed=args.seed,
+        progress=False,
+    )
+    inputs = args.inputs[0] if len(args.inputs) == 1 else args.inputs
+    results = compress_batch(inputs, args.output, cfg, workers=args.workers,
+                             executor=args.executor, resume=not args.no_resume,
+                             stream=None if args.json else sys.stdout)
+    if args.json:
+        _print_json([r.to_dict() for r in results])
+    return 0 if all(r.ok for r in results) else 1
+
+
 def cmd_decompress(args: argparse.Namespace) -> int:
     from nmc.codec import decompress
     from nmc.mesh.io import MeshFileNotFoundError, save_mesh
@@ -313,6 +334,25 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--seed", type=int, default=0, help="seed (default: 0)")
     sp.add_argument("--force", action="store_true", help="overwrite the output if it exists")
     sp.add_argument("--json", action="store_true", help="print the result as JSON")
+
+    sp = add("compress-batch", cmd_compress_batch, "compress many meshes (a folder, a glob or "
+             "files) to OUTDIR/<name>.nmc; resumable, one line per file, a summary at the end",
+             "examples:\n  nmc compress-batch meshes/ -o out/ --size 85KB --workers 2\n"
+             "  nmc compress-batch 'scans/**/*.ply' -o out/ --size 32KB --executor dask\n\n"
+             "Exit status 1 if any file failed (the others are still written).")
+    sp.add_argument("inputs", nargs="+", help="a folder, a glob pattern, or mesh files")
+    sp.add_argument("-o", "--output", required=True, help="output folder")
+    sp.add_argument("--size", default=None, help="byte budget per file, e.g. 85KB")
+    sp.add_argument("--preset", default=None, help="neural preset (see nmc compress)")
+    sp.add_argument("--codec", default="auto", choices=["auto", "neural", "wavelet", "draco"],
+                    help="displacement coder (default: auto)")
+    sp.add_argument("--workers", type=int, default=1, help="processes at once (default: 1)")
+    sp.add_argument("--executor", default="local", choices=["local", "dask"],
+                    help="local process pool, or dask (pip install 'nmc[cluster]')")
+    sp.add_argument("--no-resume", action="store_true",
+                    help="recompress files whose output already exists")
+    sp.add_argument("--seed", type=int, default=0, help="seed (default: 0)")
+    sp.add_argument("--json", action="store_true", help="print the per-file results as JSON")
 
     sp = add("decompress", cmd_decompress, "reconstruct a mesh from an .nmc file",
              "example:\n  nmc decompress arm.nmc -o arm.ply [--level 1]")

@@ -41,7 +41,14 @@ from nmc.bitstream.container import (
     write_container,
 )
 from nmc.bitstream.ids import ActivationId, BaseMeshCoding, CodecKind, SectionId
-from nmc.errors import ConfigError, CorruptFileError, EmptyMeshError, NMCError
+from nmc.errors import (
+    ConfigError,
+    CorruptFileError,
+    EmptyMeshError,
+    InvalidCoordinatesError,
+    InvalidFaceIndexError,
+    NMCError,
+)
 from nmc.mesh.core import Frame, Mesh, bbox_frame
 from nmc.subdivide import Subdivision, edge_lengths, one_ring, subdivide
 from nmc.wavelet import WaveletConfig
@@ -70,8 +77,11 @@ _ACTIVATIONS = {"relu": ActivationId.RELU, "silu": ActivationId.SILU, "gelu": Ac
 _ACTIVATION_NAMES = {v: k for k, v in _ACTIVATIONS.items()}
 _BASE_CODING = {"draco": BaseMeshCoding.DRACO, "raw": BaseMeshCoding.RAW_F32}
 
-#: Largest subdivided vertex count a file may ask the decoder to build (about 1.1 GB of state).
+#: Largest subdivided vertex count a file may ask the decoder to build.
 MAX_DECODED_VERTICES = 1 << 23
+#: ... and at most this many per byte of the file (real files need under 20; a larger ratio is a
+#: corrupt header asking for a memory bomb).
+MAX_VERTICES_PER_BYTE = 256
 
 
 # --- the shared front end: remeshing and targets ---------------------------------------------
@@ -129,6 +139,12 @@ class Remesher:
     def __init__(self, mesh: Mesh, progress: bool = False) -> None:
         if mesh.n_faces == 0:
             raise EmptyMeshError("the mesh has no faces; nothing to compress")
+        if mesh.faces.min() < 0 or mesh.faces.max() >= mesh.n_vertices:
+            raise InvalidFaceIndexError(
+                f"face indices must lie in [0, {mesh.n_vertices}); fix the mesh's faces")
+        if not np.isfinite(mesh.vertices[np.unique(mesh.faces)]).all():
+            raise InvalidCoordinatesError(
+                "the mesh has NaN or infinite vertex coordinates; remove or fix those vertices")
         from nmc.mesh.manifold import make_manifold
 
         self.mesh = mesh
@@ -553,14 +569,30 @@ def _decode_base(container, header: Header) -> tuple[np.ndarray, np.ndarray]:
     return v, f
 
 
-def _subdivide_checked(v: np.ndarray, f: np.ndarray, s: int) -> Subdivision:
+def subdivided_vertex_count(faces: np.ndarray, n_vertices: int, levels: int) -> int:
+    """Vertices after ``levels`` midpoint subdivisions, from the base mesh's counts alone.
+
+    Every level adds one vertex per edge; each edge splits in two and each face adds three
+    interior edges: ``V' = V + E``, ``E' = 2 E + 3 F``, ``F' = 4 F``.
+    """
+    from nmc.subdivide import unique_edges
+
+    v, f = int(n_vertices), len(faces)
+    e = len(unique_edges(np.asarray(faces, dtype=np.int64), n_vertices)[0])
+    for _ in range(levels):
+        v, e, f = v + e, 2 * e + 3 * f, 4 * f
+    return v
+
+
+def _subdivide_checked(v: np.ndarray, f: np.ndarray, s: int, file_bytes: int) -> Subdivision:
     if s > 8:
         raise CorruptFileError(f"header asks for {s} subdivisions; at most 8 are supported")
-    est = len(v) + len(f) * (4**s)  # upper bound of V + E growth, cheap to check
-    if est > MAX_DECODED_VERTICES:
+    n = subdivided_vertex_count(f, len(v), s)
+    limit = min(MAX_DECODED_VERTICES, MAX_VERTICES_PER_BYTE * file_bytes)
+    if n > limit:
         raise CorruptFileError(
-            f"{len(f)} base faces subdivided {s} times exceed the decoder limit of "
-            f"{MAX_DECODED_VERTICES} vertices"
+            f"{len(f)} base faces subdivided {s} times give {n} vertices, more than this "
+            f"{file_bytes}-byte file can describe (limit {limit}); the header is corrupt"
         )
     return subdivide(v, f, s)
 
@@ -604,21 +636,28 @@ def _field_from(container, header: Header):
     return model.eval()
 
 
+#: Vertices evaluated per forward pass at decode (bounds the activations' memory).
+DECODE_CHUNK = 1 << 16
+
+
 def _field_displacements(model, sub: Subdivision, n_out: int,
                          activation_bits: int | None = None) -> np.ndarray:
     import torch
 
     indptr, indices = one_ring(sub.faces, len(sub.vertices))
     lengths = edge_lengths(sub.vertices, indptr, indices)
+    out = np.empty((n_out, 3), dtype=np.float32)
     with torch.no_grad():
         gamma = model.encode(sub.vertices)
         graph = model.graph(indptr, indices, lengths) if model.cfg.ring_layers else None
-        rows = None if n_out == len(sub.vertices) else torch.arange(n_out)
-        if activation_bits:
-            out = _forward_dynamic_quant(model, gamma, graph, rows, activation_bits)
-        else:
-            out = model(gamma, graph, rows)
-    return out.numpy().astype(np.float64) * float(model.out_scale)
+        for a in range(0, n_out, DECODE_CHUNK):
+            rows = torch.arange(a, min(n_out, a + DECODE_CHUNK))
+            if activation_bits:
+                o = _forward_dynamic_quant(model, gamma, graph, rows, activation_bits)
+            else:
+                o = model(gamma, graph, rows)
+            out[a:a + len(rows)] = o.numpy()
+    return out.astype(np.float64) * float(model.out_scale)
 
 
 def _forward_dynamic_quant(model, gamma, graph, rows, bits: int):
@@ -698,7 +737,7 @@ def decompress(data: bytes, level: int | None = None, *,
     if not 0 <= level <= s:
         raise ConfigError(f"level must be in 0..{s} for this file, got {level}")
     v, f = _decode_base(c, h)
-    sub = _subdivide_checked(v, f, s)
+    sub = _subdivide_checked(v, f, s, len(data))
     n = sub.level_sizes[level]
     if h.codec == CodecKind.NEURAL_FIELD:
         model = _field_from(c, h)

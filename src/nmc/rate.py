@@ -132,13 +132,14 @@ def _wavelet_candidates(n_vertices: int, budget: int) -> list[tuple[int, int]]:
 
 def _fit_wavelet_step(remesher: Remesher, params: WaveletParams, budget: int) -> Encoded | None:
     """Bisect the quantization step for the largest file within ``budget`` (None if none fits)."""
-    from nmc.errors import NMCError
+    remesher.remesh(params.coarse_vertices, params.subdivisions, params.base_coding,
+                    params.base_bits, params.targets)  # remeshing errors are real errors
 
     def size_at(step: float) -> int | None:
         try:
             p = replace(params, wavelet=replace(params.wavelet, step=step))
             return encode_wavelet(remesher, p, decode=False).n_bytes
-        except NMCError:
+        except ConfigError:  # a step so fine that a coefficient overflows the coder
             return None
 
     lo, hi = -20.0, -2.0  # log2 of the step, in the unit frame
