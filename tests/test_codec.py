@@ -137,7 +137,8 @@ def test_auto_keeps_the_lowest_error_and_records_it(mesh):
     assert {r["codec"] for r in rows} >= {"wavelet", "draco"}
     chosen = [r for r in rows if r["chosen"]]
     assert len(chosen) == 1
-    assert chosen[0]["search_d_pm_x1e4"] == min(r["search_d_pm_x1e4"] for r in rows)
+    assert chosen[0]["search_d_pm_x1e4"] == min(r["search_d_pm_x1e4"] for r in rows
+                                                if "error" not in r)
     assert info(enc.data)["codec"] == enc.codec
     assert enc.n_bytes <= 4000
 

@@ -47,7 +47,8 @@ class CodedBaseMesh:
     faces : (F, 3) int64
         Decoded faces, in decoded order.
     vertex_map : (V,) int64
-        Original coarse vertex of each decoded vertex.
+        Original coarse vertex of each decoded vertex (several decoded vertices may share one
+        when Draco split a vertex; faces Draco dropped as degenerate have no decoded face).
     face_map : (F,) int64
         Original coarse face of each decoded face.
     face_rotation : (F,) int64
@@ -177,12 +178,19 @@ def code_base_mesh(vertices: np.ndarray, faces: np.ndarray, method: str = "draco
     v = separate_coincident(v, f, bits)
     data = encode_draco(v, f, bits)
     dv, df = decode_draco(data)
-    if len(dv) != len(v) or len(df) != len(f):
+    if len(dv) == len(v) and len(df) == len(f):
+        vmap = _match_vertices(v, f, dv, df, bits)
+    elif len(dv) >= len(v) and len(df) <= len(f):
+        # Draco split some vertices (non-manifold fans) and dropped faces that became
+        # degenerate on its grid: every decoded vertex still sits on its original's grid cell
+        # and every decoded face is an original face, which is all the SSP map needs.
+        vmap = cKDTree(v).query(dv)[1].astype(np.int64)
+    else:
         raise GeometryError(
             f"Draco changed the base mesh size ({len(v)}->{len(dv)} vertices, "
-            f"{len(f)}->{len(df)} faces); the coarse mesh may contain degenerate faces"
+            f"{len(f)}->{len(df)} faces) in a way nmc cannot relate to the coarse mesh; "
+            "use more base-mesh bits"
         )
-    vmap = _match_vertices(v, f, dv, df, bits)
     fmap, frot = _match_faces(f, df, vmap)
     return CodedBaseMesh(data, "draco", int(bits), dv, df, vmap, fmap, frot)
 

@@ -59,8 +59,7 @@ def format_table(rows: list[DemoRow]) -> str:
 def run_demo(quick: bool = False, output_dir: Path = Path("demo-output"), seed: int = 0,
              stream=sys.stdout) -> list[DemoRow]:
     """Run the demo and print its table to ``stream``; returns the rows."""
-    from nmc.baselines.qsdrc import run_qsdrc
-    from nmc.codec import decompress
+    from nmc.codec import Remesher, decompress, qsdrc_search
     from nmc.metrics import ReferenceEvaluator
     from nmc.rate import CompressConfig, compress
     from nmc.render import render_side_by_side, save_png
@@ -77,10 +76,13 @@ def run_demo(quick: bool = False, output_dir: Path = Path("demo-output"), seed: 
     rows: list[DemoRow] = []
     recon: dict[tuple[str, int], tuple] = {}
     ev = ReferenceEvaluator(mesh, samples=samples, seed=seed)
+    remesher = Remesher(mesh, progress=True)
+    search = qsdrc_search(mesh, seed=seed, progress=True)  # shared by nmc's auto and QS-DRC
     for budget in budgets:
         kb = budget // 1000
         t0 = time.perf_counter()
-        enc = compress(mesh, CompressConfig(codec="auto", size=budget, seed=seed))
+        enc = compress(mesh, CompressConfig(codec="auto", size=budget, seed=seed),
+                       remesher=remesher, qsdrc=search)
         dt = time.perf_counter() - t0
         path = output_dir / f"nmc_{kb}KB.nmc"
         path.write_bytes(enc.data)
@@ -92,15 +94,16 @@ def run_demo(quick: bool = False, output_dir: Path = Path("demo-output"), seed: 
         recon[("nmc", budget)] = (dec, enc.n_bytes, m["d_pm_x1e4"])
 
         t0 = time.perf_counter()
-        res = run_qsdrc(mesh, budget, seed=seed, samples=samples, progress=True)
+        res = search.run(budget)
         dt = time.perf_counter() - t0
         (output_dir / f"qsdrc_{kb}KB.drc").write_bytes(res.data)
         save_mesh(output_dir / f"qsdrc_{kb}KB.ply", res.mesh, overwrite=True)
+        m = ev.evaluate(res.mesh).to_json_dict()
         rows.append(
             DemoRow("qs-drc", budget, res.bytes, f"{res.faces} faces, {res.bits} bits",
-                    res.d_pm_x1e4, res.d_norm_deg, res.hausdorff_x1e4, dt)
+                    m["d_pm_x1e4"], m["d_norm_deg"], m["hausdorff_x1e4"], dt)
         )
-        recon[("qs-drc", budget)] = (res.mesh, res.bytes, res.d_pm_x1e4)
+        recon[("qs-drc", budget)] = (res.mesh, res.bytes, m["d_pm_x1e4"])
     stream.write("\n" + format_table(rows) + "\n")
     budget = budgets[0]
     png = output_dir / f"compare_{budget // 1000}KB.png"
@@ -108,7 +111,9 @@ def run_demo(quick: bool = False, output_dir: Path = Path("demo-output"), seed: 
     labels = ["original"] + [f"{c} {recon[(c, budget)][1]} B, d_pm {recon[(c, budget)][2]:.2f}"
                              for c in ("nmc", "qs-drc")]
     save_png(png, render_side_by_side(panels, labels, size=400))
-    stream.write(f"\nfiles in {output_dir}/ (render: {png.name}); 1 KB = 1000 bytes; "
+    stream.write("\nencode s of QS-DRC counts only what the nmc search had not already done; "
+                 "nmc's auto search includes the same QS-DRC grid.\n")
+    stream.write(f"files in {output_dir}/ (render: {png.name}); 1 KB = 1000 bytes; "
                  f"metric: {samples} samples each way, d_pm and Hausdorff x1e4 of the "
                  "bounding-box side\n")
     return rows

@@ -39,7 +39,7 @@ from nmc.codec import (
     encode_neural,
     encode_wavelet,
 )
-from nmc.errors import BudgetError, ConfigError
+from nmc.errors import BudgetError, ConfigError, GeometryError
 from nmc.mesh.core import Mesh
 
 log = logging.getLogger(__name__)
@@ -162,15 +162,25 @@ def _search_wavelet(remesher: Remesher, budget: int, cfg: CompressConfig, score:
     best = None
     n = remesher.mesh.n_vertices
     cands = _wavelet_candidates(n, budget)
+    error: GeometryError | None = None
     for v, s in cands:
         for bits in (10, 12):
-            enc = _fit_wavelet_step(remesher, WaveletParams(v, s, cfg.base_coding, bits), budget)
+            try:
+                enc = _fit_wavelet_step(remesher, WaveletParams(v, s, cfg.base_coding, bits),
+                                        budget)
+            except GeometryError as e:  # this base mesh cannot be coded: try the others
+                rows.append({"codec": "wavelet", "coarse_vertices": v, "subdivisions": s,
+                             "base_bits": bits, "error": str(e)})
+                error = e
+                continue
             if enc is None:
                 continue
             e = score(enc)
             rows.append(_row(enc, e))
             if best is None or e < best[1]:
                 best = (enc, e)
+    if best is None and error is not None:
+        raise error
     return best
 
 
@@ -332,7 +342,7 @@ def compress(mesh: Mesh, cfg: CompressConfig, *, remesher: Remesher | None = Non
     for r in rows:
         r["chosen"] = False
     for r in rows:
-        if r["codec"] == enc.codec and r["bytes"] == enc.n_bytes:
+        if r["codec"] == enc.codec and r.get("bytes") == enc.n_bytes:
             r["chosen"] = True
             break
     enc.candidates = rows
