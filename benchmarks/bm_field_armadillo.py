@@ -1,33 +1,31 @@
-"""Displacement-field quality and cost: paper vs fast schedule, pruning, one-ring, activation.
+"""Displacement-field quality and cost (paper §3.4, §3.5, §4): schedule, pruning, ring, activation.
 
 Two data sources:
 
-* ``--proxy`` (runs now): a **proxy**, not the paper's pipeline. The "original" is a bumpy
-  procedural sphere (icosphere(6) with a radial sum of sines, 82k faces); the coarse mesh is its
-  ``igl.qslim`` decimation to ``--coarse`` vertices, subdivided ``--levels`` times with
-  :func:`nmc.subdivide.subdivide`; the target of every subdivided vertex is its **closest point**
-  on the original (igl), not the SSP image. The "GT" row is that remeshed target.
-* default (armadillo): SSP training data from ``nmc.remesh`` (``TrainingData``) for
-  ``/work/shared/meshes/armadillo.obj``; see :func:`ssp_training_data`, the one place that touches
-  that API.
+* default (armadillo): SSP training data, :func:`nmc.remesh.ssp_remesh` +
+  :func:`nmc.remesh.training_data`, for ``/work/shared/meshes/armadillo.obj`` at the preset's
+  ``V_coarse`` and ``s`` (85KB: 2000 vertices, s = 2, 31,970 training vertices). The remesh is
+  cached in ``--cache`` (an ``.npz`` outside the repository) so that several runs share it.
+* ``--proxy``: a **proxy**, not the paper's pipeline: a bumpy procedural sphere decimated with
+  ``igl.qslim``, subdivided, with closest-point targets.
 
-For each variant the script trains with :func:`nmc.field.fit`, reconstructs the subdivided mesh
-(positions + :func:`nmc.field.predict`) and measures d_pm / d_norm against the original with
-:func:`nmc.metrics.evaluate`, and reports total training time and s/epoch.
+For every variant the script trains with :func:`nmc.field.fit`, then follows the decoder's path:
+the subdivided coarse mesh is rebuilt from the coarse mesh alone (:func:`nmc.subdivide.subdivide`,
+one-ring, edge lengths), the model is round-tripped through its ``state_dict``, the field is
+evaluated with :func:`nmc.field.predict`, added to the positions, and the result is scored against
+the original with :func:`nmc.metrics.evaluate` (d_pm, d_norm). The rows ``GT`` (the SSP targets
+themselves) and ``subdivided coarse`` (no field) bound what the field can reach.
 
-Variants (``--variants``, comma separated; default all):
-  paper        paper schedule (3500 epochs, pruned to 0.5 after epochs 200..1000)
-  paper-noprune
-  fast         the fast preset's schedule (pruning schedule scaled along)
-  fast-noprune
-  fast-noring  fast schedule, ring_layers = 0
-  fast-relu, fast-gelu  fast schedule, another activation
-  e350, e1000  other epoch counts (cosine and pruning scaled along)
+Variants (``--variants``, comma separated): ``e<E>`` trains E epochs with the paper's shape
+(cosine over all steps, pruning to 0.5 after epochs 200..1000 scaled by E / 3500); suffixes,
+joined with ``-``: ``noprune``, ``noring``, ``relu``, ``gelu``, ``silu``, ``b<B>`` (batch size),
+``lr<x>`` (initial lr, e.g. ``lr2e-3``), ``patches`` (Morton-patch batching). ``paper`` =
+``e3500``, ``fast`` = the fast preset.
 
 Usage:
-  .venv/bin/python benchmarks/bm_field_armadillo.py --proxy [--coarse 300] [--levels 2]
-      [--variants paper,fast,...] [--samples 200000] [--json out.json]
-  .venv/bin/python benchmarks/bm_field_armadillo.py [--preset paper-85KB] [--variants ...]
+  .venv/bin/python benchmarks/bm_field_armadillo.py --variants e1000,e200,e200-noprune \
+      --threads 1 --json benchmarks/results/field_armadillo.json
+  .venv/bin/python benchmarks/bm_field_armadillo.py --proxy --variants e100
 """
 
 from __future__ import annotations
@@ -43,7 +41,7 @@ from pathlib import Path
 import igl
 import numpy as np
 
-from nmc.field import PRESETS, FieldData, fit, predict
+from nmc.field import PRESETS, DisplacementField, FieldData, fit, predict
 from nmc.mesh import Mesh
 from nmc.metrics import evaluate
 from nmc.subdivide import edge_lengths, one_ring, subdivide
@@ -63,48 +61,75 @@ def bumpy_sphere() -> Mesh:
     return Mesh(v * r[:, None], f)
 
 
-def proxy_training_data(orig: Mesh, coarse_vertices: int, levels: int):
-    """(FieldData, subdivided faces): qslim coarse mesh, subdivision, closest-point targets."""
+def proxy_data(coarse_vertices: int, levels: int) -> dict:
+    """Arrays of the proxy: qslim coarse mesh, subdivision, closest-point targets."""
+    orig = bumpy_sphere()
     f32 = np.asfortranarray(orig.faces.astype(np.int32))
     out = igl.qslim(np.asfortranarray(orig.vertices), f32, 2 * coarse_vertices - 4)
     cv, cf = np.asarray(out[-4]), np.asarray(out[-3], dtype=np.int64)
     sd = subdivide(cv, cf, levels)
-    p = sd.vertices
-    _, _, closest = igl.point_mesh_squared_distance(p, orig.vertices, orig.faces)
-    ip, ix = one_ring(sd.faces, len(p))
-    return FieldData(p, closest - p, ip, ix, edge_lengths(p, ip, ix)), sd.faces
+    _, _, closest = igl.point_mesh_squared_distance(sd.vertices, orig.vertices, orig.faces)
+    return {"orig_v": orig.vertices, "orig_f": orig.faces, "coarse_v": cv, "coarse_f": cf,
+            "positions": sd.vertices, "targets": closest, "seconds": 0.0}
 
 
-def ssp_training_data(orig: Mesh, coarse_vertices: int, levels: int):
-    """(training data, subdivided faces) from the SSP pipeline, ``nmc.remesh``."""
-    try:
-        from nmc import remesh
-    except ImportError:
-        sys.exit("nmc.remesh is not available yet: run with --proxy")
-    td = remesh.TrainingData.build(orig, coarse_vertices=coarse_vertices, subdivisions=levels) \
-        if hasattr(remesh.TrainingData, "build") else remesh.training_data(
-            orig, coarse_vertices=coarse_vertices, subdivisions=levels)
-    faces = getattr(td, "faces", None)
-    if faces is None:
-        faces = td.subdivided_faces
-    return td, np.asarray(faces)
+def ssp_data(mesh_path: Path, coarse_vertices: int, levels: int, cache: Path | None) -> dict:
+    """Arrays of the SSP remesh (cached in ``cache`` when given)."""
+    if cache is not None and cache.exists():
+        z = np.load(cache)
+        return {k: z[k] for k in z.files}
+    from nmc import remesh
+    from nmc.mesh.io import load_mesh
+
+    t0 = time.perf_counter()
+    orig = load_mesh(mesh_path)
+    res = remesh.ssp_remesh(orig, coarse_vertices, levels, progress=False)
+    td = remesh.training_data(res)
+    out = {"orig_v": orig.vertices, "orig_f": orig.faces, "coarse_v": res.coarse.vertices,
+           "coarse_f": res.coarse.faces, "positions": td.positions, "targets": td.targets,
+           "seconds": time.perf_counter() - t0}
+    if cache is not None:
+        np.savez(cache, **out)
+    return out
 
 
-def variants(preset: str) -> dict[str, tuple]:
+def decoder_graph(coarse_v: np.ndarray, coarse_f: np.ndarray, levels: int):
+    """What the decoder rebuilds from the coarse mesh: positions, faces, one-ring, lengths."""
+    sd = subdivide(coarse_v, coarse_f, levels)
+    ip, ix = one_ring(sd.faces, len(sd.vertices))
+    return sd.vertices, sd.faces, ip, ix, edge_lengths(sd.vertices, ip, ix)
+
+
+def variant(name: str, preset: str):
+    """(FieldConfig, TrainConfig) of a variant name (see the module docstring)."""
     p = PRESETS[preset]
-    fast = PRESETS["fast"].train
     f, t = p.field, p.train
-    return {
-        "paper": (f, t),
-        "paper-noprune": (f, replace(t, prune_density=1.0)),
-        "fast": (f, fast),
-        "fast-noprune": (f, replace(fast, prune_density=1.0)),
-        "fast-noring": (replace(f, ring_layers=0), fast),
-        "fast-relu": (replace(f, activation="relu"), fast),
-        "fast-gelu": (replace(f, activation="gelu"), fast),
-        "e350": (f, replace(t, epochs=350)),
-        "e1000": (f, replace(t, epochs=1000)),
-    }
+    parts = name.split("-")
+    head, mods = parts[0], parts[1:]
+    if head == "paper":
+        pass
+    elif head == "fast":
+        t = PRESETS["fast"].train
+    elif head.startswith("e") and head[1:].isdigit():
+        t = replace(t, epochs=int(head[1:]))
+    else:
+        raise SystemExit(f"unknown variant {name!r}")
+    for m in mods:
+        if m == "noprune":
+            t = replace(t, prune_density=1.0)
+        elif m == "noring":
+            f = replace(f, ring_layers=0)
+        elif m in ("relu", "gelu", "silu"):
+            f = replace(f, activation=m)
+        elif m == "patches":
+            t = replace(t, batching="patches")
+        elif m.startswith("b") and m[1:].isdigit():
+            t = replace(t, batch_size=int(m[1:]))
+        elif m.startswith("lr"):
+            t = replace(t, lr=float(m[2:]))
+        else:
+            raise SystemExit(f"unknown variant modifier {m!r} in {name!r}")
+    return f, t
 
 
 def main() -> None:
@@ -112,63 +137,86 @@ def main() -> None:
     ap.add_argument("--proxy", action="store_true", help="procedural proxy instead of SSP data")
     ap.add_argument("--mesh", type=Path, default=SHARED / "meshes" / "armadillo.obj")
     ap.add_argument("--preset", default="paper-85KB", help="network (and V_coarse, s unless given)")
-    ap.add_argument("--coarse", type=int, default=None, help="V_coarse (proxy default 300)")
+    ap.add_argument("--coarse", type=int, default=None, help="V_coarse")
     ap.add_argument("--levels", type=int, default=None, help="subdivisions s")
-    ap.add_argument("--variants", default=None)
+    ap.add_argument("--cache", type=Path, default=None, help=".npz cache of the SSP remesh")
+    ap.add_argument("--variants", default="fast")
     ap.add_argument("--samples", type=int, default=200_000, help="metric samples per direction")
     ap.add_argument("--threads", type=int, default=None, help="torch threads (default: cores)")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--no-baselines", action="store_true", help="skip the GT / no-field rows")
+    ap.add_argument("--json", type=Path, default=None, help="results are merged into this file")
+    ap.add_argument("--progress", action="store_true", help="tqdm bar of every fit (stderr)")
     args = ap.parse_args()
 
     pre = PRESETS[args.preset]
     levels = args.levels if args.levels is not None else pre.subdivisions
+    vc = args.coarse or (300 if args.proxy else pre.coarse_vertices)
     t0 = time.perf_counter()
     if args.proxy:
-        orig = bumpy_sphere()
-        vc = args.coarse or 300
-        data, faces = proxy_training_data(orig, vc, levels)
+        a = proxy_data(vc, levels)
         source = f"PROXY bumpy sphere, qslim {vc} V, s={levels}, closest-point targets"
     else:
-        v, f = igl.read_triangle_mesh(str(args.mesh))
-        orig = Mesh(v, f)
-        vc = args.coarse or pre.coarse_vertices
-        data, faces = ssp_training_data(orig, vc, levels)
-        source = f"SSP {args.mesh.name}, {vc} V, s={levels}"
-    fd = FieldData.from_any(data)
+        a = ssp_data(args.mesh, vc, levels, args.cache)
+        source = f"SSP {args.mesh.name}, {len(a['coarse_v'])} coarse V, s={levels}"
+    orig = Mesh(a["orig_v"], a["orig_f"])
+    pos, faces, ip, ix, el = decoder_graph(a["coarse_v"], a["coarse_f"], levels)
+    if not np.array_equal(pos, a["positions"]):
+        raise SystemExit("the decoder's subdivided positions differ from the training positions")
+    fd = FieldData(pos, a["targets"] - pos, ip, ix, el)
     print(f"{source}: N={fd.n} training vertices, data in {time.perf_counter() - t0:.1f} s; "
           f"load average {os.getloadavg()}", flush=True)
 
-    rows = {}
-    gt = evaluate(orig, Mesh(fd.positions + fd.displacements, faces), samples=args.samples)
-    base = evaluate(orig, Mesh(fd.positions, faces), samples=args.samples)
-    rows["GT (remeshed target)"] = {"d_pm_x1e4": gt.d_pm * 1e4, "d_norm": gt.d_norm_deg}
-    rows["subdivided coarse (no field)"] = {"d_pm_x1e4": base.d_pm * 1e4,
-                                            "d_norm": base.d_norm_deg}
-    for k, r in rows.items():
-        print(f"{k:30s} d_pm {r['d_pm_x1e4']:8.3f}e-4  d_norm {r['d_norm']:6.2f}", flush=True)
+    doc = {"source": source, "N": fd.n, "samples": args.samples, "rows": {}}
+    if args.json and args.json.exists():
+        doc = json.loads(args.json.read_text())
+    rows = doc["rows"]
+    if not args.no_baselines:
+        gt = evaluate(orig, Mesh(a["targets"], faces), samples=args.samples)
+        base = evaluate(orig, Mesh(pos, faces), samples=args.samples)
+        rows["GT (SSP targets)"] = {"d_pm_x1e4": gt.d_pm * 1e4, "d_norm": gt.d_norm_deg}
+        rows["subdivided coarse (no field)"] = {"d_pm_x1e4": base.d_pm * 1e4,
+                                                "d_norm": base.d_norm_deg}
+        for k in ("GT (SSP targets)", "subdivided coarse (no field)"):
+            r = rows[k]
+            print(f"{k:30s} d_pm {r['d_pm_x1e4']:8.3f}e-4  d_norm {r['d_norm']:6.2f}", flush=True)
 
-    table = variants(args.preset)
-    names = args.variants.split(",") if args.variants else list(table)
-    for name in names:
-        fcfg, tcfg = table[name]
+    for name in args.variants.split(","):
+        fcfg, tcfg = variant(name, args.preset)
         if args.threads:
             tcfg = replace(tcfg, num_threads=args.threads)
-        res = fit(fd, fcfg, tcfg, device="auto", seed=args.seed, progress=False)
-        disp = predict(res.model, fd.positions, fd.indptr, fd.indices, fd.edge_lengths)
-        m = evaluate(orig, Mesh(fd.positions + disp, faces), samples=args.samples)
-        rows[name] = {"d_pm_x1e4": m.d_pm * 1e4, "d_norm": m.d_norm_deg,
-                      "epochs": tcfg.epochs, "train_s": res.seconds,
-                      "s_per_epoch": res.seconds_per_epoch, "steps_per_s": res.steps_per_second,
-                      "density": res.density, "final_loss": float(res.loss_history[-1]),
-                      "device": res.device}
+        load0 = os.getloadavg()[0]
+        res = fit(fd, fcfg, tcfg, device="cpu", seed=args.seed,
+                  progress=args.progress)
+        # decoder path: fresh model from the state dict, field on the rebuilt subdivided mesh
+        dec = DisplacementField(fcfg, res.model.normalization)
+        dec.load_state_dict(res.model.state_dict())
+        disp = predict(dec, pos, ip, ix, el)
+        m = evaluate(orig, Mesh(pos + disp, faces), samples=args.samples)
+        hist = res.loss_history
+        rows[name] = {
+            "d_pm_x1e4": m.d_pm * 1e4, "d_norm": m.d_norm_deg,
+            "epochs_run": int(len(hist)), "epochs_cfg": tcfg.epochs,
+            "batch_size": tcfg.batch_size, "lr": tcfg.lr, "activation": fcfg.activation,
+            "ring_layers": fcfg.ring_layers, "prune_density_cfg": tcfg.prune_density,
+            "prune_epochs": list(res.prune_epochs), "density": res.density,
+            "threads": tcfg.num_threads or os.cpu_count(),
+            "train_s": res.seconds, "s_per_epoch": res.seconds_per_epoch,
+            "steps_per_s": res.steps_per_second, "final_loss": float(hist[-1]),
+            "loss_every_10": [float(x) for x in hist[::10]],
+            "load_start": load0, "load_end": os.getloadavg()[0],
+        }
         r = rows[name]
-        print(f"{name:30s} d_pm {r['d_pm_x1e4']:8.3f}e-4  d_norm {r['d_norm']:6.2f}  "
-              f"{r['epochs']:5d} ep  {r['train_s']:7.1f} s  {r['s_per_epoch']:.3f} s/ep  "
+        print(f"{name:22s} d_pm {r['d_pm_x1e4']:8.3f}e-4  d_norm {r['d_norm']:6.2f}  "
+              f"{r['epochs_run']:5d} ep  {r['train_s']:7.1f} s  {r['s_per_epoch']:.3f} s/ep  "
               f"{r['steps_per_s']:5.1f} st/s  density {r['density']:.3f}  "
-              f"loss {r['final_loss']:.3e}  (load {os.getloadavg()[0]:.1f})", flush=True)
-    if args.json:
-        args.json.write_text(json.dumps({"source": source, "N": fd.n, "rows": rows}, indent=2))
+              f"loss {r['final_loss']:.3e}  (load {load0:.1f} -> {r['load_end']:.1f})",
+              flush=True)
+        if args.json:
+            # re-read so that parallel invocations writing the same file do not drop rows
+            cur = json.loads(args.json.read_text()) if args.json.exists() else doc
+            cur.setdefault("rows", {}).update({k: v for k, v in rows.items()})
+            args.json.write_text(json.dumps(cur, indent=2))
 
 
 if __name__ == "__main__":

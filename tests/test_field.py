@@ -154,6 +154,30 @@ def test_batch_forward_equals_full_graph(data, act):
     torch.testing.assert_close(gb, m.aux[0].weight.grad, rtol=1e-4, atol=1e-5)
 
 
+def test_aux_branch_runs_once_per_vertex(data):
+    """Each ring layer's auxiliary Linear sees every distinct neighbour of the batch exactly once,
+    not once per (vertex, neighbour) slot."""
+    m = model_for(data)
+    gamma = m.encode(data.positions)
+    g = m.graph(data.indptr, data.indices, data.edge_lengths)
+    ids = np.random.default_rng(2).choice(data.n, 200, replace=False)
+    slots = np.concatenate([data.indices[data.indptr[i]:data.indptr[i + 1]] for i in ids])
+    distinct = np.unique(slots)
+    assert len(distinct) < len(slots)  # neighbours are shared, so the distinction is testable
+    seen: list[int] = []
+    hooks = [a.register_forward_hook(lambda mod, inp, out: seen.append(inp[0].shape[0]))
+             for a in m.aux]
+    try:
+        m(gamma, g, torch.from_numpy(ids))
+    finally:
+        for h in hooks:
+            h.remove()
+    assert seen == [len(distinct)] * SMALL.ring_layers
+    mat, union = g.batch(torch.from_numpy(ids))
+    np.testing.assert_array_equal(union.numpy(), distinct)
+    assert mat._nnz() == len(slots)
+
+
 def test_bad_inputs(data):
     with pytest.raises(ConfigError):
         FieldConfig(ring_layers=30, hidden_layers=20)
@@ -255,6 +279,16 @@ def test_fit_is_reproducible(data):
                                  strict=True):
         assert torch.equal(va, vb), ka
     assert not np.array_equal(a.loss_history, c.loss_history)
+
+
+def test_fit_max_steps(data):
+    cfg = replace(TINY_TRAIN, epochs=10, prune_density=1.0)
+    steps_per_epoch = int(np.ceil(data.n / cfg.batch_size))
+    r = fit(data, SMALL, cfg, device="cpu", progress=False, max_steps=steps_per_epoch + 2)
+    assert r.steps == steps_per_epoch + 2
+    assert r.loss_history.shape == (2,) and np.isfinite(r.loss_history).all()
+    with pytest.raises(ConfigError):
+        fit(data, SMALL, cfg, device="cpu", progress=False, max_steps=0)
 
 
 @pytest.mark.parametrize("batching", ["random", "patches"])

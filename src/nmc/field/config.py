@@ -117,7 +117,11 @@ class TrainConfig:
     patch_size: int = 16
     """Vertices per patch when ``batching == "patches"``."""
     num_threads: int | None = None
-    """torch CPU threads during training; None = ``os.cpu_count()``."""
+    """torch CPU threads during training; None = ``os.cpu_count()``. On a machine whose cores are
+    busy with other jobs, one thread is much faster than all cores (OpenMP workers wait on each
+    other): 17.2 vs 4.1 steps/s for the 85KB network at load 5 on 2 cores, 3.1 vs 0.4 at load 8.8;
+    at load 2.7 two threads win (15.3 vs 13.3 steps/s; 8.6 vs 5.7 for the 260KB network)
+    (``benchmarks/bm_field_speed.py``)."""
 
     def __post_init__(self) -> None:
         if self.epochs < 1:
@@ -193,9 +197,10 @@ def _paper(size: str, v: int, s: int, l: int, k: int) -> Preset:
     )
 
 
-#: The fast schedule: 1/5 of the paper's epochs, with the pruning steps scaled along (see the
-#: module docs of nmc.field.train for the measurements behind it).
-FAST_TRAIN = TrainConfig(epochs=700)
+#: The fast schedule: 400 epochs of the paper's shape (cosine over all steps, pruning to 0.5 after
+#: epochs 23, 46, 69, 91, 114), the longest schedule measured on armadillo (d_pm 8.54e-4 against
+#: 4.53e-4 for the SSP targets); see the module docs of nmc.field.train for the measurements.
+FAST_TRAIN = TrainConfig(epochs=400)
 
 PRESETS: dict[str, Preset] = {
     "paper-85KB": _paper("85KB", 2000, 2, 20, 56),
@@ -203,7 +208,7 @@ PRESETS: dict[str, Preset] = {
     "paper-187KB": _paper("187KB", 3000, 3, 28, 82),
     "paper-260KB": _paper("260KB", 3500, 3, 32, 96),
     "fast": Preset(
-        description="85KB network and remeshing with the fast schedule (700 epochs)",
+        description="85KB network and remeshing with the fast schedule (400 epochs)",
         coarse_vertices=2000,
         subdivisions=2,
         field=FieldConfig(hidden_layers=20, width=56, ring_layers=4, frequencies=10),

@@ -14,6 +14,39 @@ units.
 
 :func:`predict` is the decoder's path: a full-graph forward on the CPU in float32, deterministic
 for a given machine and thread count.
+
+**Measured schedules** (armadillo, SSP remesh at V_coarse 2000, s = 2, 31,970 vertices; 85KB
+network; seed 0 unless noted; 1 torch thread on a 2-core machine shared with other jobs at load
+3-10, so seconds are only comparable within a row's load; ``benchmarks/bm_field_armadillo.py``,
+all rows in ``benchmarks/results/field_armadillo.json``; d_pm in 1e-4, d_norm in degrees):
+
+    ========================================  =====  ======  =======  =======  ====
+    schedule (paper shape unless noted)        d_pm  d_norm  train s  s/epoch  load
+    ========================================  =====  ======  =======  =======  ====
+    SSP targets (GT)                           4.53    7.82
+    subdivided coarse mesh, no field          17.61   13.89
+    400 epochs, pruned to 0.5                  8.54   10.70     2198     5.50   7
+    400 epochs, not pruned                     5.51    8.51      634     1.59   3
+    400 epochs, pruned, batch 512              8.91   10.76      774     1.94   3
+    160 epochs, pruned                        11.26   12.16      320     2.00   5
+    80 epochs, pruned (seed 0 / seed 1)       13.51   13.04      407     5.09   7
+                                              12.77   12.80      167     2.08   5
+    80 epochs, not pruned                     10.80   11.89      424     5.30   8
+    80 epochs, pruned, no one-ring            14.10   13.11      188     2.35   9
+    80 epochs, pruned, lr 3e-3                16.70   13.79      522     6.52   9
+    80 epochs, pruned, lr 5e-4                14.96   13.43      250     3.13   6
+    60 epochs, pruned, batch 512              13.17   12.91      479     7.99   8
+    80 epochs, pruned, batch 512              12.35   12.58      285     3.57   6
+    ========================================  =====  ======  =======  =======  ====
+
+The paper's 3500 epochs did not fit the measurement budget (about 1.9 h at the 2.0 s/epoch seen
+at load 5, 5.3 h at load 7-10). No schedule at 1/5 of the 400-epoch run's cost came within 10 %
+of its d_pm: the field is far from converged at these step counts and d_pm falls steadily with
+training (the excess over the GT fits ``epochs^-0.50`` between 80 and 400 epochs, which would put
+3500 epochs near 5.9e-4: an extrapolation, not a measurement). Batch 512 helps at 80 epochs but
+not at 400 (8.91 vs 8.54), a larger or smaller learning rate hurts, and pruning to density 0.5 is
+the largest single cost at these lengths (8.54 vs 5.51 at 400 epochs). The ``fast`` preset is
+the measured 400-epoch schedule.
 """
 
 from __future__ import annotations
@@ -134,6 +167,7 @@ class FitResult:
     seconds : float
         Wall time of the training loop (data preparation excluded).
     seconds_per_epoch, steps_per_second : float
+        ``seconds_per_epoch`` is ``seconds / steps * steps_per_epoch``.
     steps : int
         Optimizer steps.
     device : str
@@ -209,6 +243,7 @@ def fit(
     device: str = "auto",
     seed: int = 0,
     progress: bool = True,
+    max_steps: int | None = None,
 ) -> FitResult:
     """Overfit a displacement field to ``data`` (see the module docstring).
 
@@ -224,6 +259,10 @@ def fit(
         bit-reproducible for a given thread count.
     progress : bool
         Show a tqdm bar (epochs, loss, ETA).
+    max_steps : int, optional
+        Stop after this many optimizer steps (throughput measurements); the learning-rate and
+        pruning schedules stay those of the full ``train_cfg.epochs``. ``loss_history`` then
+        holds the epochs begun, the last one averaged over the vertices it reached.
 
     Returns
     -------
@@ -261,6 +300,8 @@ def fit(
         steps_per_epoch = max(1, math.ceil(n / train_cfg.batch_size))
         total_steps = epochs * steps_per_epoch
         lr0, lr1 = train_cfg.lr, train_cfg.lr_min
+        if max_steps is not None and max_steps < 1:
+            raise ConfigError(f"max_steps must be >= 1 or None, got {max_steps}")
         history = np.zeros(epochs, dtype=np.float64)
         done_prunes: list[int] = []
         step = 0
@@ -269,7 +310,10 @@ def fit(
         model.train()
         for epoch in range(1, epochs + 1):
             acc = torch.zeros((), dtype=torch.float64, device=dev)
+            seen = 0
             for ids in _epoch_batches(rng, n, train_cfg, order):
+                if max_steps is not None and step >= max_steps:
+                    break
                 lr = lr1 + 0.5 * (lr0 - lr1) * (1.0 + math.cos(math.pi * step / total_steps))
                 for g in opt.param_groups:
                     g["lr"] = lr
@@ -281,8 +325,12 @@ def fit(
                 opt.step()
                 pruner.apply()
                 acc += loss.detach().double() * len(ids)
+                seen += len(ids)
                 step += 1
-            history[epoch - 1] = float(acc) / n
+            history[epoch - 1] = float(acc) / max(seen, 1)
+            if seen < n:  # stopped by max_steps
+                history = history[:epoch] if seen else history[:epoch - 1]
+                break
             while prune_at and prune_at[0] <= epoch:
                 prune_at.pop(0)
                 pruner.step()
@@ -310,7 +358,7 @@ def fit(
         prune_epochs=tuple(done_prunes),
         density=density,
         seconds=seconds,
-        seconds_per_epoch=seconds / epochs,
+        seconds_per_epoch=seconds * steps_per_epoch / max(step, 1),
         steps_per_second=step / seconds,
         steps=step,
         device=str(dev),
