@@ -272,8 +272,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp = add("example", cmd_example, "write the built-in example mesh to a file",
              "example:\n  nmc example -o torus.ply")
     sp.add_argument("-o", "--output", required=True, help="output mesh (.obj .ply .glb .drc ...)")
-    sp.add_argument("--resolution", default="default", choices=["default", "small"],
-                    help="default: 147,456 faces; small: 9,216 faces (default: default)")
+    sp.add_argument("--resolution", default="default", choices=["default", "small", "huge"],
+                    help="default: 147,456 faces; small: 9,216; huge: 2,096,704 (default: default)")
     sp.add_argument("--force", action="store_true", help="overwrite the output if it exists")
 
     sp = add("inspect", cmd_inspect, "report a mesh's counts, defects and topology",

@@ -15,6 +15,7 @@ from nmc.mesh.core import Mesh
 RESOLUTIONS = {
     "small": (96, 48),  # 9,216 faces, for tests
     "default": (384, 192),  # 147,456 faces
+    "huge": (1448, 724),  # 2,096,704 faces, for scale benchmarks
 }
 
 
