@@ -52,7 +52,8 @@ def main() -> None:
     rows = []
     for name in args.presets.split(","):
         p = get_preset(name)
-        train = replace(p.train, epochs=args.epochs)  # pruning steps scale along
+        # pruning steps scale along; one thread (fastest on this shared 2-core machine)
+        train = replace(p.train, epochs=args.epochs, num_threads=1)
         t0 = time.perf_counter()
         enc = encode_neural(rem, NeuralParams(p.coarse_vertices, p.subdivisions, field=p.field,
                                               train=train), progress=True)

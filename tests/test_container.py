@@ -146,7 +146,7 @@ def test_round_trip_arbitrary(sections, extra, subdiv, center, scale):
 def test_ids_are_frozen():
     """The numeric values are part of the format: this test must never be edited to pass."""
     assert {m.name: int(m) for m in SectionId} == {
-        "BASE_MESH": 1, "WEIGHTS": 2, "QUANT_PARAMS": 3, "METADATA": 4}
+        "BASE_MESH": 1, "WEIGHTS": 2, "QUANT_PARAMS": 3, "METADATA": 4, "DISPLACEMENTS": 5}
     assert {m.name: int(m) for m in CodecKind} == {"NEURAL_FIELD": 1, "WAVELET": 2, "DRACO": 3}
     assert {m.name: int(m) for m in ActivationId} == {
         "NONE": 0, "RELU": 1, "SILU": 2, "GELU": 3, "SINE": 4, "TANH": 5, "LEAKY_RELU": 6}
