@@ -139,12 +139,14 @@ def main(argv=None) -> int:
     ap.add_argument("--samples", type=int, default=1_000_000)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--quick", action="store_true", help="armadillo at 8 and 16 KB")
-    ap.add_argument("--results", default=str(RESULTS), help="results folder (default: %(default)s)")
+    ap.add_argument("--results", default=None,
+                    help="results folder (default: benchmarks/results/rd)")
     ap.add_argument("--child", nargs=3, metavar=("MESH", "CODEC", "BUDGETS"),
                     help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     global RESULTS
-    RESULTS = Path(args.results)
+    if args.results:
+        RESULTS = Path(args.results)
     if args.child:
         name, codec, budgets = args.child
         runner = Runner(name, codec, args.samples, args.seed)
