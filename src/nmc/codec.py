@@ -169,6 +169,10 @@ class Remesher:
             self._decimations[coarse_vertices] = (dec, time.perf_counter() - t0)
         return self._decimations[coarse_vertices]
 
+    def clear_remeshes(self) -> None:
+        """Forget the cached remeshes (large: subdivisions and targets); decimations stay."""
+        self._remeshes.clear()
+
     def remesh(self, coarse_vertices: int, subdivisions: int, base_coding: str = "draco",
                base_bits: int = 11, targets: str = "ssp") -> Remesh:
         """Decimate, code the base mesh, subdivide the decoded base and map every vertex.

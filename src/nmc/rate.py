@@ -339,6 +339,7 @@ def compress(mesh: Mesh, cfg: CompressConfig, *, remesher: Remesher | None = Non
             "displacements is larger; give a larger --size"
         )
     enc, _ = min(found, key=lambda t: t[1])
+    remesher.clear_remeshes()  # a remesher shared across budgets keeps only its decimations
     for r in rows:
         r["chosen"] = False
     for r in rows:
