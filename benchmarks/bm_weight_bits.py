@@ -1,0 +1,64 @@
+"""Weight bit width of the neural field: file bytes against d_pm for 8 down to 4 bits.
+
+One field (the ``paper-85KB`` network on armadillo, ``--epochs`` epochs of the paper-shaped
+schedule, one torch thread) is trained once and then quantized per tensor at each bit width and
+entropy coded exactly as ``nmc compress`` does (:func:`nmc.codec.encode_neural` with the trained
+field); every file is decoded and scored against the original.
+
+Usage: python benchmarks/bm_weight_bits.py [--epochs 100] [--samples 300000]
+Writes benchmarks/results/ablation/weight_bits_armadillo.json and prints a Markdown table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from dataclasses import replace
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+MESH = REPO.parent / "shared" / "meshes" / "armadillo.obj"
+OUT = REPO / "benchmarks" / "results" / "ablation" / "weight_bits_armadillo.json"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--epochs", type=int, default=100)
+    ap.add_argument("--samples", type=int, default=300_000)
+    args = ap.parse_args()
+
+    from nmc.codec import NeuralParams, Remesher, encode_neural
+    from nmc.field import get_preset
+    from nmc.mesh.io import load_mesh
+    from nmc.metrics import ReferenceEvaluator
+
+    mesh = load_mesh(MESH)
+    ev = ReferenceEvaluator(mesh, samples=args.samples)
+    rem = Remesher(mesh, progress=True)
+    p = get_preset("paper-85KB")
+    params = NeuralParams(p.coarse_vertices, p.subdivisions, field=p.field,
+                          train=replace(p.train, epochs=args.epochs, num_threads=1))
+    first = encode_neural(rem, params, progress=True)
+    rows = []
+    for bits in (8, 7, 6, 5, 4):
+        enc = encode_neural(rem, replace(params, weight_bits=bits), fitted=first.fitted,
+                            progress=False)
+        m = ev.evaluate(enc.mesh).to_json_dict()
+        rows.append({"weight_bits": bits, "bytes": enc.n_bytes, "weights_bytes":
+                     enc.sections["WEIGHTS"] + enc.sections["QUANT_PARAMS"], **m})
+        print(json.dumps(rows[-1]), flush=True)
+    OUT.parent.mkdir(parents=True, exist_ok=True)
+    OUT.write_text(json.dumps({"mesh": "armadillo", "preset": "paper-85KB",
+                               "epochs": args.epochs, "samples": args.samples,
+                               "fit_seconds": first.params["fit_seconds"], "rows": rows},
+                              indent=1))
+    print(f"\n| weight bits (paper-85KB, {args.epochs} epochs) | file bytes | weight bytes | "
+          "d_pm x1e4 | d_norm ° |")
+    print("|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['weight_bits']} | {r['bytes']} | {r['weights_bytes']} | "
+              f"{r['d_pm_x1e4']:.3f} | {r['d_norm_deg']:.2f} |")
+
+
+if __name__ == "__main__":
+    main()
