@@ -1,0 +1,60 @@
+"""The paper's operating points through the full codec: preset -> .nmc file -> decode -> metric.
+
+Equivalent to::
+
+    nmc compress MESH -o OUT.nmc --codec neural --preset paper-85KB [--epochs N]
+    nmc decompress OUT.nmc -o OUT.ply
+    nmc eval MESH OUT.ply --json
+
+for each requested preset (paper §4 hyper-parameter table, 3500 epochs by default; the base mesh
+is Draco-coded, so files are smaller than the paper's raw-float ones).
+
+Usage: python benchmarks/bm_paper_reproduction.py [--mesh armadillo] [--presets paper-85KB]
+       [--epochs 3500] [--samples 1000000]
+Writes benchmarks/results/paper_<mesh>.json (merged with earlier presets).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED = REPO.parent / "shared" / "meshes"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--mesh", default="armadillo")
+    ap.add_argument("--presets", default="paper-85KB")
+    ap.add_argument("--epochs", type=int, default=None)
+    ap.add_argument("--samples", type=int, default=1_000_000)
+    args = ap.parse_args()
+
+    from nmc.codec import decompress
+    from nmc.mesh.io import load_mesh
+    from nmc.metrics import evaluate
+    from nmc.rate import CompressConfig, compress
+
+    mesh = load_mesh(next(SHARED.glob(f"{args.mesh}.*")))
+    out = REPO / "benchmarks" / "results" / f"paper_{args.mesh}.json"
+    doc = json.loads(out.read_text()) if out.exists() else {"mesh": args.mesh, "rows": []}
+    for name in args.presets.split(","):
+        t0 = time.perf_counter()
+        enc = compress(mesh, CompressConfig(codec="neural", preset=name, epochs=args.epochs))
+        enc_s = time.perf_counter() - t0
+        rec = decompress(enc.data)
+        m = evaluate(mesh, rec, samples=args.samples).to_json_dict()
+        row = {"preset": name, "epochs": enc.params["train"]["epochs"], "bytes": enc.n_bytes,
+               "sections": enc.sections, **m, "encode_s": enc_s,
+               "fit_seconds": enc.params["fit_seconds"], "density": enc.params["density"]}
+        doc["rows"] = [r for r in doc["rows"] if (r["preset"], r["epochs"]) !=
+                       (name, row["epochs"])] + [row]
+        out.write_text(json.dumps(doc, indent=1))
+        print(json.dumps(row), flush=True)
+
+
+if __name__ == "__main__":
+    main()
