@@ -362,13 +362,13 @@ def encode_neural(remesher: Remesher, params: NeuralParams, *, device: str = "au
     Returns
     -------
     Encoded
-        ``params["fit"]`` holds the training time and loss; the trained model is
-        ``Encoded.params["_model"]`` is not stored — see :func:`nmc.rate.compress` for reuse.
+        ``params`` holds the training time and final loss; the training result itself is
+        attached as ``Encoded.fitted`` so rate control can re-code it at other densities.
     """
     import copy
 
     from nmc.coding.quantize import encode_tensors
-    from nmc.field import PRESETS, fit
+    from nmc.field import PRESETS, FieldData, fit
 
     t0 = time.perf_counter()
     fcfg = params.field or PRESETS["paper-85KB"].field
@@ -378,7 +378,7 @@ def encode_neural(remesher: Remesher, params: NeuralParams, *, device: str = "au
     if fitted is None:
         sub = rm.subdivision
         indptr, indices = one_ring(sub.faces, len(sub.vertices))
-        data = _FieldData(rm.positions, rm.displacements, indptr, indices,
+        data = FieldData(rm.positions, rm.displacements, indptr, indices,
                           edge_lengths(rm.positions, indptr, indices))
         fitted = fit(data, fcfg, tcfg, device=device, seed=seed, progress=progress)
     model = copy.deepcopy(fitted.model)
@@ -429,15 +429,6 @@ def encode_neural(remesher: Remesher, params: NeuralParams, *, device: str = "au
 def _density(model) -> float:
     w = [p for _, p in model.prunable()]
     return float(sum(int((x != 0).sum()) for x in w) / max(1, sum(x.numel() for x in w)))
-
-
-@dataclass(frozen=True)
-class _FieldData:
-    positions: np.ndarray
-    displacements: np.ndarray
-    indptr: np.ndarray
-    indices: np.ndarray
-    edge_lengths: np.ndarray
 
 
 # --- wavelet ----------------------------------------------------------------------------------

@@ -33,14 +33,24 @@ from nmc.wavelet import vertex_normals
 __all__ = ["normal_targets"]
 
 
-def _closest(points: np.ndarray, mesh: Mesh) -> tuple[np.ndarray, np.ndarray]:
-    try:
-        import igl
-    except ImportError as e:  # pragma: no cover - libigl is a core dependency
-        raise MissingDependencyError("libigl is needed for closest points: pip install libigl")\
-            from e
-    _, idx, c = igl.point_mesh_squared_distance(points, mesh.vertices, mesh.faces)
-    return np.asarray(c, dtype=np.float64), np.asarray(idx, dtype=np.int64)
+class _Surface:
+    """The original mesh with one libigl AABB tree, built once for every Newton step."""
+
+    def __init__(self, mesh: Mesh) -> None:
+        try:
+            import igl
+        except ImportError as e:  # pragma: no cover - libigl is a core dependency
+            raise MissingDependencyError(
+                "libigl is needed for closest points: pip install libigl") from e
+        self.v = np.ascontiguousarray(mesh.vertices, dtype=np.float64)
+        self.f = np.ascontiguousarray(mesh.faces, dtype=np.int64)
+        self.tree = igl.AABB()
+        self.tree.init(self.v, self.f)
+
+    def closest(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Closest points (N, 3) and their face indices (N,)."""
+        _, idx, c = self.tree.squared_distance(self.v, self.f, np.ascontiguousarray(points))
+        return np.asarray(c, dtype=np.float64), np.asarray(idx, dtype=np.int64).ravel()
 
 
 def normal_targets(sub: Subdivision, ssp_targets: np.ndarray, original: Mesh,
@@ -72,13 +82,14 @@ def normal_targets(sub: Subdivision, ssp_targets: np.ndarray, original: Mesh,
     d = np.asarray(ssp_targets, dtype=np.float64) - p
     t0 = np.einsum("ij,ij->i", d, n)
     fn, _ = face_normals(original.vertices, original.faces)
+    surface = _Surface(original)
     h = float(np.mean(np.linalg.norm(p[sub.faces[:, 0]] - p[sub.faces[:, 1]], axis=1)))
     limit = np.maximum(np.linalg.norm(d, axis=1), 2.0 * h)
     t = t0.copy()
     ok = np.ones(len(p), dtype=bool)
     for _ in range(iterations):
         q = p + t[:, None] * n
-        c, idx = _closest(q, original)
+        c, idx = surface.closest(q)
         m = fn[idx]
         mn = np.einsum("ij,ij->i", m, n)
         sd = np.einsum("ij,ij->i", m, q - c)
@@ -87,7 +98,7 @@ def normal_targets(sub: Subdivision, ssp_targets: np.ndarray, original: Mesh,
         t = t - step
         ok &= good
     q = p + t[:, None] * n
-    c, _ = _closest(q, original)
+    c, _ = surface.closest(q)
     ok &= np.linalg.norm(q - c, axis=1) <= tolerance
     ok &= np.abs(t - t0) <= limit
     t = np.where(ok, t, t0)
