@@ -13,6 +13,11 @@ Reads every ``benchmarks/results/rd/<mesh>__<codec>.json`` written by ``benchmar
   (negative: nmc needs fewer bytes for the same distortion);
 * per (mesh, budget) wins and losses of nmc against QS-DRC on d_pm at the same budget;
 * one RD plot per mesh (``rd_<mesh>.png``: x = KB, y = d_pm ×1e4 on a log scale, all codecs);
+* after the BD-rate, the ablations of issue 8 when their files exist in
+  ``benchmarks/results/ablation`` (``--ablation``): the lever table of ``levers.json``
+  (``benchmarks/bm_ablation.py``; one row per lever and variant, one column per mesh@budget,
+  the change of d_pm against nmc (auto)), the neural levers of ``neural_levers.json`` (same
+  schema, against its ``baseline`` row), the wavelet-coder and weight-bit tables;
 * a runtime table (encode s, decode s, peak MB; means over budgets);
 * with ``--renders``, one image per mesh ``render_<mesh>.png`` (original | nmc | QS-DRC) from
   decoded meshes saved as ``benchmarks/results/rd/meshes/<mesh>__<codec>__<budget>.ply``.
@@ -24,7 +29,7 @@ Usage::
 
     python benchmarks/report.py [--results benchmarks/results/rd] [--out benchmarks/results]
                                 [--readme README.md] [--renders] [--render-budget KB]
-                                [--bd-method pchip|cubic]
+                                [--bd-method pchip|cubic] [--ablation FOLDER]
 """
 
 from __future__ import annotations
@@ -438,6 +443,184 @@ def runtime_table(series: Sequence[Series]) -> str:
     return "\n".join(lines)
 
 
+# --- ablations (issue 8) ----------------------------------------------------------------------
+
+#: Files of ``benchmarks/results/ablation`` rendered by :func:`ablation_section`.
+LEVERS_FILE = "levers.json"
+NEURAL_LEVERS_FILE = "neural_levers.json"
+WEIGHT_BITS_FILE = "weight_bits_armadillo.json"
+#: Variant of the levers table that the change in d_pm is measured against.
+LEVERS_REFERENCE = "nmc (auto)"
+_REFERENCE_ORDER = ("nmc (auto)", "QS-DRC")
+
+
+def _read_json(path: Path) -> dict | None:
+    """``path`` parsed, or None when it is missing or not (yet) valid JSON."""
+    try:
+        return json.loads(Path(path).read_text())
+    except (FileNotFoundError, json.JSONDecodeError):
+        return None
+
+
+def _lever_rank(lever: str) -> tuple[int, str]:
+    if lever == "reference":
+        return (-1, lever)
+    head = lever.split(" ", 1)[0]
+    return (int(head), lever) if head.isdigit() else (1 << 20, lever)
+
+
+def lever_table(rows: Sequence[dict], is_reference) -> str:
+    """Markdown table of ablation rows: one row per (lever, variant), one column per mesh@budget.
+
+    Parameters
+    ----------
+    rows : sequence of dict
+        Records with ``lever``, ``variant``, ``mesh``, ``budget``, ``bytes``, ``d_pm_x1e4`` and
+        ``d_norm_deg`` (schema of ``benchmarks/bm_ablation.py``; ``d_pm_x1e4`` None = failed).
+    is_reference : callable
+        ``is_reference(row) -> bool`` picks, per (mesh, budget), the row that the change in
+        d_pm is measured against; reference rows are listed first.
+
+    Cells are ``d_pm ×1e4 / d_norm °`` with the change of d_pm against the reference in
+    parentheses (``!`` = over the budget); the last column is the mean of those changes.
+    """
+    cols = sorted({(r["mesh"], int(r["budget"])) for r in rows})
+    ref: dict[tuple[str, int], float] = {}
+    for r in rows:
+        if is_reference(r) and r.get("d_pm_x1e4") is not None:
+            ref.setdefault((r["mesh"], int(r["budget"])), float(r["d_pm_x1e4"]))
+    order: list[tuple[str, str]] = []
+    for r in rows:
+        if (r["lever"], r["variant"]) not in order:
+            order.append((r["lever"], r["variant"]))
+    first = {k: i for i, k in enumerate(order)}
+    refs = {(r["lever"], r["variant"]) for r in rows if is_reference(r)}
+
+    def rank(k: tuple[str, str]):
+        lev, var = k
+        if k in refs:
+            return (0, 0, first[k])
+        if lev == "reference":
+            pos = _REFERENCE_ORDER.index(var) if var in _REFERENCE_ORDER else len(_REFERENCE_ORDER)
+            return (1, pos, first[k])
+        return (2, _lever_rank(lev), first[k])
+
+    order.sort(key=rank)
+    cells = {(r["lever"], r["variant"], r["mesh"], int(r["budget"])): r for r in rows}
+    head = ["lever", "variant", *[f"{m} @ {_kb(b)}" for m, b in cols], "mean Δ d_pm"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for lev, var in order:
+        out, deltas = [lev, var], []
+        for m, b in cols:
+            r = cells.get((lev, var, m, b))
+            if r is None:
+                out.append("")
+                continue
+            if r.get("d_pm_x1e4") is None:
+                out.append("failed")
+                continue
+            pm = float(r["d_pm_x1e4"])
+            txt = f"{pm:.2f} / {float(r['d_norm_deg']):.1f}°"
+            if r.get("bytes") is not None and int(r["bytes"]) > b:
+                txt += " !"
+            base = ref.get((m, b))
+            if base and (lev, var) not in refs:
+                d = 100.0 * (pm / base - 1.0)
+                deltas.append(d)
+                txt += f" ({d:+.1f}%)"
+            out.append(txt)
+        out.append(f"{sum(deltas) / len(deltas):+.1f}%" if deltas else "")
+        lines.append("| " + " | ".join(out) + " |")
+    return "\n".join(lines)
+
+
+def _wavelet_ablation_table(doc: dict) -> str:
+    lines = ["| variant | bytes | d_pm ×1e4 | d_norm ° |", "|---|---|---|---|"]
+    for r in doc.get("rows", []):
+        if r.get("fits") is False or r.get("d_pm_x1e4") is None:
+            lines.append(f"| {r['variant']} | does not fit | | |")
+        else:
+            lines.append(f"| {r['variant']} | {r['bytes']:,} | {r['d_pm_x1e4']:.2f} | "
+                         f"{r['d_norm_deg']:.1f} |")
+    return "\n".join(lines)
+
+
+def _weight_bits_table(doc: dict) -> str:
+    lines = ["| weight bits | file bytes | weight bytes | d_pm ×1e4 | d_norm ° |",
+             "|---|---|---|---|---|"]
+    for r in doc.get("rows", []):
+        lines.append(f"| {r['weight_bits']} | {r['bytes']:,} | {r['weights_bytes']:,} | "
+                     f"{r['d_pm_x1e4']:.2f} | {r['d_norm_deg']:.1f} |")
+    return "\n".join(lines)
+
+
+def ablation_section(folder: Path) -> str:
+    """The "Ablations (issue 8 levers)" section from the files in ``folder``.
+
+    Reads ``levers.json`` (``benchmarks/bm_ablation.py``), ``neural_levers.json`` (same row
+    schema, its reference = the row whose variant starts with "baseline"),
+    ``wavelet_<mesh>_<budget>KB.json`` (``benchmarks/bm_wavelet_ablation.py``) and
+    ``weight_bits_armadillo.json`` (``benchmarks/bm_weight_bits.py``); missing or unreadable
+    files are left out, and with none of them the section is empty (``""``).
+    """
+    folder = Path(folder)
+    parts: list[str] = []
+    levers = _read_json(folder / LEVERS_FILE)
+    if levers and levers.get("rows"):
+        n = levers.get("samples")
+        parts += [
+            "Leave-one-out rows from nmc's wavelet configuration (`benchmarks/bm_ablation.py`, "
+            f"`{_rel(folder / LEVERS_FILE, REPO)}`): each row changes one lever of the "
+            "configuration `--codec auto` chose in `rd/<mesh>__nmc.json` (its V, s and base bits "
+            "unless the lever is that choice), refits the quantization step to the same byte "
+            "budget, decodes the file and measures it with the rd metric"
+            + (f" ({n:,} samples per direction)" if n else "") + ". Cells: d_pm ×1e4 / "
+            f"d_norm °, in parentheses the change of d_pm against {LEVERS_REFERENCE}; last "
+            "column: mean of those changes. The control row re-encodes the auto "
+            "configuration with the current code.",
+            "",
+            lever_table(levers["rows"], lambda r: r["variant"] == LEVERS_REFERENCE),
+            "",
+        ]
+    neural = _read_json(folder / NEURAL_LEVERS_FILE)
+    if neural and neural.get("rows"):
+        parts += [
+            "Neural-field levers (weight bits / QAT, latents, losses; "
+            f"`{_rel(folder / NEURAL_LEVERS_FILE, REPO)}`), at their own operating point; the "
+            "change of d_pm is against the row whose variant starts with \"baseline\".",
+            "",
+            lever_table(neural["rows"], lambda r: str(r["variant"]).startswith("baseline")),
+            "",
+        ]
+    for p in sorted(folder.glob("wavelet_*KB.json")):
+        doc = _read_json(p)
+        if not doc or not doc.get("rows"):
+            continue
+        parts += [
+            f"Wavelet coder details on {doc.get('mesh', '?')} at {_kb(doc.get('budget', 0))}, "
+            f"fixed V = {doc.get('coarse')}, s = {doc.get('levels')} "
+            f"(`benchmarks/bm_wavelet_ablation.py`, `{_rel(p, REPO)}`, "
+            f"{doc.get('samples', 0):,} samples per direction).",
+            "",
+            _wavelet_ablation_table(doc),
+            "",
+        ]
+    wb = _read_json(folder / WEIGHT_BITS_FILE)
+    if wb and wb.get("rows"):
+        parts += [
+            f"Neural weight bit width on {wb.get('mesh', '?')} ({wb.get('preset', '?')} "
+            f"network, {wb.get('epochs', '?')} epochs, `benchmarks/bm_weight_bits.py`, "
+            f"`{_rel(folder / WEIGHT_BITS_FILE, REPO)}`, {wb.get('samples', 0):,} samples per "
+            "direction).",
+            "",
+            _weight_bits_table(wb),
+            "",
+        ]
+    if not parts:
+        return ""
+    return "\n".join(["## Ablations (issue 8 levers)", "", *parts])
+
+
 # --- plots and renders ------------------------------------------------------------------------
 
 
@@ -542,9 +725,11 @@ def render_meshes(series: Sequence[Series], results: Path, out: Path,
 
 def build_report(series: Sequence[Series], *, method: str = "pchip",
                  plots: Sequence[Path] = (), renders: Sequence[Path] = (),
-                 notes: Sequence[str] = (), out: Path = OUT) -> str:
-    """The text of REPORT.md."""
+                 notes: Sequence[str] = (), out: Path = OUT,
+                 ablation: Path | None = None) -> str:
+    """The text of REPORT.md (``ablation``: folder of the ablation results, None = none)."""
     samples = sorted(set(_samples(series)))
+    abl = ablation_section(ablation) if ablation is not None else ""
     parts = [
         "# Rate–distortion results",
         "",
@@ -562,6 +747,7 @@ def build_report(series: Sequence[Series], *, method: str = "pchip",
         "",
         bd_markdown(bd_table(series, method), method),
         "",
+        *([abl, ""] if abl else []),
         "## nmc against QS-DRC per budget",
         "",
         wins_line(series),
@@ -645,11 +831,13 @@ def update_readme(path: Path, series: Sequence[Series], method: str = "pchip") -
 def write_report(results: Path = RESULTS, out: Path = OUT, *, method: str = "pchip",
                  plots: bool = True, renders: bool = False,
                  render_budget: int | None = None,
-                 series: Sequence[Series] | None = None) -> Path:
+                 series: Sequence[Series] | None = None,
+                 ablation: Path | None = None) -> Path:
     """Write plots (and renders) and ``REPORT.md`` into ``out``.
 
     ``series`` defaults to ``load_results(results)``; pass it to write several outputs from one
-    snapshot while a benchmark is still adding files.
+    snapshot while a benchmark is still adding files. ``ablation`` is the folder of the ablation
+    results (default: ``ablation`` beside ``results``).
     """
     series = load_results(results) if series is None else list(series)
     if not series:
@@ -663,8 +851,10 @@ def write_report(results: Path = RESULTS, out: Path = OUT, *, method: str = "pch
         render_paths = sorted(p for p in out.glob("render_*.png")
                               if p.stem[len("render_"):] in _meshes(series))
     report = out / "REPORT.md"
+    ablation = Path(results).parent / "ablation" if ablation is None else Path(ablation)
     report.write_text(build_report(series, method=method, plots=plot_paths,
-                                   renders=render_paths, notes=notes, out=out))
+                                   renders=render_paths, notes=notes, out=out,
+                                   ablation=ablation))
     for n in notes:
         print(n)
     return report
@@ -680,13 +870,15 @@ def main(argv=None) -> int:
     ap.add_argument("--render-budget", type=float, help="budget to render, in KB")
     ap.add_argument("--bd-method", choices=("pchip", "cubic"), default="pchip")
     ap.add_argument("--no-plots", action="store_true")
+    ap.add_argument("--ablation", type=Path,
+                    help="folder of the ablation results (default: RESULTS/../ablation)")
     args = ap.parse_args(argv)
     try:
         rb = None if args.render_budget is None else int(round(args.render_budget * 1000))
         series = load_results(args.results)
         report = write_report(args.results, args.out, method=args.bd_method,
                               plots=not args.no_plots, renders=args.renders, render_budget=rb,
-                              series=series)
+                              series=series, ablation=args.ablation)
         print(f"wrote {report}")
         print(wins_line(series))
         if args.readme:

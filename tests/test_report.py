@@ -200,3 +200,55 @@ def test_renders_from_saved_meshes(results, tmp_path, monkeypatch):
     from PIL import Image
 
     assert Image.open(written[0]).size[0] == 3 * 64
+
+
+# --- ablation tables (issue 8) ----------------------------------------------------------------
+
+
+def _lever(lever, variant, mesh, budget, d_pm, d_norm, nbytes=None):
+    return {"lever": lever, "variant": variant, "key": variant, "mesh": mesh, "budget": budget,
+            "bytes": budget - 10 if nbytes is None else nbytes, "d_pm_x1e4": d_pm,
+            "d_norm_deg": d_norm, "config": {}, "seconds": 1.0, "load": 0.5}
+
+
+def test_ablation_section_renders_levers(results, tmp_path):
+    abl = tmp_path / "ablation"
+    abl.mkdir()
+    rows = [  # deliberately out of display order
+        _lever("3 displacement parametrization", "SSP targets", "toy", 16000, 3.0, 5.0),
+        _lever("reference", "QS-DRC", "toy", 16000, 4.0, 6.0),
+        _lever("reference", "nmc (auto)", "toy", 16000, 2.0, 4.0),
+        _lever("reference", "nmc (auto)", "toy", 32000, 1.0, 3.0),
+        _lever("1 bit allocation", "fixed", "toy", 16000, 2.5, 4.5),
+        _lever("1 bit allocation", "fixed", "toy", 32000, 1.1, 3.1, nbytes=32001),
+        _lever("3 displacement parametrization", "SSP targets", "toy", 32000, None, None),
+    ]
+    (abl / "levers.json").write_text(json.dumps({"samples": 1000, "rows": rows}))
+    neural = [_lever("2 weight bits", "6 bits", "toy", 85000, 6.0, 9.0),
+              _lever("2 weight bits", "baseline (8 bits)", "toy", 85000, 5.0, 8.0)]
+    (abl / "neural_levers.json").write_text(json.dumps({"samples": 1000, "rows": neural}))
+
+    text = report.write_report(results, tmp_path / "out", plots=False).read_text()
+    assert text.index("## BD-rate") < text.index("## Ablations (issue 8 levers)") \
+        < text.index("## nmc against QS-DRC per budget")
+    table = report.lever_table(rows, lambda r: r["variant"] == "nmc (auto)")
+    lines = table.splitlines()
+    assert lines[0] == ("| lever | variant | toy @ 16 KB | toy @ 32 KB | mean Δ d_pm |")
+    assert [ln.split(" | ")[1] for ln in lines[2:]] == [
+        "nmc (auto)", "QS-DRC", "fixed", "SSP targets"]
+    assert lines[2] == "| reference | nmc (auto) | 2.00 / 4.0° | 1.00 / 3.0° |  |"
+    assert "| 4.00 / 6.0° (+100.0%) |  | +100.0% |" in lines[3]
+    assert "2.50 / 4.5° (+25.0%) | 1.10 / 3.1° ! (+10.0%) | +17.5% |" in lines[4]
+    assert lines[5].endswith("| 3.00 / 5.0° (+50.0%) | failed | +50.0% |")
+    assert table in text
+    # the neural table has its own reference: the "baseline" row
+    assert "| 2 weight bits | baseline (8 bits) | 5.00 / 8.0° |  |" in text
+    assert "| 2 weight bits | 6 bits | 6.00 / 9.0° (+20.0%) | +20.0% |" in text
+
+
+def test_ablation_section_skipped_without_files(results, tmp_path):
+    assert report.ablation_section(tmp_path / "nowhere") == ""
+    (tmp_path / "ablation").mkdir()
+    (tmp_path / "ablation" / "levers.json").write_text("{not json")  # still being written
+    text = report.write_report(results, tmp_path / "out", plots=False).read_text()
+    assert "Ablations" not in text
