@@ -130,6 +130,23 @@ def test_rate_control_hits_the_budget(mesh):
     assert len(enc.candidates) >= 2
 
 
+def test_wavelet_candidates_add_one_deeper_level_within_the_cap():
+    from nmc.rate import MAX_REMESH_RATIO, _wavelet_candidates
+
+    c = _wavelet_candidates(50_000, 32_000)
+    assert (2000, 3) in c and (3200, 2) in c and (3200, 3) in c
+    assert (2000, 4) not in c  # 512k vertices: over 8x the input
+    for n, b in ((50_000, 8000), (134_000, 85_000), (435_000, 130_000), (2000, 4000)):
+        c = _wavelet_candidates(n, b)
+        assert len(set(c)) == len(c) >= 1
+        assert all(1 <= s <= 4 for _, s in c)
+        depths = {}
+        for v, s in c:
+            depths.setdefault(v, []).append(s)
+        for v, ss in depths.items():
+            assert len(ss) <= 2 and (len(ss) == 1 or v * 4.0 ** max(ss) <= MAX_REMESH_RATIO * n)
+
+
 def test_auto_keeps_the_lowest_error_and_records_it(mesh):
     enc = compress(mesh, CompressConfig(codec="auto", size=4000, search_samples=10_000,
                                         progress=False))

@@ -4,9 +4,9 @@ The paper fixes one configuration per compressed size (§4, hyper-parameter tabl
 searches, per mesh, for the configuration that fits a requested budget ``B``:
 
 * **wavelet** — for a few coarse sizes ``V`` (the base mesh taking roughly a quarter to a half of
-  ``B``), a subdivision depth ``s`` that brings the remesh to about the input's resolution, and
-  base-mesh quantizations of 10–12 bits, the quantization step is bisected so that the file is the
-  largest that fits ``B``; each candidate is decoded and scored with the search metric (fewer
+  ``B``), the subdivision depth ``s`` that brings the remesh to about the input's resolution and
+  one level deeper, with a 10-bit base mesh, the quantization step is bisected so that the file is
+  the largest that fits ``B``; each candidate is decoded and scored with the search metric (fewer
   samples than the reported one), and the lowest ``d_pm`` wins.
 * **neural** — ``V`` and ``s`` from the paper's table scaled to ``B``; the network size (``l``,
   ``k`` at the paper's depth/width ratio) from a size model of the coded weights; after training,
@@ -119,14 +119,32 @@ def _row(enc: Encoded, score: float, **kw) -> dict:
 BASE_BYTES_PER_VERTEX = 4.0
 
 
+#: Largest remesh the wavelet search tries for the deeper candidate: relative to the input's
+#: vertex count, and in vertices.
+MAX_REMESH_RATIO = 8.0
+MAX_REMESH_VERTICES = 2**20
+
+
 def _wavelet_candidates(n_vertices: int, budget: int) -> list[tuple[int, int]]:
+    """(V_coarse, s) pairs the wavelet search tries for a budget of ``budget`` bytes.
+
+    Three coarse sizes (the base mesh taking about a quarter, 40 % and 55 % of the budget); for
+    each, the depth ``s0`` that brings the remesh nearest to 1.5 times the input's vertex count and
+    ``s0 + 1`` when that remesh stays within :data:`MAX_REMESH_RATIO` times the input (a finer
+    remesh costs few bytes: its finest wavelet level is mostly quantized to zero, and it often
+    wins at 32 KB; ``benchmarks/bm_ablation.py``).
+    """
     out = []
     for frac in (0.25, 0.4, 0.55):
         v = int(frac * budget / BASE_BYTES_PER_VERTEX)
         v = max(min(64, n_vertices), min(v, max(4, n_vertices // 4)))
-        s = int(np.clip(round(math.log(max(1.0, 1.5 * n_vertices / v), 4)), 1, 4))
-        if (v, s) not in out:
-            out.append((v, s))
+        s0 = int(np.clip(round(math.log(max(1.0, 1.5 * n_vertices / v), 4)), 1, 4))
+        for s in (s0, s0 + 1):
+            if s > 4 or (s > s0 and v * 4.0**s > min(MAX_REMESH_RATIO * n_vertices,
+                                                       MAX_REMESH_VERTICES)):
+                continue
+            if (v, s) not in out:
+                out.append((v, s))
     return out
 
 
@@ -164,7 +182,7 @@ def _search_wavelet(remesher: Remesher, budget: int, cfg: CompressConfig, score:
     cands = _wavelet_candidates(n, budget)
     error: GeometryError | None = None
     for v, s in cands:
-        for bits in (10, 12):
+        for bits in (10,):  # 12 bits never won (+6.6 % d_pm on average, bm_ablation.py)
             try:
                 enc = _fit_wavelet_step(remesher, WaveletParams(v, s, cfg.base_coding, bits),
                                         budget)
@@ -195,9 +213,14 @@ def field_parameters(hidden_layers: int, width: int, ring_layers: int, frequenci
     return main + aux + 3 * k + 3
 
 
-#: Coded bits per stored parameter at density 0.5 and 8 bits (Huffman/range over the centred
-#: symbols), measured on trained fields; the size model behind :func:`neural_params_for`.
-BITS_PER_PARAMETER = 4.2
+def bits_per_parameter(weight_bits: int) -> float:
+    """Coded bits per stored parameter at density 0.5: the size model of :func:`neural_params_for`.
+
+    Measured on trained armadillo fields: 5.07 (paper-85KB, 3500 epochs) and 5.2 (the 32 KB
+    network, 72 epochs) at 8 bits; each bit fewer saves about 0.55 (4.1 at 6 bits, 3.0 at 4).
+    """
+    return 5.2 - 0.55 * (8 - weight_bits)
+
 
 
 def neural_params_for(budget: int, n_vertices: int, cfg: CompressConfig) -> NeuralParams:
@@ -215,9 +238,10 @@ def neural_params_for(budget: int, n_vertices: int, cfg: CompressConfig) -> Neur
     base = v * BASE_BYTES_PER_VERTEX
     weight_bytes = max(1000.0, budget - base - 200) * 1.05
     best = (1, 8)
+    bpp = bits_per_parameter(cfg.weight_bits)
     for k in range(8, 129, 2):
         l_ = max(2, round(k * 20 / 56))
-        if field_parameters(l_, k, min(4, l_), 10) * BITS_PER_PARAMETER / 8 <= weight_bytes:
+        if field_parameters(l_, k, min(4, l_), 10) * bpp / 8 <= weight_bytes:
             best = (l_, k)
     l_, k = best
     train = get_preset("fast").train
