@@ -1,0 +1,678 @@
+"""Three levers of the neural displacement field at one operating point (paper §3.4–3.5).
+
+Armadillo at the configuration :func:`nmc.rate.neural_params_for` picks for a 32 KB budget
+(V_coarse, s, l, k from the rate model; Draco base mesh at 11 bits), trained for ``--epochs``
+epochs of the paper-shaped schedule (AdamW, cosine lr, progressive pruning to density 0.5) on one
+torch thread, same seed for every variant. Levers (issue 8; ../shared/docs/weight-coding.md):
+
+* ``baseline`` — nmc's neural path: the training loop of :func:`nmc.field.fit` (replicated here
+  step for step so that it can be branched), 8-bit per-tensor quantization and entropy coding
+  through :func:`nmc.codec.encode_neural`, decoded with :func:`nmc.codec.decompress`. The row's
+  ``config.rate_control`` also holds the codec's own budget fit (extra magnitude pruning bisected
+  into 32,000 B, as ``nmc compress --codec neural --size 32KB`` does).
+* ``2 weight bits`` — the baseline's weights post-training quantized at 6, 5 and 4 bits.
+* ``2 QAT`` — the baseline's state at 75 % of the epochs, continued for the last 25 % with every
+  stored tensor fake-quantized in the forward pass (straight-through gradient; per-tensor range,
+  scale, zero point and rounding of :func:`nmc.codec.quantize_model`) at 8, 6, 5 and 4 bits.
+* ``5 loss`` — MSE plus ``lam * mean(((pred - target) . n)^2)`` (point-to-plane, ``n`` the
+  original's face normal at the target's closest point, from ``igl.point_mesh_squared_distance``)
+  and optionally ``mu * mean(tilt^2)``, ``tilt_ij = ((err_i - err_j) . n_i) * mean_edge / e_ij``
+  over the one-ring edges of each batch vertex, ``err_j`` taken from a detached cache of the
+  latest prediction of every vertex (refreshed by each batch, and once in full before training):
+  the first-order change of the reconstructed face normals.
+* ``4 latents`` — a learned C-channel latent per decoded coarse vertex, interpolated with the
+  subdivision's barycentric coordinates (``Subdivision.coarse_face``, ``.barycentric``), appended
+  to the positional encoding of a smaller network of the same kind (its ``l``, ``k`` sized so that
+  the file matches the baseline's); latents quantized at 8 bits per channel and entropy coded with
+  the weights' coder in two extra container sections, decoded from the file bytes alone.
+
+Bytes are whole ``.nmc`` containers (header, base mesh, quantization parameters, coded weights,
+latents); d_pm / d_norm from :class:`nmc.metrics.ReferenceEvaluator` with ``--samples`` samples a
+side on the decoded mesh.
+
+Usage::
+
+    python benchmarks/bm_neural_levers.py [--epochs 72] [--samples 300000] [--seed 0]
+        [--only baseline,qat,loss,latents] [--losses plane=1,plane=10,tilt=1]
+        [--latent-dims 4,8] [--latent-lr 10] [--cache /tmp/nmc_neural_levers] [--fresh]
+
+Writes benchmarks/results/ablation/neural_levers.json after every row (rows already there are
+kept and skipped unless ``--fresh``; trained models are cached under ``--cache``) and prints a
+Markdown table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import torch
+
+from nmc.field import DisplacementField, FieldConfig, FieldData, Normalization, TrainConfig
+from nmc.field.prune import Pruner
+from nmc.field.train import _epoch_batches
+
+REPO = Path(__file__).resolve().parents[1]
+MESH = REPO.parent / "shared" / "meshes" / "armadillo.obj"
+OUT = REPO / "benchmarks" / "results" / "ablation" / "neural_levers.json"
+BUDGET = 32_000
+#: Container section ids of the latent variant (outside nmc's registered SectionId values).
+LATENT_PARAMS_ID, LATENTS_ID = 0x100, 0x101
+
+
+# --- training loop ------------------------------------------------------------------------------
+
+
+def qat_parameters(model: torch.nn.Module, bits: int) -> dict[str, torch.Tensor]:
+    """Every stored tensor of ``model`` fake-quantized as :func:`nmc.codec.quantize_model` does.
+
+    Returns ``{name: w_hat}`` for :func:`torch.func.functional_call`; ``w_hat`` equals
+    ``dequantize(quantize_tensor(w, bits))`` (per-tensor range, scale, zero point, rounding) and
+    passes gradients straight through to ``w``.
+    """
+    from nmc.coding.quantize import fake_quantize
+
+    return {n: fake_quantize(p, bits) for n, p in model.named_parameters()}
+
+
+@dataclass(frozen=True)
+class LossConfig:
+    """Training loss: ``MSE + plane * point-to-plane + tilt * normal-tilt`` (module docstring)."""
+
+    plane: float = 0.0
+    tilt: float = 0.0
+
+
+@dataclass(frozen=True)
+class LatentFieldConfig(FieldConfig):
+    """:class:`FieldConfig` whose network input is ``[positional encoding, latent]``."""
+
+    latent_dim: int = 8
+
+    @property
+    def in_features(self) -> int:
+        return 6 * self.frequencies + self.latent_dim
+
+
+class LatentField(DisplacementField):
+    """A :class:`DisplacementField` fed with the positional encoding and a per-vertex latent.
+
+    ``z`` ((N, C) float32 tensor, set before :meth:`encode`) holds the interpolated latents of
+    the vertices that :meth:`encode` is called with, so the codec's decode helpers run unchanged.
+    """
+
+    def __init__(self, cfg: LatentFieldConfig, norm: Normalization) -> None:
+        super().__init__(cfg, norm)
+        self.z: torch.Tensor | None = None
+
+    def encode(self, positions: np.ndarray) -> torch.Tensor:
+        pe = super().encode(positions)
+        if self.z is None or len(self.z) != len(pe):
+            raise ValueError("set LatentField.z to the (N, C) interpolated latents first")
+        return torch.cat([pe, self.z.to(pe.dtype)], dim=1)
+
+
+def interpolate_latents(latents: torch.Tensor, base_faces: np.ndarray, coarse_face: np.ndarray,
+                        barycentric: np.ndarray) -> torch.Tensor:
+    """Latents of subdivided vertices from those of the coarse vertices.
+
+    Parameters
+    ----------
+    latents : (V_c, C) float tensor
+    base_faces : (F_c, 3) int
+        Faces of the coarse mesh the subdivision was built on.
+    coarse_face : (N,) int
+    barycentric : (N, 3) float
+        ``Subdivision.coarse_face`` / ``.barycentric``: vertex n lies at
+        ``sum_k barycentric[n, k] * coarse_vertex[base_faces[coarse_face[n], k]]``.
+
+    Returns
+    -------
+    (N, C) tensor, same dtype as ``latents``, differentiable in ``latents``.
+    """
+    corners = torch.from_numpy(np.asarray(base_faces, np.int64)[np.asarray(coarse_face)])
+    w = torch.from_numpy(np.asarray(barycentric, np.float64)).to(latents.dtype)
+    return (latents[corners] * w[:, :, None]).sum(dim=1)
+
+
+class LatentInput:
+    """``[positional encoding, interpolated latent]`` of the vertices a forward pass reads.
+
+    :meth:`DisplacementField.forward` reads its input only through ``index_select(0, ids)``
+    (the batch and its one-ring union), so latents are interpolated for those vertices alone.
+
+    Parameters
+    ----------
+    pe : (N, 6 Q) float32 tensor
+    latents : (V_c, C) float32 tensor (trainable)
+    base_faces, coarse_face, barycentric : see :func:`interpolate_latents`
+    """
+
+    def __init__(self, pe: torch.Tensor, latents: torch.Tensor, base_faces: np.ndarray,
+                 coarse_face: np.ndarray, barycentric: np.ndarray) -> None:
+        self.pe, self.latents = pe, latents
+        self.corners = torch.from_numpy(np.asarray(base_faces, np.int64)[coarse_face])
+        self.bary = torch.from_numpy(np.asarray(barycentric, np.float32))
+
+    def index_select(self, dim: int, ids: torch.Tensor) -> torch.Tensor:
+        assert dim == 0
+        z = (self.latents[self.corners[ids]] * self.bary[ids][:, :, None]).sum(dim=1)
+        return torch.cat([self.pe.index_select(0, ids), z], dim=1)
+
+    def full(self) -> torch.Tensor:
+        return self.index_select(0, torch.arange(len(self.pe)))
+
+
+class Trainer:
+    """The loop of :func:`nmc.field.fit`, resumable and clonable, with the levers as options.
+
+    With ``loss == LossConfig()``, ``latent_dim == 0`` and no QAT it performs the same operations
+    in the same order as ``fit`` (same initialization, batches, lr schedule and pruning), so its
+    model is bit-identical to ``fit``'s on the CPU.
+
+    Parameters
+    ----------
+    data : FieldData
+    field_cfg : FieldConfig or LatentFieldConfig
+    train_cfg : TrainConfig
+    seed : int
+    loss : LossConfig
+    normals : (N, 3) float array, optional
+        Unit normal of the original at each target (needed when ``loss.plane`` or ``loss.tilt``).
+    latent : dict, optional
+        ``{"base_faces", "coarse_face", "barycentric", "n_coarse", "lr", "init_std"}`` for a
+        :class:`LatentField` (``field_cfg`` must then be a :class:`LatentFieldConfig`).
+    """
+
+    def __init__(self, data: FieldData, field_cfg: FieldConfig, train_cfg: TrainConfig, *,
+                 seed: int = 0, loss: LossConfig = LossConfig(), normals: np.ndarray | None = None,
+                 latent: dict | None = None) -> None:
+        self.cfg, self.tcfg, self.loss, self.seed = field_cfg, train_cfg, loss, seed
+        torch.manual_seed(seed)
+        np.random.seed(seed % 2**32)
+        self.rng = np.random.default_rng(seed)
+        norm = Normalization.from_data(data.positions, data.edge_lengths, data.displacements,
+                                       field_cfg.edge_weighting)
+        self.latent = latent
+        if latent is None:
+            self.model = DisplacementField(field_cfg, norm)
+            self.latents = None
+        else:
+            self.model = LatentField(field_cfg, norm)
+            c = field_cfg.latent_dim
+            self.latents = torch.nn.Parameter(torch.randn(latent["n_coarse"], c)
+                                              * latent["init_std"])
+        self.pe = DisplacementField.encode(self.model, data.positions)
+        self.target = torch.from_numpy((data.displacements / norm.out_scale).astype(np.float32))
+        self.graph = (self.model.graph(data.indptr, data.indices, data.edge_lengths)
+                      if field_cfg.ring_layers else None)
+        groups = [{"params": list(self.model.parameters())}]
+        if self.latents is not None:
+            groups.append({"params": [self.latents], "lr": train_cfg.lr * latent["lr"],
+                           "weight_decay": 0.0, "lr_scale": latent["lr"]})
+        self.opt = torch.optim.AdamW(groups, lr=train_cfg.lr, weight_decay=train_cfg.weight_decay)
+        self.pruner = Pruner(self.model, train_cfg.prune_keep, train_cfg.prune_scope)
+        self.prune_at = list(train_cfg.scaled_prune_epochs())
+        self.n = data.n
+        self.steps_per_epoch = max(1, math.ceil(self.n / train_cfg.batch_size))
+        self.total_steps = train_cfg.epochs * self.steps_per_epoch
+        self.step = 0
+        self.epoch = 0
+        self.history: list[float] = []
+        self.seconds = 0.0
+        self.normals = None if normals is None else torch.from_numpy(
+            np.asarray(normals, np.float32))
+        self.cache = None
+        if loss.tilt:
+            if self.graph is None:
+                raise ValueError("the tilt term needs the one-ring graph (ring_layers > 0)")
+            with torch.no_grad():
+                self.cache = self._forward(None) - self.target
+
+    def _gamma(self, full: bool):
+        if self.latents is None:
+            return self.pe
+        lat = self.latent
+        inp = LatentInput(self.pe, self.latents, lat["base_faces"], lat["coarse_face"],
+                          lat["barycentric"])
+        return inp.full() if full else inp
+
+    def _forward(self, rows: torch.Tensor | None, qat_bits: int | None = None) -> torch.Tensor:
+        gamma = self._gamma(rows is None)
+        if qat_bits is None:
+            return self.model(gamma, self.graph, rows)
+        return torch.func.functional_call(self.model, qat_parameters(self.model, qat_bits),
+                                          (gamma, self.graph, rows))
+
+    def _loss(self, pred: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:
+        err = pred - self.target.index_select(0, rows)
+        loss = torch.mean(err ** 2)
+        if not (self.loss.plane or self.loss.tilt):
+            return loss
+        n = self.normals.index_select(0, rows)
+        if self.loss.plane:
+            loss = loss + self.loss.plane * torch.mean((err * n).sum(dim=1) ** 2)
+        if self.loss.tilt:
+            g = self.graph
+            start = g.indptr[rows]
+            count = g.indptr[rows + 1] - start
+            i = torch.repeat_interleave(torch.arange(len(rows)), count)
+            crow = torch.zeros(len(rows) + 1, dtype=torch.int64)
+            torch.cumsum(count, 0, out=crow[1:])
+            pos = start[i] + torch.arange(len(i)) - crow[i]
+            j, w = g.indices[pos], g.weights[pos]  # w = e_ij / mean edge
+            tilt = ((err[i] - self.cache[j]) * n[i]).sum(dim=1) / w
+            loss = loss + self.loss.tilt * torch.mean(tilt ** 2)
+            self.cache[rows] = err.detach()
+        return loss
+
+    def run(self, to_epoch: int, qat_bits: int | None = None) -> Trainer:
+        """Train epochs ``self.epoch + 1 .. to_epoch`` (QAT forward when ``qat_bits``)."""
+        lr0, lr1 = self.tcfg.lr, self.tcfg.lr_min
+        t0 = time.perf_counter()
+        self.model.train()
+        for epoch in range(self.epoch + 1, to_epoch + 1):
+            acc, seen = torch.zeros((), dtype=torch.float64), 0
+            for ids in _epoch_batches(self.rng, self.n, self.tcfg, None):
+                lr = lr1 + 0.5 * (lr0 - lr1) * (1.0 + math.cos(math.pi * self.step
+                                                                / self.total_steps))
+                for g in self.opt.param_groups:
+                    g["lr"] = lr * g.get("lr_scale", 1.0)
+                rows = torch.from_numpy(ids)
+                pred = self._forward(rows, qat_bits)
+                loss = self._loss(pred, rows)
+                self.opt.zero_grad(set_to_none=True)
+                loss.backward()
+                self.opt.step()
+                self.pruner.apply()
+                acc += loss.detach().double() * len(ids)
+                seen += len(ids)
+                self.step += 1
+            self.history.append(float(acc) / max(seen, 1))
+            while self.prune_at and self.prune_at[0] <= epoch:
+                self.prune_at.pop(0)
+                self.pruner.step()
+            self.epoch = epoch
+        self.seconds += time.perf_counter() - t0
+        self.pruner.apply()
+        self.model.eval()
+        return self
+
+    def clone(self) -> Trainer:
+        """An independent copy (model, optimizer, masks, rng, cache) sharing the input arrays."""
+        shared = {id(x): x for x in (self.pe, self.target, self.graph, self.normals)}
+        return copy.deepcopy(self, memo=shared)
+
+    def final_latents(self) -> np.ndarray | None:
+        return None if self.latents is None else self.latents.detach().numpy().copy()
+
+
+# --- coding and scoring -------------------------------------------------------------------------
+
+
+def code_latents(latents: np.ndarray, bits: int = 8) -> tuple[bytes, bytes]:
+    """(params, stream): per-channel quantization of (V_c, C) latents and one entropy stream."""
+    from nmc.coding.entropy import encode_symbols
+    from nmc.coding.quantize import pack_tensor_params, quantize_tensor, tensor_symbols
+
+    chans = [quantize_tensor(latents[:, c], bits) for c in range(latents.shape[1])]
+    return pack_tensor_params(chans), encode_symbols(tensor_symbols(chans))
+
+
+def decode_latents(params: bytes, stream: bytes) -> np.ndarray:
+    """Inverse of :func:`code_latents`: (V_c, C) float32 dequantized latents."""
+    from nmc.coding.quantize import decode_tensors, dequantize
+
+    return np.stack([dequantize(t) for t in decode_tensors(params, stream)], axis=1)
+
+
+def encode_latent_file(remesher, rm, model: LatentField, latents: np.ndarray, weight_bits: int,
+                       extra_density: float = 1.0) -> bytes:
+    """A ``.nmc`` container of the latent field: the neural header, base mesh, weights, latents."""
+    from nmc.bitstream.container import Header, write_container
+    from nmc.bitstream.ids import CodecKind, SectionId
+    from nmc.codec import _ACTIVATIONS, _base_header, _seam_extra, extra_prune, quantize_model
+    from nmc.coding.quantize import encode_tensors
+
+    m = copy.deepcopy(model)
+    extra_prune(m, extra_density)
+    qparams, weights = encode_tensors(quantize_model(m, weight_bits))
+    lparams, lstream = code_latents(latents)
+    cfg, norm = m.cfg, m.normalization
+    header = Header(
+        **_base_header(rm, remesher, CodecKind.NEURAL_FIELD),
+        pe_frequencies=cfg.frequencies, layers=cfg.hidden_layers, width=cfg.width,
+        ring_layers=cfg.ring_layers, activation=_ACTIVATIONS[cfg.activation],
+        weight_bits=weight_bits,
+        extra={**_seam_extra(remesher), "f.cx": float(norm.center[0]),
+               "f.cy": float(norm.center[1]), "f.cz": float(norm.center[2]),
+               "f.s": float(norm.scale), "f.e": float(norm.edge_scale),
+               "f.o": float(norm.out_scale), "l.c": int(latents.shape[1])},
+    )
+    return write_container(header, [(SectionId.BASE_MESH, rm.coded.data),
+                                    (SectionId.QUANT_PARAMS, qparams), (SectionId.WEIGHTS, weights),
+                                    (LATENT_PARAMS_ID, lparams), (LATENTS_ID, lstream)])
+
+
+def decode_latent_file(data: bytes):
+    """Reconstruct the mesh of :func:`encode_latent_file` from its bytes alone (a Mesh)."""
+    from nmc.bitstream.container import read_container
+    from nmc.bitstream.ids import SectionId
+    from nmc.codec import (
+        _ACTIVATION_NAMES,
+        _close_seams,
+        _decode_base,
+        _field_displacements,
+        _model_tensors,
+    )
+    from nmc.coding.quantize import decode_tensors, dequantize
+    from nmc.mesh.core import Frame, Mesh
+    from nmc.subdivide import subdivide
+
+    c = read_container(data)
+    h = c.header
+    ex = h.extra
+    cfg = LatentFieldConfig(hidden_layers=h.layers, width=h.width, ring_layers=h.ring_layers,
+                            frequencies=h.pe_frequencies,
+                            activation=_ACTIVATION_NAMES[h.activation], latent_dim=ex["l.c"])
+    norm = Normalization(center=np.array([ex["f.cx"], ex["f.cy"], ex["f.cz"]]), scale=ex["f.s"],
+                         edge_scale=ex["f.e"], out_scale=ex["f.o"])
+    model = LatentField(cfg, norm)
+    tensors = decode_tensors(c.section(SectionId.QUANT_PARAMS), c.section(SectionId.WEIGHTS))
+    with torch.no_grad():
+        for (_, p), t in zip(_model_tensors(model), tensors, strict=True):
+            p.copy_(torch.from_numpy(dequantize(t)))
+    model.eval()
+    v, f = _decode_base(c, h)
+    sub = subdivide(v, f, h.subdivisions)
+    lat = torch.from_numpy(decode_latents(c.section(LATENT_PARAMS_ID), c.section(LATENTS_ID)))
+    if len(lat) != len(v):
+        raise ValueError(f"{len(lat)} latents for {len(v)} base vertices")
+    model.z = interpolate_latents(lat, f, sub.coarse_face, sub.barycentric)
+    n = len(sub.vertices)
+    pts = sub.vertices + _field_displacements(model, sub, n)
+    faces = sub.faces
+    if ex.get("seams") == 1:
+        pts, faces = _close_seams(pts, faces)
+    frame = Frame(center=np.asarray(h.center, dtype=np.float64), scale=h.scale)
+    return Mesh(frame.invert(pts), faces)
+
+
+class Bench:
+    """The operating point: mesh, remesh, training data, normals at targets, evaluator."""
+
+    def __init__(self, args) -> None:
+        import igl
+
+        from nmc.codec import Remesher
+        from nmc.mesh.io import load_mesh
+        from nmc.metrics import ReferenceEvaluator, face_normals
+        from nmc.rate import CompressConfig, neural_params_for
+        from nmc.subdivide import edge_lengths, one_ring
+
+        self.mesh = load_mesh(MESH)
+        p = neural_params_for(BUDGET, self.mesh.n_vertices,
+                              CompressConfig(size=BUDGET, codec="neural", progress=False))
+        self.params = replace(p, train=replace(p.train, epochs=args.epochs, num_threads=1))
+        self.remesher = Remesher(self.mesh)
+        self.rm = self.remesher.remesh(p.coarse_vertices, p.subdivisions, p.base_coding,
+                                       p.base_bits)
+        sub = self.rm.subdivision
+        ip, ix = one_ring(sub.faces, len(sub.vertices))
+        self.data = FieldData(self.rm.positions, self.rm.displacements, ip, ix,
+                              edge_lengths(self.rm.positions, ip, ix))
+        unit = self.remesher.unit
+        _, face, _ = igl.point_mesh_squared_distance(self.rm.targets, unit.vertices, unit.faces)
+        self.normals = face_normals(unit.vertices, unit.faces)[0][face]
+        self.ev = ReferenceEvaluator(self.mesh, samples=args.samples, seed=0)
+        self.seed = args.seed
+
+    def latent_spec(self, lr: float, init_std: float) -> dict:
+        sub = self.rm.subdivision
+        return {"base_faces": self.rm.coded.faces, "coarse_face": sub.coarse_face,
+                "barycentric": sub.barycentric, "n_coarse": len(self.rm.coded.vertices),
+                "lr": lr, "init_std": init_std}
+
+    def score(self, data: bytes, recon) -> dict:
+        t0 = time.perf_counter()
+        m = self.ev.evaluate(recon).to_json_dict()
+        return {"bytes": len(data), "d_pm_x1e4": m["d_pm_x1e4"], "d_norm_deg": m["d_norm_deg"],
+                "hausdorff_x1e4": m["hausdorff_x1e4"], "eval_seconds": time.perf_counter() - t0}
+
+    def encode_standard(self, tr: Trainer, bits: int, extra_density: float = 1.0):
+        """The codec's own file for a standard field (``encode_neural`` with the trained model)."""
+        from nmc.codec import encode_neural
+
+        fitted = SimpleNamespace(model=tr.model, seconds=tr.seconds,
+                                 loss_history=np.asarray(tr.history))
+        params = replace(self.params, field=tr.cfg, weight_bits=bits,
+                         extra_density=extra_density)
+        return encode_neural(self.remesher, params, fitted=fitted, progress=False)
+
+    def score_standard(self, tr: Trainer, bits: int) -> dict:
+        enc = self.encode_standard(tr, bits)
+        return {**self.score(enc.data, enc.mesh),
+                "weights_bytes": enc.sections["WEIGHTS"] + enc.sections["QUANT_PARAMS"],
+                "base_bytes": enc.sections["BASE_MESH"], "density": enc.params["density"]}
+
+    def rate_control(self, tr: Trainer, bits: int = 8) -> dict:
+        """Extra pruning bisected into the budget, as ``nmc.rate._fit_neural_budget`` does."""
+        enc = self.encode_standard(tr, bits)
+        keep = 1.0
+        if enc.n_bytes > BUDGET:
+            lo, hi, best = 0.0, 1.0, None
+            for _ in range(10):
+                mid = 0.5 * (lo + hi)
+                e = self.encode_standard(tr, bits, mid)
+                if e.n_bytes <= BUDGET:
+                    lo, best, keep = mid, e, mid
+                    if e.n_bytes >= 0.97 * BUDGET:
+                        break
+                else:
+                    hi = mid
+            enc = best
+        return {**self.score(enc.data, enc.mesh), "extra_density": keep}
+
+    def score_latent(self, tr: Trainer, bits: int, extra_density: float = 1.0) -> dict:
+        data = encode_latent_file(self.remesher, self.rm, tr.model, tr.final_latents(), bits,
+                                  extra_density)
+        from nmc.bitstream.container import read_container
+
+        sec = {int(x.id): len(x.payload) for x in read_container(data).sections}
+        return {**self.score(data, decode_latent_file(data)),
+                "weights_bytes": sec[2] + sec[3], "latent_bytes": sec[LATENT_PARAMS_ID]
+                + sec[LATENTS_ID], "base_bytes": sec[1], "extra_density": extra_density,
+                "density": _density(tr.model, extra_density)}
+
+
+# --- driver -------------------------------------------------------------------------------------
+
+
+def _density(model, extra_density: float = 1.0) -> float:
+    """Non-zero fraction of the Linear weights after the codec's extra pruning."""
+    from nmc.codec import _density as d
+    from nmc.codec import extra_prune
+
+    m = copy.deepcopy(model)
+    extra_prune(m, extra_density)
+    return d(m)
+
+
+def _load() -> float:
+    return float(os.getloadavg()[0])
+
+
+class Results:
+    """The JSON results file, rewritten after every row."""
+
+    def __init__(self, path: Path, args) -> None:
+        self.path = path
+        self.doc = {"mesh": "armadillo", "budget": BUDGET, "epochs": args.epochs,
+                    "samples": args.samples, "rows": []}
+        if path.exists() and not args.fresh:
+            old = json.loads(path.read_text())
+            if (old.get("epochs"), old.get("samples")) == (args.epochs, args.samples):
+                self.doc["rows"] = old["rows"]
+
+    def has(self, variant: str) -> bool:
+        return any(r["variant"] == variant for r in self.doc["rows"])
+
+    def add(self, lever: str, variant: str, scored: dict, seconds: float, load: float,
+            config: dict) -> None:
+        row = {"lever": lever, "variant": variant, "mesh": "armadillo", "budget": BUDGET,
+               "bytes": int(scored["bytes"]), "d_pm_x1e4": float(scored["d_pm_x1e4"]),
+               "d_norm_deg": float(scored["d_norm_deg"]), "seconds": float(seconds),
+               "load": float(load),
+               "config": {**config, **{k: v for k, v in scored.items()
+                                       if k not in ("bytes", "d_pm_x1e4", "d_norm_deg")}}}
+        self.doc["rows"] = [r for r in self.doc["rows"] if r["variant"] != variant] + [row]
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = self.path.with_suffix(".tmp")
+        tmp.write_text(json.dumps(self.doc, indent=1))
+        tmp.replace(self.path)
+        print(f"{lever:14s} {variant:34s} {row['bytes']:6d} B  d_pm {row['d_pm_x1e4']:.3f}  "
+              f"d_norm {row['d_norm_deg']:.2f}  {seconds:.0f} s  load {load:.1f}", flush=True)
+
+
+def _cached(cache: Path, name: str, make):
+    """A Trainer from ``cache/name.pt``, else ``make()`` saved there."""
+    path = cache / f"{name}.pt"
+    if path.exists():
+        return torch.load(path, weights_only=False)
+    tr = make()
+    cache.mkdir(parents=True, exist_ok=True)
+    torch.save(tr, path)
+    return tr
+
+
+def _train_config(tr: Trainer) -> dict:
+    return {"field": asdict(tr.cfg), "train": asdict(tr.tcfg), "loss": asdict(tr.loss),
+            "seed": tr.seed, "final_loss": tr.history[-1] if tr.history else None,
+            "steps": tr.step}
+
+
+def latent_network(bench: Bench, target_bytes: float, bits_per_param: float, latent_dim: int,
+                   latent_bits: float) -> LatentFieldConfig:
+    """The largest l/k (paper depth/width ratio) whose weights plus latents fit ``target_bytes``."""
+    base = bench.params.field
+    budget = target_bytes - len(bench.rm.coded.vertices) * latent_dim * latent_bits / 8
+    best = None
+    for k in range(8, 129, 2):
+        l_ = max(2, round(k * 20 / 56))
+        cfg = LatentFieldConfig(hidden_layers=l_, width=k, ring_layers=min(4, l_),
+                                frequencies=base.frequencies, activation=base.activation,
+                                latent_dim=latent_dim)
+        n = sum(p.numel() for p in DisplacementField(cfg, Normalization(
+            np.zeros(3), 1.0, 1.0, 1.0)).parameters())
+        if n * bits_per_param / 8 <= budget:
+            best = cfg
+    if best is None:
+        raise ValueError("the latents alone exceed the weight budget")
+    return best
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--epochs", type=int, default=72)
+    ap.add_argument("--samples", type=int, default=300_000)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--qat-fraction", type=float, default=0.25)
+    ap.add_argument("--only", default="baseline,qat,loss,latents",
+                    help="comma-separated lever groups to run")
+    ap.add_argument("--losses", default="plane=1,plane=10,tilt=1",
+                    help="loss variants, each 'plane=L' / 'tilt=M' / 'plane=L+tilt=M'")
+    ap.add_argument("--latent-dims", default="4,8")
+    ap.add_argument("--latent-lr", type=float, default=10.0,
+                    help="latent learning rate as a multiple of the network's")
+    ap.add_argument("--cache", type=Path, default=Path("/tmp/nmc_neural_levers"))
+    ap.add_argument("--out", type=Path, default=OUT)
+    ap.add_argument("--fresh", action="store_true")
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    groups = set(args.only.split(","))
+    cache = args.cache / f"e{args.epochs}_s{args.seed}"
+    res = Results(args.out, args)
+    t0 = time.perf_counter()
+    bench = Bench(args)
+    print(f"setup {time.perf_counter() - t0:.1f} s: {len(bench.data.positions)} vertices, "
+          f"base {len(bench.rm.coded.data)} B, field {bench.params.field}", flush=True)
+    e = args.epochs
+    e_qat = e - round(args.qat_fraction * e)
+
+    def new(**kw) -> Trainer:
+        return Trainer(bench.data, kw.pop("field", bench.params.field), bench.params.train,
+                       seed=args.seed, normals=bench.normals, **kw)
+
+    head = _cached(cache, "baseline_head", lambda: new().run(e_qat))
+    base = _cached(cache, "baseline", lambda: head.clone().run(e))
+    load = _load()
+    b = bench.score_standard(base, 8)
+    bpp = b["weights_bytes"] * 8 / sum(p.numel() for p in base.model.parameters())
+    if "baseline" in groups:
+        if not res.has("baseline"):
+            rc = bench.rate_control(base, 8)
+            res.add("baseline", "baseline", b, base.seconds, load,
+                    {**_train_config(base), "weight_bits": 8, "rate_control": rc})
+        for bits in (6, 5, 4):
+            v = f"ptq-{bits}bit"
+            if not res.has(v):
+                res.add("2 weight bits", v, bench.score_standard(base, bits), base.seconds, load,
+                        {**_train_config(base), "weight_bits": bits, "qat": False})
+    if "qat" in groups:
+        for bits in (8, 6, 5, 4):
+            v = f"qat-{bits}bit"
+            if res.has(v):
+                continue
+            tr = head.clone().run(e, qat_bits=bits)
+            res.add("2 QAT", v, bench.score_standard(tr, bits), tr.seconds, _load(),
+                    {**_train_config(tr), "weight_bits": bits, "qat": True,
+                     "qat_epochs": [e_qat + 1, e]})
+    if "loss" in groups:
+        for spec in args.losses.split(","):
+            lc = LossConfig(**{k: float(x) for k, x in
+                               (t.split("=") for t in spec.split("+"))})
+            v = "loss-" + "+".join(f"{k}{val:g}" for k, val in asdict(lc).items() if val)
+            if res.has(v):
+                continue
+            tr = new(loss=lc).run(e)
+            res.add("5 loss", v, bench.score_standard(tr, 8), tr.seconds, _load(),
+                    {**_train_config(tr), "weight_bits": 8})
+    if "latents" in groups:
+        for c in (int(x) for x in args.latent_dims.split(",")):
+            v = f"latents-c{c}"
+            if res.has(v):
+                continue
+            cfg = latent_network(bench, b["weights_bytes"], bpp, c, latent_bits=7.0)
+            spec = bench.latent_spec(args.latent_lr, 0.1)
+            tr = new(field=cfg, latent=spec).run(e)
+            s = bench.score_latent(tr, 8)
+            if s["bytes"] > 1.1 * b["bytes"]:  # trim to the baseline's size by extra pruning
+                lo, hi = 0.0, 1.0
+                for _ in range(10):
+                    mid = 0.5 * (lo + hi)
+                    n = len(encode_latent_file(bench.remesher, bench.rm, tr.model,
+                                               tr.final_latents(), 8, mid))
+                    lo, hi = (mid, hi) if n <= b["bytes"] else (lo, mid)
+                s = bench.score_latent(tr, 8, lo)
+            res.add("4 latents", v, s, tr.seconds, _load(),
+                    {**_train_config(tr), "weight_bits": 8, "latent_dim": c,
+                     "latent_bits": 8, "latent_lr_multiple": args.latent_lr,
+                     "latent_init_std": 0.1, "sizing_bits_per_param": bpp})
+    print(f"\ntotal {time.perf_counter() - t0:.0f} s\n")
+    print("| lever | variant | bytes | d_pm x1e4 | d_norm ° | train s | load |")
+    print("|---|---|---|---|---|---|---|")
+    for r in res.doc["rows"]:
+        print(f"| {r['lever']} | {r['variant']} | {r['bytes']} | {r['d_pm_x1e4']:.3f} | "
+              f"{r['d_norm_deg']:.2f} | {r['seconds']:.0f} | {r['load']:.1f} |")
+
+
+if __name__ == "__main__":
+    main()
