@@ -19,8 +19,11 @@ themselves) and ``subdivided coarse`` (no field) bound what the field can reach.
 Variants (``--variants``, comma separated): ``e<E>`` trains E epochs with the paper's shape
 (cosine over all steps, pruning to 0.5 after epochs 200..1000 scaled by E / 3500); suffixes,
 joined with ``-``: ``noprune``, ``noring``, ``relu``, ``gelu``, ``silu``, ``b<B>`` (batch size),
-``lr<x>`` (initial lr, e.g. ``lr2e-3``), ``patches`` (Morton-patch batching). ``paper`` =
-``e3500``, ``fast`` = the fast preset.
+``lr<x>`` (initial lr, e.g. ``lr0.002``), ``patches`` (Morton-patch batching), ``layerprune``
+(per-matrix instead of global magnitude percentile), ``pw<a>x<b>`` (the 5 pruning steps evenly
+from a % to b % of the epochs), ``rs<p>`` (learning rate restarts after p % of the epochs),
+``plane<w>`` (point-to-plane loss term with weight w). Learning rates are written as decimals
+(``lr0.002``). ``paper`` = ``e3500``, ``fast`` = the fast preset.
 
 Usage:
   .venv/bin/python benchmarks/bm_field_armadillo.py --variants e1000,e200,e200-noprune \
@@ -41,7 +44,7 @@ from pathlib import Path
 import igl
 import numpy as np
 
-from nmc.field import PRESETS, DisplacementField, FieldData, fit, predict
+from nmc.field import PRESETS, DisplacementField, FieldData, fit, predict, target_normals
 from nmc.mesh import Mesh
 from nmc.metrics import evaluate
 from nmc.subdivide import edge_lengths, one_ring, subdivide
@@ -125,6 +128,20 @@ def variant(name: str, preset: str):
             t = replace(t, batching="patches")
         elif m.startswith("b") and m[1:].isdigit():
             t = replace(t, batch_size=int(m[1:]))
+        elif m == "layerprune":
+            t = replace(t, prune_scope="layer")
+        elif m.startswith("pw") and "x" in m:
+            # prune window: 5 steps evenly from a % to b % of the epochs
+            a, b = (float(x) for x in m[2:].split("x"))
+            e = t.epochs
+            t = replace(t, schedule_epochs=e, prune_epochs=tuple(
+                max(1, round(e * (a + (b - a) * i / 4) / 100)) for i in range(5)))
+        elif m.startswith("rs") and m[2:].isdigit():
+            # learning-rate restart after rs % of the epochs
+            t = replace(t, schedule_epochs=t.epochs if "pw" in name else t.schedule_epochs)
+            t = replace(t, lr_restart=max(1, round(t.schedule_epochs * int(m[2:]) / 100)))
+        elif m.startswith("plane"):
+            t = replace(t, plane_weight=float(m[5:]))
         elif m.startswith("lr"):
             t = replace(t, lr=float(m[2:]))
         else:
@@ -163,7 +180,8 @@ def main() -> None:
     pos, faces, ip, ix, el = decoder_graph(a["coarse_v"], a["coarse_f"], levels)
     if not np.array_equal(pos, a["positions"]):
         raise SystemExit("the decoder's subdivided positions differ from the training positions")
-    fd = FieldData(pos, a["targets"] - pos, ip, ix, el)
+    normals = target_normals(a["targets"], a["orig_v"], a["orig_f"])
+    fd = FieldData(pos, a["targets"] - pos, ip, ix, el, normals)
     print(f"{source}: N={fd.n} training vertices, data in {time.perf_counter() - t0:.1f} s; "
           f"load average {os.getloadavg()}", flush=True)
 

@@ -245,6 +245,24 @@ def test_masks_hold_under_adamw(data):
     assert density(m) > pruner.density() + 0.05
 
 
+def test_layer_scope_prunes_every_matrix_alike(data):
+    m = model_for(data)
+    with torch.no_grad():  # one matrix with tiny weights: a global percentile would empty it
+        m.head.weight.mul_(1e-3)
+    for scope in ("global", "layer"):
+        pruner = Pruner(m, 0.5 ** 0.2, scope)
+        for _ in range(5):
+            pruner.step()
+        per = [float(x.float().mean()) for x in pruner.masks]
+        assert pruner.density() == pytest.approx(0.5, abs=0.01)
+        if scope == "layer":
+            assert all(abs(d - 0.5) < 0.02 for d in per), per
+        else:
+            assert max(per) - min(per) > 0.05, per
+    with pytest.raises(ValueError, match="scope"):
+        Pruner(m, 0.5, "row")
+
+
 def test_prune_schedule_scales():
     assert TrainConfig().scaled_prune_epochs() == (200, 400, 600, 800, 1000)
     assert TrainConfig(epochs=700).scaled_prune_epochs() == (40, 80, 120, 160, 200)
@@ -325,3 +343,37 @@ def test_other_presets():
     assert {"fast", "smoke"} <= set(PRESETS)
     assert PRESETS["fast"].train.epochs * 5 <= PRESETS["paper-85KB"].train.epochs
     assert get_preset("paper-85KB", epochs=10).train.epochs == 10
+
+
+def test_plane_term_cuts_the_error_along_the_normal(data):
+    n = (data.positions - 1.0) / 3.0
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    # a large tangential part that competes for the network's capacity
+    t = np.cross(n, [0.0, 0.0, 1.0])
+    tang = 0.5 * np.sin(7.0 * data.positions[:, 2:3]) * t
+    with_n = replace(data, displacements=data.displacements + tang, normals=n)
+    cfg = replace(TINY_TRAIN, epochs=8, prune_density=1.0)
+
+    def normal_error(plane: float) -> float:
+        r = fit(with_n, SMALL, replace(cfg, plane_weight=plane), device="cpu", progress=False)
+        err = predict(r.model, data.positions, data.indptr, data.indices,
+                      data.edge_lengths) - with_n.displacements
+        return float(np.mean(np.sum(err * n, axis=1) ** 2))
+
+    e10, e0 = normal_error(10.0), normal_error(0.0)
+    assert e10 < 0.8 * e0, (e10, e0)
+    with pytest.raises(ConfigError, match="normals"):
+        fit(data, SMALL, replace(cfg, plane_weight=1.0), device="cpu", progress=False)
+    with pytest.raises(GeometryError, match="normals"):
+        replace(data, normals=n[:-1])
+    with pytest.raises(ConfigError, match="plane_weight"):
+        TrainConfig(plane_weight=-1.0)
+
+
+def test_target_normals_are_the_face_normals_of_the_nearest_point():
+    from nmc.field import target_normals
+
+    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1.0]])
+    f = np.array([[0, 2, 1], [0, 1, 3]])  # z = 0 facing -z, y = 0 facing -y
+    t = np.array([[0.2, 0.2, 0.01], [0.2, 0.01, 0.2]])
+    np.testing.assert_allclose(target_normals(t, v, f), [[0, 0, -1], [0, -1, 0]], atol=1e-12)

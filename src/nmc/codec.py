@@ -368,7 +368,7 @@ def encode_neural(remesher: Remesher, params: NeuralParams, *, device: str = "au
     import copy
 
     from nmc.coding.quantize import encode_tensors
-    from nmc.field import PRESETS, FieldData, fit
+    from nmc.field import PRESETS, FieldData, fit, target_normals
 
     t0 = time.perf_counter()
     fcfg = params.field or PRESETS["paper-85KB"].field
@@ -378,8 +378,12 @@ def encode_neural(remesher: Remesher, params: NeuralParams, *, device: str = "au
     if fitted is None:
         sub = rm.subdivision
         indptr, indices = one_ring(sub.faces, len(sub.vertices))
+        normals = None
+        if tcfg.plane_weight > 0:
+            unit = remesher.unit
+            normals = target_normals(rm.targets, unit.vertices, unit.faces)
         data = FieldData(rm.positions, rm.displacements, indptr, indices,
-                          edge_lengths(rm.positions, indptr, indices))
+                         edge_lengths(rm.positions, indptr, indices), normals)
         fitted = fit(data, fcfg, tcfg, device=device, seed=seed, progress=progress)
     model = copy.deepcopy(fitted.model)
     extra_prune(model, params.extra_density)

@@ -11,7 +11,14 @@ from nmc.field.config import (
 )
 from nmc.field.model import DisplacementField, Normalization, RingGraph, positional_encoding
 from nmc.field.prune import Pruner, density
-from nmc.field.train import FieldData, FitResult, fit, predict, resolve_device
+from nmc.field.train import (
+    FieldData,
+    FitResult,
+    fit,
+    predict,
+    resolve_device,
+    target_normals,
+)
 
 __all__ = [
     "PRESETS",
@@ -30,4 +37,5 @@ __all__ = [
     "positional_encoding",
     "predict",
     "resolve_device",
+    "target_normals",
 ]

@@ -13,6 +13,7 @@ subdivisions, a :class:`FieldConfig` and a :class:`TrainConfig`.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 from dataclasses import field as _field
 from typing import Literal
@@ -109,6 +110,17 @@ class TrainConfig:
     the weights still present (0.87 for the paper's 0.5 in 5 steps)."""
     schedule_epochs: int = PAPER_EPOCHS
     """The epoch count that ``prune_epochs`` refers to."""
+    plane_weight: float = 0.0
+    """Weight of a point-to-plane term added to the MSE: the squared error along the original's
+    normal at the target (beyond the paper, which trains on MSE alone; nmc's own schedules use 10:
+    -25 % d_pm and -0.9 degrees d_norm at equal bytes on armadillo at 32 KB,
+    ``benchmarks/bm_neural_levers.py``)."""
+    lr_restart: int | None = None
+    """Epoch (given for ``schedule_epochs``, scaled like ``prune_epochs``) after which the learning
+    rate restarts at ``lr`` for a second cosine to the end; None = one cosine over all steps."""
+    prune_scope: Literal["global", "layer"] = "global"
+    """Magnitude percentile over all Linear weights together, or per weight matrix (see
+    :mod:`nmc.field.prune`)."""
     batching: Literal["random", "patches"] = "random"
     """``"random"``: a fresh uniform permutation of the vertices each epoch. ``"patches"``: the
     vertices are cut once into runs of ``patch_size`` along a Morton (Z-order) curve and the runs
@@ -146,6 +158,14 @@ class TrainConfig:
             )
         if self.prune_density < 1 and not self.prune_epochs:
             raise ConfigError("prune_density < 1 needs at least one entry in prune_epochs")
+        if not (self.plane_weight >= 0 and math.isfinite(self.plane_weight)):
+            raise ConfigError(f"plane_weight must be finite and >= 0, got {self.plane_weight}")
+        if self.lr_restart is not None and self.lr_restart < 1:
+            raise ConfigError(f"lr_restart must be an epoch >= 1 or None, got {self.lr_restart}")
+        if self.prune_scope not in ("global", "layer"):
+            raise ConfigError(
+                f"prune_scope must be 'global' or 'layer', got {self.prune_scope!r}"
+            )
         if self.batching not in ("random", "patches"):
             raise ConfigError(f"batching must be 'random' or 'patches', got {self.batching!r}")
         if self.patch_size < 1:
@@ -159,6 +179,13 @@ class TrainConfig:
         if self.prune_density >= 1 or not self.prune_epochs:
             return 1.0
         return self.prune_density ** (1.0 / len(self.prune_epochs))
+
+    def scaled_lr_restart(self) -> int | None:
+        """Epoch of the learning-rate restart for this run's ``epochs`` (None: no restart)."""
+        if self.lr_restart is None:
+            return None
+        return min(self.epochs - 1, max(1, round(self.lr_restart * self.epochs
+                                                 / self.schedule_epochs)))
 
     def scaled_prune_epochs(self) -> tuple[int, ...]:
         """Epochs (1-based, "after epoch e") at which to prune for this run's ``epochs``.
@@ -200,7 +227,7 @@ def _paper(size: str, v: int, s: int, l: int, k: int) -> Preset:
 #: The fast schedule: 400 epochs of the paper's shape (cosine over all steps, pruning to 0.5 after
 #: epochs 23, 46, 69, 91, 114), the longest schedule measured on armadillo (d_pm 8.54e-4 against
 #: 4.53e-4 for the SSP targets); see the module docs of nmc.field.train for the measurements.
-FAST_TRAIN = TrainConfig(epochs=400)
+FAST_TRAIN = TrainConfig(epochs=400, plane_weight=10.0)
 
 PRESETS: dict[str, Preset] = {
     "paper-85KB": _paper("85KB", 2000, 2, 20, 56),

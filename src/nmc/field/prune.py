@@ -11,6 +11,12 @@ Each step targets the cumulative density exactly: after step ``j`` the ``round(T
 largest-magnitude weights of the ``T`` prunable ones survive (ties broken by a stable sort over
 the fixed parameter order), so 5 steps at keep = 0.5^(1/5) end at density 0.5 up to one weight.
 
+``scope="layer"`` takes the percentile per weight matrix instead (what
+``torch.nn.utils.prune.l1_unstructured`` does when applied module by module): every matrix keeps
+the same fraction. Behind a LayerNorm the scale of a Linear's weights is arbitrary (the norm
+divides it out), so global magnitudes are not comparable across layers and a global percentile
+empties some matrices much more than others; ``benchmarks/bm_field_armadillo.py`` measures both.
+
 The masks are kept for the rest of training and re-applied after every optimizer step
 (:meth:`Pruner.apply`): without that, AdamW's momentum and weight decay revive pruned weights
 within a few steps (docs/ecosystem.md §8). This is cheaper than ``torch.nn.utils.prune``'s
@@ -74,9 +80,14 @@ class Pruner:
         Pruned tensors are its parameters named ``*weight`` with two dimensions.
     keep : float
         Fraction of the remaining weights that each :meth:`step` keeps.
+    scope : {"global", "layer"}
+        Percentile over all pruned tensors together, or over each tensor separately.
     """
 
-    def __init__(self, model: nn.Module, keep: float) -> None:
+    def __init__(self, model: nn.Module, keep: float, scope: str = "global") -> None:
+        if scope not in ("global", "layer"):
+            raise ValueError(f"scope must be 'global' or 'layer', got {scope!r}")
+        self.scope = scope
         self.params = [p for n, p in model.named_parameters()
                        if n.endswith("weight") and p.ndim == 2]
         self.total = sum(p.numel() for p in self.params)
@@ -87,8 +98,15 @@ class Pruner:
     def step(self) -> None:
         """One pruning step: cumulative density becomes ``keep ** steps``."""
         self.steps += 1
-        n_keep = round(self.total * self.keep ** self.steps)
-        self.masks = global_l1_masks(self.params, self.masks, n_keep)
+        frac = self.keep ** self.steps
+        if self.scope == "global":
+            self.masks = global_l1_masks(self.params, self.masks, round(self.total * frac))
+        else:
+            old = self.masks or [None] * len(self.params)
+            self.masks = [
+                global_l1_masks([p], None if m is None else [m], round(p.numel() * frac))[0]
+                for p, m in zip(self.params, old, strict=True)
+            ]
         self.apply()
 
     @torch.no_grad()

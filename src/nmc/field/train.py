@@ -89,6 +89,9 @@ class FieldData:
         One-ring CSR: neighbours of vertex i are ``indices[indptr[i]:indptr[i+1]]``.
     edge_lengths : (K,) float64
         ``|positions[i] - positions[j]|`` aligned with ``indices``.
+    normals : (N, 3) float64, optional
+        Unit normal of the original surface at each target (``position + displacement``); needed
+        by the point-to-plane term of the loss (``TrainConfig.plane_weight``).
     """
 
     positions: np.ndarray
@@ -96,6 +99,7 @@ class FieldData:
     indptr: np.ndarray
     indices: np.ndarray
     edge_lengths: np.ndarray
+    normals: np.ndarray | None = None
 
     @classmethod
     def from_any(cls, data) -> FieldData:
@@ -110,7 +114,7 @@ class FieldData:
                 f"training data needs attributes positions, displacements, indptr, indices and "
                 f"edge_lengths ({exc})"
             ) from None
-        return cls(**arrays)
+        return cls(**arrays, normals=getattr(data, "normals", None))
 
     def __post_init__(self) -> None:
         p = np.ascontiguousarray(self.positions, dtype=np.float64)
@@ -144,10 +148,42 @@ class FieldData:
         for k, v in (("positions", p), ("displacements", d), ("indptr", ip), ("indices", ix),
                      ("edge_lengths", e)):
             object.__setattr__(self, k, v)
+        if self.normals is not None:
+            nrm = np.ascontiguousarray(self.normals, dtype=np.float64)
+            if nrm.shape != p.shape or not np.isfinite(nrm).all():
+                raise GeometryError(
+                    f"normals must be finite with the shape of positions {p.shape}, got "
+                    f"{nrm.shape}; compute them with nmc.field.target_normals"
+                )
+            object.__setattr__(self, "normals", nrm)
 
     @property
     def n(self) -> int:
         return int(self.positions.shape[0])
+
+
+def target_normals(targets: np.ndarray, vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Unit normal of the surface ``(vertices, faces)`` at the point nearest each target.
+
+    Parameters
+    ----------
+    targets : (N, 3) float64
+    vertices : (V, 3) float64
+    faces : (F, 3) int64
+
+    Returns
+    -------
+    (N, 3) float64, the normal of the face holding the closest point (one AABB query).
+    """
+    import igl
+
+    from nmc.metrics import face_normals
+
+    _, face, _ = igl.point_mesh_squared_distance(
+        np.ascontiguousarray(targets, dtype=np.float64),
+        np.ascontiguousarray(vertices, dtype=np.float64),
+        np.ascontiguousarray(faces, dtype=np.int64))
+    return face_normals(vertices, faces)[0][np.asarray(face, dtype=np.int64)]
 
 
 @dataclass
@@ -288,17 +324,26 @@ def fit(
         target = torch.from_numpy(
             (d.displacements / norm.out_scale).astype(np.float32)
         ).to(dev)
+        plane = float(train_cfg.plane_weight)
+        if plane > 0 and d.normals is None:
+            raise ConfigError(
+                "TrainConfig.plane_weight > 0 needs FieldData.normals (the original's normals at "
+                "the targets, nmc.field.target_normals), or set plane_weight=0"
+            )
+        normals = torch.from_numpy(d.normals.astype(np.float32)).to(dev) if plane > 0 else None
         graph = model.graph(d.indptr, d.indices, d.edge_lengths, device=dev) \
             if field_cfg.ring_layers else None
         opt = torch.optim.AdamW(
             model.parameters(), lr=train_cfg.lr, weight_decay=train_cfg.weight_decay
         )
-        pruner = Pruner(model, train_cfg.prune_keep)
+        pruner = Pruner(model, train_cfg.prune_keep, train_cfg.prune_scope)
         prune_at = list(train_cfg.scaled_prune_epochs())
         order = morton_order(d.positions) if train_cfg.batching == "patches" else None
         n, epochs = d.n, train_cfg.epochs
         steps_per_epoch = max(1, math.ceil(n / train_cfg.batch_size))
         total_steps = epochs * steps_per_epoch
+        restart = train_cfg.scaled_lr_restart()
+        seg0 = 0 if restart is None else restart * steps_per_epoch
         lr0, lr1 = train_cfg.lr, train_cfg.lr_min
         if max_steps is not None and max_steps < 1:
             raise ConfigError(f"max_steps must be >= 1 or None, got {max_steps}")
@@ -314,12 +359,20 @@ def fit(
             for ids in _epoch_batches(rng, n, train_cfg, order):
                 if max_steps is not None and step >= max_steps:
                     break
-                lr = lr1 + 0.5 * (lr0 - lr1) * (1.0 + math.cos(math.pi * step / total_steps))
+                if step < seg0:  # first cosine, up to the restart
+                    t = step / seg0
+                else:
+                    t = (step - seg0) / max(total_steps - seg0, 1)
+                lr = lr1 + 0.5 * (lr0 - lr1) * (1.0 + math.cos(math.pi * t))
                 for g in opt.param_groups:
                     g["lr"] = lr
                 rows = torch.from_numpy(ids).to(dev)
                 pred = model(gamma, graph, rows)
-                loss = torch.mean((pred - target.index_select(0, rows)) ** 2)
+                err = pred - target.index_select(0, rows)
+                loss = torch.mean(err ** 2)
+                if normals is not None:  # point-to-plane: the error along the surface normal
+                    loss = loss + plane * torch.mean(
+                        (err * normals.index_select(0, rows)).sum(dim=1) ** 2)
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
                 opt.step()
