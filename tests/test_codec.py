@@ -211,3 +211,15 @@ def test_header_records_frame_and_codec(mesh, neural_file):
     h = read_header(neural_file.data).header
     assert h.scale == pytest.approx(1.0 / np.ptp(mesh.vertices, axis=0).max())
     assert h.subdivisions == 2
+
+
+def test_low_weight_bits_train_quantization_aware_with_the_plane_term(remesher):
+    p = PRESETS["smoke"]
+    train = replace(p.train, plane_weight=10.0)
+    enc = encode_neural(remesher, NeuralParams(80, 2, weight_bits=5, field=p.field, train=train),
+                        progress=False)
+    assert enc.params["train"]["qat_bits"] == 5
+    assert enc.params["train"]["plane_weight"] == 10.0
+    assert read_header(enc.data).header.weight_bits == 5
+    out = decompress(enc.data)
+    assert np.array_equal(out.vertices, enc.mesh.vertices)

@@ -377,3 +377,27 @@ def test_target_normals_are_the_face_normals_of_the_nearest_point():
     f = np.array([[0, 2, 1], [0, 1, 3]])  # z = 0 facing -z, y = 0 facing -y
     t = np.array([[0.2, 0.2, 0.01], [0.2, 0.01, 0.2]])
     np.testing.assert_allclose(target_normals(t, v, f), [[0, 0, -1], [0, -1, 0]], atol=1e-12)
+
+
+def test_qat_beats_post_training_quantization_at_3_bits(data):
+    from nmc.codec import quantize_model
+    from nmc.coding.quantize import dequantize
+
+    cfg = replace(TINY_TRAIN, epochs=80, prune_density=1.0)
+
+    qbits = 3  # coarse enough that quantization, not fitting, dominates the error
+
+    def quantized_mse(qat: int | None) -> float:
+        r = fit(data, SMALL, replace(cfg, qat_bits=qat), device="cpu", progress=False)
+        m = r.model
+        with torch.no_grad():
+            for (_, p), qt in zip(m.named_parameters(), quantize_model(m, qbits), strict=True):
+                p.copy_(torch.from_numpy(dequantize(qt)))
+        err = predict(m, data.positions, data.indptr, data.indices,
+                      data.edge_lengths) - data.displacements
+        return float(np.mean(err ** 2))
+
+    q, p = quantized_mse(qbits), quantized_mse(None)
+    assert q < 0.5 * p, (q, p)
+    with pytest.raises(ConfigError, match="qat_bits"):
+        TrainConfig(qat_bits=1)

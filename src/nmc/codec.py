@@ -373,6 +373,8 @@ def encode_neural(remesher: Remesher, params: NeuralParams, *, device: str = "au
     t0 = time.perf_counter()
     fcfg = params.field or PRESETS["paper-85KB"].field
     tcfg = params.train or PRESETS["fast"].train
+    if params.weight_bits < 8 and tcfg.qat_bits is None:  # fine-tune for the stored precision
+        tcfg = replace(tcfg, qat_bits=params.weight_bits)
     rm = remesher.remesh(params.coarse_vertices, params.subdivisions, params.base_coding,
                          params.base_bits)
     if fitted is None:

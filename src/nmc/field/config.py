@@ -115,6 +115,15 @@ class TrainConfig:
     normal at the target (beyond the paper, which trains on MSE alone; nmc's own schedules use 10:
     -25 % d_pm and -0.9 degrees d_norm at equal bytes on armadillo at 32 KB,
     ``benchmarks/bm_neural_levers.py``)."""
+    qat_bits: int | None = None
+    """Quantization-aware fine-tuning: over the last ``qat_fraction`` of the steps the forward pass
+    uses every parameter fake-quantized to this many bits exactly as the codec stores it
+    (:func:`nmc.coding.quantize.fake_quantize`, straight-through gradient). None = off. The codec
+    turns it on for weight widths below 8 bits: d_pm -5 % at 6 bits, -11 % at 5, -23 % at 4
+    against post-training quantization at equal bytes, no effect at 8
+    (``benchmarks/bm_neural_levers.py``)."""
+    qat_fraction: float = 0.25
+    """Fraction of the steps, at the end, trained with fake-quantized weights."""
     lr_restart: int | None = None
     """Epoch (given for ``schedule_epochs``, scaled like ``prune_epochs``) after which the learning
     rate restarts at ``lr`` for a second cosine to the end; None = one cosine over all steps."""
@@ -160,6 +169,10 @@ class TrainConfig:
             raise ConfigError("prune_density < 1 needs at least one entry in prune_epochs")
         if not (self.plane_weight >= 0 and math.isfinite(self.plane_weight)):
             raise ConfigError(f"plane_weight must be finite and >= 0, got {self.plane_weight}")
+        if self.qat_bits is not None and not 2 <= self.qat_bits <= 16:
+            raise ConfigError(f"qat_bits must be in [2, 16] or None, got {self.qat_bits}")
+        if not 0 < self.qat_fraction <= 1:
+            raise ConfigError(f"qat_fraction must be in (0, 1], got {self.qat_fraction}")
         if self.lr_restart is not None and self.lr_restart < 1:
             raise ConfigError(f"lr_restart must be an epoch >= 1 or None, got {self.lr_restart}")
         if self.prune_scope not in ("global", "layer"):

@@ -162,6 +162,13 @@ class FieldData:
         return int(self.positions.shape[0])
 
 
+def _fake_quantized(model: DisplacementField, bits: int) -> dict[str, torch.Tensor]:
+    """Every parameter fake-quantized as the codec stores it (straight-through gradient)."""
+    from nmc.coding.quantize import fake_quantize
+
+    return {n: fake_quantize(p, bits) for n, p in model.named_parameters()}
+
+
 def target_normals(targets: np.ndarray, vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """Unit normal of the surface ``(vertices, faces)`` at the point nearest each target.
 
@@ -342,6 +349,8 @@ def fit(
         n, epochs = d.n, train_cfg.epochs
         steps_per_epoch = max(1, math.ceil(n / train_cfg.batch_size))
         total_steps = epochs * steps_per_epoch
+        qat_from = total_steps if train_cfg.qat_bits is None else \
+            int(total_steps * (1.0 - train_cfg.qat_fraction))
         restart = train_cfg.scaled_lr_restart()
         seg0 = 0 if restart is None else restart * steps_per_epoch
         lr0, lr1 = train_cfg.lr, train_cfg.lr_min
@@ -367,7 +376,11 @@ def fit(
                 for g in opt.param_groups:
                     g["lr"] = lr
                 rows = torch.from_numpy(ids).to(dev)
-                pred = model(gamma, graph, rows)
+                if step >= qat_from:
+                    pred = torch.func.functional_call(
+                        model, _fake_quantized(model, train_cfg.qat_bits), (gamma, graph, rows))
+                else:
+                    pred = model(gamma, graph, rows)
                 err = pred - target.index_select(0, rows)
                 loss = torch.mean(err ** 2)
                 if normals is not None:  # point-to-plane: the error along the surface normal
