@@ -21,9 +21,9 @@ Variants (``--variants``, comma separated): ``e<E>`` trains E epochs with the pa
 joined with ``-``: ``noprune``, ``noring``, ``relu``, ``gelu``, ``silu``, ``b<B>`` (batch size),
 ``lr<x>`` (initial lr, e.g. ``lr0.002``), ``patches`` (Morton-patch batching), ``layerprune``
 (per-matrix instead of global magnitude percentile), ``pw<a>x<b>`` (the 5 pruning steps evenly
-from a % to b % of the epochs), ``rs<p>`` (learning rate restarts after p % of the epochs),
-``plane<w>`` (point-to-plane loss term with weight w). Learning rates are written as decimals
-(``lr0.002``). ``paper`` = ``e3500``, ``fast`` = the fast preset.
+from a % to b % of the epochs), ``plane<w>`` (point-to-plane loss term with weight w).
+Learning rates are written as decimals (``lr0.002``). ``paper`` = ``e3500``, ``fast`` = the fast
+preset.
 
 Usage:
   .venv/bin/python benchmarks/bm_field_armadillo.py --variants e1000,e200,e200-noprune \
@@ -136,10 +136,6 @@ def variant(name: str, preset: str):
             e = t.epochs
             t = replace(t, schedule_epochs=e, prune_epochs=tuple(
                 max(1, round(e * (a + (b - a) * i / 4) / 100)) for i in range(5)))
-        elif m.startswith("rs") and m[2:].isdigit():
-            # learning-rate restart after rs % of the epochs
-            t = replace(t, schedule_epochs=t.epochs if "pw" in name else t.schedule_epochs)
-            t = replace(t, lr_restart=max(1, round(t.schedule_epochs * int(m[2:]) / 100)))
         elif m.startswith("plane"):
             t = replace(t, plane_weight=float(m[5:]))
         elif m.startswith("lr"):

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 from pathlib import Path
 
@@ -31,6 +32,7 @@ def main() -> None:
     ap.add_argument("--presets", default="paper-85KB")
     ap.add_argument("--epochs", type=int, default=None)
     ap.add_argument("--samples", type=int, default=1_000_000)
+    ap.add_argument("--threads", type=int, default=None, help="torch threads (default: cores)")
     args = ap.parse_args()
 
     from nmc.codec import decompress
@@ -42,14 +44,19 @@ def main() -> None:
     out = REPO / "benchmarks" / "results" / f"paper_{args.mesh}.json"
     doc = json.loads(out.read_text()) if out.exists() else {"mesh": args.mesh, "rows": []}
     for name in args.presets.split(","):
+        load0 = os.getloadavg()[0]
         t0 = time.perf_counter()
-        enc = compress(mesh, CompressConfig(codec="neural", preset=name, epochs=args.epochs))
+        enc = compress(mesh, CompressConfig(codec="neural", preset=name, epochs=args.epochs,
+                                            threads=args.threads))
         enc_s = time.perf_counter() - t0
         rec = decompress(enc.data)
         m = evaluate(mesh, rec, samples=args.samples).to_json_dict()
         row = {"preset": name, "epochs": enc.params["train"]["epochs"], "bytes": enc.n_bytes,
                "sections": enc.sections, **m, "encode_s": enc_s,
-               "fit_seconds": enc.params["fit_seconds"], "density": enc.params["density"]}
+               "fit_seconds": enc.params["fit_seconds"], "density": enc.params["density"],
+               "threads": enc.params["train"]["num_threads"] or os.cpu_count(),
+               "load": f"{load0:.1f}-{os.getloadavg()[0]:.1f} (1-min average at start-end)",
+               "train": enc.params["train"]}
         doc["rows"] = [r for r in doc["rows"] if (r["preset"], r["epochs"]) !=
                        (name, row["epochs"])] + [row]
         out.write_text(json.dumps(doc, indent=1))

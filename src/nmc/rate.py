@@ -75,6 +75,8 @@ class CompressConfig:
     """Base-mesh coding, ``"draco"`` or ``"raw"`` (the paper's)."""
     weight_bits: int = 8
     """Neural weight bit width (4–8)."""
+    threads: int | None = None
+    """torch CPU threads for training (None: all cores; one is faster on a busy machine)."""
     progress: bool = True
 
     def __post_init__(self) -> None:
@@ -90,6 +92,8 @@ class CompressConfig:
             raise ConfigError(f"epochs must be >= 1, got {self.epochs}")
         if not 4 <= self.weight_bits <= 8:
             raise ConfigError(f"weight_bits must be in 4..8, got {self.weight_bits}")
+        if self.threads is not None and self.threads < 1:
+            raise ConfigError(f"threads must be >= 1 or None, got {self.threads}")
         if self.base_coding not in ("draco", "raw"):
             raise ConfigError(f"base_coding must be 'draco' or 'raw', got {self.base_coding!r}")
 
@@ -290,6 +294,8 @@ def _neural(remesher: Remesher, cfg: CompressConfig) -> Encoded:
                               cfg.weight_bits, p.field, p.train)
     else:
         params = neural_params_for(cfg.size, remesher.mesh.n_vertices, cfg)
+    if cfg.threads is not None:
+        params = replace(params, train=replace(params.train, num_threads=cfg.threads))
     return _fit_neural_budget(remesher, params, cfg.size, cfg)
 
 

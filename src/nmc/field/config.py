@@ -124,9 +124,6 @@ class TrainConfig:
     (``benchmarks/bm_neural_levers.py``)."""
     qat_fraction: float = 0.25
     """Fraction of the steps, at the end, trained with fake-quantized weights."""
-    lr_restart: int | None = None
-    """Epoch (given for ``schedule_epochs``, scaled like ``prune_epochs``) after which the learning
-    rate restarts at ``lr`` for a second cosine to the end; None = one cosine over all steps."""
     prune_scope: Literal["global", "layer"] = "global"
     """Magnitude percentile over all Linear weights together, or per weight matrix (see
     :mod:`nmc.field.prune`)."""
@@ -173,8 +170,6 @@ class TrainConfig:
             raise ConfigError(f"qat_bits must be in [2, 16] or None, got {self.qat_bits}")
         if not 0 < self.qat_fraction <= 1:
             raise ConfigError(f"qat_fraction must be in (0, 1], got {self.qat_fraction}")
-        if self.lr_restart is not None and self.lr_restart < 1:
-            raise ConfigError(f"lr_restart must be an epoch >= 1 or None, got {self.lr_restart}")
         if self.prune_scope not in ("global", "layer"):
             raise ConfigError(
                 f"prune_scope must be 'global' or 'layer', got {self.prune_scope!r}"
@@ -192,13 +187,6 @@ class TrainConfig:
         if self.prune_density >= 1 or not self.prune_epochs:
             return 1.0
         return self.prune_density ** (1.0 / len(self.prune_epochs))
-
-    def scaled_lr_restart(self) -> int | None:
-        """Epoch of the learning-rate restart for this run's ``epochs`` (None: no restart)."""
-        if self.lr_restart is None:
-            return None
-        return min(self.epochs - 1, max(1, round(self.lr_restart * self.epochs
-                                                 / self.schedule_epochs)))
 
     def scaled_prune_epochs(self) -> tuple[int, ...]:
         """Epochs (1-based, "after epoch e") at which to prune for this run's ``epochs``.
@@ -237,10 +225,13 @@ def _paper(size: str, v: int, s: int, l: int, k: int) -> Preset:
     )
 
 
-#: The fast schedule: 400 epochs of the paper's shape (cosine over all steps, pruning to 0.5 after
-#: epochs 23, 46, 69, 91, 114), the longest schedule measured on armadillo (d_pm 8.54e-4 against
-#: 4.53e-4 for the SSP targets); see the module docs of nmc.field.train for the measurements.
-FAST_TRAIN = TrainConfig(epochs=400, plane_weight=10.0)
+#: The fast schedule (beyond the paper): 400 epochs, pruned to 0.5 per weight matrix within the
+#: first 2 % of training (after epochs 1, 2, 4, 6, 8: a sparse network trained almost from the
+#: start, rather than a dense one cut down after 200-1000 epochs), and the point-to-plane term
+#: with weight 10. On armadillo it reaches the paper schedule's d_pm in 400/3500 of its epochs;
+#: see the module docs of nmc.field.train for the measurements.
+FAST_TRAIN = TrainConfig(epochs=400, schedule_epochs=400, prune_epochs=(1, 2, 4, 6, 8),
+                         prune_scope="layer", plane_weight=10.0)
 
 PRESETS: dict[str, Preset] = {
     "paper-85KB": _paper("85KB", 2000, 2, 20, 56),
