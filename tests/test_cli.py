@@ -115,3 +115,11 @@ def test_compress_batch_resumes_and_reports_failures(capsys, tmp_path, mesh_file
     rows = {r["input"].rsplit("/", 1)[-1]: r for r in json.loads(text)}
     assert rows["a.ply"]["status"] == "skipped" and rows["bad.obj"]["status"] == "failed"
     assert (out / "a.nmc").read_bytes() == first
+
+
+def test_bad_thread_count_is_a_clear_error(capsys, tmp_path, mesh_file):
+    code, _, err = run(capsys, "compress", mesh_file, "-o", tmp_path / "t.nmc", "--size", "2KB",
+                       "--codec", "neural", "--threads", "0")
+    assert code == 2
+    assert "threads must be >= 1" in err
+    assert not (tmp_path / "t.nmc").exists()

@@ -223,3 +223,9 @@ def test_low_weight_bits_train_quantization_aware_with_the_plane_term(remesher):
     assert read_header(enc.data).header.weight_bits == 5
     out = decompress(enc.data)
     assert np.array_equal(out.vertices, enc.mesh.vertices)
+
+
+def test_compress_passes_the_thread_count_to_training(mesh):
+    enc = compress(mesh, CompressConfig(codec="neural", preset="smoke", threads=1,
+                                        progress=False))
+    assert enc.params["train"]["num_threads"] == 1

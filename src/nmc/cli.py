@@ -124,6 +124,7 @@ def cmd_compress(args: argparse.Namespace) -> int:
         neural_in_auto=True if args.with_neural else None,
         base_coding=args.base_coding,
         weight_bits=args.weight_bits,
+        threads=args.threads,
         progress=not args.json,
     )
     mesh = load_mesh(args.mesh)
@@ -331,6 +332,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--base-coding", default="draco", choices=["draco", "raw"],
                     help="base mesh coding (raw: the paper's float32 layout; default: draco)")
     sp.add_argument("--weight-bits", type=int, default=8, help="neural weight bits 4-8 (8)")
+    sp.add_argument("--threads", type=int, default=None,
+                    help="neural training CPU threads (default: all cores; 1 is faster on a "
+                         "busy machine)")
     sp.add_argument("--seed", type=int, default=0, help="seed (default: 0)")
     sp.add_argument("--force", action="store_true", help="overwrite the output if it exists")
     sp.add_argument("--json", action="store_true", help="print the result as JSON")
