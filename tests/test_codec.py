@@ -16,7 +16,7 @@ from nmc.errors import BudgetError, ConfigError, CorruptFileError, NMCError
 from nmc.field import PRESETS
 from nmc.mesh.core import Mesh
 from nmc.metrics import evaluate
-from nmc.rate import CompressConfig, compress
+from nmc.rate import D_PM_TIE, CompressConfig, compress
 from nmc.wavelet import WaveletConfig
 
 
@@ -147,6 +147,15 @@ def test_wavelet_candidates_add_one_deeper_level_within_the_cap():
             assert len(ss) <= 2 and (len(ss) == 1 or v * 4.0 ** max(ss) <= MAX_REMESH_RATIO * n)
 
 
+def test_pick_breaks_near_ties_on_d_pm_by_d_norm():
+    from nmc.rate import _pick
+
+    a, b, c = object(), object(), object()
+    assert _pick([(a, (1.00, 5.0)), (b, (1.02, 4.0)), (c, (1.10, 1.0))])[0] is b
+    assert _pick([(a, (1.00, 5.0)), (b, (1.05, 4.0))])[0] is a
+    assert _pick([(a, (2.0, 3.0)), (b, (2.0, 3.0))])[0] is a
+
+
 def test_auto_keeps_the_lowest_error_and_records_it(mesh):
     enc = compress(mesh, CompressConfig(codec="auto", size=4000, search_samples=10_000,
                                         progress=False))
@@ -154,8 +163,10 @@ def test_auto_keeps_the_lowest_error_and_records_it(mesh):
     assert {r["codec"] for r in rows} >= {"wavelet", "draco"}
     chosen = [r for r in rows if r["chosen"]]
     assert len(chosen) == 1
-    assert chosen[0]["search_d_pm_x1e4"] == min(r["search_d_pm_x1e4"] for r in rows
-                                                if "error" not in r)
+    ok = [r for r in rows if "error" not in r]
+    best = min(r["search_d_pm_x1e4"] for r in ok)
+    tied = [r for r in ok if r["search_d_pm_x1e4"] <= (1 + D_PM_TIE) * best]
+    assert chosen[0]["search_d_norm_deg"] == min(r["search_d_norm_deg"] for r in tied)
     assert info(enc.data)["codec"] == enc.codec
     assert enc.n_bytes <= 4000
 

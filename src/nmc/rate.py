@@ -7,15 +7,17 @@ searches, per mesh, for the configuration that fits a requested budget ``B``:
   ``B``), the subdivision depth ``s`` that brings the remesh to about the input's resolution and
   one level deeper, with a 10-bit base mesh, the quantization step is bisected so that the file is
   the largest that fits ``B``; each candidate is decoded and scored with the search metric (fewer
-  samples than the reported one), and the lowest ``d_pm`` wins.
+  samples than the reported one).
 * **neural** — ``V`` and ``s`` from the paper's table scaled to ``B``; the network size (``l``,
   ``k`` at the paper's depth/width ratio) from a size model of the coded weights; after training,
   a last magnitude pruning is bisected so that the file lands in ``[0.95 B, B]``.
 * **draco** — the tuned QS-DRC grid (:mod:`nmc.baselines.qsdrc`) inside an ``.nmc`` file.
 * **auto** — the candidates above (neural only when asked for, or when CUDA is present: on this
   project's CPUs a training run costs minutes), scored with one shared
-  :class:`~nmc.metrics.ReferenceEvaluator`; the lowest ``d_pm`` is kept and its codec recorded in
-  the file.
+  :class:`~nmc.metrics.ReferenceEvaluator`; its codec is recorded in the file.
+
+Across all candidates the lowest ``d_pm`` wins, except that candidates within 3 % of it
+(:data:`D_PM_TIE`) count as tied and the lowest ``d_norm`` among them is kept.
 
 Every candidate's size and search error is returned in :attr:`nmc.codec.Encoded.candidates`.
 """
@@ -107,13 +109,29 @@ class _Scorer:
 
         self.ev = ReferenceEvaluator(mesh, samples=samples, seed=seed)
 
-    def __call__(self, enc: Encoded) -> float:
-        return float(self.ev.evaluate(enc.mesh).d_pm * 1e4)
+    def __call__(self, enc: Encoded) -> tuple[float, float]:
+        """(d_pm x 1e4, d_norm in degrees) of a candidate's reconstruction."""
+        m = self.ev.evaluate(enc.mesh)
+        return float(m.d_pm * 1e4), float(m.d_norm_deg)
 
 
-def _row(enc: Encoded, score: float, **kw) -> dict:
-    return {"codec": enc.codec, "bytes": enc.n_bytes, "search_d_pm_x1e4": score,
+def _row(enc: Encoded, score: tuple[float, float], **kw) -> dict:
+    return {"codec": enc.codec, "bytes": enc.n_bytes, "search_d_pm_x1e4": score[0],
+            "search_d_norm_deg": score[1],
             **{k: v for k, v in enc.params.items() if not isinstance(v, dict)}, **kw}
+
+
+#: Candidates whose search d_pm is within this fraction of the lowest count as tied on d_pm;
+#: among them the lowest d_norm wins. Near-equal d_pm can hide large d_norm differences (lucy at
+#: 85 KB: wavelet 0.809 against QS-DRC 0.822 d_pm, but 4.61 against 3.63 degrees).
+D_PM_TIE = 0.03
+
+
+def _pick(found: list[tuple[Encoded, tuple[float, float]]]) -> tuple[Encoded, tuple]:
+    """The lowest d_pm, or among candidates within :data:`D_PM_TIE` of it the lowest d_norm."""
+    best = min(e[0] for _, e in found)
+    tied = [f for f in found if f[1][0] <= (1.0 + D_PM_TIE) * best]
+    return min(tied, key=lambda f: (f[1][1], f[1][0]))
 
 
 # --- wavelet ----------------------------------------------------------------------------------
@@ -180,8 +198,9 @@ def _fit_wavelet_step(remesher: Remesher, params: WaveletParams, budget: int) ->
 
 
 def _search_wavelet(remesher: Remesher, budget: int, cfg: CompressConfig, score: _Scorer,
-                    rows: list) -> tuple[Encoded, float] | None:
-    best = None
+                    rows: list) -> list[tuple[Encoded, tuple[float, float]]]:
+    """Every wavelet candidate that fits ``budget``, scored (rows of the candidate table added)."""
+    found = []
     n = remesher.mesh.n_vertices
     cands = _wavelet_candidates(n, budget)
     error: GeometryError | None = None
@@ -199,11 +218,10 @@ def _search_wavelet(remesher: Remesher, budget: int, cfg: CompressConfig, score:
                 continue
             e = score(enc)
             rows.append(_row(enc, e))
-            if best is None or e < best[1]:
-                best = (enc, e)
-    if best is None and error is not None:
+            found.append((enc, e))
+    if not found and error is not None:
         raise error
-    return best
+    return found
 
 
 # --- neural -----------------------------------------------------------------------------------
@@ -334,20 +352,17 @@ def compress(mesh: Mesh, cfg: CompressConfig, *, remesher: Remesher | None = Non
     rows: list[dict] = []
     if cfg.codec == "neural" or (cfg.codec == "auto" and cfg.preset is not None):
         enc = _neural(remesher, cfg)
-        enc.candidates = [_row(enc, float("nan"))]
+        enc.candidates = [_row(enc, (float("nan"), float("nan")))]
         enc.seconds = time.perf_counter() - t0
         return enc
     if cfg.codec == "draco":
         enc = encode_draco(mesh, cfg.size, seed=cfg.seed, search_samples=cfg.search_samples,
                            progress=cfg.progress, search=qsdrc)
-        enc.candidates = [_row(enc, float("nan"))]
+        enc.candidates = [_row(enc, (float("nan"), float("nan")))]
         enc.seconds = time.perf_counter() - t0
         return enc
     score = _Scorer(mesh, cfg.search_samples, cfg.seed)
-    found: list[tuple[Encoded, float]] = []
-    w = _search_wavelet(remesher, cfg.size, cfg, score, rows)
-    if w is not None:
-        found.append(w)
+    found = _search_wavelet(remesher, cfg.size, cfg, score, rows)
     if cfg.codec == "auto":
         try:
             d = encode_draco(mesh, cfg.size, seed=cfg.seed, search_samples=cfg.search_samples,
@@ -368,7 +383,7 @@ def compress(mesh: Mesh, cfg: CompressConfig, *, remesher: Remesher | None = Non
             f"nothing fits {cfg.size} bytes: even the coarsest base mesh with the coarsest "
             "displacements is larger; give a larger --size"
         )
-    enc, _ = min(found, key=lambda t: t[1])
+    enc, _ = _pick(found)
     remesher.clear_remeshes()  # a remesher shared across budgets keeps only its decimations
     for r in rows:
         r["chosen"] = False
