@@ -37,6 +37,8 @@ run unless noted):
     400 epochs, per-matrix, after epochs 1-8         7.64   10.01     1244     3.11   2
       same, lr 2e-3                                  7.55    9.93      713     1.78   2
       same, point-to-plane term 10 (``fast``)        5.48    8.80      682     1.70   4
+      ``fast``, no one-ring                          5.89    9.19      292     0.73   2
+    ``fast`` through the full codec (8-bit weights)  5.77    9.04      441     1.10   2
     160 epochs, pruned                              11.26   12.16      320     2.00   5
     80 epochs, pruned (seed 0 / seed 1)             13.51   13.04      407     5.09   7
                                                     12.77   12.80      167     2.08   5
@@ -55,7 +57,11 @@ A per-matrix percentile is better than a global one (8.16 against 8.54): behind 
 matrix's scale is arbitrary, so global magnitudes are not comparable. The point-to-plane term
 (``TrainConfig.plane_weight``) then brings the 400-epoch sparse network to 5.48, within 10 % of
 the paper's 3500-epoch schedule (5.90 through the full codec) in 400/3500 of its epochs: that is
-the ``fast`` preset. Batch size and learning rate changes stay within seed noise (about 5 %).
+the ``fast`` preset; through the whole codec (decoded base mesh, 8-bit weights) it gives 5.77 in
+441 s against the paper schedule's 5.90 in 3058 s (``benchmarks/bm_paper_reproduction.py
+--presets fast``, ``benchmarks/results/paper_armadillo.json``). One-ring accumulation is worth
+7 % d_pm at this schedule (5.48 against 5.89) for 2.3 times the cost per epoch. Batch size and
+learning rate changes stay within seed noise (about 5 %).
 """
 
 from __future__ import annotations
