@@ -31,6 +31,7 @@ run unless noted):
     400 epochs, pruned                               8.54   10.70     2198     5.50   7
     400 epochs, not pruned                           5.51    8.51      634     1.59   3
     400 epochs, pruned, batch 512                    8.91   10.76      774     1.94   3
+    400 epochs, pruned, point-to-plane term 10       5.77    9.02      447     1.12   3
     400 epochs, pruned at 40-80 % of training       14.28   13.25      575     1.44   1
     400 epochs, per-matrix pruning                   8.16   10.42      569     1.42   1
     400 epochs, per-matrix, pruned at 1-10 %         8.03   10.26     1226     3.06   2
@@ -55,7 +56,8 @@ the later it happens the worse: a network pruned at 40-80 % of its training neve
 (14.28), one pruned within its first 8 epochs trains as a sparse network from the start (7.64).
 A per-matrix percentile is better than a global one (8.16 against 8.54): behind a LayerNorm a
 matrix's scale is arbitrary, so global magnitudes are not comparable. The point-to-plane term
-(``TrainConfig.plane_weight``) then brings the 400-epoch sparse network to 5.48, within 10 % of
+(``TrainConfig.plane_weight``) is the largest single gain (8.54 to 5.77 with the paper's pruning);
+with per-matrix pruning in the first 8 epochs the 400-epoch network reaches 5.48, within 10 % of
 the paper's 3500-epoch schedule (5.90 through the full codec) in 400/3500 of its epochs: that is
 the ``fast`` preset; through the whole codec (decoded base mesh, 8-bit weights) it gives 5.77 in
 441 s against the paper schedule's 5.90 in 3058 s (``benchmarks/bm_paper_reproduction.py
