@@ -469,7 +469,7 @@ def _lever_rank(lever: str) -> tuple[int, str]:
     return (int(head), lever) if head.isdigit() else (1 << 20, lever)
 
 
-def lever_table(rows: Sequence[dict], is_reference) -> str:
+def lever_table(rows: Sequence[dict], is_reference, *, show_bytes: bool = False) -> str:
     """Markdown table of ablation rows: one row per (lever, variant), one column per mesh@budget.
 
     Parameters
@@ -481,8 +481,9 @@ def lever_table(rows: Sequence[dict], is_reference) -> str:
         ``is_reference(row) -> bool`` picks, per (mesh, budget), the row that the change in
         d_pm is measured against; reference rows are listed first.
 
-    Cells are ``d_pm ×1e4 / d_norm °`` with the change of d_pm against the reference in
-    parentheses (``!`` = over the budget); the last column is the mean of those changes.
+    Cells are ``d_pm ×1e4 / d_norm °`` (``show_bytes``: then ``@`` the file size) with the change
+    of d_pm against the reference in parentheses (``!`` = over the budget); the last column is the
+    mean of those changes.
     """
     cols = sorted({(r["mesh"], int(r["budget"])) for r in rows})
     ref: dict[tuple[str, int], float] = {}
@@ -521,6 +522,8 @@ def lever_table(rows: Sequence[dict], is_reference) -> str:
                 continue
             pm = float(r["d_pm_x1e4"])
             txt = f"{pm:.2f} / {float(r['d_norm_deg']):.1f}°"
+            if show_bytes and r.get("bytes") is not None:
+                txt += f" @ {int(r['bytes']):,} B"
             if r.get("bytes") is not None and int(r["bytes"]) > b:
                 txt += " !"
             base = ref.get((m, b))
@@ -586,10 +589,13 @@ def ablation_section(folder: Path) -> str:
     if neural and neural.get("rows"):
         parts += [
             "Neural-field levers (weight bits / QAT, latents, losses; "
-            f"`{_rel(folder / NEURAL_LEVERS_FILE, REPO)}`), at their own operating point; the "
-            "change of d_pm is against the row whose variant starts with \"baseline\".",
+            f"`{_rel(folder / NEURAL_LEVERS_FILE, REPO)}`), at their own operating point: the "
+            f"network rate control picks for that budget, {neural.get('epochs', '?')} epochs, "
+            "files not trimmed to the budget, so compare at the bytes shown; the change of d_pm "
+            "is against the row whose variant starts with \"baseline\".",
             "",
-            lever_table(neural["rows"], lambda r: str(r["variant"]).startswith("baseline")),
+            lever_table(neural["rows"], lambda r: str(r["variant"]).startswith("baseline"),
+                        show_bytes=True),
             "",
         ]
     for p in sorted(folder.glob("wavelet_*KB.json")):

@@ -242,8 +242,8 @@ def test_ablation_section_renders_levers(results, tmp_path):
     assert lines[5].endswith("| 3.00 / 5.0° (+50.0%) | failed | +50.0% |")
     assert table in text
     # the neural table has its own reference: the "baseline" row
-    assert "| 2 weight bits | baseline (8 bits) | 5.00 / 8.0° |  |" in text
-    assert "| 2 weight bits | 6 bits | 6.00 / 9.0° (+20.0%) | +20.0% |" in text
+    assert "| 2 weight bits | baseline (8 bits) | 5.00 / 8.0° @ 84,990 B |  |" in text
+    assert "| 2 weight bits | 6 bits | 6.00 / 9.0° @ 84,990 B (+20.0%) | +20.0% |" in text
 
 
 def test_ablation_section_skipped_without_files(results, tmp_path):
@@ -252,3 +252,13 @@ def test_ablation_section_skipped_without_files(results, tmp_path):
     (tmp_path / "ablation" / "levers.json").write_text("{not json")  # still being written
     text = report.write_report(results, tmp_path / "out", plots=False).read_text()
     assert "Ablations" not in text
+
+
+def test_lever_table_can_show_bytes():
+    rows = [{"lever": "baseline", "variant": "baseline", "mesh": "m", "budget": 1000,
+             "bytes": 1200, "d_pm_x1e4": 2.0, "d_norm_deg": 3.0},
+            {"lever": "2 QAT", "variant": "qat-5bit", "mesh": "m", "budget": 1000,
+             "bytes": 900, "d_pm_x1e4": 2.2, "d_norm_deg": 3.1}]
+    t = report.lever_table(rows, lambda r: r["variant"] == "baseline", show_bytes=True)
+    assert "2.00 / 3.0° @ 1,200 B !" in t and "2.20 / 3.1° @ 900 B (+10.0%)" in t
+    assert "@ 900 B" not in report.lever_table(rows, lambda r: r["variant"] == "baseline")
