@@ -463,8 +463,6 @@ def _read_json(path: Path) -> dict | None:
 
 
 def _lever_rank(lever: str) -> tuple[int, str]:
-    if lever == "reference":
-        return (-1, lever)
     head = lever.split(" ", 1)[0]
     return (int(head), lever) if head.isdigit() else (1 << 20, lever)
 

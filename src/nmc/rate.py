@@ -145,6 +145,9 @@ BASE_BYTES_PER_VERTEX = 4.0
 #: vertex count, and in vertices.
 MAX_REMESH_RATIO = 8.0
 MAX_REMESH_VERTICES = 2**20
+#: Base-mesh bits of every wavelet candidate (12 bits never won: +9.5 % d_pm on average,
+#: ``benchmarks/bm_ablation.py``).
+SEARCH_BASE_BITS = 10
 
 
 def _wavelet_candidates(n_vertices: int, budget: int) -> list[tuple[int, int]]:
@@ -201,24 +204,21 @@ def _search_wavelet(remesher: Remesher, budget: int, cfg: CompressConfig, score:
                     rows: list) -> list[tuple[Encoded, tuple[float, float]]]:
     """Every wavelet candidate that fits ``budget``, scored (rows of the candidate table added)."""
     found = []
-    n = remesher.mesh.n_vertices
-    cands = _wavelet_candidates(n, budget)
     error: GeometryError | None = None
-    for v, s in cands:
-        for bits in (10,):  # 12 bits never won (+6.6 % d_pm on average, bm_ablation.py)
-            try:
-                enc = _fit_wavelet_step(remesher, WaveletParams(v, s, cfg.base_coding, bits),
-                                        budget)
-            except GeometryError as e:  # this base mesh cannot be coded: try the others
-                rows.append({"codec": "wavelet", "coarse_vertices": v, "subdivisions": s,
-                             "base_bits": bits, "error": str(e)})
-                error = e
-                continue
-            if enc is None:
-                continue
-            e = score(enc)
-            rows.append(_row(enc, e))
-            found.append((enc, e))
+    for v, s in _wavelet_candidates(remesher.mesh.n_vertices, budget):
+        try:
+            enc = _fit_wavelet_step(remesher, WaveletParams(v, s, cfg.base_coding,
+                                                            SEARCH_BASE_BITS), budget)
+        except GeometryError as e:  # this base mesh cannot be coded: try the others
+            rows.append({"codec": "wavelet", "coarse_vertices": v, "subdivisions": s,
+                         "base_bits": SEARCH_BASE_BITS, "error": str(e)})
+            error = e
+            continue
+        if enc is None:
+            continue
+        e = score(enc)
+        rows.append(_row(enc, e))
+        found.append((enc, e))
     if not found and error is not None:
         raise error
     return found
@@ -242,7 +242,6 @@ def bits_per_parameter(weight_bits: int) -> float:
     network, 72 epochs) at 8 bits; each bit fewer saves about 0.55 (4.1 at 6 bits, 3.0 at 4).
     """
     return 5.2 - 0.55 * (8 - weight_bits)
-
 
 
 def neural_params_for(budget: int, n_vertices: int, cfg: CompressConfig) -> NeuralParams:
