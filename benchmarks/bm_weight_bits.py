@@ -3,7 +3,9 @@
 One field (the ``paper-85KB`` network on armadillo, ``--epochs`` epochs of the paper-shaped
 schedule, one torch thread) is trained once and then quantized per tensor at each bit width and
 entropy coded exactly as ``nmc compress`` does (:func:`nmc.codec.encode_neural` with the trained
-field); every file is decoded and scored against the original.
+field); every file is decoded and scored against the original. This is post-training
+quantization: ``nmc compress --weight-bits`` below 8 also fine-tunes the field quantization-aware,
+which ``benchmarks/bm_neural_levers.py`` measures.
 
 Usage: python benchmarks/bm_weight_bits.py [--epochs 100] [--samples 300000]
 Writes benchmarks/results/ablation/weight_bits_armadillo.json and prints a Markdown table.

@@ -615,7 +615,9 @@ def ablation_section(folder: Path) -> str:
             f"Neural weight bit width on {wb.get('mesh', '?')} ({wb.get('preset', '?')} "
             f"network, {wb.get('epochs', '?')} epochs, `benchmarks/bm_weight_bits.py`, "
             f"`{_rel(folder / WEIGHT_BITS_FILE, REPO)}`, {wb.get('samples', 0):,} samples per "
-            "direction).",
+            "direction): post-training quantization of one field trained at full precision; "
+            "the QAT rows of the neural lever table show what quantization-aware fine-tuning "
+            "adds.",
             "",
             _weight_bits_table(wb),
             "",
