@@ -1,7 +1,7 @@
 """Lever ablation of ``nmc --codec auto`` (issue 8): one lever removed at a time, same budget.
 
 The reference is the full nmc run of ``benchmarks/rd.py`` (``--codec auto``: per-mesh search over
-coarse size ``V``, subdivisions ``s`` and base bits {10, 12}, wavelet coder with normal-ray
+coarse size ``V`` and subdivisions ``s``, wavelet coder on the Loop subdivision with normal-ray
 targets and the scalar normal frame, then the lowest ``d_pm`` against QS-DRC). Each row below
 changes one lever of the configuration that run chose (``V``, ``s`` and the base bits of
 ``rd/<mesh>__nmc.json``, unless the lever *is* that choice), codes the mesh with the real encoder,
@@ -32,6 +32,8 @@ local-normal   3 parametrization     normal-ray targets, local frame (the pairin
 no-lifting     6 wavelet coder       no transform (predict = update = 0): each level's
                                      displacements quantized and range coded directly
 no-update      6 wavelet coder       lifting predict only (update = 0)
+midpoint       6 wavelet coder       displacements on the midpoint subdivision (the paper's,
+                                     flat inside each coarse face) instead of Loop's
 draco          6 wavelet coder       auto without the wavelet coder: QS-DRC inside the ``.nmc``
                                      container (:func:`nmc.codec.encode_draco`)
 wavelet-only   7 codec choice        ``--codec wavelet`` (no choice against QS-DRC); where auto
@@ -114,6 +116,8 @@ ROWS = (
     Row("no-lifting", "6 wavelet coder", "no lifting transform (predict = update = 0)",
         "wavelet"),
     Row("no-update", "6 wavelet coder", "lifting without update step (update = 0)", "wavelet"),
+    Row("midpoint", "6 wavelet coder", "midpoint subdivision (paper's) instead of Loop",
+        "wavelet"),
     Row("draco", "6 wavelet coder", "no wavelet coder: QS-DRC inside .nmc", "draco"),
     Row("wavelet-only", "7 codec choice", "wavelet only (no choice against QS-DRC)",
         "wavelet-only"),
@@ -178,6 +182,8 @@ def wavelet_params(row: Row, chosen: dict, budget: int):
         return replace(base, wavelet=replace(w, predict=0.0, update=0.0))
     if row.key == "no-update":
         return replace(base, wavelet=replace(w, update=0.0))
+    if row.key == "midpoint":
+        return replace(base, wavelet=replace(w, scheme="midpoint"))
     raise KeyError(row.key)
 
 

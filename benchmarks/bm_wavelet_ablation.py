@@ -4,7 +4,8 @@ Fixed remesh (default armadillo, V_coarse = 1000, s = 3, Draco base at 10 bits);
 variant the quantization step is bisected so the file is the largest within the budget
 (:func:`nmc.rate._fit_wavelet_step`), then decoded and scored with the full metric.
 
-Variants: the displacement parametrization (frame ``normal`` / ``local`` / ``xyz``, targets
+Variants: the subdivision the displacements add to (Loop, the default, or the paper's midpoint),
+the displacement parametrization (frame ``normal`` / ``local`` / ``xyz``, targets
 ``ssp`` / ``normal``), the lifting update step on/off, the dead-zone rounding offset, the per-level
 step growth, and the base-mesh bits.
 
@@ -49,7 +50,8 @@ def main() -> None:
                          "normal")
     w = base.wavelet
     variants = {
-        "nmc default (normal frame, normal targets)": base,
+        "nmc default (Loop subdivision, normal frame, normal targets)": base,
+        "midpoint subdivision (paper's)": replace(base, wavelet=replace(w, scheme="midpoint")),
         "paper targets (SSP), normal frame": replace(base, targets="ssp"),
         "SSP targets, local frame (n, t, b)": replace(base, targets="ssp",
                                                       wavelet=replace(w, frame="local")),

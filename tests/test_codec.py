@@ -16,7 +16,7 @@ from nmc.errors import BudgetError, ConfigError, CorruptFileError, NMCError
 from nmc.field import PRESETS
 from nmc.mesh.core import Mesh
 from nmc.metrics import evaluate
-from nmc.rate import D_PM_TIE, CompressConfig, compress
+from nmc.rate import CompressConfig, compress
 from nmc.wavelet import WaveletConfig
 
 
@@ -147,12 +147,15 @@ def test_wavelet_candidates_add_one_deeper_level_within_the_cap():
             assert len(ss) <= 2 and (len(ss) == 1 or v * 4.0 ** max(ss) <= MAX_REMESH_RATIO * n)
 
 
-def test_pick_breaks_near_ties_on_d_pm_by_d_norm():
+def test_pick_weighs_both_errors_by_their_relative_change():
     from nmc.rate import _pick
 
     a, b, c = object(), object(), object()
-    assert _pick([(a, (1.00, 5.0)), (b, (1.02, 4.0)), (c, (1.10, 1.0))])[0] is b
-    assert _pick([(a, (1.00, 5.0)), (b, (1.05, 4.0))])[0] is a
+    # 10 % lower d_pm does not pay for 35 % higher d_norm, and vice versa
+    assert _pick([(a, (1.04, 4.4)), (b, (1.17, 3.3))])[0] is b
+    assert _pick([(a, (1.00, 5.0)), (b, (1.30, 4.5))])[0] is a
+    assert _pick([(a, (1.00, 5.0)), (b, (1.02, 4.0)), (c, (1.10, 1.0))])[0] is c
+    assert _pick([(a, (2.0, 3.0)), (b, (3.0, 2.0))])[0] is a  # equal products: lower d_pm
     assert _pick([(a, (2.0, 3.0)), (b, (2.0, 3.0))])[0] is a
 
 
@@ -164,9 +167,9 @@ def test_auto_keeps_the_lowest_error_and_records_it(mesh):
     chosen = [r for r in rows if r["chosen"]]
     assert len(chosen) == 1
     ok = [r for r in rows if "error" not in r]
-    best = min(r["search_d_pm_x1e4"] for r in ok)
-    tied = [r for r in ok if r["search_d_pm_x1e4"] <= (1 + D_PM_TIE) * best]
-    assert chosen[0]["search_d_norm_deg"] == min(r["search_d_norm_deg"] for r in tied)
+    assert {r.get("scheme") for r in ok if r["codec"] == "wavelet"} == {"loop", "midpoint"}
+    product = [r["search_d_pm_x1e4"] * r["search_d_norm_deg"] for r in ok]
+    assert chosen[0]["search_d_pm_x1e4"] * chosen[0]["search_d_norm_deg"] == min(product)
     assert info(enc.data)["codec"] == enc.codec
     assert enc.n_bytes <= 4000
 
@@ -240,3 +243,42 @@ def test_compress_passes_the_thread_count_to_training(mesh):
     enc = compress(mesh, CompressConfig(codec="neural", preset="smoke", threads=1,
                                         progress=False))
     assert enc.params["train"]["num_threads"] == 1
+
+
+def test_wavelet_scheme_is_recorded_and_decoded(remesher):
+    for scheme in ("loop", "midpoint"):
+        enc = _encode_wavelet(remesher, WaveletParams(80, 2, wavelet=WaveletConfig(
+            step=2e-4, scheme=scheme)))
+        assert info(enc.data)["wavelet"]["scheme"] == scheme
+        assert np.array_equal(decompress(enc.data).vertices, enc.mesh.vertices)
+    assert WaveletConfig().scheme == "loop"
+
+
+def test_a_wavelet_file_without_the_scheme_entry_is_midpoint(remesher):
+    """Format 1.0 files have no ``w.sub``: they decode on the midpoint hierarchy."""
+    from nmc.bitstream import read_container, write_container
+
+    enc = _encode_wavelet(remesher, WaveletParams(80, 2, wavelet=WaveletConfig(
+        step=2e-4, scheme="midpoint")))
+    c = read_container(enc.data)
+    secs = [(s.id, s.payload) for s in c.sections]
+    extra = {k: v for k, v in c.header.extra.items() if k != "w.sub"}
+    old = write_container(replace(c.header, extra=extra), secs)
+    assert np.array_equal(decompress(old).vertices, enc.mesh.vertices)
+    bad = write_container(replace(c.header, extra={**extra, "w.sub": 7}), secs)
+    with pytest.raises(CorruptFileError, match="subdivision scheme"):
+        decompress(bad)
+
+
+def test_loop_beats_midpoint_at_the_same_budget(mesh, remesher):
+    from nmc.rate import _fit_wavelet_step
+
+    err = {}
+    for scheme in ("midpoint", "loop"):
+        p = WaveletParams(80, 3, "draco", 10, WaveletConfig(scheme=scheme))
+        enc = _fit_wavelet_step(remesher, p, 2500)
+        assert enc.n_bytes <= 2500
+        m = evaluate(mesh, enc.mesh, samples=50_000)
+        err[scheme] = (m.d_pm, m.d_norm_deg)
+    assert err["loop"][0] < 0.9 * err["midpoint"][0]
+    assert err["loop"][1] < 0.95 * err["midpoint"][1]

@@ -154,13 +154,13 @@ def test_ids_are_frozen():
         "NONE": 0, "DRACO": 1, "RAW_F32": 2, "RAW_F64": 3}
     assert {m.name: int(m) for m in CoderId} == {"HUFFMAN": 1, "RANGE": 2}
     assert {m.name: int(m) for m in ValueType} == {"INT": 0, "FLOAT": 1, "STR": 2, "BYTES": 3}
-    assert MAGIC == b"NMC\x00" and FORMAT_VERSION == (1, 0)
+    assert MAGIC == b"NMC\x00" and FORMAT_VERSION == (1, 1)
 
 
 # Checked field by field against docs/format.md: preamble | fixed header fields | 1 key/value
 # entry ("name" = STR "bop") | METADATA (empty) | WEIGHTS (b"+").
 GOLDEN_HEX = (
-    "4e4d4300" "0100" "0000" "38000000" "0200" "36423f42"
+    "4e4d4300" "0101" "0000" "38000000" "0200" "d010d5c2"
     "01020a140038000400" "0108"
     "000000000000c03f" "0000000000000000" "000000000000f03f" "000000000000d03f" "010c"
     "01" "046e616d65" "02" "03626f70"
@@ -170,7 +170,7 @@ GOLDEN_HEX = (
 
 
 def test_golden_bytes():
-    """Format 1.0 bytes of a fixed file; a change here is a format change (bump the version)."""
+    """Format 1.1 bytes of a fixed file; a change here is a format change (bump the version)."""
     h = Header(
         subdivisions=2, pe_frequencies=10, layers=20, width=56, ring_layers=4,
         activation=ActivationId.RELU, weight_bits=8, center=(0.125, 0.0, 1.0), scale=0.25,

@@ -94,3 +94,74 @@ def test_bad_input():
         subdivide(v, f + 100, 1)
     with pytest.raises(MeshError):
         subdivide(v, np.zeros((0, 3), int), 1)
+
+
+def test_loop_shares_connectivity_and_matches_its_operator():
+    v, f = icosphere(1)
+    mid, loop = subdivide(v, f, 3), subdivide(v, f, 3, "loop")
+    assert loop.scheme == "loop" and mid.scheme == "midpoint"
+    for name in ("faces", "parents", "coarse_face", "barycentric"):
+        np.testing.assert_array_equal(getattr(loop, name), getattr(mid, name))
+    assert loop.level_sizes == mid.level_sizes
+    np.testing.assert_allclose(loop.operator @ v, loop.vertices, atol=1e-14)
+    np.testing.assert_allclose(loop.operator.sum(axis=1), 1.0, atol=1e-14)  # affine weights
+
+
+def test_loop_stencils_on_the_first_level():
+    v, f = icosphere(1)  # valence 5 and 6
+    sub = subdivide(v, f, 1, "loop")
+    edges, face_edge = unique_edges(f, len(v))
+    e = 7
+    a, b = edges[e]
+    opposite = [f[i, k] for i in range(len(f)) for k in range(3) if face_edge[i, k] == e]
+    assert len(opposite) == 2
+    np.testing.assert_allclose(sub.vertices[len(v) + e],
+                               0.375 * (v[a] + v[b]) + 0.125 * (v[opposite[0]] + v[opposite[1]]))
+    indptr, indices = one_ring(f, len(v))
+    for i in (0, 20):
+        nb = indices[indptr[i]:indptr[i + 1]]
+        beta = 3.0 / (8.0 * len(nb))
+        np.testing.assert_allclose(sub.vertices[i], (1 - len(nb) * beta) * v[i]
+                                   + beta * v[nb].sum(axis=0))
+
+
+def _max_dihedral_deg(vertices, faces):
+    fn = np.cross(vertices[faces[:, 1]] - vertices[faces[:, 0]],
+                  vertices[faces[:, 2]] - vertices[faces[:, 0]])
+    fn /= np.linalg.norm(fn, axis=1, keepdims=True)
+    half = np.stack([faces[:, [1, 2]], faces[:, [2, 0]], faces[:, [0, 1]]], 1).reshape(-1, 2)
+    key = np.sort(half, axis=1) @ np.array([len(vertices), 1])
+    order = np.argsort(key, kind="stable")
+    pairs = order.reshape(-1, 2)  # closed mesh: every edge twice
+    assert np.all(key[pairs[:, 0]] == key[pairs[:, 1]])
+    dot = np.einsum("ij,ij->i", fn[pairs[:, 0] // 3], fn[pairs[:, 1] // 3])
+    return float(np.degrees(np.arccos(np.clip(dot, -1, 1))).max())
+
+
+def test_loop_surface_is_smooth_where_midpoint_keeps_the_coarse_creases():
+    v, f = icosphere(1)
+    mid, loop = subdivide(v, f, 3), subdivide(v, f, 3, "loop")
+    assert _max_dihedral_deg(mid.vertices, mid.faces) > 15.0  # the coarse edges stay creases
+    assert _max_dihedral_deg(loop.vertices, loop.faces) < 0.3 * _max_dihedral_deg(
+        mid.vertices, mid.faces)
+
+
+def test_loop_keeps_boundaries_fixed_and_planes_planar():
+    n = 6
+    xs, ys = np.meshgrid(np.arange(n, dtype=float), np.arange(n, dtype=float))
+    v = np.c_[xs.ravel(), ys.ravel(), np.zeros(n * n)]
+    idx = np.arange(n * n).reshape(n, n)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel()
+    f = np.r_[np.c_[a, b, d], np.c_[a, d, c]]
+    sub = subdivide(v, f, 2, "loop")
+    assert np.all(sub.vertices[:, 2] == 0.0)
+    boundary = (v[:, 0] == 0) | (v[:, 0] == n - 1) | (v[:, 1] == 0) | (v[:, 1] == n - 1)
+    np.testing.assert_array_equal(sub.vertices[:len(v)][boundary], v[boundary])
+    assert sub.vertices[:, :2].min() >= 0 and sub.vertices[:, :2].max() <= n - 1
+
+
+def test_bad_scheme():
+    v, f = icosphere(0)
+    with pytest.raises(ConfigError, match="scheme"):
+        subdivide(v, f, 1, "butterfly")
+

@@ -315,7 +315,8 @@ def build_parser() -> argparse.ArgumentParser:
              "  nmc compress armadillo.obj -o arm.nmc --codec neural --preset paper-85KB\n\n"
              "--codec auto (default) tries the explicit wavelet coder and QSlim + Draco within\n"
              "the budget (and the neural field with --with-neural, or when CUDA is present)\n"
-             "and keeps the lowest d_pm (within 3 %, the lowest d_norm). 1 KB = 1000 bytes.")
+             "and keeps the lowest d_pm x d_norm (each error by its relative change).\n"
+             "1 KB = 1000 bytes.")
     sp.add_argument("mesh", help="input mesh")
     sp.add_argument("-o", "--output", required=True, help="output .nmc file")
     sp.add_argument("--size", default=None, help="byte budget of the file, e.g. 32KB")

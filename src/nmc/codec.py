@@ -174,24 +174,27 @@ class Remesher:
         self._remeshes.clear()
 
     def remesh(self, coarse_vertices: int, subdivisions: int, base_coding: str = "draco",
-               base_bits: int = 11, targets: str = "ssp") -> Remesh:
+               base_bits: int = 11, targets: str = "ssp", scheme: str = "midpoint") -> Remesh:
         """Decimate, code the base mesh, subdivide the decoded base and map every vertex.
 
         ``targets="ssp"`` keeps the SSP images (the paper's); ``"normal"`` moves each one to
-        where the vertex's normal line meets the original (:mod:`nmc.targets`).
+        where the vertex's normal line meets the original (:mod:`nmc.targets`). ``scheme`` is
+        the subdivision's position rule (:func:`nmc.subdivide.subdivide`); the SSP images are
+        those of the parametric positions under either rule.
         """
         from nmc.decimate import coarse_to_fine, fine_points
 
         if targets not in ("ssp", "normal"):
             raise ConfigError(f"targets must be 'ssp' or 'normal', got {targets!r}")
         key = (coarse_vertices, subdivisions, base_coding, base_bits if base_coding == "draco"
-               else 0, targets)
+               else 0, targets, scheme)
         if key in self._remeshes:
             return self._remeshes[key]
         if targets == "normal":
             from nmc.targets import normal_targets
 
-            rm = self.remesh(coarse_vertices, subdivisions, base_coding, base_bits, "ssp")
+            rm = self.remesh(coarse_vertices, subdivisions, base_coding, base_bits, "ssp",
+                             scheme)
             pts, _ = normal_targets(rm.subdivision, rm.targets, self.unit)
             rm = replace(rm, targets=pts)
             self._remeshes[key] = rm
@@ -200,7 +203,7 @@ class Remesher:
             raise ConfigError(f"subdivisions must be in 0..6, got {subdivisions}")
         dec, seconds = self.decimation(coarse_vertices)
         coded = code_base_mesh(dec.vertices, dec.faces, base_coding, base_bits)
-        sub = subdivide(coded.vertices, coded.faces, subdivisions)
+        sub = subdivide(coded.vertices, coded.faces, subdivisions, scheme)
         face, bary = coded.to_original_barycentric(sub.coarse_face, sub.barycentric)
         mapped = coarse_to_fine(dec, face, bary)
         targets = fine_points(dec, mapped.face, mapped.barycentric)
@@ -456,6 +459,9 @@ class WaveletParams:
 
 _WAVELET_FRAMES = {"normal": 0, "local": 1, "xyz": 2}
 _WAVELET_FRAME_NAMES = {v: k for k, v in _WAVELET_FRAMES.items()}
+#: ``w.sub`` ids (format 1.1; a file without the entry is midpoint, as every 1.0 file).
+_WAVELET_SCHEMES = {"midpoint": 0, "loop": 1}
+_WAVELET_SCHEME_NAMES = {v: k for k, v in _WAVELET_SCHEMES.items()}
 
 
 def encode_wavelet(remesher: Remesher, params: WaveletParams, decode: bool = True) -> Encoded:
@@ -467,9 +473,9 @@ def encode_wavelet(remesher: Remesher, params: WaveletParams, decode: bool = Tru
     from nmc.wavelet import encode_displacements
 
     t0 = time.perf_counter()
-    rm = remesher.remesh(params.coarse_vertices, params.subdivisions, params.base_coding,
-                         params.base_bits, params.targets)
     w = params.wavelet
+    rm = remesher.remesh(params.coarse_vertices, params.subdivisions, params.base_coding,
+                         params.base_bits, params.targets, w.scheme)
     stream, _ = encode_displacements(rm.displacements, rm.subdivision, w)
     header = Header(
         **_base_header(rm, remesher, CodecKind.WAVELET),
@@ -482,6 +488,7 @@ def encode_wavelet(remesher: Remesher, params: WaveletParams, decode: bool = Tru
             "w.p": float(w.predict),
             "w.u": float(w.update),
             "w.dz": float(w.deadzone),
+            "w.sub": _WAVELET_SCHEMES[w.scheme],
         },
     )
     sections = [(SectionId.BASE_MESH, rm.coded.data), (SectionId.DISPLACEMENTS, stream)]
@@ -585,7 +592,8 @@ def subdivided_vertex_count(faces: np.ndarray, n_vertices: int, levels: int) -> 
     return v
 
 
-def _subdivide_checked(v: np.ndarray, f: np.ndarray, s: int, file_bytes: int) -> Subdivision:
+def _subdivide_checked(v: np.ndarray, f: np.ndarray, s: int, file_bytes: int,
+                       scheme: str = "midpoint") -> Subdivision:
     if s > 8:
         raise CorruptFileError(f"header asks for {s} subdivisions; at most 8 are supported")
     n = subdivided_vertex_count(f, len(v), s)
@@ -595,7 +603,7 @@ def _subdivide_checked(v: np.ndarray, f: np.ndarray, s: int, file_bytes: int) ->
             f"{len(f)} base faces subdivided {s} times give {n} vertices, more than this "
             f"{file_bytes}-byte file can describe (limit {limit}); the header is corrupt"
         )
-    return subdivide(v, f, s)
+    return subdivide(v, f, s, scheme)
 
 
 def _field_from(container, header: Header):
@@ -678,6 +686,10 @@ def _wavelet_config(header: Header) -> WaveletConfig:
     frame = _WAVELET_FRAME_NAMES.get(_extra(header, "w.frame", int))
     if frame is None:
         raise CorruptFileError("unknown wavelet frame id")
+    scheme = _WAVELET_SCHEME_NAMES.get(_extra(header, "w.sub", int) if "w.sub" in header.extra
+                                       else 0)
+    if scheme is None:
+        raise CorruptFileError("unknown wavelet subdivision scheme id")
     try:
         return WaveletConfig(
             step=_extra(header, "w.step", float),
@@ -687,6 +699,7 @@ def _wavelet_config(header: Header) -> WaveletConfig:
             predict=_extra(header, "w.p", float),
             update=_extra(header, "w.u", float),
             deadzone=_extra(header, "w.dz", float),
+            scheme=scheme,
         )
     except ConfigError as e:
         raise CorruptFileError(f"header holds an impossible wavelet configuration: {e}") from e
@@ -738,15 +751,18 @@ def decompress(data: bytes, level: int | None = None, *,
     if not 0 <= level <= s:
         raise ConfigError(f"level must be in 0..{s} for this file, got {level}")
     v, f = _decode_base(c, h)
-    sub = _subdivide_checked(v, f, s, len(data))
-    n = sub.level_sizes[level]
     if h.codec == CodecKind.NEURAL_FIELD:
+        sub = _subdivide_checked(v, f, s, len(data))
+        n = sub.level_sizes[level]
         model = _field_from(c, h)
         disp = _field_displacements(model, sub, n, activation_bits)
     elif h.codec == CodecKind.WAVELET:
         from nmc.wavelet import decode_displacements
 
-        disp = decode_displacements(c.section(SectionId.DISPLACEMENTS), sub, _wavelet_config(h))
+        w = _wavelet_config(h)
+        sub = _subdivide_checked(v, f, s, len(data), w.scheme)
+        n = sub.level_sizes[level]
+        disp = decode_displacements(c.section(SectionId.DISPLACEMENTS), sub, w)
         disp = disp[:n]
     else:  # pragma: no cover - CodecKind has three members
         raise CorruptFileError(f"unsupported codec {h.codec.name}")

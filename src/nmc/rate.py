@@ -5,9 +5,10 @@ searches, per mesh, for the configuration that fits a requested budget ``B``:
 
 * **wavelet** — for a few coarse sizes ``V`` (the base mesh taking roughly a quarter to a half of
   ``B``), the subdivision depth ``s`` that brings the remesh to about the input's resolution and
-  one level deeper, with a 10-bit base mesh, the quantization step is bisected so that the file is
-  the largest that fits ``B``; each candidate is decoded and scored with the search metric (fewer
-  samples than the reported one).
+  one level deeper, with a 10-bit base mesh and the Loop subdivision, the quantization step is
+  bisected so that the file is the largest that fits ``B``; each candidate is decoded and scored
+  with the search metric (fewer samples than the reported one). The best of them is tried once
+  more on the midpoint subdivision.
 * **neural** — ``V`` and ``s`` from the paper's table scaled to ``B``; the network size (``l``,
   ``k`` at the paper's depth/width ratio) from a size model of the coded weights; after training,
   a last magnitude pruning is bisected so that the file lands in ``[0.95 B, B]``.
@@ -16,8 +17,8 @@ searches, per mesh, for the configuration that fits a requested budget ``B``:
   project's CPUs a training run costs minutes), scored with one shared
   :class:`~nmc.metrics.ReferenceEvaluator`; its codec is recorded in the file.
 
-Across all candidates the lowest ``d_pm`` wins, except that candidates within 3 % of it
-(:data:`D_PM_TIE`) count as tied and the lowest ``d_norm`` among them is kept.
+Across all candidates the lowest product ``d_pm * d_norm`` wins: both errors count, each by its
+relative change (a candidate 10 % lower in d_pm and more than 10 % higher in d_norm loses).
 
 Every candidate's size and search error is returned in :attr:`nmc.codec.Encoded.candidates`.
 """
@@ -43,6 +44,7 @@ from nmc.codec import (
 )
 from nmc.errors import BudgetError, ConfigError, GeometryError
 from nmc.mesh.core import Mesh
+from nmc.wavelet import WaveletConfig
 
 log = logging.getLogger(__name__)
 
@@ -116,22 +118,19 @@ class _Scorer:
 
 
 def _row(enc: Encoded, score: tuple[float, float], **kw) -> dict:
+    extra = {"scheme": enc.params["wavelet"]["scheme"]} if "wavelet" in enc.params else {}
     return {"codec": enc.codec, "bytes": enc.n_bytes, "search_d_pm_x1e4": score[0],
-            "search_d_norm_deg": score[1],
+            "search_d_norm_deg": score[1], **extra,
             **{k: v for k, v in enc.params.items() if not isinstance(v, dict)}, **kw}
 
 
-#: Candidates whose search d_pm is within this fraction of the lowest count as tied on d_pm;
-#: among them the lowest d_norm wins. Near-equal d_pm can hide large d_norm differences (lucy at
-#: 85 KB: wavelet 0.809 against QS-DRC 0.822 d_pm, but 4.61 against 3.63 degrees).
-D_PM_TIE = 0.03
-
-
 def _pick(found: list[tuple[Encoded, tuple[float, float]]]) -> tuple[Encoded, tuple]:
-    """The lowest d_pm, or among candidates within :data:`D_PM_TIE` of it the lowest d_norm."""
-    best = min(e[0] for _, e in found)
-    tied = [f for f in found if f[1][0] <= (1.0 + D_PM_TIE) * best]
-    return min(tied, key=lambda f: (f[1][1], f[1][0]))
+    """The lowest ``d_pm * d_norm`` (ties: the lower d_pm, then the first found).
+
+    One error alone can hide the other: armadillo at 85 KB, the wavelet file is 11 % lower in
+    d_pm than QS-DRC (1.04 against 1.17) but 35 % higher in d_norm (4.4° against 3.3°).
+    """
+    return min(found, key=lambda f: (f[1][0] * f[1][1], f[1][0]))
 
 
 # --- wavelet ----------------------------------------------------------------------------------
@@ -176,7 +175,8 @@ def _wavelet_candidates(n_vertices: int, budget: int) -> list[tuple[int, int]]:
 def _fit_wavelet_step(remesher: Remesher, params: WaveletParams, budget: int) -> Encoded | None:
     """Bisect the quantization step for the largest file within ``budget`` (None if none fits)."""
     remesher.remesh(params.coarse_vertices, params.subdivisions, params.base_coding,
-                    params.base_bits, params.targets)  # remeshing errors are real errors
+                    params.base_bits, params.targets,
+                    params.wavelet.scheme)  # remeshing errors are real errors
 
     def size_at(step: float) -> int | None:
         try:
@@ -202,23 +202,36 @@ def _fit_wavelet_step(remesher: Remesher, params: WaveletParams, budget: int) ->
 
 def _search_wavelet(remesher: Remesher, budget: int, cfg: CompressConfig, score: _Scorer,
                     rows: list) -> list[tuple[Encoded, tuple[float, float]]]:
-    """Every wavelet candidate that fits ``budget``, scored (rows of the candidate table added)."""
+    """Every wavelet candidate that fits ``budget``, scored (rows of the candidate table added).
+
+    Each (V, s) of :func:`_wavelet_candidates` on the Loop subdivision, then the best of those
+    once more on the midpoint subdivision: Loop wins on smooth and organic shapes, the midpoint
+    rule on meshes of flat faces and sharp edges (fandisk at 8 KB: d_pm 2.47 against 11.4).
+    """
     found = []
     error: GeometryError | None = None
-    for v, s in _wavelet_candidates(remesher.mesh.n_vertices, budget):
+
+    def attempt(params: WaveletParams) -> None:
+        nonlocal error
         try:
-            enc = _fit_wavelet_step(remesher, WaveletParams(v, s, cfg.base_coding,
-                                                            SEARCH_BASE_BITS), budget)
+            enc = _fit_wavelet_step(remesher, params, budget)
         except GeometryError as e:  # this base mesh cannot be coded: try the others
-            rows.append({"codec": "wavelet", "coarse_vertices": v, "subdivisions": s,
-                         "base_bits": SEARCH_BASE_BITS, "error": str(e)})
+            rows.append({"codec": "wavelet", "coarse_vertices": params.coarse_vertices,
+                         "subdivisions": params.subdivisions, "base_bits": params.base_bits,
+                         "scheme": params.wavelet.scheme, "error": str(e)})
             error = e
-            continue
-        if enc is None:
-            continue
-        e = score(enc)
-        rows.append(_row(enc, e))
-        found.append((enc, e))
+            return
+        if enc is not None:
+            e = score(enc)
+            rows.append(_row(enc, e))
+            found.append((enc, e))
+
+    for v, s in _wavelet_candidates(remesher.mesh.n_vertices, budget):
+        attempt(WaveletParams(v, s, cfg.base_coding, SEARCH_BASE_BITS))
+    if found:
+        best = _pick(found)[0].params
+        attempt(WaveletParams(best["coarse_vertices"], best["subdivisions"], cfg.base_coding,
+                              SEARCH_BASE_BITS, WaveletConfig(scheme="midpoint")))
     if not found and error is not None:
         raise error
     return found

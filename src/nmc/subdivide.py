@@ -1,9 +1,25 @@
-"""Midpoint subdivision of the coarse mesh, and the one-ring graph of the result.
+"""Subdivision of the coarse mesh (midpoint or Loop), and the one-ring graph of the result.
 
 Implements the subdivision step of §3.3 ("Generating Training Data") of *Mesh Compression with
 Quantized Neural Displacement Fields*: every edge is split at its midpoint and every face into four,
 ``s`` times, so that ``|F_subdivided| = 4^s |F_coarse|``. The encoder and the decoder run exactly
 this code on the same coarse mesh, so the subdivided connectivity is never stored.
+
+Two position rules share that connectivity and numbering:
+
+* ``"midpoint"`` (the paper's): new vertices at edge midpoints, old vertices fixed. The subdivided
+  surface is the coarse mesh itself, flat inside every coarse face.
+* ``"loop"`` (beyond the paper, for the explicit displacement coder): Loop's approximating rules
+  at every level. A new vertex on an interior edge (a, b) with opposite corners c, d goes to
+  ``3/8 (a + b) + 1/8 (c + d)``; an old interior vertex of valence n moves to
+  ``(1 - n beta) v + beta * sum(neighbours)`` with ``beta = 3/16`` for n = 3 and ``3/(8n)``
+  otherwise (Warren's weights). Boundary and non-manifold edges keep the midpoint and their
+  endpoints stay fixed. Loop rounds sharp features off (a cube's edges and corners); the
+  displacements then carry them, and the encoder also tries the midpoint rule. The surface is smooth, so displacements that quantize to zero leave a
+  smooth surface rather than flat facets.
+
+The barycentric coordinates (``coarse_face``, ``barycentric``) are parametric: the midpoint
+rule's position in the coarse face, whatever the position rule. The SSP map uses them.
 
 Numbering (fixed by sorted keys, never by hash order)::
 
@@ -20,12 +36,13 @@ Numbering (fixed by sorted keys, never by hash order)::
                                 4f+3 = (mab, mbc, mca)
 
 so the 4^s faces of level s that descend from coarse face j are the contiguous block
-``j * 4^s .. (j + 1) * 4^s - 1``. New positions are the exact float64 midpoints ``0.5 * (va + vb)``.
+``j * 4^s .. (j + 1) * 4^s - 1``. Midpoint positions are the exact float64 ``0.5 * (va + vb)``;
+Loop positions are one sparse matrix product per level, in a fixed summation order.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
@@ -35,6 +52,9 @@ from nmc.errors import ConfigError, MeshError
 #: Subdivision levels above this are refused (4^8 = 65,536 faces per coarse face).
 MAX_LEVELS = 8
 
+#: Position rules of :func:`subdivide`.
+SCHEMES = ("midpoint", "loop")
+
 
 @dataclass(frozen=True)
 class Subdivision:
@@ -43,34 +63,50 @@ class Subdivision:
     Attributes
     ----------
     vertices : (N, 3) float64
-        Subdivided vertex positions (coarse vertices first, then each level's edge midpoints).
+        Subdivided vertex positions (coarse vertices first, then each level's new edge vertices),
+        by the position rule ``scheme``.
     faces : (F_c * 4^s, 3) int64
         Subdivided faces; children of coarse face ``j`` are the block ``j*4^s .. (j+1)*4^s - 1``.
     coarse_face : (N,) int64
         For each vertex, one coarse face that contains it (the lowest-numbered candidate).
     barycentric : (N, 3) float64
-        Barycentric coordinates of each vertex in ``coarse_face`` (exact dyadic rationals).
+        Parametric barycentric coordinates of each vertex in ``coarse_face`` (exact dyadic
+        rationals; the midpoint rule's position).
     operator : scipy.sparse.csr_matrix, shape (N, V_c)
         Linear map with ``vertices == operator @ coarse_vertices`` (up to float rounding).
+        For ``"loop"`` it is built on first use (its rows reach two coarse rings).
     parents : (N - V_c, 2) int64
         The two endpoints of the edge each new vertex splits (``parents[i]`` belongs to vertex
         ``V_c + i``); both are vertices of a coarser level.
     level_sizes : tuple of int
         Vertex count of levels 0..s; the first ``level_sizes[l]`` vertices with the faces of level
         ``l`` form the level-``l`` mesh.
+    scheme : str
+        ``"midpoint"`` or ``"loop"``.
     """
 
     vertices: np.ndarray
     faces: np.ndarray
     coarse_face: np.ndarray
     barycentric: np.ndarray
-    operator: sp.csr_matrix
     level_sizes: tuple[int, ...]
     parents: np.ndarray
+    scheme: str = "midpoint"
+    _operator: sp.csr_matrix | None = field(default=None, repr=False, compare=False)
 
     @property
     def levels(self) -> int:
         return len(self.level_sizes) - 1
+
+    @property
+    def operator(self) -> sp.csr_matrix:
+        """(N, V_c) sparse map with ``vertices == operator @ coarse_vertices``."""
+        if self._operator is None:
+            op = sp.identity(self.level_sizes[0], format="csr")
+            for m in level_matrices(self):
+                op = (m @ op).tocsr()
+            object.__setattr__(self, "_operator", op)
+        return self._operator
 
 
 def unique_edges(faces: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.ndarray]:
@@ -112,8 +148,72 @@ def _check(vertices: np.ndarray, faces: np.ndarray, levels: int) -> None:
         )
 
 
-def subdivide(vertices: np.ndarray, faces: np.ndarray, levels: int) -> Subdivision:
-    """Midpoint-subdivide a triangle mesh ``levels`` times.
+def _loop_matrix(f: np.ndarray, n: int, edges: np.ndarray, face_edge: np.ndarray) -> sp.csr_matrix:
+    """One level of Loop's rules as a sparse (n + E, n) matrix (see the module docstring)."""
+    n_edges = len(edges)
+    slot_edge = face_edge.ravel()  # slot = 3 * face + corner, the corner opposite the edge
+    count = np.bincount(slot_edge, minlength=n_edges)
+    order = np.argsort(slot_edge, kind="stable")
+    first = np.r_[0, np.cumsum(count)[:-1]]
+    interior = count == 2
+    corners = f.ravel()
+    c = corners[order[first[interior]]]
+    d = corners[order[first[interior] + 1]]
+    a, b = edges[:, 0], edges[:, 1]
+    fixed = np.zeros(n, dtype=bool)  # ends of boundary and non-manifold edges
+    fixed[a[~interior]] = True
+    fixed[b[~interior]] = True
+    # even vertices: (1 - k beta) v + beta * neighbours, fixed ones keep their position
+    valence = np.bincount(np.concatenate([a, b]), minlength=n)
+    beta = np.where(valence == 3, 3.0 / 16.0, 3.0 / (8.0 * np.maximum(valence, 1)))
+    beta[fixed | (valence == 0)] = 0.0
+    e_int = np.flatnonzero(interior)
+    odd = n + np.arange(n_edges)
+    rows = np.concatenate([np.arange(n), a, b,
+                           odd[~interior], odd[~interior],
+                           odd[e_int], odd[e_int], odd[e_int], odd[e_int]])
+    cols = np.concatenate([np.arange(n), b, a, a[~interior], b[~interior],
+                           a[e_int], b[e_int], c, d])
+    data = np.concatenate([1.0 - valence * beta, beta[a], beta[b],
+                           np.full(2 * (n_edges - len(e_int)), 0.5),
+                           np.full(2 * len(e_int), 0.375), np.full(2 * len(e_int), 0.125)])
+    m = sp.csr_matrix((data, (rows, cols)), shape=(n + n_edges, n))
+    m.sum_duplicates()
+    m.sort_indices()
+    return m
+
+
+def level_faces(sub: Subdivision) -> list[np.ndarray]:
+    """Faces of every level 0..s, recovered from the finest (children ``4f .. 4f+3``)."""
+    out = [sub.faces]
+    f = sub.faces
+    for _ in range(sub.levels):
+        ch = f.reshape(-1, 4, 3)
+        f = np.stack([ch[:, 0, 0], ch[:, 1, 1], ch[:, 2, 2]], axis=1)
+        out.append(f)
+    return out[::-1]
+
+
+def level_matrices(sub: Subdivision) -> list[sp.csr_matrix]:
+    """Per level, the sparse (level_sizes[l+1], level_sizes[l]) map of ``sub.scheme``'s rule."""
+    out = []
+    for lev, f in enumerate(level_faces(sub)[:-1]):
+        n = sub.level_sizes[lev]
+        edges, face_edge = unique_edges(f, n)
+        if sub.scheme == "loop":
+            out.append(_loop_matrix(f, n, edges, face_edge))
+        else:
+            m = len(edges)
+            rows = np.concatenate([np.arange(n), n + np.arange(m), n + np.arange(m)])
+            cols = np.concatenate([np.arange(n), edges[:, 0], edges[:, 1]])
+            data = np.concatenate([np.ones(n), np.full(2 * m, 0.5)])
+            out.append(sp.csr_matrix((data, (rows, cols)), shape=(n + m, n)))
+    return out
+
+
+def subdivide(vertices: np.ndarray, faces: np.ndarray, levels: int,
+              scheme: str = "midpoint") -> Subdivision:
+    """Subdivide a triangle mesh ``levels`` times.
 
     Parameters
     ----------
@@ -123,12 +223,16 @@ def subdivide(vertices: np.ndarray, faces: np.ndarray, levels: int) -> Subdivisi
         Coarse faces.
     levels : int
         Number of subdivisions ``s`` (0 returns the coarse mesh itself).
+    scheme : str
+        Position rule, ``"midpoint"`` (the paper's) or ``"loop"`` (see the module docstring).
 
     Returns
     -------
     Subdivision
-        See the class; the result depends only on ``(vertices, faces, levels)``.
+        See the class; the result depends only on ``(vertices, faces, levels, scheme)``.
     """
+    if scheme not in SCHEMES:
+        raise ConfigError(f"subdivision scheme must be one of {SCHEMES}, got {scheme!r}")
     v = np.ascontiguousarray(vertices, dtype=np.float64)
     f = np.ascontiguousarray(faces, dtype=np.int64)
     _check(v, f, levels)
@@ -174,7 +278,10 @@ def subdivide(vertices: np.ndarray, faces: np.ndarray, levels: int) -> Subdivisi
         barys.append(new_bary)
 
         parents.append(edges)
-        v = np.vstack([v, 0.5 * (v[edges[:, 0]] + v[edges[:, 1]])])
+        if scheme == "loop":
+            v = _loop_matrix(f, n, edges, face_edge) @ v
+        else:
+            v = np.vstack([v, 0.5 * (v[edges[:, 0]] + v[edges[:, 1]])])
         children = np.stack(
             [
                 np.stack([a, mab, mca], axis=1),
@@ -200,16 +307,19 @@ def subdivide(vertices: np.ndarray, faces: np.ndarray, levels: int) -> Subdivisi
 
     cf = np.concatenate(coarse_face)
     bc = np.concatenate(barys)
-    operator = _operator(faces=np.asarray(faces, dtype=np.int64), coarse_face=cf, bary=bc,
-                         n_coarse=n_coarse)
+    operator = None
+    if scheme == "midpoint":
+        operator = _operator(faces=np.asarray(faces, dtype=np.int64), coarse_face=cf, bary=bc,
+                             n_coarse=n_coarse)
     return Subdivision(
         vertices=v,
         faces=f,
         coarse_face=cf,
         barycentric=bc,
-        operator=operator,
         level_sizes=tuple(level_sizes),
         parents=np.concatenate(parents),
+        scheme=scheme,
+        _operator=operator,
     )
 
 

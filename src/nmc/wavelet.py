@@ -6,6 +6,10 @@ vertex from the mean of its two parents, update the parents with a fraction of t
 quantized with a dead-zone quantizer whose step grows towards the finer levels, and range coded
 with a two-parameter model per (level, component) context.
 
+The subdivision the displacements are relative to is midpoint (flat inside each coarse face, as for
+the neural field) or Loop (smooth, the default: coefficients that quantize to zero then leave a
+smooth surface; :mod:`nmc.subdivide`).
+
 Components are taken in a frame: ``"normal"`` codes only the component along the base normal,
 ``"local"`` codes (normal, tangent, bitangent) with coarser tangential steps, ``"xyz"`` codes the
 global axes. Frames are computed from the decoded base mesh only, so encoder and decoder agree.
@@ -29,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from nmc.errors import ConfigError, CorruptFileError
-from nmc.subdivide import Subdivision
+from nmc.subdivide import SCHEMES, Subdivision
 
 FRAMES = ("normal", "local", "xyz")
 
@@ -55,10 +59,16 @@ class WaveletConfig:
     """Lifting update weight (0 disables the update step)."""
     deadzone: float = 1.0 / 3.0
     """Rounding offset of the dead-zone quantizer (0.5 = plain rounding)."""
+    scheme: str = "loop"
+    """Subdivision position rule the displacements are taken from (:data:`nmc.subdivide.SCHEMES`):
+    ``"loop"`` (smooth; measured better, ``benchmarks/bm_wavelet_ablation.py``) or ``"midpoint"``
+    (the paper's, flat inside each coarse face)."""
 
     def __post_init__(self) -> None:
         if self.frame not in FRAMES:
             raise ConfigError(f"frame must be one of {FRAMES}, got {self.frame!r}")
+        if self.scheme not in SCHEMES:
+            raise ConfigError(f"scheme must be one of {SCHEMES}, got {self.scheme!r}")
         if not self.step > 0 or not self.level_factor > 0 or not self.tangent_factor > 0:
             raise ConfigError("step, level_factor and tangent_factor must be > 0")
         if not 0 <= self.deadzone <= 0.5:

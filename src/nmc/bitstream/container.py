@@ -66,7 +66,7 @@ __all__ = [
 MAGIC = b"NMC\x00"
 """The first four bytes of every ``.nmc`` file."""
 
-FORMAT_VERSION = (1, 0)
+FORMAT_VERSION = (1, 1)
 """(major, minor) of the format this module writes. Independent of ``nmc.__version__``.
 
 A decoder reads every file whose major equals its own, whatever the minor: minor versions only
@@ -625,7 +625,7 @@ def _parse(data: bytes | bytearray | memoryview, verify: bool) -> tuple[Containe
             + ("upgrade nmc" if major > FORMAT_VERSION[0] else "the file is corrupt")
         )
     if flags and minor <= FORMAT_VERSION[1]:
-        raise CorruptFileError(f"preamble flags {flags:#06x} are set; format 1.0 defines none")
+        raise CorruptFileError(f"preamble flags {flags:#06x} are set; format 1.{FORMAT_VERSION[1]} defines none")
     if hsize > MAX_HEADER_SIZE:
         raise CorruptFileError(f"header size {hsize} exceeds the limit of {MAX_HEADER_SIZE}")
     if nsec > MAX_SECTIONS:
