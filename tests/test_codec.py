@@ -134,8 +134,9 @@ def test_wavelet_candidates_add_one_deeper_level_within_the_cap():
     from nmc.rate import MAX_REMESH_RATIO, _wavelet_candidates
 
     c = _wavelet_candidates(50_000, 32_000)
-    assert (2000, 3) in c and (3200, 2) in c and (3200, 3) in c
+    assert (2000, 3) in c and (3200, 2) in c and (3200, 3) in c and (5600, 3) in c
     assert (2000, 4) not in c  # 512k vertices: over 8x the input
+    assert {v for v, _ in c} == {2000, 3200, 4400, 5600}  # 25 %, 40 %, 55 %, 70 % of 32 KB
     for n, b in ((50_000, 8000), (134_000, 85_000), (435_000, 130_000), (2000, 4000)):
         c = _wavelet_candidates(n, b)
         assert len(set(c)) == len(c) >= 1
@@ -282,3 +283,11 @@ def test_loop_beats_midpoint_at_the_same_budget(mesh, remesher):
         err[scheme] = (m.d_pm, m.d_norm_deg)
     assert err["loop"][0] < 0.9 * err["midpoint"][0]
     assert err["loop"][1] < 0.95 * err["midpoint"][1]
+
+
+def test_loop_wavelet_files_and_decodes_are_byte_identical_across_runs(mesh):
+    p = WaveletParams(80, 3, wavelet=WaveletConfig(step=3e-4, scheme="loop"))
+    a = _encode_wavelet(Remesher(mesh), p)
+    b = _encode_wavelet(Remesher(mesh), p)
+    assert a.data == b.data
+    assert decompress(a.data).vertices.tobytes() == decompress(b.data).vertices.tobytes()

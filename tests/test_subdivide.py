@@ -151,7 +151,8 @@ def test_loop_keeps_boundaries_fixed_and_planes_planar():
     xs, ys = np.meshgrid(np.arange(n, dtype=float), np.arange(n, dtype=float))
     v = np.c_[xs.ravel(), ys.ravel(), np.zeros(n * n)]
     idx = np.arange(n * n).reshape(n, n)
-    a, b, c, d = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel()
+    a, b = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel()
+    c, d = idx[1:, :-1].ravel(), idx[1:, 1:].ravel()
     f = np.r_[np.c_[a, b, d], np.c_[a, d, c]]
     sub = subdivide(v, f, 2, "loop")
     assert np.all(sub.vertices[:, 2] == 0.0)

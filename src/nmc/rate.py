@@ -3,9 +3,9 @@
 The paper fixes one configuration per compressed size (§4, hyper-parameter table). nmc instead
 searches, per mesh, for the configuration that fits a requested budget ``B``:
 
-* **wavelet** — for a few coarse sizes ``V`` (the base mesh taking roughly a quarter to a half of
-  ``B``), the subdivision depth ``s`` that brings the remesh to about the input's resolution and
-  one level deeper, with a 10-bit base mesh and the Loop subdivision, the quantization step is
+* **wavelet** — for a few coarse sizes ``V`` (the base mesh taking a quarter to 70 % of ``B``),
+  the subdivision depth ``s`` that brings the remesh to about the input's resolution and one
+  level deeper, with a 10-bit base mesh and the Loop subdivision, the quantization step is
   bisected so that the file is the largest that fits ``B``; each candidate is decoded and scored
   with the search metric (fewer samples than the reported one). The best of them is tried once
   more on the midpoint subdivision.
@@ -140,6 +140,9 @@ def _pick(found: list[tuple[Encoded, tuple[float, float]]]) -> tuple[Encoded, tu
 BASE_BYTES_PER_VERTEX = 4.0
 
 
+#: Shares of the budget the wavelet search gives the base mesh (one coarse size each).
+BASE_FRACTIONS = (0.25, 0.4, 0.55, 0.7)
+
 #: Largest remesh the wavelet search tries for the deeper candidate: relative to the input's
 #: vertex count, and in vertices.
 MAX_REMESH_RATIO = 8.0
@@ -152,14 +155,15 @@ SEARCH_BASE_BITS = 10
 def _wavelet_candidates(n_vertices: int, budget: int) -> list[tuple[int, int]]:
     """(V_coarse, s) pairs the wavelet search tries for a budget of ``budget`` bytes.
 
-    Three coarse sizes (the base mesh taking about a quarter, 40 % and 55 % of the budget); for
-    each, the depth ``s0`` that brings the remesh nearest to 1.5 times the input's vertex count and
-    ``s0 + 1`` when that remesh stays within :data:`MAX_REMESH_RATIO` times the input (a finer
-    remesh costs few bytes: its finest wavelet level is mostly quantized to zero, and it often
-    wins at 32 KB; ``benchmarks/bm_ablation.py``).
+    Four coarse sizes (the base mesh taking about a quarter, 40 %, 55 % and 70 % of the budget,
+    :data:`BASE_FRACTIONS`: detailed meshes want large bases, the dragon at 8 KB reaches d_pm 12.0
+    at 70 % against 14.2 at 55 %); for each, the depth ``s0`` that brings the remesh nearest to
+    1.5 times the input's vertex count and ``s0 + 1`` when that remesh stays within
+    :data:`MAX_REMESH_RATIO` times the input (a finer remesh costs few bytes: its finest wavelet
+    level is mostly quantized to zero, and it often wins at 32 KB; ``benchmarks/bm_ablation.py``).
     """
     out = []
-    for frac in (0.25, 0.4, 0.55):
+    for frac in BASE_FRACTIONS:
         v = int(frac * budget / BASE_BYTES_PER_VERTEX)
         v = max(min(64, n_vertices), min(v, max(4, n_vertices // 4)))
         s0 = int(np.clip(round(math.log(max(1.0, 1.5 * n_vertices / v), 4)), 1, 4))

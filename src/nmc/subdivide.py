@@ -15,8 +15,9 @@ Two position rules share that connectivity and numbering:
   ``(1 - n beta) v + beta * sum(neighbours)`` with ``beta = 3/16`` for n = 3 and ``3/(8n)``
   otherwise (Warren's weights). Boundary and non-manifold edges keep the midpoint and their
   endpoints stay fixed. Loop rounds sharp features off (a cube's edges and corners); the
-  displacements then carry them, and the encoder also tries the midpoint rule. The surface is smooth, so displacements that quantize to zero leave a
-  smooth surface rather than flat facets.
+  displacements then carry them, and the encoder also tries the midpoint rule. Elsewhere the
+  surface is smooth, so displacements that quantize to zero leave a smooth surface rather than
+  flat facets.
 
 The barycentric coordinates (``coarse_face``, ``barycentric``) are parametric: the midpoint
 rule's position in the coarse face, whatever the position rule. The SSP map uses them.

@@ -1,4 +1,4 @@
-"""Explicit displacement coding: a lifting wavelet over the midpoint-subdivision hierarchy.
+"""Explicit displacement coding: a lifting wavelet over the subdivision hierarchy.
 
 An alternative to the neural field for the same data, in the manner of MPEG V-DMC: the per-vertex
 displacements of the subdivided base mesh are transformed with linear lifting (predict each new

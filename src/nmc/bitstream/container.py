@@ -625,7 +625,8 @@ def _parse(data: bytes | bytearray | memoryview, verify: bool) -> tuple[Containe
             + ("upgrade nmc" if major > FORMAT_VERSION[0] else "the file is corrupt")
         )
     if flags and minor <= FORMAT_VERSION[1]:
-        raise CorruptFileError(f"preamble flags {flags:#06x} are set; format 1.{FORMAT_VERSION[1]} defines none")
+        raise CorruptFileError(
+            f"preamble flags {flags:#06x} are set; format 1.{FORMAT_VERSION[1]} defines none")
     if hsize > MAX_HEADER_SIZE:
         raise CorruptFileError(f"header size {hsize} exceeds the limit of {MAX_HEADER_SIZE}")
     if nsec > MAX_SECTIONS:
