@@ -449,6 +449,7 @@ def runtime_table(series: Sequence[Series]) -> str:
 LEVERS_FILE = "levers.json"
 NEURAL_LEVERS_FILE = "neural_levers.json"
 WEIGHT_BITS_FILE = "weight_bits_armadillo.json"
+SUBDIVISION_FILE = "subdivision.json"
 #: Variant of the levers table that the change in d_pm is measured against.
 LEVERS_REFERENCE = "nmc (auto)"
 _REFERENCE_ORDER = ("nmc (auto)", "QS-DRC")
@@ -546,6 +547,17 @@ def _wavelet_ablation_table(doc: dict) -> str:
     return "\n".join(lines)
 
 
+def _subdivision_table(doc: dict) -> str:
+    """Rows of ``benchmarks/bm_subdivision.py``: one line per (case, variant)."""
+    lines = ["| mesh @ budget (V, s) | subdivision | bytes | d_pm ×1e4 | d_norm ° |",
+             "|---|---|---|---|---|"]
+    for r in doc.get("rows", []):
+        lines.append(f"| {r['mesh']} @ {_kb(r['budget'])} ({r['coarse_vertices']}, "
+                     f"{r['subdivisions']}) | {r['variant']} | {r['bytes']:,} | "
+                     f"{r['d_pm_x1e4']:.2f} | {r['d_norm_deg']:.1f} |")
+    return "\n".join(lines)
+
+
 def _weight_bits_table(doc: dict) -> str:
     lines = ["| weight bits | file bytes | weight bytes | d_pm ×1e4 | d_norm ° |",
              "|---|---|---|---|---|"]
@@ -560,8 +572,8 @@ def ablation_section(folder: Path) -> str:
 
     Reads ``levers.json`` (``benchmarks/bm_ablation.py``), ``neural_levers.json`` (same row
     schema, its reference = the row whose variant starts with "baseline"),
-    ``wavelet_<mesh>_<budget>KB.json`` (``benchmarks/bm_wavelet_ablation.py``) and
-    ``weight_bits_armadillo.json`` (``benchmarks/bm_weight_bits.py``); missing or unreadable
+    ``wavelet_<mesh>_<budget>KB.json`` (``benchmarks/bm_wavelet_ablation.py``),
+    ``subdivision.json`` (``benchmarks/bm_subdivision.py``) and ``weight_bits_armadillo.json`` (``benchmarks/bm_weight_bits.py``); missing or unreadable
     files are left out, and with none of them the section is empty (``""``).
     """
     folder = Path(folder)
@@ -607,6 +619,18 @@ def ablation_section(folder: Path) -> str:
             f"{doc.get('samples', 0):,} samples per direction).",
             "",
             _wavelet_ablation_table(doc),
+            "",
+        ]
+    sd = _read_json(folder / SUBDIVISION_FILE)
+    if sd and sd.get("rows"):
+        parts += [
+            "The subdivision under the wavelet coder's displacements "
+            f"(`benchmarks/bm_subdivision.py`, `{_rel(folder / SUBDIVISION_FILE, REPO)}`, "
+            f"{sd.get('samples', 0):,} samples per direction): one (V, s) per case, the step "
+            "bisected to the budget. nmc keeps Loop and tries midpoint; butterfly and creased "
+            "Loop are measured here only.",
+            "",
+            _subdivision_table(sd),
             "",
         ]
     wb = _read_json(folder / WEIGHT_BITS_FILE)

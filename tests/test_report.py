@@ -246,6 +246,16 @@ def test_ablation_section_renders_levers(results, tmp_path):
     assert "| 2 weight bits | 6 bits | 6.00 / 9.0° @ 84,990 B (+20.0%) | +20.0% |" in text
 
 
+def test_ablation_section_renders_the_subdivision_table(tmp_path):
+    rows = [{"mesh": "toy", "budget": 16000, "coarse_vertices": 200, "subdivisions": 3,
+             "variant": v, "bytes": 15990, "d_pm_x1e4": pm, "d_norm_deg": dn}
+            for v, pm, dn in (("midpoint", 5.0, 9.0), ("loop", 4.0, 7.5))]
+    (tmp_path / "subdivision.json").write_text(json.dumps({"samples": 1000, "rows": rows}))
+    text = report.ablation_section(tmp_path)
+    assert "| toy @ 16 KB (200, 3) | midpoint | 15,990 | 5.00 | 9.0 |" in text
+    assert "| toy @ 16 KB (200, 3) | loop | 15,990 | 4.00 | 7.5 |" in text
+
+
 def test_ablation_section_skipped_without_files(results, tmp_path):
     assert report.ablation_section(tmp_path / "nowhere") == ""
     (tmp_path / "ablation").mkdir()

@@ -210,7 +210,8 @@ def _search_wavelet(remesher: Remesher, budget: int, cfg: CompressConfig, score:
 
     Each (V, s) of :func:`_wavelet_candidates` on the Loop subdivision, then the best of those
     once more on the midpoint subdivision: Loop wins on smooth and organic shapes, the midpoint
-    rule on meshes of flat faces and sharp edges (fandisk at 8 KB: d_pm 2.47 against 11.4).
+    rule on meshes of flat faces and sharp edges (fandisk at 8 KB: d_pm 2.45 against 11.59,
+    ``benchmarks/bm_subdivision.py``).
     """
     found = []
     error: GeometryError | None = None
