@@ -136,7 +136,7 @@ def test_wavelet_candidates_add_one_deeper_level_within_the_cap():
     c = _wavelet_candidates(50_000, 32_000)
     assert (2000, 3) in c and (3200, 2) in c and (3200, 3) in c and (5600, 3) in c
     assert (2000, 4) not in c  # 512k vertices: over 8x the input
-    assert {v for v, _ in c} == {2000, 3200, 4400, 5600}  # 25 %, 40 %, 55 %, 70 % of 32 KB
+    assert {v for v, _ in c} == {2000, 3200, 4400, 5600, 6800}  # 25 % .. 85 % of 32 KB
     for n, b in ((50_000, 8000), (134_000, 85_000), (435_000, 130_000), (2000, 4000)):
         c = _wavelet_candidates(n, b)
         assert len(set(c)) == len(c) >= 1

@@ -3,7 +3,7 @@
 The paper fixes one configuration per compressed size (§4, hyper-parameter table). nmc instead
 searches, per mesh, for the configuration that fits a requested budget ``B``:
 
-* **wavelet** — for a few coarse sizes ``V`` (the base mesh taking a quarter to 70 % of ``B``),
+* **wavelet** — for a few coarse sizes ``V`` (the base mesh taking a quarter to 85 % of ``B``),
   the subdivision depth ``s`` that brings the remesh to about the input's resolution and one
   level deeper, with a 10-bit base mesh and the Loop subdivision, the quantization step is
   bisected so that the file is the largest that fits ``B``; each candidate is decoded and scored
@@ -141,13 +141,13 @@ BASE_BYTES_PER_VERTEX = 4.0
 
 
 #: Shares of the budget the wavelet search gives the base mesh (one coarse size each).
-BASE_FRACTIONS = (0.25, 0.4, 0.55, 0.7)
+BASE_FRACTIONS = (0.25, 0.4, 0.55, 0.7, 0.85)
 
 #: Largest remesh the wavelet search tries for the deeper candidate: relative to the input's
 #: vertex count, and in vertices.
 MAX_REMESH_RATIO = 8.0
 MAX_REMESH_VERTICES = 2**20
-#: Base-mesh bits of every wavelet candidate (12 bits never won: +9.5 % d_pm on average,
+#: Base-mesh bits of every wavelet candidate (12 bits never won: +12 % d_pm on average,
 #: ``benchmarks/bm_ablation.py``).
 SEARCH_BASE_BITS = 10
 
@@ -155,9 +155,10 @@ SEARCH_BASE_BITS = 10
 def _wavelet_candidates(n_vertices: int, budget: int) -> list[tuple[int, int]]:
     """(V_coarse, s) pairs the wavelet search tries for a budget of ``budget`` bytes.
 
-    Four coarse sizes (the base mesh taking about a quarter, 40 %, 55 % and 70 % of the budget,
+    Five coarse sizes (the base mesh taking about a quarter, 40, 55, 70 and 85 % of the budget,
     :data:`BASE_FRACTIONS`: detailed meshes want large bases, the dragon at 8 KB reaches d_pm 12.0
-    at 70 % against 14.2 at 55 %); for each, the depth ``s0`` that brings the remesh nearest to
+    at 70 % against 14.2 at 55 %, and lucy and the dragon chose 70 % from 8 to 32 KB when it was
+    the largest); for each, the depth ``s0`` that brings the remesh nearest to
     1.5 times the input's vertex count and ``s0 + 1`` when that remesh stays within
     :data:`MAX_REMESH_RATIO` times the input (a finer remesh costs few bytes: its finest wavelet
     level is mostly quantized to zero, and it often wins at 32 KB; ``benchmarks/bm_ablation.py``).
