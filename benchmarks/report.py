@@ -265,23 +265,34 @@ class BDRow:
     anchor_points: int
 
 
-def bd_table(series: Sequence[Series], method: str = "pchip") -> list[BDRow]:
-    """BD-rate of every nmc codec against QS-DRC, per mesh that has both."""
+def bd_table(series: Sequence[Series], method: str = "pchip",
+             max_budget: int | None = None) -> list[BDRow]:
+    """BD-rate of every nmc codec against QS-DRC, per mesh that has both.
+
+    ``max_budget`` (bytes) keeps only the runs whose requested budget is at most that, on both
+    curves (issue 8 states its dense-mesh goal over 8–85 KB).
+    """
     rows = []
+
+    def runs(s: Series) -> list[dict]:
+        return [r for r in s.runs if max_budget is None or r["budget"] <= max_budget]
+
     for mesh in _meshes(series):
         anchor = _find(series, mesh, ANCHOR)
         if anchor is None:
             continue
+        a = runs(anchor)
         for codec in NMC_CODECS:
             test = _find(series, mesh, codec)
             if test is None:
                 continue
+            t = runs(test)
             vals = []
             for key, _ in METRICS:
-                vals.append(bd_rate([r["bytes"] for r in test.runs], [r[key] for r in test.runs],
-                                    [r["bytes"] for r in anchor.runs],
-                                    [r[key] for r in anchor.runs], method=method))
-            rows.append(BDRow(mesh, codec, vals[0], vals[1], len(test.runs), len(anchor.runs)))
+                vals.append(bd_rate([r["bytes"] for r in t], [r[key] for r in t],
+                                    [r["bytes"] for r in a], [r[key] for r in a],
+                                    method=method))
+            rows.append(BDRow(mesh, codec, vals[0], vals[1], len(t), len(a)))
     return rows
 
 
@@ -446,6 +457,8 @@ def runtime_table(series: Sequence[Series]) -> str:
 # --- ablations (issue 8) ----------------------------------------------------------------------
 
 #: Files of ``benchmarks/results/ablation`` rendered by :func:`ablation_section`.
+#: Largest budget of the second BD-rate table (issue 8: dense meshes over 8–85 KB).
+BD_GOAL_BUDGET = 85_000
 LEVERS_FILE = "levers.json"
 NEURAL_LEVERS_FILE = "neural_levers.json"
 WEIGHT_BITS_FILE = "weight_bits_armadillo.json"
@@ -573,8 +586,9 @@ def ablation_section(folder: Path) -> str:
     Reads ``levers.json`` (``benchmarks/bm_ablation.py``), ``neural_levers.json`` (same row
     schema, its reference = the row whose variant starts with "baseline"),
     ``wavelet_<mesh>_<budget>KB.json`` (``benchmarks/bm_wavelet_ablation.py``),
-    ``subdivision.json`` (``benchmarks/bm_subdivision.py``) and ``weight_bits_armadillo.json`` (``benchmarks/bm_weight_bits.py``); missing or unreadable
-    files are left out, and with none of them the section is empty (``""``).
+    ``subdivision.json`` (``benchmarks/bm_subdivision.py``) and ``weight_bits_armadillo.json``
+    (``benchmarks/bm_weight_bits.py``); missing or unreadable files are left out, and with none
+    of them the section is empty (``""``).
     """
     folder = Path(folder)
     parts: list[str] = []
@@ -776,6 +790,11 @@ def build_report(series: Sequence[Series], *, method: str = "pchip",
         "## BD-rate",
         "",
         bd_markdown(bd_table(series, method), method),
+        "",
+        f"Over budgets up to {_kb(BD_GOAL_BUDGET)} only (issue 8's range for its dense-mesh "
+        "goal):",
+        "",
+        bd_markdown(bd_table(series, method, BD_GOAL_BUDGET), method),
         "",
         *([abl, ""] if abl else []),
         "## nmc against QS-DRC per budget",

@@ -143,6 +143,9 @@ def test_bd_table_and_runtime(results):
     assert "n/a" in report.bd_markdown(
         report.bd_table(series, method="cubic") + [report.BDRow("x", "nmc", None, None, 2, 2)],
         "cubic")
+    capped = report.bd_table(series, max_budget=16_000)
+    assert (capped[0].points, capped[0].anchor_points) == (2, 2)
+    assert capped[0].d_pm != rows[0].d_pm
     rt = report.runtime_table(series)
     assert "| toy | NGF | 1 | n/a | 0.100 | 100 |" in rt
     assert "| toy | nmc | 4 | 60.0 |" in rt
