@@ -156,10 +156,9 @@ def _wavelet_candidates(n_vertices: int, budget: int) -> list[tuple[int, int]]:
     """(V_coarse, s) pairs the wavelet search tries for a budget of ``budget`` bytes.
 
     Five coarse sizes (the base mesh taking about a quarter, 40, 55, 70 and 85 % of the budget,
-    :data:`BASE_FRACTIONS`: detailed meshes want large bases, the dragon at 8 KB reaches d_pm 12.0
-    at 70 % against 14.2 at 55 %, and lucy and the dragon chose 70 % from 8 to 32 KB when it was
-    the largest); for each, the depth ``s0`` that brings the remesh nearest to
-    1.5 times the input's vertex count and ``s0 + 1`` when that remesh stays within
+    :data:`BASE_FRACTIONS`: detailed meshes want large bases; the dragon at 8 KB reaches d_pm 14.2
+    at 55 %, 12.0 at 70 % and 11.5 at 85 %); for each, the depth ``s0`` that brings the remesh
+    nearest to 1.5 times the input's vertex count and ``s0 + 1`` when that remesh stays within
     :data:`MAX_REMESH_RATIO` times the input (a finer remesh costs few bytes: its finest wavelet
     level is mostly quantized to zero, and it often wins at 32 KB; ``benchmarks/bm_ablation.py``).
     """
