@@ -58,6 +58,7 @@ def main() -> None:
         "SSP targets, xyz frame": replace(base, targets="ssp", wavelet=replace(w, frame="xyz")),
         "no lifting update": replace(base, wavelet=replace(w, update=0.0)),
         "plain rounding (no dead zone)": replace(base, wavelet=replace(w, deadzone=0.5)),
+        "dead zone 0.42 (between)": replace(base, wavelet=replace(w, deadzone=0.42)),
         "level factor 1.5": replace(base, wavelet=replace(w, level_factor=1.5)),
         "level factor 3": replace(base, wavelet=replace(w, level_factor=3.0)),
         "base mesh 12 bits": replace(base, base_bits=12),
