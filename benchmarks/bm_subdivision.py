@@ -58,17 +58,11 @@ def _rd():
 
 
 def _edge_slots(f: np.ndarray, n: int):
-    """Per level edge: its two (face, corner) slots, or -1 (boundary / non-manifold)."""
-    from nmc.subdivide import unique_edges
+    """Per level edge: the edges, their two (face, corner) slots (-1: none) and interiority."""
+    from nmc.subdivide import edge_slots, unique_edges
 
     edges, face_edge = unique_edges(f, n)
-    slots = face_edge.ravel()
-    count = np.bincount(slots, minlength=len(edges))
-    order = np.argsort(slots, kind="stable")
-    first = np.r_[0, np.cumsum(count)[:-1]]
-    s1 = order[first]
-    s2 = np.where(count == 2, order[np.minimum(first + 1, len(order) - 1)], -1)
-    return edges, s1, s2, count == 2
+    return (edges, *edge_slots(face_edge, len(edges)))
 
 
 def butterfly_positions(sub, coarse: np.ndarray, w: float) -> np.ndarray:

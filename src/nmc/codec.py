@@ -202,11 +202,16 @@ class Remesher:
         if not 0 <= subdivisions <= 6:
             raise ConfigError(f"subdivisions must be in 0..6, got {subdivisions}")
         dec, seconds = self.decimation(coarse_vertices)
-        coded = code_base_mesh(dec.vertices, dec.faces, base_coding, base_bits)
-        sub = subdivide(coded.vertices, coded.faces, subdivisions, scheme)
-        face, bary = coded.to_original_barycentric(sub.coarse_face, sub.barycentric)
-        mapped = coarse_to_fine(dec, face, bary)
-        targets = fine_points(dec, mapped.face, mapped.barycentric)
+        twin = next((r for k, r in self._remeshes.items() if k[:-1] == key[:-1]), None)
+        if twin is not None:  # the other scheme: same base mesh, same parametric SSP images
+            coded, targets = twin.coded, twin.targets
+            sub = subdivide(coded.vertices, coded.faces, subdivisions, scheme)
+        else:
+            coded = code_base_mesh(dec.vertices, dec.faces, base_coding, base_bits)
+            sub = subdivide(coded.vertices, coded.faces, subdivisions, scheme)
+            face, bary = coded.to_original_barycentric(sub.coarse_face, sub.barycentric)
+            mapped = coarse_to_fine(dec, face, bary)
+            targets = fine_points(dec, mapped.face, mapped.barycentric)
         rm = Remesh(coded, sub, targets, coarse_vertices, subdivisions, seconds)
         self._remeshes[key] = rm
         return rm
@@ -751,19 +756,16 @@ def decompress(data: bytes, level: int | None = None, *,
     if not 0 <= level <= s:
         raise ConfigError(f"level must be in 0..{s} for this file, got {level}")
     v, f = _decode_base(c, h)
+    w = _wavelet_config(h) if h.codec == CodecKind.WAVELET else None
+    sub = _subdivide_checked(v, f, s, len(data), w.scheme if w else "midpoint")
+    n = sub.level_sizes[level]
     if h.codec == CodecKind.NEURAL_FIELD:
-        sub = _subdivide_checked(v, f, s, len(data))
-        n = sub.level_sizes[level]
         model = _field_from(c, h)
         disp = _field_displacements(model, sub, n, activation_bits)
     elif h.codec == CodecKind.WAVELET:
         from nmc.wavelet import decode_displacements
 
-        w = _wavelet_config(h)
-        sub = _subdivide_checked(v, f, s, len(data), w.scheme)
-        n = sub.level_sizes[level]
-        disp = decode_displacements(c.section(SectionId.DISPLACEMENTS), sub, w)
-        disp = disp[:n]
+        disp = decode_displacements(c.section(SectionId.DISPLACEMENTS), sub, w)[:n]
     else:  # pragma: no cover - CodecKind has three members
         raise CorruptFileError(f"unsupported codec {h.codec.name}")
     pts = sub.vertices[:n] + disp

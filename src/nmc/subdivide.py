@@ -74,8 +74,8 @@ class Subdivision:
         Parametric barycentric coordinates of each vertex in ``coarse_face`` (exact dyadic
         rationals; the midpoint rule's position).
     operator : scipy.sparse.csr_matrix, shape (N, V_c)
-        Linear map with ``vertices == operator @ coarse_vertices`` (up to float rounding).
-        For ``"loop"`` it is built on first use (its rows reach two coarse rings).
+        Linear map with ``vertices == operator @ coarse_vertices`` (up to float rounding), built
+        on first use (the wavelet coder never needs it; Loop's rows reach two coarse rings).
     parents : (N - V_c, 2) int64
         The two endpoints of the edge each new vertex splits (``parents[i]`` belongs to vertex
         ``V_c + i``); both are vertices of a coarser level.
@@ -101,11 +101,18 @@ class Subdivision:
 
     @property
     def operator(self) -> sp.csr_matrix:
-        """(N, V_c) sparse map with ``vertices == operator @ coarse_vertices``."""
+        """(N, V_c) sparse map with ``vertices == operator @ coarse_vertices`` (built on first use).
+
+        Midpoint: from the barycentric coordinates. Loop: the product of the level matrices.
+        """
         if self._operator is None:
-            op = sp.identity(self.level_sizes[0], format="csr")
-            for m in level_matrices(self):
-                op = (m @ op).tocsr()
+            n0 = self.level_sizes[0]
+            if self.scheme == "loop":
+                op = sp.identity(n0, format="csr")
+                for m in loop_matrices(self):
+                    op = (m @ op).tocsr()
+            else:
+                op = _operator(level_faces(self)[0], self.coarse_face, self.barycentric, n0)
             object.__setattr__(self, "_operator", op)
         return self._operator
 
@@ -149,17 +156,39 @@ def _check(vertices: np.ndarray, faces: np.ndarray, levels: int) -> None:
         )
 
 
+def edge_slots(face_edge: np.ndarray, n_edges: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The (face, corner) slots that hold each edge, as ``slot = 3 * face + corner``.
+
+    Parameters
+    ----------
+    face_edge : (F, 3) int
+        From :func:`unique_edges`: the edge opposite each corner.
+    n_edges : int
+
+    Returns
+    -------
+    first, second : (E,) int64
+        The lowest and the next slot of each edge (``second`` is -1 unless the edge is interior).
+    interior : (E,) bool
+        Exactly two faces hold the edge.
+    """
+    slot_edge = face_edge.ravel()
+    count = np.bincount(slot_edge, minlength=n_edges)
+    order = np.argsort(slot_edge, kind="stable")
+    start = np.r_[0, np.cumsum(count)[:-1]]
+    interior = count == 2
+    first = order[start]  # every edge has at least one slot
+    second = np.where(interior, order[np.minimum(start + 1, len(order) - 1)], -1)
+    return first, second, interior
+
+
 def _loop_matrix(f: np.ndarray, n: int, edges: np.ndarray, face_edge: np.ndarray) -> sp.csr_matrix:
     """One level of Loop's rules as a sparse (n + E, n) matrix (see the module docstring)."""
     n_edges = len(edges)
-    slot_edge = face_edge.ravel()  # slot = 3 * face + corner, the corner opposite the edge
-    count = np.bincount(slot_edge, minlength=n_edges)
-    order = np.argsort(slot_edge, kind="stable")
-    first = np.r_[0, np.cumsum(count)[:-1]]
-    interior = count == 2
+    first, second, interior = edge_slots(face_edge, n_edges)
     corners = f.ravel()
-    c = corners[order[first[interior]]]
-    d = corners[order[first[interior] + 1]]
+    c = corners[first[interior]]
+    d = corners[second[interior]]
     a, b = edges[:, 0], edges[:, 1]
     fixed = np.zeros(n, dtype=bool)  # ends of boundary and non-manifold edges
     fixed[a[~interior]] = True
@@ -195,20 +224,13 @@ def level_faces(sub: Subdivision) -> list[np.ndarray]:
     return out[::-1]
 
 
-def level_matrices(sub: Subdivision) -> list[sp.csr_matrix]:
-    """Per level, the sparse (level_sizes[l+1], level_sizes[l]) map of ``sub.scheme``'s rule."""
+def loop_matrices(sub: Subdivision) -> list[sp.csr_matrix]:
+    """Per level, the sparse (level_sizes[l+1], level_sizes[l]) map of Loop's rules."""
     out = []
     for lev, f in enumerate(level_faces(sub)[:-1]):
         n = sub.level_sizes[lev]
         edges, face_edge = unique_edges(f, n)
-        if sub.scheme == "loop":
-            out.append(_loop_matrix(f, n, edges, face_edge))
-        else:
-            m = len(edges)
-            rows = np.concatenate([np.arange(n), n + np.arange(m), n + np.arange(m)])
-            cols = np.concatenate([np.arange(n), edges[:, 0], edges[:, 1]])
-            data = np.concatenate([np.ones(n), np.full(2 * m, 0.5)])
-            out.append(sp.csr_matrix((data, (rows, cols)), shape=(n + m, n)))
+        out.append(_loop_matrix(f, n, edges, face_edge))
     return out
 
 
@@ -308,10 +330,6 @@ def subdivide(vertices: np.ndarray, faces: np.ndarray, levels: int,
 
     cf = np.concatenate(coarse_face)
     bc = np.concatenate(barys)
-    operator = None
-    if scheme == "midpoint":
-        operator = _operator(faces=np.asarray(faces, dtype=np.int64), coarse_face=cf, bary=bc,
-                             n_coarse=n_coarse)
     return Subdivision(
         vertices=v,
         faces=f,
@@ -320,7 +338,6 @@ def subdivide(vertices: np.ndarray, faces: np.ndarray, levels: int,
         level_sizes=tuple(level_sizes),
         parents=np.concatenate(parents),
         scheme=scheme,
-        _operator=operator,
     )
 
 
