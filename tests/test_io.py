@@ -20,7 +20,13 @@ from nmc.errors import (
     OutputExistsError,
 )
 from nmc.mesh.core import Mesh
-from nmc.mesh.io import MeshFileNotFoundError, detect_format, load_mesh, save_mesh
+from nmc.mesh.io import (
+    DroppedAttributesWarning,
+    MeshFileNotFoundError,
+    detect_format,
+    load_mesh,
+    save_mesh,
+)
 
 
 @pytest.fixture
@@ -149,7 +155,8 @@ f 6/1 7 8 9 3
 s off
 l 1 2
 """
-    m = load_mesh(_write(tmp_path, "a.obj", text))
+    with pytest.warns(DroppedAttributesWarning, match="vertex normals and UVs"):
+        m = load_mesh(_write(tmp_path, "a.obj", text))
     assert m.n_vertices == 9
     np.testing.assert_array_equal(m.vertices[2], [1, 1, 0])
     np.testing.assert_array_equal(m.vertices[4], [2, 0, 0])
@@ -222,7 +229,8 @@ end_header
 7 4 0 1 2 3 0.5
 8 3 1 4 2 0.25
 """
-    m = load_mesh(_write(tmp_path, "p.ply", text))
+    with pytest.warns(DroppedAttributesWarning, match="vertex colours are"):
+        m = load_mesh(_write(tmp_path, "p.ply", text))
     np.testing.assert_array_equal(m.faces, [[0, 1, 2], [0, 2, 3], [1, 4, 2]])
     np.testing.assert_array_equal(m.vertices[4], [2, 2, 2])
 
@@ -256,7 +264,9 @@ def _binary_ply(endian: str, vertices, polys, with_extras=True) -> bytes:
 ])  # fmt: skip
 def test_ply_binary(tmp_path, endian, polys):
     v = [(0.1, 0.2, 0.3), (1.0, 0.0, 0.0), (1.0, 1.0, 1e-17), (0.0, 1.0, 0.0), (2.0, 2.0, 2.0)]
-    m = load_mesh(_write(tmp_path, "b.ply", _binary_ply(endian, v, polys)))
+    with pytest.warns(DroppedAttributesWarning, match="vertex colours and the vertex property "
+                                                      "'confidence' are not compressed"):
+        m = load_mesh(_write(tmp_path, "b.ply", _binary_ply(endian, v, polys)))
     np.testing.assert_array_equal(m.vertices, v)  # doubles read exactly
     np.testing.assert_array_equal(m.faces, [[0, 1, 2], [0, 2, 3], [1, 4, 2]])
 
@@ -429,15 +439,26 @@ def test_empty(tmp_path, name, content):
 
 def test_nan_coordinates(tmp_path):
     text = "v 0 0 0\nv nan 0 0\nv 0 1 0\nv inf 0 0\nf 1 2 3\nf 1 3 4\n"
-    with pytest.raises(InvalidCoordinatesError, match=r"2 vertices.*vertex 1"):
+    # OBJ counts from 1: the NaN is vertex 2, on line 2
+    with pytest.raises(InvalidCoordinatesError, match=r"2 vertices.*line 2, vertex 2 = \[nan"):
         load_mesh(_write(tmp_path, "n.obj", text))
+    ply = ("ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
+           "property float z\nelement face 1\nproperty list uchar int vertex_indices\n"
+           "end_header\n0 0 0\nnan 0 0\n0 1 0\n3 0 1 2\n")
+    with pytest.raises(InvalidCoordinatesError, match=r"vertex 1, counting from 0"):
+        load_mesh(_write(tmp_path, "n.ply", ply))
 
 
 @pytest.mark.parametrize("name, content, pattern", [
-    ("i.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\nf 1 2 7\n", r"face 1 = \[0, 1, 6\]"),
-    ("z.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 0 1 2\n", "start at 1"),
-    ("n.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf -1 -2 -5\n", "face 0"),
-    ("i.off", "OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 3\n", "face 0"),
+    # OBJ: 1-based vertex and face numbers, with the line
+    ("i.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\nf 1 2 7\n",
+     r"line 5, face 2: refers to vertex 7, but the file has vertices 1\.\.3"),
+    ("j.obj", "v 0 0 0\n# c\nv 1 0 0\nv 0 1 0\n\nf 1 2 3 4\n",
+     r"line 6, face 1: refers to vertex 4, but the file has vertices 1\.\.3"),
+    ("z.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\nf 0 1 2\n", r"line 5, face 2: .*start at 1"),
+    ("n.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf -1 -2 -5\n", r"line 4, face 1: refers to vertex -5"),
+    # OFF counts from 0, and so does its message
+    ("i.off", "OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 3\n", r"face 0, counting from 0"),
 ])  # fmt: skip
 def test_bad_face_index(tmp_path, name, content, pattern):
     with pytest.raises(InvalidFaceIndexError, match=pattern):
@@ -508,6 +529,7 @@ def test_corrupted_files_raise_only_nmc_errors(tmp_path, name, kw):
 
 
 @pytest.mark.shared
+@pytest.mark.filterwarnings("ignore::nmc.mesh.io.DroppedAttributesWarning")
 @pytest.mark.parametrize("name, nv, nf", [
     ("stanford-bunny.obj", 35947, 69451),
     ("beast.obj", 32311, 64618),  # 32,311 'v' lines; quads fanned
@@ -519,3 +541,238 @@ def test_shared_meshes(name, nv, nf):
     m = load_mesh(shared_path("meshes", name))
     assert (m.n_vertices, m.n_faces) == (nv, nf)
     assert m.faces.min() >= 0 and m.faces.max() < nv
+
+
+# ---------------------------------------------------------------------------------------------
+# glTF writing
+# ---------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("gltf_bin", [False, True])
+def test_roundtrip_gltf(tmp_path, ico, gltf_bin):
+    p = save_mesh(tmp_path / "m.gltf", ico, gltf_bin=gltf_bin)
+    gl = json.loads(p.read_text())
+    uri = gl["buffers"][0]["uri"]
+    if gltf_bin:
+        assert uri == "m.bin"
+        raw = (tmp_path / "m.bin").read_bytes()
+    else:
+        assert uri.startswith("data:application/octet-stream;base64,")
+        raw = base64.b64decode(uri.split(",", 1)[1])
+        assert sorted(q.name for q in tmp_path.iterdir()) == ["m.gltf"]
+    assert len(raw) == gl["buffers"][0]["byteLength"]
+    # decode the buffer by hand, by the glTF specification (not with our reader)
+    acc, views = gl["accessors"], gl["bufferViews"]
+    prim = gl["meshes"][0]["primitives"][0]
+    pa, ia = acc[prim["attributes"]["POSITION"]], acc[prim["indices"]]
+    assert (pa["componentType"], pa["type"], ia["componentType"]) == (5126, "VEC3", 5125)
+    pv, iv = views[pa["bufferView"]], views[ia["bufferView"]]
+    pos = np.frombuffer(raw, "<f4", pa["count"] * 3, pv["byteOffset"]).reshape(-1, 3)
+    idx = np.frombuffer(raw, "<u4", ia["count"], iv["byteOffset"]).reshape(-1, 3)
+    want = ico.vertices.astype(np.float32)
+    np.testing.assert_array_equal(pos, want)
+    np.testing.assert_array_equal(idx, ico.faces)
+    np.testing.assert_array_equal(pa["min"], want.min(axis=0))
+    # and back through load_mesh
+    m = load_mesh(p)
+    np.testing.assert_array_equal(m.vertices, want.astype(np.float64))
+    np.testing.assert_array_equal(m.faces, ico.faces)
+
+
+def test_gltf_bin_refuses_to_overwrite_a_bin(tmp_path, ico):
+    (tmp_path / "m.bin").write_bytes(b"keep")
+    with pytest.raises(OutputExistsError, match=r"m\.bin"):
+        save_mesh(tmp_path / "m.gltf", ico, gltf_bin=True)
+    assert (tmp_path / "m.bin").read_bytes() == b"keep"
+    save_mesh(tmp_path / "m.gltf", ico, gltf_bin=True, overwrite=True)
+    assert load_mesh(tmp_path / "m.gltf").n_faces == ico.n_faces
+
+
+def test_save_format_glb_alias(tmp_path, ico):
+    p = save_mesh(tmp_path / "m.bin3d", ico, format="glb")
+    assert p.read_bytes()[:4] == b"glTF"
+    assert load_mesh(p, format="gltf").n_faces == ico.n_faces
+
+
+# ---------------------------------------------------------------------------------------------
+# dropped vertex attributes
+# ---------------------------------------------------------------------------------------------
+
+_TRI_OBJ = "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n"
+
+
+@pytest.mark.parametrize("name, content, expect", [
+    ("n.obj", _TRI_OBJ + "vn 0 0 1\nvt 0 0\n", "vertex normals and UVs are not compressed"),
+    ("c.obj", "v 0 0 0 1 0 0\nv 1 0 0 0 1 0\nv 0 1 0 0 0 1\nf 1 2 3\n",
+     "vertex colours are not compressed"),
+    ("p.ply", "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
+              "property float z\nproperty float nx\nproperty float ny\nproperty float nz\n"
+              "property uchar red\nproperty float quality\nelement face 1\n"
+              "property list uchar int vertex_indices\nend_header\n"
+              "0 0 0 0 0 1 9 1\n1 0 0 0 0 1 9 1\n0 1 0 0 0 1 9 1\n3 0 1 2\n",
+     "vertex normals, vertex colours and the vertex property 'quality' are not compressed"),
+])  # fmt: skip
+def test_dropped_attributes_warn_once(tmp_path, name, content, expect):
+    p = _write(tmp_path, name, content)
+    with pytest.warns(DroppedAttributesWarning) as rec:
+        m = load_mesh(p)
+    assert len(rec) == 1
+    msg = str(rec[0].message)
+    assert msg.startswith(f"{p}: ") and expect in msg and "dropped" in msg
+    assert m.n_faces == 1
+
+
+def test_dropped_attributes_gltf(tmp_path):
+    gl, binary, _, _ = _two_mesh_gltf()
+    # the quad's interleaved second triple becomes a NORMAL, the strip gets TEXCOORD_0
+    gl["accessors"].append({"bufferView": 0, "byteOffset": 12, "componentType": 5126,
+                            "count": 4, "type": "VEC3"})
+    gl["meshes"][0]["primitives"][0]["attributes"]["NORMAL"] = 3
+    gl["meshes"][1]["primitives"][0]["attributes"]["TEXCOORD_0"] = 3
+    with pytest.warns(DroppedAttributesWarning, match="vertex normals and UVs are not"):
+        load_mesh(_write(tmp_path, "a.glb", _glb(gl, binary)))
+
+
+@pytest.mark.parametrize("name, kw", [
+    ("m.obj", {}), ("m.ply", {}), ("m.off", {}), ("m.stl", {}), ("m.glb", {}), ("m.gltf", {}),
+    ("m.drc", {}),
+])  # fmt: skip
+def test_no_warning_without_attributes(tmp_path, ico, name, kw):
+    import warnings
+
+    p = save_mesh(tmp_path / name, ico, **kw)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        load_mesh(p)
+
+
+# ---------------------------------------------------------------------------------------------
+# why OBJ, PLY, OFF and glTF keep their own parsers: trimesh 5.2.4 reads these files wrongly
+# (or differently from the rule above). Each test fails once trimesh reads the file like
+# load_mesh does, which is the signal to switch that format to trimesh.
+# ---------------------------------------------------------------------------------------------
+
+
+def _trimesh_load(path, **kw):
+    import warnings
+
+    trimesh = pytest.importorskip("trimesh")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        m = trimesh.load(path, process=False, maintain_order=True, force="mesh", **kw)
+    return np.asarray(m.vertices), np.asarray(m.faces)
+
+
+_QUAD_FIRST_OBJ = "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv 2 0 0\nf 2 5 3\nf 1 2 3 4\nf 1 2 5\n"
+
+
+def test_trimesh_obj_reorders_polygons(tmp_path):
+    p = _write(tmp_path, "q.obj", _QUAD_FIRST_OBJ)
+    want = [[1, 4, 2], [0, 1, 2], [0, 2, 3], [0, 1, 4]]  # file order, quad fanned from v0
+    np.testing.assert_array_equal(load_mesh(p).faces, want)
+    _, f = _trimesh_load(p)
+    assert f.tolist() != want
+    # trimesh: the quad's triangles after all triangles, split as (v0 v1 v2) (v2 v3 v0)
+    assert f.tolist() == [[1, 4, 2], [0, 1, 2], [2, 3, 0], [0, 1, 4]]
+
+
+def test_trimesh_obj_relative_indices_and_index_zero(tmp_path):
+    # -4 -2 -1 relative to the 4 vertices before the line: vertices 1, 3, 4
+    p = _write(tmp_path, "r.obj", "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nvt 0 0\n"
+                                  "f -4/1 -2/1/1 -1/1\n")
+    with pytest.warns(DroppedAttributesWarning):
+        assert load_mesh(p).faces.tolist() == [[0, 2, 3]]
+    _, f = _trimesh_load(p)
+    assert f.tolist() == [[0, 2, 0]]  # a degenerate face instead
+    z = _write(tmp_path, "z.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 0 1 2\n")
+    with pytest.raises(InvalidFaceIndexError):
+        load_mesh(z)
+    _, f = _trimesh_load(z)
+    assert f.tolist() == [[0, 0, 1]]  # the invalid index 0 silently becomes a face
+
+
+def test_trimesh_ply_drops_tristrips_and_varying_lists(tmp_path):
+    p = _write(tmp_path, "s.ply", ASCII_PLY_STRIPS)
+    assert load_mesh(p).n_faces == 3
+    v, f = _trimesh_load(p)
+    assert len(f) == 0  # igea.ply (one tristrips element) loads as an empty mesh the same way
+    q = _write(tmp_path, "b.ply", _binary_ply("<", [(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0),
+                                                    (2, 2, 2)], [[0, 1, 2, 3], [1, 4, 2]]))
+    with pytest.warns(DroppedAttributesWarning):
+        assert load_mesh(q).n_faces == 3
+    with pytest.raises(ValueError):
+        _trimesh_load(q)
+
+
+def test_trimesh_off_reorders_faces(tmp_path):
+    text = "OFF\n5 3 0\n0 0 0\n1 0 0\n1 1 0\n0 1 0\n2 2 2\n4 0 1 2 3\n3 1 4 2\n3 4 3 2\n"
+    p = _write(tmp_path, "a.off", text)
+    want = [[0, 1, 2], [0, 2, 3], [1, 4, 2], [4, 3, 2]]
+    np.testing.assert_array_equal(load_mesh(p).faces, want)
+    _, f = _trimesh_load(p)
+    assert f.tolist() != want and sorted(map(sorted, f.tolist())) == sorted(map(sorted, want))
+
+
+def test_trimesh_gltf_loses_draco_and_shares_nothing(tmp_path):
+    import DracoPy
+
+    v, f = icosphere(1)
+    blob = DracoPy.encode(v.astype(np.float32), f.astype(np.uint32), quantization_bits=14)
+    gl = {
+        "asset": {"version": "2.0"}, "scene": 0, "scenes": [{"nodes": [0]}],
+        "nodes": [{"mesh": 0}], "extensionsUsed": ["KHR_draco_mesh_compression"],
+        "meshes": [{"primitives": [{
+            "attributes": {"POSITION": 0},
+            "extensions": {"KHR_draco_mesh_compression": {"bufferView": 0,
+                                                          "attributes": {"POSITION": 0}}},
+        }]}],
+        "buffers": [{"byteLength": len(blob)}],
+        "bufferViews": [{"buffer": 0, "byteOffset": 0, "byteLength": len(blob)}],
+        "accessors": [{"componentType": 5126, "count": len(v), "type": "VEC3"}],
+    }  # fmt: skip
+    p = _write(tmp_path, "d.glb", _glb(gl, blob))
+    assert load_mesh(p).n_faces == len(f)
+    tv, tf = _trimesh_load(p)
+    assert len(tf) == len(v) // 3 != len(f)  # the placeholder accessor read as a triangle soup
+    # two primitives on one POSITION accessor: one vertex set for us, two copies for trimesh
+    gl2, binary, quad, _ = _two_mesh_gltf()
+    gl2["nodes"] = [{"mesh": 0}]
+    prim = {"attributes": {"POSITION": 0}, "indices": 1}
+    gl2["meshes"] = [{"primitives": [prim, dict(prim)]}]
+    q = _write(tmp_path, "s.glb", _glb(gl2, binary))
+    assert load_mesh(q).n_vertices == 4
+    assert len(_trimesh_load(q)[0]) == 8
+
+
+def test_stl_matches_trimesh_and_hand_decoding(tmp_path):
+    """STL is read by trimesh: check it against a by-hand decoding of the binary records."""
+    v, f = icosphere(1)
+    p = save_mesh(tmp_path / "m.stl", (v, f))
+    data = p.read_bytes()
+    n = struct.unpack_from("<I", data, 80)[0]
+    assert n == len(f) and len(data) == 84 + 50 * n
+    rec = np.frombuffer(data, np.dtype([("n", "<f4", 3), ("v", "<f4", (3, 3)), ("a", "<u2")]),
+                        n, 84)
+    m = load_mesh(p)
+    np.testing.assert_array_equal(m.vertices, rec["v"].reshape(-1, 3).astype(np.float64))
+    np.testing.assert_array_equal(m.faces, np.arange(3 * n).reshape(-1, 3))
+    nrm = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    np.testing.assert_allclose(rec["n"], nrm, atol=1e-6)
+
+
+@pytest.mark.shared
+@pytest.mark.parametrize("name, what", [
+    ("pizza.obj", "UVs are"), ("horse.ply", "vertex normals are"), ("armadillo.obj", None),
+])  # fmt: skip
+def test_shared_meshes_dropped_attributes(name, what):
+    import warnings
+
+    with warnings.catch_warnings(record=True) as rec:
+        warnings.simplefilter("always")
+        load_mesh(shared_path("meshes", name))
+    got = [str(w.message) for w in rec if w.category is DroppedAttributesWarning]
+    if what is None:
+        assert got == []
+    else:
+        assert len(got) == 1 and f"{name}: {what} not compressed and will be dropped" in got[0]
