@@ -6,7 +6,7 @@ duplicate positions (which exposes the Happy Buddha's non-manifold edges), and
 ``--no-dragon`` to skip it). For each: the counts before and after :func:`make_manifold`, its
 time, the check with :func:`nmc.mesh.inspect.inspect_mesh`, and the time of
 ``nmc.decimate.decimate(..., target_vertices=2000)`` on the result (numba compile excluded by a
-warm-up). The weld-group stream size is reported too.
+warm-up).
 
 The ``crack`` case runs the decoder-side seam closing on a synthetic sheet with a fin (3 faces on
 each seam edge): split, SSP remesh to ``--crack-coarse`` vertices, subdivide twice, map onto the
@@ -35,7 +35,7 @@ from nmc.errors import NMCError
 from nmc.mesh.core import Mesh
 from nmc.mesh.inspect import clean_mesh, inspect_mesh
 from nmc.mesh.io import load_mesh
-from nmc.mesh.manifold import close_cracks, crack_width, encode_weld_groups, make_manifold
+from nmc.mesh.manifold import close_cracks, crack_width, make_manifold
 
 SHARED = Path(__file__).resolve().parents[2] / "shared"
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -52,7 +52,6 @@ def run_case(path: Path, merge: bool, target: int) -> dict:
     out, info = make_manifold(mesh)
     t_split = time.perf_counter() - t
     after = inspect_mesh(out)
-    weld_bytes = len(encode_weld_groups(info.split_map))
     row = {
         "mesh": path.name, "merged": merge, "V": mesh.n_vertices, "F": mesh.n_faces,
         "nm_edges_before": before.n_nonmanifold_edges,
@@ -63,7 +62,7 @@ def run_case(path: Path, merge: bool, target: int) -> dict:
         "nm_edges_after": after.n_nonmanifold_edges,
         "nm_vertices_after": after.n_nonmanifold_vertices,
         "inconsistent_after": after.n_inconsistent_edges,
-        "boundary_edges_after": after.n_boundary_edges, "weld_bytes": weld_bytes,
+        "boundary_edges_after": after.n_boundary_edges,
     }
     load0 = os.getloadavg()[0]
     t = time.perf_counter()
@@ -157,7 +156,7 @@ def main() -> None:
           f"{time.perf_counter() - t:.1f} s in all")
     rows = []
     hdr = (f"{'mesh':>20} {'mrg':>3} {'nmE':>6} {'nmV':>5} {'split_s':>7} {'+V':>6} {'flip':>5} "
-           f"{'unpr':>5} {'drop':>6} {'after nmE/nmV/inc':>17} {'weldB':>6} {'dec_s':>6} "
+           f"{'unpr':>5} {'drop':>6} {'after nmE/nmV/inc':>17} {'dec_s':>6} "
            f"{'ok':>3} {'load1':>5}")
     print(hdr)
     for name, merge in cases:
@@ -167,7 +166,7 @@ def main() -> None:
               f"{r['nm_vertices_before']:>5} {r['split_s']:>7.2f} {r['n_added_vertices']:>6} "
               f"{r['n_flipped_faces']:>5} {r['n_unpaired_faces']:>5} {r['n_dropped_faces']:>6} "
               f"{r['nm_edges_after']:>7}/{r['nm_vertices_after']}/{r['inconsistent_after']:<5} "
-              f"{r['weld_bytes']:>6} {r['decimate_s']:>6.2f} "
+              f"{r['decimate_s']:>6.2f} "
               f"{'y' if r['decimate_ok'] else 'n':>3} {r['load1_split']:>5.2f}")
     crack = crack_case(args.crack_coarse, args.eps)
     print(f"\ncrack closing (sheet + fin, SSP remesh to {args.crack_coarse} vertices, level 2)")

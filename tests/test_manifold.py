@@ -1,4 +1,4 @@
-"""Tests of nmc.mesh.manifold: splitting to manifold pieces, orientation, weld groups, cracks."""
+"""Tests of nmc.mesh.manifold and nmc.mesh.cracks: manifold splitting, orientation, cracks."""
 
 from __future__ import annotations
 
@@ -9,26 +9,28 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from nmc.decimate.qslim import check_manifold, close_boundaries, edge_flaps
-from nmc.errors import ConfigError, CorruptFileError, NonManifoldError
+from nmc.errors import ConfigError, NonManifoldError
 from nmc.mesh.core import Mesh
 from nmc.mesh.inspect import clean_mesh, inspect_mesh
 from nmc.mesh.manifold import (
     CrackConfig,
     ManifoldConfig,
-    WeldGroups,
     boundary_vertices,
     close_cracks,
     crack_width,
-    decode_weld_groups,
-    encode_weld_groups,
     make_manifold,
-    merge_groups,
-    restrict_groups,
     split_nonmanifold,
-    weld,
 )
 
 # --- helpers ----------------------------------------------------------------------------------
+
+
+def copy_groups(vertex_source: np.ndarray) -> list[list[int]]:
+    """Output vertices that copy one input vertex (2+ copies), by first copy: a plain loop."""
+    by_src: dict[int, list[int]] = {}
+    for i, s in enumerate(vertex_source.tolist()):
+        by_src.setdefault(s, []).append(i)
+    return sorted(g for g in by_src.values() if len(g) > 1)
 
 
 def assert_manifold(mesh: Mesh) -> None:
@@ -95,7 +97,7 @@ def test_three_faces_on_one_edge():
     assert_same_geometry(out, info.split_map, m)
     assert (info.n_nonmanifold_edges, info.n_unpaired_faces, info.n_split_edges) == (1, 1, 1)
     assert (info.n_split_vertices, info.n_added_vertices) == (2, 2)
-    assert info.split_map.groups().as_lists() == [[0, 1], [2, 3]]  # copies are consecutive
+    assert copy_groups(info.split_map.vertex_source) == [[0, 1], [2, 3]]  # consecutive
     # The flat pair (faces 0 and 1) keeps the shared edge; the fin (face 2) is detached.
     f = out.faces
     assert len(set(f[0]) & set(f[1])) == 2 and len(set(f[2]) & set(f[0]) | set(f[2]) & set(f[1])) \
@@ -127,7 +129,7 @@ def test_two_tetrahedra_sharing_an_edge_become_two_closed_solids():
     # Pairing across the solid wedges keeps both tetrahedra closed.
     assert r.n_boundary_edges == 0 and r.n_components == 2 and info.n_unpaired_faces == 0
     assert r.signed_volume > 0 and info.n_flipped_faces == 0
-    assert info.split_map.groups().n_groups == 2
+    assert len(copy_groups(info.split_map.vertex_source)) == 2
 
 
 def test_two_cones_sharing_a_vertex():
@@ -141,19 +143,10 @@ def test_two_cones_sharing_a_vertex():
     assert_manifold(out)
     assert_same_geometry(out, info.split_map, m)
     assert (info.n_split_vertices, info.n_added_vertices, info.n_split_edges) == (1, 1, 0)
-    groups = info.split_map.groups()
-    assert groups.as_lists() == [[0, 1]]
+    assert copy_groups(info.split_map.vertex_source) == [[0, 1]]
     assert inspect_mesh(out).n_boundary_edges == 0
-    # Welding after independent perturbation puts the copies back together.
-    rng = np.random.default_rng(0)
-    moved = out.vertices + 1e-3 * rng.normal(size=out.vertices.shape)
-    w = weld(moved, groups)
-    np.testing.assert_array_equal(w[0], w[1])
-    np.testing.assert_allclose(w[0], moved[:2].mean(axis=0))
-    np.testing.assert_array_equal(np.delete(w, [0, 1], 0), np.delete(moved, [0, 1], 0))
-    mv, mf, vmap = merge_groups(out.vertices, out.faces, groups)
-    assert len(mv) == m.n_vertices and inspect_mesh(Mesh(mv, mf)).n_nonmanifold_vertices == 1
-    np.testing.assert_array_equal(mv[mf], v[m.faces])  # exactly the input again
+    # merging the copies back by their source gives exactly the input again
+    np.testing.assert_array_equal(v[info.split_map.vertex_source[out.faces]], v[m.faces])
 
 
 def test_bowtie():
@@ -222,7 +215,7 @@ def test_manifold_input_is_unchanged(sphere):
     out, info = make_manifold(m)
     np.testing.assert_array_equal(out.vertices, v)
     np.testing.assert_array_equal(out.faces, f)
-    assert info.split_map.groups().n_groups == 0
+    assert copy_groups(info.split_map.vertex_source) == []
     assert not info.split_map.flipped.any()
 
 
@@ -245,72 +238,6 @@ def test_random_face_soup_becomes_manifold(seed):
     assert out.n_faces > 0
     assert_manifold(out)
     assert_same_geometry(out, info.split_map, m)
-
-
-# --- weld groups storage ----------------------------------------------------------------------
-
-
-def test_weld_groups_round_trip_and_size():
-    v1, f1 = cone(1.0)
-    v2, f2 = cone(-1.0)
-    m = Mesh(np.vstack([v1, v2[1:]]), np.vstack([f1, np.where(f2 == 0, 0, f2 + len(v1) - 1)]))
-    _, info = make_manifold(m)
-    data = encode_weld_groups(info.split_map)
-    g = decode_weld_groups(data, len(info.split_map.vertex_source))
-    assert g.as_lists() == info.split_map.groups().as_lists()
-    assert len(data) == 5  # version, G, one gap, one size, one member gap
-    # General groups: interleaved members, unsorted input order of labels.
-    rng = np.random.default_rng(3)
-    labels = rng.integers(0, 400, size=1000)
-    from nmc.mesh.manifold import _groups_from_labels
-
-    groups = _groups_from_labels(labels)
-    back = decode_weld_groups(encode_weld_groups(groups), 1000)
-    np.testing.assert_array_equal(back.offsets, groups.offsets)
-    np.testing.assert_array_equal(back.members, groups.members)
-    for grp in groups.as_lists():
-        assert len(set(labels[grp])) == 1 and grp == sorted(grp)
-    empty = decode_weld_groups(encode_weld_groups(WeldGroups(np.zeros(1, np.int64),
-                                                             np.zeros(0, np.int64))), 10)
-    assert empty.n_groups == 0
-
-
-def test_weld_groups_reject_corrupt_data():
-    groups = WeldGroups(np.array([0, 2, 5]), np.array([1, 7, 2, 3, 9]))
-    data = encode_weld_groups(groups)
-    assert decode_weld_groups(data, 10).as_lists() == [[1, 7], [2, 3, 9]]
-    bad = [
-        data[:-1],  # ends early
-        b"\x02" + data[1:],  # unknown version
-        data[:-1] + b"\x80",  # unterminated varint
-        b"\x01\xff\xff\xff\xff\xff\xff\xff\xff\x7f",  # 2^63 groups announced
-        b"\x01" + b"\xff" * 12 + b"\x01",  # varint longer than 9 bytes
-        b"",
-    ]
-    for d in bad:
-        with pytest.raises(CorruptFileError):
-            decode_weld_groups(d, 10)
-    with pytest.raises(CorruptFileError):
-        decode_weld_groups(data, 9)  # member 9 out of range
-    with pytest.raises(CorruptFileError):  # vertex 3 in two groups
-        decode_weld_groups(bytes([1, 2, 2, 0, 0, 0, 0, 0]), 10)
-    rng = np.random.default_rng(0)
-    for _ in range(300):
-        d = bytes(rng.integers(0, 256, size=int(rng.integers(1, 40)), dtype=np.uint8))
-        try:
-            g = decode_weld_groups(d, 50)
-        except CorruptFileError:
-            continue
-        assert g.members.max(initial=0) < 50 and len(np.unique(g.members)) == len(g.members)
-
-
-def test_restrict_groups_to_surviving_vertices():
-    groups = WeldGroups(np.array([0, 3, 5]), np.array([0, 1, 2, 5, 6]))
-    # New vertices 0..4 stand for old 2, 9, 0, 6, 5: group {2, 0} and {6, 5} survive.
-    r = restrict_groups(groups, np.array([2, 9, 0, 6, 5]))
-    assert r.as_lists() == [[0, 2], [3, 4]]
-    r = restrict_groups(groups, np.array([1, 9, 5]))
-    assert r.n_groups == 0
 
 
 # --- crack closing ----------------------------------------------------------------------------

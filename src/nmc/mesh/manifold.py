@@ -1,10 +1,11 @@
-"""Splitting non-manifold meshes into manifold, consistently oriented pieces, and welding back.
+"""Splitting non-manifold meshes into manifold, consistently oriented pieces.
 
 Successive self-parameterization flattens one-rings onto the plane, so the encoder's decimation
 (:mod:`nmc.decimate`) needs an edge- and vertex-manifold, consistently oriented mesh (paper,
 Sec. 3.1, and limitation 3 of Sec. 5, which proposes to "partition the mesh by splitting it along
-such edges and compress the components independently"). This module implements that partition and
-the two ways of closing the resulting seams again after decoding.
+such edges and compress the components independently"). This module implements that partition;
+:mod:`nmc.mesh.cracks` closes the resulting seams again after decoding, and
+:mod:`nmc.mesh.repair` combines the split with the clean-up steps in the order compress needs.
 
 Splitting (:func:`split_nonmanifold`, :func:`make_manifold`)
 ------------------------------------------------------------
@@ -37,45 +38,9 @@ decoded pieces just touch again to within the reconstruction error.
 from, and which faces were flipped. Output vertices are ordered by their input vertex, so all copies
 of one input vertex are consecutive.
 
-Welding (two designs, for the two situations a decoder can be in)
------------------------------------------------------------------
-*Index welding* (:func:`weld`, :func:`merge_groups`, :func:`encode_weld_groups`,
-:func:`decode_weld_groups`). A weld group is the set of output vertices that copy one input
-vertex. When the decoder reconstructs vertices that correspond one-to-one to the split mesh (a
-connectivity-preserving codec, a lossless path, or groups mapped onto any vertex set the decoder
-has), setting every copy to the group mean removes every crack exactly. The groups cost a few bytes
-per split vertex (varints of gaps, see :func:`encode_weld_groups`).
-
-*Geometric crack closing* (:func:`close_cracks`). The neural codec reconstructs a *remeshed*
-surface: SSP decimation collapses boundary edges too, so the original seam vertices do not survive
-in the coarse mesh, and the two sides of a seam are sampled at different points. Index groups of
-the original resolution mean nothing to that decoder (:func:`restrict_groups` maps them onto the
-coarse vertices that do survive, which closes the seam only at those few points). What the decoder
-has is the reconstructed surface, whose every point lies within the reconstruction error ``eps``
-of the original; the seam sides therefore lie within about ``2 eps`` of each other (a fin's border
-hangs next to the sheet it was cut from, or two borders face each other). So the seams are closed
-geometrically, in two steps:
-
-1. *Snap.* Each boundary vertex moves onto the closest point of a *non-local* face (no vertex in
-   common with the vertex's one-ring) within a tolerance ``tol``: fully when that face's sheet
-   stays put (none of its vertices is on a boundary), half-way when the other side is a border
-   that moves too. This is repeated a few times (Gauss-Jacobi); two facing borders converge to a
-   common polyline (at the fixed point each border's vertices lie on the other border).
-2. *Stitch.* A border edge whose two ends now lie on a sheet still cuts straight through the
-   sheet's bumps between them (a gap of the order of ``eps`` when the error is rough at the
-   sheet's vertex spacing). The edge is followed across the sheet (samples and bisection on the
-   closest face), a vertex is inserted, on the sheet, wherever it passes from one sheet face to the
-   next, and the border face is replaced by a fan over these vertices. Every new border segment
-   then has both ends on the boundary of one planar sheet face, so it lies in that face: the gap
-   closes up to the bisection accuracy. Faces with two such border edges are left unfanned.
-
-No vertex moves farther than ``tol`` and none ends farther from the original than the surface it
-lands on. ``tol`` must exceed the crack width (``2 eps`` suffices) and stay below the length of
-the reconstruction's edges; the encoder knows ``eps`` (it evaluates its own decoder) and stores
-``tol`` with the network. The tests split a sheet with a fin, SSP-remesh the pieces, give each
-piece its own smooth or per-vertex error ``eps`` and measure the crack (:func:`crack_width`):
-about ``eps`` before, below ``0.2 eps`` after (what is left is where a fin's end meets the sheet's
-own border; stitched segments are at ``1e-2 eps`` or less).
+The crack-closing names (:func:`close_cracks`, :func:`crack_width`, :func:`boundary_vertices`,
+:class:`CrackConfig`, :class:`CrackReport`) live in :mod:`nmc.mesh.cracks` and are re-exported
+here.
 """
 
 from __future__ import annotations
@@ -87,31 +52,29 @@ from numba import njit
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from nmc.errors import ConfigError, CorruptFileError, InvalidFaceIndexError, NonManifoldError
+from nmc.errors import ConfigError, InvalidFaceIndexError, NonManifoldError
+from nmc.mesh._edges import edge_groups as _edge_groups
 from nmc.mesh.core import Mesh
+from nmc.mesh.cracks import (
+    CrackConfig,
+    CrackReport,
+    boundary_vertices,
+    close_cracks,
+    crack_width,
+)
 
 __all__ = [
-    "WELD_FORMAT_VERSION",
     "CrackConfig",
     "CrackReport",
     "ManifoldConfig",
     "ManifoldInfo",
     "SplitMap",
-    "WeldGroups",
     "boundary_vertices",
     "close_cracks",
     "crack_width",
-    "decode_weld_groups",
-    "encode_weld_groups",
     "make_manifold",
-    "merge_groups",
-    "restrict_groups",
     "split_nonmanifold",
-    "weld",
 ]
-
-#: Version byte at the start of :func:`encode_weld_groups` output.
-WELD_FORMAT_VERSION = 1
 
 
 # ---------------------------------------------------------------------------------------------
@@ -142,35 +105,6 @@ class ManifoldConfig:
     max_fix_rounds: int = 16
 
 
-@dataclass(frozen=True)
-class WeldGroups:
-    """Groups of vertex indices that must end up at one position (CSR layout).
-
-    Attributes
-    ----------
-    offsets : (G + 1,) int64
-        Group ``g`` is ``members[offsets[g]:offsets[g + 1]]``; every group has at least 2 members.
-    members : (M,) int64
-        Vertex indices, ascending within a group; no index is in two groups.
-    """
-
-    offsets: np.ndarray
-    members: np.ndarray
-
-    @property
-    def n_groups(self) -> int:
-        return int(len(self.offsets) - 1)
-
-    def group_of(self) -> np.ndarray:
-        """(M,) int64: the group of each entry of ``members``."""
-        return np.repeat(np.arange(self.n_groups, dtype=np.int64), np.diff(self.offsets))
-
-    def as_lists(self) -> list[list[int]]:
-        """The groups as Python lists (for tests and messages)."""
-        return [self.members[a:b].tolist() for a, b in zip(self.offsets[:-1], self.offsets[1:],
-                                                           strict=True)]
-
-
 @dataclass
 class SplitMap:
     """How the output of :func:`split_nonmanifold` relates to its input.
@@ -192,10 +126,6 @@ class SplitMap:
     flipped: np.ndarray
     n_input_vertices: int
     n_input_faces: int
-
-    def groups(self) -> WeldGroups:
-        """Weld groups: output vertices copying one input vertex (groups of 2 or more only)."""
-        return _groups_from_labels(self.vertex_source)
 
 
 @dataclass
@@ -238,53 +168,6 @@ class ManifoldInfo:
     def to_dict(self) -> dict:
         """JSON-ready counts (the map is left out)."""
         return {k: int(v) for k, v in self.__dict__.items() if k != "split_map"}
-
-
-@dataclass(frozen=True)
-class CrackConfig:
-    """Options of :func:`close_cracks`.
-
-    Attributes
-    ----------
-    iterations : int
-        Snapping rounds; a crack between two moving borders shrinks by about half per round when
-        the borders are not parallel, and closes in one round when they are.
-    exclude_rings : int
-        Faces touching this many rings around a vertex are its own sheet and never targets (1:
-        faces with a vertex in the one-ring).
-    stitch : bool
-        After snapping, fan each border face whose edge now lies on a foreign sheet, with a new
-        vertex wherever the edge passes from one face of the sheet to the next, so that the
-        border follows the sheet exactly (no gap over rough sheets).
-    """
-
-    iterations: int = 4
-    exclude_rings: int = 1
-    stitch: bool = True
-
-
-@dataclass
-class CrackReport:
-    """What :func:`close_cracks` did.
-
-    Attributes
-    ----------
-    n_boundary_vertices : int
-    n_snapped : int
-        Boundary vertices moved at least once.
-    max_move : float
-        Largest total displacement of a vertex.
-    n_inserted : int
-        Vertices added by stitching.
-    n_fanned_faces : int
-        Border faces replaced by fans.
-    """
-
-    n_boundary_vertices: int
-    n_snapped: int
-    max_move: float
-    n_inserted: int = 0
-    n_fanned_faces: int = 0
 
 
 # ---------------------------------------------------------------------------------------------
@@ -423,172 +306,6 @@ def _pair_fans(starts, counts, he_sorted, faces, verts, lo_of_edge, hi_of_edge):
     return out[:npairs]
 
 
-@njit(cache=True)
-def _closest_on_triangle(p, a, b, c):  # pragma: no cover - numba
-    """Closest point to p on triangle abc (Voronoi-region case analysis)."""
-    ab = b - a
-    ac = c - a
-    ap = p - a
-    d1 = ab @ ap
-    d2 = ac @ ap
-    if d1 <= 0.0 and d2 <= 0.0:
-        return a.copy()
-    bp = p - b
-    d3 = ab @ bp
-    d4 = ac @ bp
-    if d3 >= 0.0 and d4 <= d3:
-        return b.copy()
-    vc = d1 * d4 - d3 * d2
-    if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
-        return a + (d1 / (d1 - d3)) * ab
-    cp = p - c
-    d5 = ab @ cp
-    d6 = ac @ cp
-    if d6 >= 0.0 and d5 <= d6:
-        return c.copy()
-    vb = d5 * d2 - d1 * d6
-    if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
-        return a + (d2 / (d2 - d6)) * ac
-    va = d3 * d6 - d5 * d4
-    if va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:
-        w = (d4 - d3) / ((d4 - d3) + (d5 - d6))
-        return b + w * (c - b)
-    den = va + vb + vc
-    if den == 0.0:  # degenerate triangle: fall back to its vertices
-        return a.copy()
-    v = vb / den
-    w = vc / den
-    return a + ab * v + ac * w
-
-
-@njit(cache=True)
-def _closest_nonlocal(points, owners, cand_ptr, cand_face, faces, verts, local_ptr, local_v,
-                      n_vertices, moving):  # pragma: no cover - numba
-    """For each query point: closest point on a candidate face sharing no vertex with its locals.
-
-    owners : (Q, 2) vertex ids whose local sets are excluded (-1 = none).
-    Returns (Q, 3) closest points, (Q,) distances (inf if none), (Q,) bool target-face-moves.
-    """
-    q = len(points)
-    best = np.empty((q, 3))
-    dist = np.full(q, np.inf)
-    tmov = np.zeros(q, dtype=np.bool_)
-    mark = np.zeros(n_vertices, dtype=np.bool_)
-    for i in range(q):
-        for t in range(2):
-            o = owners[i, t]
-            if o >= 0:
-                for j in range(local_ptr[o], local_ptr[o + 1]):
-                    mark[local_v[j]] = True
-        p = points[i]
-        for j in range(cand_ptr[i], cand_ptr[i + 1]):
-            f = cand_face[j]
-            a = faces[f, 0]
-            b = faces[f, 1]
-            c = faces[f, 2]
-            if mark[a] or mark[b] or mark[c]:
-                continue
-            x = _closest_on_triangle(p, verts[a], verts[b], verts[c])
-            dd = np.sqrt(((x - p) ** 2).sum())
-            if dd < dist[i]:
-                dist[i] = dd
-                best[i] = x
-                tmov[i] = moving[a] or moving[b] or moving[c]
-        for t in range(2):
-            o = owners[i, t]
-            if o >= 0:
-                for j in range(local_ptr[o], local_ptr[o + 1]):
-                    mark[local_v[j]] = False
-    return best, dist, tmov
-
-
-@njit(cache=True)
-def _nearest_face(p, lo, hi, cand_face, faces, verts, mark):  # pragma: no cover - numba
-    """Closest unmarked candidate face to p: (face or -1, closest point, distance)."""
-    bf = -1
-    bd = np.inf
-    bx = p.copy()
-    for j in range(lo, hi):
-        f = cand_face[j]
-        a = faces[f, 0]
-        b = faces[f, 1]
-        c = faces[f, 2]
-        if mark[a] or mark[b] or mark[c]:
-            continue
-        x = _closest_on_triangle(p, verts[a], verts[b], verts[c])
-        d = np.sqrt(((x - p) ** 2).sum())
-        if d < bd:
-            bd = d
-            bf = f
-            bx = x
-    return bf, bx, bd
-
-
-@njit(cache=True)
-def _stitch_points(ends, owners, cand_ptr, cand_face, faces, verts, local_ptr, local_v,
-                   n_vertices, tol, n_samples):  # pragma: no cover - numba
-    """Points where each edge's projection onto foreign faces passes from one face to the next.
-
-    ends : (E, 2, 3) segment ends; owners : (E, 2) their vertices (local sets excluded).
-    Returns CSR (E + 1,) offsets and (K, 3) points, in order from the first end to the second.
-    """
-    ne = len(ends)
-    cap = 0
-    for e in range(ne):
-        cap += 4 * n_samples[e]
-    pts = np.empty((cap, 3))
-    ptr = np.zeros(ne + 1, dtype=np.int64)
-    mark = np.zeros(n_vertices, dtype=np.bool_)
-    k = 0
-    for e in range(ne):
-        for t in range(2):
-            o = owners[e, t]
-            for j in range(local_ptr[o], local_ptr[o + 1]):
-                mark[local_v[j]] = True
-        p0 = ends[e, 0]
-        d = ends[e, 1] - p0
-        lo = cand_ptr[e]
-        hi = cand_ptr[e + 1]
-        m = n_samples[e]
-        fprev, _, dprev = _nearest_face(p0, lo, hi, cand_face, faces, verts, mark)
-        tprev = 0.0
-        for s in range(1, m + 1):
-            tc = s / m
-            fc, _, dc = _nearest_face(p0 + tc * d, lo, hi, cand_face, faces, verts, mark)
-            if fc >= 0 and fprev >= 0 and dc <= tol and dprev <= tol:
-                # Every face change between tprev and tc, in order (several faces may be crossed
-                # within one sample step).
-                a0 = tprev
-                fa = fprev
-                for _rep in range(16):
-                    if fa == fc or k >= len(pts):
-                        break
-                    a = a0
-                    b = tc
-                    for _ in range(30):
-                        mid = 0.5 * (a + b)
-                        fm, _, _ = _nearest_face(p0 + mid * d, lo, hi, cand_face, faces, verts,
-                                                 mark)
-                        if fm == fa:
-                            a = mid
-                        else:
-                            b = mid
-                    fb, xb, _ = _nearest_face(p0 + b * d, lo, hi, cand_face, faces, verts, mark)
-                    pts[k] = xb
-                    k += 1
-                    fa = fb
-                    a0 = b
-            fprev = fc
-            dprev = dc
-            tprev = tc
-        ptr[e + 1] = k
-        for t in range(2):
-            o = owners[e, t]
-            for j in range(local_ptr[o], local_ptr[o + 1]):
-                mark[local_v[j]] = False
-    return ptr, pts[:k]
-
-
 # ---------------------------------------------------------------------------------------------
 # splitting
 # ---------------------------------------------------------------------------------------------
@@ -602,23 +319,6 @@ def _check_input(mesh: Mesh) -> tuple[np.ndarray, np.ndarray]:
             "fix the mesh file"
         )
     return v, f
-
-
-def _edge_groups(faces: np.ndarray, nv: int):
-    """Half-edges sorted by undirected edge: (order, starts, counts, edge_of_half_edge, u, w)."""
-    u = faces.ravel()
-    w = faces[:, [1, 2, 0]].ravel()
-    key = np.minimum(u, w) * np.int64(max(nv, 1)) + np.maximum(u, w)
-    order = np.argsort(key, kind="stable")
-    ks = key[order]
-    start = np.ones(len(ks), dtype=bool)
-    start[1:] = ks[1:] != ks[:-1]
-    starts = np.flatnonzero(start)
-    counts = np.diff(np.append(starts, len(ks)))
-    edge_sorted = np.cumsum(start) - 1
-    edge_of = np.empty(len(ks), dtype=np.int64)
-    edge_of[order] = edge_sorted
-    return order, starts, counts, edge_of, u, w
 
 
 def _first_rows(a: np.ndarray) -> np.ndarray:
@@ -879,491 +579,3 @@ def make_manifold(mesh: Mesh, config: ManifoldConfig | None = None
         split_map=smap,
     )
     return out, info
-
-
-# ---------------------------------------------------------------------------------------------
-# index welding
-# ---------------------------------------------------------------------------------------------
-
-
-def _groups_from_labels(labels: np.ndarray) -> WeldGroups:
-    """Groups of indices with equal label (only labels used 2+ times), sorted by first member."""
-    labels = np.asarray(labels, dtype=np.int64)
-    if len(labels) == 0:
-        return WeldGroups(np.zeros(1, np.int64), np.zeros(0, np.int64))
-    order = np.argsort(labels, kind="stable")  # ascending index within equal labels
-    ls = labels[order]
-    start = np.ones(len(ls), dtype=bool)
-    start[1:] = ls[1:] != ls[:-1]
-    st = np.flatnonzero(start)
-    cnt = np.diff(np.append(st, len(ls)))
-    multi = cnt > 1
-    members = order[np.repeat(multi, cnt)]
-    sizes = cnt[multi]
-    G = len(sizes)
-    off = np.zeros(G + 1, dtype=np.int64)
-    np.cumsum(sizes, out=off[1:])
-    rank = np.empty(G, dtype=np.int64)
-    go = np.argsort(members[off[:-1]], kind="stable")
-    rank[go] = np.arange(G)
-    o = np.argsort(np.repeat(rank, sizes), kind="stable")
-    new_off = np.zeros(G + 1, dtype=np.int64)
-    np.cumsum(sizes[go], out=new_off[1:])
-    return WeldGroups(new_off, members[o].astype(np.int64))
-
-
-def weld(vertices: np.ndarray, groups: WeldGroups) -> np.ndarray:
-    """Set every member of a group to the mean position of the group.
-
-    Parameters
-    ----------
-    vertices : (V, D) float
-    groups : WeldGroups
-        Indices into ``vertices``.
-
-    Returns
-    -------
-    (V, D) float64
-        A copy with the groups welded.
-    """
-    v = np.array(vertices, dtype=np.float64, copy=True)
-    if groups.n_groups == 0:
-        return v
-    if groups.members.max() >= len(v) or groups.members.min() < 0:
-        raise ConfigError(
-            f"weld groups refer to vertex {int(groups.members.max())} but there are only "
-            f"{len(v)} vertices; the groups belong to another mesh"
-        )
-    gid = groups.group_of()
-    flat = v.reshape(len(v), -1)
-    sums = np.zeros((groups.n_groups, flat.shape[1]))
-    np.add.at(sums, gid, flat[groups.members])
-    mean = sums / np.diff(groups.offsets)[:, None]
-    flat[groups.members] = mean[gid]
-    return v
-
-
-def merge_groups(vertices: np.ndarray, faces: np.ndarray, groups: WeldGroups
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Merge each group into one vertex (at the group mean): undoes a split.
-
-    Parameters
-    ----------
-    vertices : (V, 3) float
-    faces : (F, 3) int
-    groups : WeldGroups
-
-    Returns
-    -------
-    vertices : (V', 3) float64
-        The first member of each group stands for the group; other members are removed.
-    faces : (F, 3) int64
-        Renumbered.
-    vertex_map : (V,) int64
-        New index of each old vertex.
-    """
-    v = weld(vertices, groups)
-    n = len(v)
-    rep = np.arange(n, dtype=np.int64)
-    if groups.n_groups:
-        firsts = groups.members[groups.offsets[:-1]]
-        rep[groups.members] = firsts[groups.group_of()]
-    keep = rep == np.arange(n)
-    new = np.cumsum(keep) - 1
-    vmap = new[rep]
-    return v[keep], vmap[np.asarray(faces, dtype=np.int64)], vmap
-
-
-def restrict_groups(groups: WeldGroups, labels: np.ndarray) -> WeldGroups:
-    """Express groups over another vertex set whose vertex ``i`` stands for old vertex labels[i].
-
-    For example, the coarse vertices of a decimation descend from fine vertices
-    (``Decimation.fine_vertex_ids[Decimation.vertex_labels]``): the coarse copies of one input
-    vertex form a group. Entries of ``labels`` not in any group, and groups with fewer than two
-    labelled vertices, are dropped.
-
-    Parameters
-    ----------
-    groups : WeldGroups
-    labels : (N,) int
-        Old vertex index of each new vertex.
-
-    Returns
-    -------
-    WeldGroups
-        Over 0..N-1.
-    """
-    labels = np.asarray(labels, dtype=np.int64)
-    top = int(max(labels.max(initial=-1), groups.members.max(initial=-1))) + 1
-    gof = np.full(top, -1, dtype=np.int64)
-    gof[groups.members] = groups.group_of()
-    g = gof[labels]
-    sel = np.flatnonzero(g >= 0)
-    lab = np.full(len(labels), -1, dtype=np.int64)
-    lab[sel] = g[sel]
-    # Unique negative labels for ungrouped vertices keep them out of every group.
-    lab[lab < 0] = -1 - np.arange(int(np.count_nonzero(lab < 0)))
-    return _groups_from_labels(lab)
-
-
-# --- compact storage --------------------------------------------------------------------------
-
-
-def _varint_encode(values: np.ndarray) -> bytes:
-    """Unsigned LEB128 of each value of a (N,) non-negative int64 array, concatenated."""
-    v = np.asarray(values, dtype=np.uint64)
-    if len(v) == 0:
-        return b""
-    nbits = np.zeros(len(v), dtype=np.int64)
-    x = v.copy()
-    while np.any(x):
-        nz = x > 0
-        nbits[nz] += 1
-        x >>= np.uint64(1)
-    nbytes = np.maximum(1, (nbits + 6) // 7)
-    owner = np.repeat(np.arange(len(v)), nbytes)
-    pos = np.arange(int(nbytes.sum())) - np.repeat(np.cumsum(nbytes) - nbytes, nbytes)
-    byte = (v[owner] >> (np.uint64(7) * pos.astype(np.uint64))) & np.uint64(0x7F)
-    more = pos < nbytes[owner] - 1
-    return (byte.astype(np.uint8) | (more.astype(np.uint8) << 7)).tobytes()
-
-
-def _varint_decode(data: bytes) -> np.ndarray:
-    """Inverse of :func:`_varint_encode`; every varint at most 9 bytes (63 bits)."""
-    b = np.frombuffer(bytes(data), dtype=np.uint8)
-    if len(b) == 0:
-        return np.zeros(0, dtype=np.int64)
-    ends = np.flatnonzero(b < 0x80)
-    if len(ends) == 0 or ends[-1] != len(b) - 1:
-        raise CorruptFileError("weld groups: the data ends inside a varint; the file is corrupt")
-    starts = np.concatenate([[0], ends[:-1] + 1])
-    lens = ends - starts + 1
-    if lens.max() > 9:
-        raise CorruptFileError("weld groups: a varint is longer than 9 bytes; the file is corrupt")
-    pos = np.arange(len(b)) - np.repeat(starts, lens)
-    part = (b & 0x7F).astype(np.uint64) << (np.uint64(7) * pos.astype(np.uint64))
-    return np.add.reduceat(part, starts).astype(np.int64)
-
-
-def encode_weld_groups(groups: WeldGroups | SplitMap) -> bytes:
-    """Store weld groups compactly.
-
-    Layout, all unsigned LEB128 varints::
-
-        version (= WELD_FORMAT_VERSION), G,
-        G gaps      first[g] - first[g-1] - 1   (first[-1] = -1; groups sorted by first member),
-        G sizes     size[g] - 2,
-        sum(size - 1) gaps   member[i] - member[i-1] - 1 within each group.
-
-    The groups of a :class:`SplitMap` (copies are consecutive) take about 3 bytes per group.
-
-    Parameters
-    ----------
-    groups : WeldGroups or SplitMap
-
-    Returns
-    -------
-    bytes
-    """
-    if isinstance(groups, SplitMap):
-        groups = groups.groups()
-    off, mem = groups.offsets, groups.members
-    G = groups.n_groups
-    if G == 0:
-        return _varint_encode(np.array([WELD_FORMAT_VERSION, 0]))
-    sizes = np.diff(off)
-    firsts = mem[off[:-1]]
-    if np.any(sizes < 2) or np.any(np.diff(firsts) <= 0) or firsts[0] < 0:
-        raise ConfigError("weld groups must have 2+ members each and distinct first members")
-    fg = np.diff(np.concatenate([[-1], firsts])) - 1
-    inner_mask = np.ones(len(mem), dtype=bool)
-    inner_mask[off[:-1]] = False
-    inner = (mem[1:] - mem[:-1] - 1)[inner_mask[1:]]
-    if np.any(inner < 0):
-        raise ConfigError("weld group members must be strictly increasing within a group")
-    vals = np.concatenate([[WELD_FORMAT_VERSION, G], fg, sizes - 2, inner])
-    return _varint_encode(vals.astype(np.int64))
-
-
-def decode_weld_groups(data: bytes, n_vertices: int) -> WeldGroups:
-    """Inverse of :func:`encode_weld_groups`, validating every value.
-
-    Parameters
-    ----------
-    data : bytes
-    n_vertices : int
-        Number of vertices the groups refer to (known to the decoder from its own data).
-
-    Returns
-    -------
-    WeldGroups
-
-    Raises
-    ------
-    CorruptFileError
-        For a truncated or malformed stream, an unknown version, an index >= n_vertices, or a
-        vertex in two groups. Memory use is bounded by a small multiple of ``len(data)`` and
-        ``n_vertices``.
-    """
-    n_vertices = int(n_vertices)
-    vals = _varint_decode(data)
-    if len(vals) < 2:
-        raise CorruptFileError("weld groups: the data is too short for its header")
-    if vals[0] != WELD_FORMAT_VERSION:
-        raise CorruptFileError(
-            f"weld groups: format version {int(vals[0])} is not {WELD_FORMAT_VERSION}; the file "
-            "is corrupt or from a newer encoder"
-        )
-    G = int(vals[1])
-    rest = vals[2:]
-    if G > n_vertices // 2 or 2 * G > len(rest):
-        raise CorruptFileError(
-            f"weld groups: {G} groups cannot fit {n_vertices} vertices / {len(data)} bytes"
-        )
-    fg, sz, inner = rest[:G], rest[G:2 * G], rest[2 * G:]
-    if np.any(fg >= n_vertices) or np.any(sz > n_vertices):
-        raise CorruptFileError("weld groups: a group index or size exceeds the vertex count")
-    sizes = sz + 2
-    total = int(sizes.sum())
-    if total > n_vertices or len(inner) != total - G:
-        raise CorruptFileError(
-            f"weld groups: the groups announce {total} members but the data holds "
-            f"{len(inner) + G}, or more than {n_vertices} vertices"
-        )
-    if np.any(inner >= n_vertices):
-        raise CorruptFileError("weld groups: a member index exceeds the vertex count")
-    firsts = np.cumsum(fg + 1) - 1  # G * n_vertices at most: no overflow
-    if G and firsts[-1] >= n_vertices:
-        raise CorruptFileError("weld groups: a member index exceeds the vertex count")
-    offsets = np.zeros(G + 1, dtype=np.int64)
-    np.cumsum(sizes, out=offsets[1:])
-    steps = np.zeros(total, dtype=np.int64)
-    is_first = np.zeros(total, dtype=bool)
-    is_first[offsets[:-1]] = True
-    steps[~is_first] = inner + 1
-    gid = np.repeat(np.arange(G), sizes)
-    cs = np.cumsum(steps)  # total * n_vertices at most
-    members = firsts[gid] + cs - cs[offsets[:-1]][gid]
-    if total and (members.max() >= n_vertices or members.min() < 0):
-        raise CorruptFileError("weld groups: a member index exceeds the vertex count")
-    if total and np.bincount(members, minlength=1).max() > 1:
-        raise CorruptFileError("weld groups: a vertex belongs to two groups; the file is corrupt")
-    return WeldGroups(offsets, members.astype(np.int64))
-
-
-# ---------------------------------------------------------------------------------------------
-# geometric crack closing
-# ---------------------------------------------------------------------------------------------
-
-
-def boundary_vertices(faces: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.ndarray]:
-    """Boundary vertices and boundary edges (edges used by exactly one face).
-
-    Parameters
-    ----------
-    faces : (F, 3) int
-    n_vertices : int
-
-    Returns
-    -------
-    vertices : (B,) int64
-        Sorted.
-    edges : (E_b, 2) int64
-        In face winding order.
-    """
-    bv, e, _ = _boundary(faces, n_vertices)
-    return bv, e
-
-
-def _boundary(faces: np.ndarray, n_vertices: int):
-    """(boundary vertices, (E_b, 2) edges in winding order, (E_b,) owning face)."""
-    f = np.asarray(faces, dtype=np.int64)
-    order, starts, counts, _, u, w = _edge_groups(f, n_vertices)
-    h = order[starts[counts == 1]]
-    e = np.stack([u[h], w[h]], axis=1)
-    return np.unique(e.ravel()), e, h // 3
-
-
-def _local_sets(faces: np.ndarray, nv: int, rings: int):
-    """CSR of the vertices within ``rings`` edges of each vertex (itself included)."""
-    f = np.asarray(faces, dtype=np.int64)
-    a = np.concatenate([f[:, 0], f[:, 1], f[:, 2], np.arange(nv)])
-    b = np.concatenate([f[:, 1], f[:, 2], f[:, 0], np.arange(nv)])
-    adj = coo_matrix((np.ones(len(a), dtype=np.int32), (a, b)), shape=(nv, nv)).tocsr()
-    adj = ((adj + adj.T) > 0).astype(np.int32)
-    reach = adj
-    for _ in range(rings - 1):
-        reach = ((reach @ adj) > 0).astype(np.int32)
-    reach = reach.tocsr()
-    reach.sort_indices()
-    return reach.indptr.astype(np.int64), reach.indices.astype(np.int64)
-
-
-def _candidates(points: np.ndarray, verts: np.ndarray, faces: np.ndarray, radius: float):
-    """CSR of the faces whose bounding sphere comes within ``radius`` of each point."""
-    from scipy.spatial import cKDTree
-
-    cen = verts[faces].mean(axis=1)
-    rad = np.sqrt(((verts[faces] - cen[:, None, :]) ** 2).sum(axis=2)).max(axis=1)
-    r = radius + float(rad.max())
-    pairs = cKDTree(points).sparse_distance_matrix(cKDTree(cen), r, output_type="ndarray")
-    i = pairs["i"].astype(np.int64)
-    j = pairs["j"].astype(np.int64)
-    o = np.argsort(i, kind="stable")
-    ptr = np.zeros(len(points) + 1, dtype=np.int64)
-    np.cumsum(np.bincount(i, minlength=len(points)), out=ptr[1:])
-    return ptr, j[o]
-
-
-def close_cracks(vertices: np.ndarray, faces: np.ndarray, tol: float,
-                 config: CrackConfig | None = None, *, candidates: np.ndarray | None = None
-                 ) -> tuple[np.ndarray, np.ndarray, CrackReport]:
-    """Snap boundary vertices onto nearby foreign surface so that split seams close.
-
-    Parameters
-    ----------
-    vertices : (V, 3) float
-        The decoded surface (all pieces in one array).
-    faces : (F, 3) int
-    tol : float
-        Largest gap to close, in the units of ``vertices``; keep it below the length of the
-        surface's edges (see the module docstring).
-    config : CrackConfig, optional
-    candidates : (V,) bool, optional
-        Restrict snapping to these vertices (e.g. those near a stored seam); by default every
-        boundary vertex.
-
-    Returns
-    -------
-    vertices : (V', 3) float64
-        The input vertices (seam vertices moved), then the vertices inserted by stitching.
-    faces : (F', 3) int64
-        The input faces, less the border faces that were fanned, then the fans.
-    CrackReport
-    """
-    cfg = config or CrackConfig()
-    if not tol > 0:
-        raise ConfigError(f"tol must be positive, got {tol!r}")
-    x0 = np.array(vertices, dtype=np.float64, copy=True)
-    f = np.asarray(faces, dtype=np.int64).copy()
-    nv = len(x0)
-    bverts, bedges, bface = _boundary(f, nv)
-    if candidates is not None:
-        bverts = bverts[np.asarray(candidates, dtype=bool)[bverts]]
-    if len(bverts) == 0 or len(f) == 0:
-        return x0, f, CrackReport(len(bverts), 0, 0.0, 0, 0)
-    lptr, lv = _local_sets(f, nv, max(1, cfg.exclude_rings))
-    moving = np.zeros(nv, dtype=bool)
-    moving[bverts] = True
-    owners = np.stack([bverts, np.full(len(bverts), -1)], axis=1)
-    x = x0.copy()
-    snapped = np.zeros(len(bverts), dtype=bool)
-    on_sheet = np.zeros(nv, dtype=bool)
-    for it in range(cfg.iterations + 1):
-        ptr, cand = _candidates(x[bverts], x, f, tol)
-        best, dist, tmov = _closest_nonlocal(x[bverts], owners, ptr, cand, f, x, lptr, lv, nv,
-                                             moving)
-        hit = dist <= tol
-        if it == cfg.iterations or not hit.any():
-            on_sheet[bverts] = hit & ~tmov & (dist <= 1e-9 * tol)
-            break
-        step = np.where(tmov, 0.5, 1.0)[:, None]
-        hv = bverts[hit]
-        x[hv] = x[hv] + step[hit] * (best[hit] - x[hv])
-        snapped |= hit
-    move = np.sqrt(((x[bverts] - x0[bverts]) ** 2).sum(axis=1))
-    n_new = n_fanned = 0
-    if cfg.stitch:
-        x, f, n_new, n_fanned = _stitch(x, f, bedges, bface, on_sheet, lptr, lv, tol)
-    return x, f, CrackReport(len(bverts), int(snapped.sum()), float(move.max()), n_new,
-                             n_fanned)
-
-
-def _stitch(x, f, bedges, bface, on_sheet, lptr, lv, tol):
-    """Fan border faces whose edge lies on a foreign sheet, adding a vertex at each face change."""
-    nv = len(x)
-    sel = np.flatnonzero(on_sheet[bedges[:, 0]] & on_sheet[bedges[:, 1]])
-    # A face with two such edges is left alone (it would need a two-sided fan).
-    sel = sel[np.bincount(bface[sel], minlength=len(f))[bface[sel]] == 1]
-    if len(sel) == 0:
-        return x, f, 0, 0
-    e = bedges[sel]
-    ends = np.stack([x[e[:, 0]], x[e[:, 1]]], axis=1)
-    length = np.linalg.norm(ends[:, 1] - ends[:, 0], axis=1)
-    mid = ends.mean(axis=1)
-    ptr, cand = _candidates(mid, x, f, tol + 0.5 * float(length.max()))
-    el = np.linalg.norm(x[f] - x[np.roll(f, 1, axis=1)], axis=2)
-    h = float(np.median(el))
-    n_samples = np.clip(np.ceil(4 * length / max(h, 1e-300)).astype(np.int64), 4, 256)
-    pptr, pts = _stitch_points(ends, e, ptr, cand, f, x, lptr, lv, nv, tol, n_samples)
-    k = np.diff(pptr)
-    use = k > 0
-    if not use.any():
-        return x, f, 0, 0
-    sel, e, pptr_u, k = sel[use], e[use], pptr[:-1][use], k[use]
-    face_id = bface[sel]
-    fr = f[face_id]
-    # Opposite corner: the face vertex that is neither edge end.
-    c = fr.sum(axis=1) - e[:, 0] - e[:, 1]
-    new_idx = nv + np.arange(int(k.sum()), dtype=np.int64)
-    take = np.repeat(pptr_u, k) + (np.arange(int(k.sum())) - np.repeat(np.cumsum(k) - k, k))
-    x = np.vstack([x, pts[take]])
-    # Chains a, p1 .. pk, b per edge, flattened; fan faces (chain[i], chain[i + 1], c).
-    m = k + 2
-    chain = np.empty(int(m.sum()), dtype=np.int64)
-    start = np.cumsum(m) - m
-    chain[start] = e[:, 0]
-    chain[start + m - 1] = e[:, 1]
-    inner = np.ones(len(chain), dtype=bool)
-    inner[start] = False
-    inner[start + m - 1] = False
-    chain[inner] = new_idx
-    nf_e = m - 1
-    first = np.repeat(start, nf_e) + (np.arange(int(nf_e.sum())) - np.repeat(np.cumsum(nf_e) -
-                                                                            nf_e, nf_e))
-    fan = np.stack([chain[first], chain[first + 1], np.repeat(c, nf_e)], axis=1)
-    keep = np.ones(len(f), dtype=bool)
-    keep[face_id] = False
-    return x, np.vstack([f[keep], fan]), int(k.sum()), int(len(face_id))
-
-
-def crack_width(vertices: np.ndarray, faces: np.ndarray, radius: float, *,
-                samples_per_edge: int = 5, exclude_rings: int = 1) -> float:
-    """Largest distance from a seam edge to the nearest foreign surface.
-
-    Points spread along every boundary edge (``samples_per_edge`` per edge, ends included) are
-    measured against faces sharing no vertex with the edge ends' ``exclude_rings``
-    neighbourhoods. A boundary edge is a *seam edge* when both its ends have foreign surface
-    within ``radius``; other boundary edges (true borders, or borders that only meet another sheet
-    at one end) are ignored. Choose ``radius`` above the expected crack and below the edge length.
-
-    Parameters
-    ----------
-    vertices : (V, 3) float
-    faces : (F, 3) int
-    radius : float
-
-    Returns
-    -------
-    float
-        0.0 when there is no seam edge.
-    """
-    x = np.asarray(vertices, dtype=np.float64)
-    f = np.asarray(faces, dtype=np.int64)
-    nv = len(x)
-    _, be = boundary_vertices(f, nv)
-    if len(be) == 0:
-        return 0.0
-    t = np.linspace(0.0, 1.0, max(2, samples_per_edge))
-    pts = (x[be[:, 0]][:, None, :] * (1 - t)[None, :, None]
-           + x[be[:, 1]][:, None, :] * t[None, :, None]).reshape(-1, 3)
-    owners = np.repeat(be, len(t), axis=0)
-    lptr, lv = _local_sets(f, nv, max(1, exclude_rings))
-    ptr, cand = _candidates(pts, x, f, radius)
-    _, dist, _ = _closest_nonlocal(pts, owners, ptr, cand, f, x, lptr, lv, nv,
-                                   np.zeros(nv, dtype=bool))
-    d = dist.reshape(len(be), len(t))
-    seam = (d[:, 0] <= radius) & (d[:, -1] <= radius)
-    if not seam.any():
-        return 0.0
-    return float(d[seam].max())
