@@ -372,3 +372,84 @@ def test_shared_meshes_become_manifold_and_decimate(name, merge):
     assert info.n_split_vertices > 0
     dec = decimate(out.vertices, out.faces, target_vertices=2000)
     assert len(dec.vertices) <= 2000 and dec.reached
+
+
+# --- the repair entry point -------------------------------------------------------------------
+
+
+def _messy_mesh():
+    """Two cones touching at the apex, an unreferenced vertex, a repeated-index and a duplicate
+    (reversed) face."""
+    v1, f1 = cone(1.0)
+    v2, f2 = cone(-1.0)
+    f2 = np.where(f2 == 0, 0, f2 + len(v1) - 1)
+    v = np.vstack([v1, v2[1:], [[9.0, 9.0, 9.0]]])
+    f = np.vstack([f1, f2, f1[2, ::-1], [[3, 3, 4]]])
+    return Mesh(v, f)
+
+
+@pytest.mark.parametrize("which", ["messy", "soup3", "soup7"])
+def test_repair_default_is_make_manifold_bit_for_bit(which):
+    from nmc.mesh.repair import repair
+
+    if which == "messy":
+        m = _messy_mesh()
+    else:
+        rng = np.random.default_rng(int(which[-1]))
+        m = Mesh(rng.normal(size=(20, 3)), rng.integers(0, 20, size=(70, 3)))
+    out, rep = repair(m)
+    ref, info = make_manifold(m)
+    for a, b in ((out.vertices, ref.vertices), (out.faces, ref.faces),
+                 (rep.vertex_source, info.split_map.vertex_source),
+                 (rep.face_source, info.split_map.face_source)):
+        assert a.dtype == b.dtype and a.tobytes() == b.tobytes()
+    assert rep.manifold.to_dict() == info.to_dict()
+
+
+def test_repair_counts_and_maps():
+    from nmc.mesh.repair import repair
+
+    m = _messy_mesh()
+    out, rep = repair(m)
+    assert_manifold(out)
+    assert (rep.n_vertices_in, rep.n_faces_in) == (m.n_vertices, m.n_faces)
+    assert rep.n_removed_unreferenced == 1 and rep.manifold.n_dropped_faces == 2
+    assert rep.manifold.n_split_vertices == 1 and rep.changed
+    # every output vertex and face traced back to the input by the maps
+    np.testing.assert_array_equal(out.vertices, m.vertices[rep.vertex_source])
+    src = m.faces[rep.face_source]
+    np.testing.assert_array_equal(np.sort(rep.vertex_source[out.faces], axis=1), np.sort(src, 1))
+    assert rep.n_vertices_out == m.n_vertices - 1 + 1  # one unreferenced gone, one apex copy
+
+
+def test_repair_welds_a_triangle_soup():
+    from nmc.mesh.repair import RepairConfig, repair
+
+    v, f = icosphere(2)
+    soup = Mesh(v[f].reshape(-1, 3), np.arange(3 * len(f)).reshape(-1, 3))  # as an STL loads
+    assert inspect_mesh(soup).n_boundary_edges == 3 * len(f)
+    plain, _ = repair(soup)
+    assert inspect_mesh(plain).n_boundary_edges == 3 * len(f)  # compress's default: no welding
+    out, rep = repair(soup, RepairConfig(merge_duplicate_vertices=True))
+    r = inspect_mesh(out)
+    assert r.is_watertight and not r.inconsistent_winding
+    assert out.n_vertices == len(v) and rep.n_merged_vertices == 3 * len(f) - len(v)
+    np.testing.assert_array_equal(out.vertices[out.faces], soup.vertices[soup.faces])
+
+
+def test_repair_zero_area_faces_optional():
+    from nmc.errors import ConfigError as CE
+    from nmc.mesh.repair import RepairConfig, repair
+
+    v, f = icosphere(1)
+    # a sliver: vertex 0, 1 and their midpoint (collinear, distinct indices)
+    v2 = np.vstack([v, (v[f[0, 0]] + v[f[0, 1]]) / 2])
+    m = Mesh(v2, np.vstack([f, [[f[0, 0], f[0, 1], len(v)]]]))
+    _, keep = repair(m)
+    assert keep.n_removed_zero_area == 0 and keep.n_faces_out == len(f) + 1
+    out, rep = repair(m, RepairConfig(remove_zero_area_faces=True))
+    assert rep.n_removed_zero_area == 1 and rep.n_faces_out == len(f)
+    assert rep.n_removed_unreferenced == 1  # the midpoint no longer used
+    np.testing.assert_array_equal(out.vertices, v)
+    with pytest.raises(CE):
+        repair(m, RepairConfig(area_rel_tol=-1.0))

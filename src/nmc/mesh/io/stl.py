@@ -3,8 +3,8 @@
 STL has no shared vertices: each triangle brings its own three corners, so a loaded mesh has
 ``V = 3 F`` and faces ``[[0, 1, 2], [3, 4, 5], ...]``, in file order; positions are float32 in a
 binary file. Nothing is merged (weld coincident corners with
-``nmc.mesh.repair.repair(mesh, merge_duplicate_vertices=True)``). Facet normals are recomputed
-from the corners on writing and ignored on reading.
+``nmc.mesh.repair.repair(mesh, RepairConfig(merge_duplicate_vertices=True))``). Facet normals
+are recomputed from the corners on writing and ignored on reading.
 
 trimesh reads both kinds exactly as the file holds them (checked against hand-written files in
 ``tests/test_io.py``: ascii, and binary whose 80-byte header starts with ``solid``), so no parser
