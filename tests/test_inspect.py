@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from collections import defaultdict
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -239,3 +240,72 @@ def test_shared_bunny_and_igea():
 def test_shared_dragon_zero_area_faces():
     r = inspect_file(shared_path("meshes", "stanford_dragon.drc"))
     assert r.n_faces == 871306 and r.n_zero_area_faces == 105118
+
+
+# --- `nmc inspect` in a subprocess ------------------------------------------------------------
+
+
+def _nmc(*args: str):
+    import os
+    import subprocess
+    import sys
+
+    import nmc
+
+    env = dict(os.environ)
+    src = str(Path(nmc.__file__).resolve().parents[1])
+    env["PYTHONPATH"] = src + os.pathsep + env.get("PYTHONPATH", "")
+    return subprocess.run([sys.executable, "-m", "nmc", *args], capture_output=True, text=True,
+                          env=env, timeout=120)
+
+
+def _fin_and_junk_obj(path: Path) -> Mesh:
+    """Two triangles in a plane, a fin on their shared edge (3 faces on it), a repeated-index
+    face, two duplicate faces and two unreferenced vertices; written as OBJ."""
+    v = np.array([[0, 0, 0], [1, 0, 0], [0.5, 1, 0], [0.5, -1, 0], [0.5, 0, 1],
+                  [5, 5, 5], [6, 6, 6]], float)
+    f = np.array([[0, 1, 2], [1, 0, 3], [0, 1, 4], [2, 2, 0], [2, 1, 0], [0, 2, 1]])
+    text = "".join(f"v {x} {y} {z}\n" for x, y, z in v)
+    text += "".join(f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in f)
+    path.write_text(text)
+    return Mesh(v, f)
+
+
+def test_cli_inspect_says_what_compress_does(tmp_path):
+    from nmc.mesh.repair import repair
+
+    p = tmp_path / "fin.obj"
+    mesh = _fin_and_junk_obj(p)
+    res = _nmc("inspect", str(p))
+    assert res.returncode == 0, res.stderr
+    out = res.stdout
+    assert "repair it first" not in out and "clean_mesh" not in out
+    assert ("note: compress will split the 1 non-manifold edge and 2 vertices into manifold "
+            "pieces (2 vertex copies added") in out
+    assert ("note: compress will drop the 1 face with a repeated vertex, 2 duplicate faces, "
+            "2 unreferenced vertices") in out
+    # and that is what compress's repair does
+    fixed, rep = repair(mesh)
+    r = inspect_mesh(fixed)
+    assert r.is_manifold and not r.inconsistent_winding
+    assert rep.manifold.n_dropped_faces == 1 + 2 and rep.n_removed_unreferenced == 2
+    assert rep.manifold.n_nonmanifold_edges == 1
+
+
+def test_cli_inspect_clean_mesh_has_no_notes(tmp_path):
+    v, f = icosphere(1)
+    p = save_mesh(tmp_path / "s.obj", (v, f))
+    res = _nmc("inspect", str(p))
+    assert res.returncode == 0 and "note:" not in res.stdout
+
+
+def test_cli_inspect_obj_errors_count_from_one(tmp_path):
+    p = tmp_path / "bad.obj"
+    p.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\nf 1 2 7\n")
+    res = _nmc("inspect", str(p))
+    assert res.returncode != 0
+    assert "line 5, face 2: refers to vertex 7, but the file has vertices 1..3" in res.stderr
+    q = tmp_path / "nan.obj"
+    q.write_text("v 0 0 0\nv 1 0 0\nv 0 nan 0\nf 1 2 3\n")
+    res = _nmc("inspect", str(q))
+    assert res.returncode != 0 and "line 3, vertex 3 = [0.0, nan, 0.0]" in res.stderr

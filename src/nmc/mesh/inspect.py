@@ -3,8 +3,11 @@
 The compression pipeline needs an edge-manifold input: successive self-parameterization flattens
 one-rings onto the plane (paper, Sec. 3.1, and the limitations in Sec. 5), so ``nmc inspect``
 reports what stands in the way (non-manifold edges and vertices, boundaries, degenerate and
-duplicate faces) before an encode is attempted. :func:`clean_mesh` removes the removable part and
-returns index maps that relate its output to its input.
+duplicate faces) before an encode is attempted, and what compress will do about each
+(:func:`compress_notes`: compress repairs its input itself, see :mod:`nmc.mesh.repair`).
+:func:`clean_mesh` removes the removable part and returns index maps that relate its output to
+its input; :func:`nmc.mesh.repair.repair` is the entry point that combines it with the manifold
+split.
 
 Definitions (all counts are exact, vectorized numpy; no per-element Python loops)
 ------------------------------------------------------------------------------------
@@ -51,6 +54,7 @@ __all__ = [
     "CleanReport",
     "MeshReport",
     "clean_mesh",
+    "compress_notes",
     "describe_file",
     "format_report",
     "inspect_file",
@@ -440,8 +444,12 @@ def _yn(b: bool) -> str:
     return "yes" if b else "no"
 
 
-def format_report(report: MeshReport) -> str:
-    """Human-readable multi-line summary of a :class:`MeshReport` (for ``nmc inspect``)."""
+def format_report(report: MeshReport, repair_report=None) -> str:
+    """Human-readable multi-line summary of a :class:`MeshReport` (for ``nmc inspect``).
+
+    The closing notes say what compress will do (:func:`compress_notes`, which takes the
+    optional ``repair_report``).
+    """
     r = report
     lines = []
     if r.source:
@@ -484,14 +492,79 @@ def format_report(report: MeshReport) -> str:
         f"closed: {_yn(r.is_closed)}   manifold: {_yn(r.is_manifold)}   "
         f"watertight: {_yn(r.is_watertight)}"
     )
-    advice = []
-    if r.n_nonmanifold_edges or r.n_nonmanifold_vertices:
-        advice.append("non-manifold input: nmc needs an edge-manifold mesh; repair it first")
-    if r.n_degenerate_faces or r.n_duplicate_faces or r.n_unreferenced_vertices:
-        advice.append("degenerate/duplicate faces or unreferenced vertices: clean_mesh removes "
-                      "them")
-    lines += [f"note: {a}" for a in advice]
+    lines += [f"note: {a}" for a in compress_notes(r, repair_report)]
     return "\n".join(lines)
+
+
+def _n(count: int, one: str, many: str | None = None) -> str:
+    """'1 face', '3 faces' (or the given plural), with thousands separators."""
+    return f"{count:,} " + (one if count == 1 else (many or one + "s"))
+
+
+def compress_notes(report: MeshReport, repair_report=None) -> list[str]:
+    """What ``nmc compress`` will do about the problems a report shows, one sentence each.
+
+    compress repairs its input itself (:func:`nmc.mesh.repair.repair` with the default
+    :class:`~nmc.mesh.repair.RepairConfig`): it drops repeated-index and duplicate faces and
+    unreferenced vertices, orients every component consistently, and splits non-manifold edges
+    and vertices into manifold pieces whose seams the decoder closes again. It does not merge
+    vertices that merely share a position, and it keeps zero-area faces with distinct corners.
+
+    Parameters
+    ----------
+    report : MeshReport
+    repair_report : RepairReport, optional
+        The result of ``repair`` on the same mesh; with it the split and flip counts are
+        compress's own (dropping duplicate faces first can leave fewer non-manifold edges than
+        ``report`` counts), without it the sentences give no counts.
+    """
+    r = report
+    notes = []
+    if r.n_nonmanifold_edges or r.n_nonmanifold_vertices or r.inconsistent_winding:
+        if repair_report is None:
+            notes.append(
+                "compress will orient the faces consistently and split non-manifold edges and "
+                "vertices into manifold pieces; the decoder closes the seams again; nothing to do"
+            )
+        else:
+            m = repair_report.manifold
+            done = []
+            what = [_n(k, one, many) for k, one, many in (
+                (m.n_nonmanifold_edges, "non-manifold edge", None),
+                (m.n_split_vertices, "vertex", "vertices")) if k]
+            if what:
+                done.append(
+                    f"split the {' and '.join(what)} into manifold pieces "
+                    f"({_n(m.n_added_vertices, 'vertex copy', 'vertex copies')} added; the "
+                    "decoder closes the seams again)"
+                )
+            if m.n_flipped_faces:
+                done.append(f"flip {_n(m.n_flipped_faces, 'face')} to a consistent winding")
+            if m.n_orientation_cuts:
+                done.append(f"cut {_n(m.n_orientation_cuts, 'edge')} of non-orientable parts")
+            if done:
+                notes.append(f"compress will {'; '.join(done)}; nothing to do")
+    dropped = []
+    if r.n_repeated_index_faces:
+        dropped.append(_n(r.n_repeated_index_faces, "face") + " with a repeated vertex")
+    if r.n_duplicate_faces:
+        dropped.append(_n(r.n_duplicate_faces, "duplicate face"))
+    if r.n_unreferenced_vertices:
+        dropped.append(_n(r.n_unreferenced_vertices, "unreferenced vertex",
+                          "unreferenced vertices"))
+    if dropped:
+        notes.append(f"compress will drop the {', '.join(dropped)}")
+    if r.n_zero_area_faces:
+        notes.append(f"compress keeps the {_n(r.n_zero_area_faces, 'zero-area face')} "
+                     "with distinct corners")
+    if r.n_duplicate_vertices:
+        notes.append(
+            f"{_n(r.n_duplicate_vertices, 'vertex repeats', 'vertices repeat')} the position "
+            "of an earlier one; compress does not weld them, so faces that meet only through "
+            "such copies stay apart; export the mesh with shared vertices to compress it as "
+            "one surface"
+        )
+    return notes
 
 
 def inspect_file(path: str | os.PathLike, **load_kwargs) -> MeshReport:
@@ -519,8 +592,28 @@ def inspect_file(path: str | os.PathLike, **load_kwargs) -> MeshReport:
 
 
 def describe_file(path: str | os.PathLike, *, as_json: bool = False) -> str:
-    """Text for ``nmc inspect MESH [--json]``: the formatted report, or its JSON."""
-    report = inspect_file(path)
+    """Text for ``nmc inspect MESH [--json]``: the formatted report, or its JSON.
+
+    When the mesh is not manifold or not consistently wound, compress's repair
+    (:func:`nmc.mesh.repair.repair`) is run too, so that the notes give its counts; the JSON then
+    has them under ``"repair"``. The JSON's ``"notes"`` are the text's notes.
+    """
+    from nmc.mesh.io import load_mesh
+    from nmc.mesh.repair import repair
+
+    t0 = time.perf_counter()
+    mesh = load_mesh(path)
+    t_load = time.perf_counter() - t0
+    report = inspect_mesh(mesh)
+    report.source = str(path)
+    report.load_seconds = t_load
+    rr = None
+    if not report.is_manifold or report.inconsistent_winding:
+        rr = repair(mesh)[1]
     if as_json:
-        return json.dumps(report.to_dict(), indent=2)
-    return format_report(report)
+        d = report.to_dict()
+        d["notes"] = compress_notes(report, rr)
+        if rr is not None:
+            d["repair"] = rr.to_dict()
+        return json.dumps(d, indent=2)
+    return format_report(report, rr)
