@@ -373,14 +373,15 @@ def test_glb_mirror_transform_flips_winding(tmp_path):
     np.testing.assert_array_equal(t.faces, [[0, 2, 1], [0, 3, 2]])
 
 
-def test_glb_draco_extension(tmp_path):
+def _draco_glb():
+    """A GLB whose one primitive is an icosphere in KHR_draco_mesh_compression, with (v, f)."""
     import DracoPy
 
     v, f = icosphere(1)
     blob = DracoPy.encode(v.astype(np.float32), f.astype(np.uint32), quantization_bits=14)
     gl = {
-        "asset": {"version": "2.0"},
-        "extensionsUsed": ["KHR_draco_mesh_compression"],
+        "asset": {"version": "2.0"}, "scene": 0, "scenes": [{"nodes": [0]}],
+        "nodes": [{"mesh": 0}], "extensionsUsed": ["KHR_draco_mesh_compression"],
         "meshes": [{"primitives": [{
             "attributes": {"POSITION": 0},
             "extensions": {"KHR_draco_mesh_compression": {"bufferView": 0,
@@ -390,7 +391,12 @@ def test_glb_draco_extension(tmp_path):
         "bufferViews": [{"buffer": 0, "byteOffset": 0, "byteLength": len(blob)}],
         "accessors": [{"componentType": 5126, "count": len(v), "type": "VEC3"}],
     }  # fmt: skip
-    m = load_mesh(_write(tmp_path, "d.glb", _glb(gl, blob)))
+    return _glb(gl, blob), v, f
+
+
+def test_glb_draco_extension(tmp_path):
+    data, v, f = _draco_glb()
+    m = load_mesh(_write(tmp_path, "d.glb", data))
     assert (m.n_vertices, m.n_faces) == (len(v), len(f))
     assert cKDTree(v).query(m.vertices)[0].max() < 1e-3
 
@@ -714,23 +720,8 @@ def test_trimesh_off_reorders_faces(tmp_path):
 
 
 def test_trimesh_gltf_loses_draco_and_shares_nothing(tmp_path):
-    import DracoPy
-
-    v, f = icosphere(1)
-    blob = DracoPy.encode(v.astype(np.float32), f.astype(np.uint32), quantization_bits=14)
-    gl = {
-        "asset": {"version": "2.0"}, "scene": 0, "scenes": [{"nodes": [0]}],
-        "nodes": [{"mesh": 0}], "extensionsUsed": ["KHR_draco_mesh_compression"],
-        "meshes": [{"primitives": [{
-            "attributes": {"POSITION": 0},
-            "extensions": {"KHR_draco_mesh_compression": {"bufferView": 0,
-                                                          "attributes": {"POSITION": 0}}},
-        }]}],
-        "buffers": [{"byteLength": len(blob)}],
-        "bufferViews": [{"buffer": 0, "byteOffset": 0, "byteLength": len(blob)}],
-        "accessors": [{"componentType": 5126, "count": len(v), "type": "VEC3"}],
-    }  # fmt: skip
-    p = _write(tmp_path, "d.glb", _glb(gl, blob))
+    data, v, f = _draco_glb()
+    p = _write(tmp_path, "d.glb", data)
     assert load_mesh(p).n_faces == len(f)
     tv, tf = _trimesh_load(p)
     assert len(tf) == len(v) // 3 != len(f)  # the placeholder accessor read as a triangle soup

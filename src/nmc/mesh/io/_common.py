@@ -32,6 +32,7 @@ from nmc.errors import (
     InvalidFaceIndexError,
     MeshError,
     MeshFormatError,
+    MissingDependencyError,
 )
 from nmc.mesh.core import Mesh
 
@@ -127,6 +128,18 @@ def register(fmt: FileFormat) -> FileFormat:
     for ext in fmt.extensions:
         BY_EXTENSION[ext] = fmt
     return fmt
+
+
+def require(module: str, pip_name: str, purpose: str):
+    """Import a third-party module, or raise MissingDependencyError naming what needs it."""
+    import importlib
+
+    try:
+        return importlib.import_module(module)
+    except ImportError:  # pragma: no cover - both users are declared dependencies
+        raise MissingDependencyError(
+            f"{purpose} needs {pip_name}: pip install {pip_name}"
+        ) from None
 
 
 def atomic_write(path: Path, write: Callable[[BinaryIO], object]) -> Path:

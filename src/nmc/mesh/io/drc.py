@@ -11,18 +11,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from nmc.errors import MeshError, MeshFormatError, MissingDependencyError
-from nmc.mesh.io._common import FileFormat, ReadContext, register
+from nmc.errors import MeshError, MeshFormatError
+from nmc.mesh.io._common import FileFormat, ReadContext, register, require
 
 
 def _draco():
-    try:
-        import DracoPy
-    except ImportError:  # pragma: no cover - DracoPy is a declared dependency
-        raise MissingDependencyError(
-            "reading or writing Draco (.drc) needs DracoPy: pip install DracoPy"
-        ) from None
-    return DracoPy
+    return require("DracoPy", "DracoPy", "reading or writing Draco (.drc)")
 
 
 def decode_draco(data: bytes, source: str, ctx: ReadContext | None = None

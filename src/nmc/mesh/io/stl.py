@@ -18,18 +18,12 @@ import io
 
 import numpy as np
 
-from nmc.errors import MeshFormatError, MissingDependencyError
-from nmc.mesh.io._common import FileFormat, ReadContext, register
+from nmc.errors import MeshFormatError
+from nmc.mesh.io._common import FileFormat, ReadContext, register, require
 
 
 def _trimesh():
-    try:
-        import trimesh
-    except ImportError:  # pragma: no cover - trimesh is a declared dependency
-        raise MissingDependencyError(
-            "reading or writing STL needs trimesh: pip install trimesh"
-        ) from None
-    return trimesh
+    return require("trimesh", "trimesh", "reading or writing STL")
 
 
 def read_stl(data: bytes, ctx: ReadContext) -> tuple[np.ndarray, np.ndarray]:
