@@ -14,6 +14,8 @@ from nmc.field.prune import Pruner, density
 from nmc.field.train import (
     FieldData,
     FitResult,
+    TrainCallback,
+    Trainer,
     fit,
     predict,
     resolve_device,
@@ -30,7 +32,9 @@ __all__ = [
     "Preset",
     "Pruner",
     "RingGraph",
+    "TrainCallback",
     "TrainConfig",
+    "Trainer",
     "density",
     "fit",
     "get_preset",

@@ -15,55 +15,15 @@ units.
 :func:`predict` is the decoder's path: a full-graph forward on the CPU in float32, deterministic
 for a given machine and thread count.
 
-**Measured schedules** (armadillo, SSP remesh at V_coarse 2000, s = 2, 31,970 vertices; 85KB
-network; seed 0 unless noted; 1 torch thread on a 2-core machine shared with other jobs at load
-1-10, so seconds are only comparable within a row's load; ``benchmarks/bm_field_armadillo.py``,
-all rows in ``benchmarks/results/field_armadillo.json``; d_pm in 1e-4, d_norm in degrees;
-"pruned" = to density 0.5 in 5 steps, global percentile after the paper's epochs scaled to the
-run unless noted):
+:class:`Trainer` is that loop as an object: it can be run in stages (``run(to_epoch)``), cloned
+between stages, and extended without copying it, through :class:`TrainCallback` hooks (extra loss
+terms, per-step, per-epoch and per-pruning events) and by overriding :meth:`Trainer.build_model`,
+:meth:`Trainer.param_groups` and :meth:`Trainer.inputs` (a field with extra inputs or extra
+trainable tensors). :func:`fit` is ``Trainer(...).run(...).result()``.
 
-    ==============================================  =====  ======  =======  =======  ====
-    schedule                                         d_pm  d_norm  train s  s/epoch  load
-    ==============================================  =====  ======  =======  =======  ====
-    SSP targets (GT)                                 4.53    7.82
-    subdivided coarse mesh, no field                17.61   13.89
-    3500 epochs, paper (full codec, 8-bit weights)   5.90    8.81     3058     0.87  2-9
-    400 epochs, pruned                               8.54   10.70     2198     5.50   7
-    400 epochs, not pruned                           5.51    8.51      634     1.59   3
-    400 epochs, pruned, batch 512                    8.91   10.76      774     1.94   3
-    400 epochs, pruned, point-to-plane term 10       5.77    9.02      447     1.12   3
-    400 epochs, pruned at 40-80 % of training       14.28   13.25      575     1.44   1
-    400 epochs, per-matrix pruning                   8.16   10.42      569     1.42   1
-    400 epochs, per-matrix, pruned at 1-10 %         8.03   10.26     1226     3.06   2
-    400 epochs, per-matrix, after epochs 1-8         7.64   10.01     1244     3.11   2
-      same, lr 2e-3                                  7.55    9.93      713     1.78   2
-      same, point-to-plane term 10 (``fast``)        5.48    8.80      682     1.70   4
-      ``fast``, no one-ring                          5.89    9.19      292     0.73   2
-    ``fast`` through the full codec (8-bit weights)  5.77    9.04      441     1.10   2
-    160 epochs, pruned                              11.26   12.16      320     2.00   5
-    80 epochs, pruned (seed 0 / seed 1)             13.51   13.04      407     5.09   7
-                                                    12.77   12.80      167     2.08   5
-    80 epochs, not pruned                           10.80   11.89      424     5.30   8
-    80 epochs, pruned, no one-ring                  14.10   13.11      188     2.35   9
-    80 epochs, pruned, lr 3e-3                      16.70   13.79      522     6.52   9
-    80 epochs, pruned, lr 5e-4                      14.96   13.43      250     3.13   6
-    60 epochs, pruned, batch 512                    13.17   12.91      479     7.99   8
-    80 epochs, pruned, batch 512                    12.35   12.58      285     3.57   6
-    ==============================================  =====  ======  =======  =======  ====
-
-Pruning is the largest cost of short schedules (8.54 against 5.51 unpruned at 400 epochs), and
-the later it happens the worse: a network pruned at 40-80 % of its training never recovers
-(14.28), one pruned within its first 8 epochs trains as a sparse network from the start (7.64).
-A per-matrix percentile is better than a global one (8.16 against 8.54): behind a LayerNorm a
-matrix's scale is arbitrary, so global magnitudes are not comparable. The point-to-plane term
-(``TrainConfig.plane_weight``) is the largest single gain (8.54 to 5.77 with the paper's pruning);
-with per-matrix pruning in the first 8 epochs the 400-epoch network reaches 5.48, within 10 % of
-the paper's 3500-epoch schedule (5.90 through the full codec) in 400/3500 of its epochs: that is
-the ``fast`` preset; through the whole codec (decoded base mesh, 8-bit weights) it gives 5.77 in
-441 s against the paper schedule's 5.90 in 3058 s (``benchmarks/bm_paper_reproduction.py
---presets fast``, ``benchmarks/results/paper_armadillo.json``). One-ring accumulation is worth
-7 % d_pm at this schedule (5.48 against 5.89) for 2.3 times the cost per epoch. Batch size and
-learning rate changes stay within seed noise (about 5 %).
+The schedules and their measured quality and cost (paper schedule, ``fast`` preset, pruning
+placement and scope, point-to-plane term, short schedules) are in ``benchmarks/README.md``,
+measured by ``benchmarks/bm_field_armadillo.py`` and ``benchmarks/bm_paper_reproduction.py``.
 """
 
 from __future__ import annotations
@@ -73,6 +33,7 @@ import logging
 import math
 import os
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -83,7 +44,17 @@ from nmc.field.config import FieldConfig, TrainConfig
 from nmc.field.model import DisplacementField, Normalization
 from nmc.field.prune import Pruner
 
-__all__ = ["FieldData", "FitResult", "fit", "predict", "resolve_device", "morton_order"]
+__all__ = [
+    "FieldData",
+    "FitResult",
+    "TrainCallback",
+    "Trainer",
+    "fit",
+    "morton_order",
+    "predict",
+    "resolve_device",
+    "target_normals",
+]
 
 log = logging.getLogger(__name__)
 
@@ -295,6 +266,302 @@ def _epoch_batches(
     return np.array_split(perm, steps)
 
 
+class TrainCallback:
+    """Hooks into :class:`Trainer`; every method is a no-op here, override the ones you need.
+
+    A callback sees the trainer itself (its ``model``, ``target``, ``graph``, ``step``, ...), so
+    it can read or keep any state it wants. Hooks run in the order the callbacks were given.
+    """
+
+    def setup(self, trainer: Trainer) -> None:
+        """Once, at the end of :class:`Trainer` construction (model, inputs and optimizer exist)."""
+
+    def loss_terms(self, trainer: Trainer, err: torch.Tensor,
+                   rows: torch.Tensor) -> torch.Tensor | None:
+        """An extra term added to the loss of one step, or None.
+
+        Parameters
+        ----------
+        err : (B, 3) float32 tensor
+            Prediction minus target of the batch, in units of ``out_scale`` (differentiable).
+        rows : (B,) int64 tensor
+            Vertex ids of the batch.
+        """
+        return None
+
+    def on_step_end(self, trainer: Trainer, rows: torch.Tensor, loss: torch.Tensor) -> None:
+        """After an optimizer step and the mask re-application; ``loss`` is detached."""
+
+    def on_epoch_end(self, trainer: Trainer, epoch: int, loss: float) -> None:
+        """After a complete epoch (before its pruning steps); ``loss`` is the epoch's mean."""
+
+    def on_prune(self, trainer: Trainer, epoch: int) -> None:
+        """After each pruning step (several may follow one epoch of a very short run)."""
+
+
+class Trainer:
+    """The training loop of :func:`fit`, resumable, clonable and extensible.
+
+    Construction seeds torch (initialisation) and numpy (batch order) with ``seed`` and builds the
+    model, the network inputs, the optimizer and the pruner; :meth:`run` trains; :meth:`result`
+    packs a :class:`FitResult`. ``Trainer(...).run().result()`` is :func:`fit`, operation for
+    operation, so equal seeds give bit-identical weights on the CPU for a given thread count.
+
+    Parameters
+    ----------
+    data : FieldData or any object with its five attributes
+    field_cfg : FieldConfig
+    train_cfg : TrainConfig
+    device : {"auto", "cpu", "cuda"}
+    seed : int
+    callbacks : sequence of TrainCallback
+        Hooks called by the loop (see :class:`TrainCallback`).
+
+    Attributes
+    ----------
+    model : DisplacementField
+        On ``device``; in eval mode between runs.
+    gamma : (N, 6 Q) float32 tensor
+        Positional encoding of every vertex.
+    target : (N, 3) float32 tensor
+        Displacements / ``out_scale``.
+    normals : (N, 3) float32 tensor or None
+        Normals at the targets when ``train_cfg.plane_weight > 0``.
+    graph : RingGraph or None
+    opt, pruner : the AdamW optimizer and the :class:`~nmc.field.prune.Pruner`
+    step, epoch : int
+        Optimizer steps and complete epochs done so far.
+    history : list of float
+        Mean loss of each epoch begun.
+    prune_epochs : list of int
+        Epochs after which a pruning step ran.
+    seconds : float
+        Wall time spent in :meth:`run` (all calls).
+    """
+
+    def __init__(self, data, field_cfg: FieldConfig, train_cfg: TrainConfig, *,
+                 device: str = "auto", seed: int = 0,
+                 callbacks: Sequence[TrainCallback] = ()) -> None:
+        d = FieldData.from_any(data)
+        self.device = resolve_device(device)
+        self.field_cfg, self.train_cfg, self.seed = field_cfg, train_cfg, seed
+        self.callbacks = list(callbacks)
+        dev = self.device
+        torch.manual_seed(seed)
+        np.random.seed(seed % 2**32)
+        self.rng = np.random.default_rng(seed)
+        norm = Normalization.from_data(
+            d.positions, d.edge_lengths, d.displacements, field_cfg.edge_weighting
+        )
+        self.model = self.build_model(norm).to(dev)
+        self.gamma = self.model.encode(d.positions).to(dev)
+        self.target = torch.from_numpy((d.displacements / norm.out_scale).astype(np.float32)).to(dev)
+        if train_cfg.plane_weight > 0 and d.normals is None:
+            raise ConfigError(
+                "TrainConfig.plane_weight > 0 needs FieldData.normals (the original's normals at "
+                "the targets, nmc.field.target_normals), or set plane_weight=0"
+            )
+        self.normals = (torch.from_numpy(d.normals.astype(np.float32)).to(dev)
+                        if train_cfg.plane_weight > 0 else None)
+        self.graph = (self.model.graph(d.indptr, d.indices, d.edge_lengths, device=dev)
+                      if field_cfg.ring_layers else None)
+        self.opt = torch.optim.AdamW(
+            self.param_groups(), lr=train_cfg.lr, weight_decay=train_cfg.weight_decay
+        )
+        self.pruner = Pruner(self.model, train_cfg.prune_keep, train_cfg.prune_scope)
+        self._prune_at = list(train_cfg.scaled_prune_epochs())
+        self.order = morton_order(d.positions) if train_cfg.batching == "patches" else None
+        self.n = d.n
+        self.steps_per_epoch = max(1, math.ceil(self.n / train_cfg.batch_size))
+        self.total_steps = train_cfg.epochs * self.steps_per_epoch
+        self.qat_from = self.total_steps if train_cfg.qat_bits is None else \
+            int(self.total_steps * (1.0 - train_cfg.qat_fraction))
+        self.step = 0
+        self.epoch = 0
+        self.history: list[float] = []
+        self.prune_epochs: list[int] = []
+        self.seconds = 0.0
+        self.stopped = False
+        for cb in self.callbacks:
+            cb.setup(self)
+
+    # --- extension points -----------------------------------------------------------------
+
+    def build_model(self, norm: Normalization) -> DisplacementField:
+        """The network to train (override for a field of another kind; runs after seeding)."""
+        return DisplacementField(self.field_cfg, norm)
+
+    def param_groups(self) -> list[dict]:
+        """AdamW parameter groups; a group's optional ``"lr_scale"`` multiplies the schedule."""
+        return [{"params": list(self.model.parameters())}]
+
+    def inputs(self, rows: torch.Tensor | None):
+        """The ``gamma`` argument of the model's forward for a batch (None: every vertex).
+
+        Anything with ``index_select(0, ids)`` works for a batch, since the forward reads its
+        input only through that (the batch and the union of its one-ring).
+        """
+        return self.gamma
+
+    # --- the loop -------------------------------------------------------------------------
+
+    def forward(self, rows: torch.Tensor | None, qat_bits: int | None = None) -> torch.Tensor:
+        """Normalized prediction of ``rows`` (None: every vertex), fake-quantized if ``qat_bits``."""
+        gamma = self.inputs(rows)
+        if qat_bits is None:
+            return self.model(gamma, self.graph, rows)
+        return torch.func.functional_call(
+            self.model, _fake_quantized(self.model, qat_bits), (gamma, self.graph, rows))
+
+    def loss(self, pred: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:
+        """MSE, the point-to-plane term (``plane_weight``) and the callbacks' ``loss_terms``."""
+        err = pred - self.target.index_select(0, rows)
+        loss = torch.mean(err ** 2)
+        if self.normals is not None:  # point-to-plane: the error along the surface normal
+            loss = loss + float(self.train_cfg.plane_weight) * torch.mean(
+                (err * self.normals.index_select(0, rows)).sum(dim=1) ** 2)
+        for cb in self.callbacks:
+            extra = cb.loss_terms(self, err, rows)
+            if extra is not None:
+                loss = loss + extra
+        return loss
+
+    def run(self, to_epoch: int | None = None, *, qat_bits: int | None = None,
+            max_steps: int | None = None, progress: bool = False) -> Trainer:
+        """Train epochs ``epoch + 1 .. to_epoch`` (default: to ``train_cfg.epochs``).
+
+        Parameters
+        ----------
+        to_epoch : int, optional
+            Last epoch of this call; the lr and pruning schedules are always those of the full
+            ``train_cfg.epochs``, so runs in stages equal one run.
+        qat_bits : int, optional
+            Fake-quantize every step of this call at this width (otherwise the steps from
+            ``1 - train_cfg.qat_fraction`` of the run on use ``train_cfg.qat_bits``, if set).
+        max_steps : int, optional
+            Stop once ``step`` reaches this many optimizer steps (throughput measurements); the
+            trainer is then ``stopped`` and the last entry of ``history`` averages the vertices
+            its epoch reached.
+        progress : bool
+            Show a tqdm bar.
+
+        Returns
+        -------
+        self
+        """
+        from tqdm.auto import tqdm
+
+        cfg = self.train_cfg
+        to_epoch = cfg.epochs if to_epoch is None else int(to_epoch)
+        if max_steps is not None and max_steps < 1:
+            raise ConfigError(f"max_steps must be >= 1 or None, got {max_steps}")
+        if not self.epoch <= to_epoch <= cfg.epochs:
+            raise ConfigError(
+                f"to_epoch must lie in [{self.epoch}, epochs={cfg.epochs}], got {to_epoch}")
+        dev = self.device
+        threads = cfg.num_threads or os.cpu_count() or 1
+        old_threads = torch.get_num_threads()
+        if dev.type == "cpu" and threads != old_threads:
+            torch.set_num_threads(threads)
+        lr0, lr1 = cfg.lr, cfg.lr_min
+        try:
+            bar = tqdm(total=to_epoch - self.epoch, disable=not progress, unit="epoch",
+                       desc="fit", leave=False)
+            t0 = time.perf_counter()
+            self.model.train()
+            for epoch in range(self.epoch + 1, to_epoch + 1):
+                if self.stopped:
+                    break
+                acc = torch.zeros((), dtype=torch.float64, device=dev)
+                seen = 0
+                for ids in _epoch_batches(self.rng, self.n, cfg, self.order):
+                    if max_steps is not None and self.step >= max_steps:
+                        break
+                    lr = lr1 + 0.5 * (lr0 - lr1) * (
+                        1.0 + math.cos(math.pi * self.step / self.total_steps))
+                    for g in self.opt.param_groups:
+                        g["lr"] = lr * g.get("lr_scale", 1.0)
+                    rows = torch.from_numpy(ids).to(dev)
+                    bits = qat_bits if qat_bits is not None else (
+                        cfg.qat_bits if self.step >= self.qat_from else None)
+                    loss = self.loss(self.forward(rows, bits), rows)
+                    self.opt.zero_grad(set_to_none=True)
+                    loss.backward()
+                    self.opt.step()
+                    self.pruner.apply()
+                    loss = loss.detach()
+                    acc += loss.double() * len(ids)
+                    seen += len(ids)
+                    self.step += 1
+                    for cb in self.callbacks:
+                        cb.on_step_end(self, rows, loss)
+                if seen < self.n:  # stopped by max_steps
+                    self.stopped = True
+                    if seen:
+                        self.history.append(float(acc) / seen)
+                    break
+                mean = float(acc) / seen
+                self.history.append(mean)
+                self.epoch = epoch
+                for cb in self.callbacks:
+                    cb.on_epoch_end(self, epoch, mean)
+                while self._prune_at and self._prune_at[0] <= epoch:
+                    self._prune_at.pop(0)
+                    self.pruner.step()
+                    self.prune_epochs.append(epoch)
+                    for cb in self.callbacks:
+                        cb.on_prune(self, epoch)
+                bar.set_postfix(loss=f"{mean:.3e}", density=f"{self.pruner.density():.3f}",
+                                refresh=False)
+                bar.update(1)
+            if dev.type == "cuda":
+                torch.cuda.synchronize(dev)
+            self.seconds += time.perf_counter() - t0
+            bar.close()
+        finally:
+            if torch.get_num_threads() != old_threads:
+                torch.set_num_threads(old_threads)
+        self.pruner.apply()
+        self.model.eval()
+        return self
+
+    def clone(self) -> Trainer:
+        """An independent copy (model, optimizer, masks, rng, callbacks) sharing the inputs.
+
+        The input tensors (``gamma``, ``target``, ``normals``, ``graph``) are never written by
+        the loop, so the copy shares them.
+        """
+        shared = {id(x): x for x in (self.gamma, self.target, self.graph, self.normals)
+                  if x is not None}
+        return copy.deepcopy(self, memo=shared)
+
+    def result(self) -> FitResult:
+        """The :class:`FitResult` of the training so far (model moved to the CPU, eval mode)."""
+        model = self.model.cpu().eval()
+        seconds, step = self.seconds, self.step
+        history = np.asarray(self.history, dtype=np.float64)
+        density = self.pruner.density()
+        log.info(
+            "fit: %d epochs, %d steps in %.1f s (%.2f steps/s), final loss %.3e, density %.3f",
+            self.train_cfg.epochs, step, seconds, step / max(seconds, 1e-12),
+            history[-1] if len(history) else float("nan"), density,
+        )
+        return FitResult(
+            model=model,
+            loss_history=history,
+            prune_epochs=tuple(self.prune_epochs),
+            density=density,
+            seconds=seconds,
+            seconds_per_epoch=seconds * self.steps_per_epoch / max(step, 1),
+            steps_per_second=step / seconds if seconds > 0 else 0.0,
+            steps=step,
+            device=str(self.device),
+            field_config=self.field_cfg,
+            train_config=self.train_cfg,
+            seed=self.seed,
+        )
+
+
 def fit(
     data,
     field_cfg: FieldConfig,
@@ -304,6 +571,7 @@ def fit(
     seed: int = 0,
     progress: bool = True,
     max_steps: int | None = None,
+    callbacks: Sequence[TrainCallback] = (),
 ) -> FitResult:
     """Overfit a displacement field to ``data`` (see the module docstring).
 
@@ -323,126 +591,17 @@ def fit(
         Stop after this many optimizer steps (throughput measurements); the learning-rate and
         pruning schedules stay those of the full ``train_cfg.epochs``. ``loss_history`` then
         holds the epochs begun, the last one averaged over the vertices it reached.
+    callbacks : sequence of TrainCallback
+        Hooks into the loop (:class:`Trainer`).
 
     Returns
     -------
     FitResult
     """
-    from tqdm.auto import tqdm
-
-    d = FieldData.from_any(data)
-    dev = resolve_device(device)
-    threads = train_cfg.num_threads or os.cpu_count() or 1
-    old_threads = torch.get_num_threads()
-    if dev.type == "cpu" and threads != old_threads:
-        torch.set_num_threads(threads)
-    try:
-        torch.manual_seed(seed)
-        np.random.seed(seed % 2**32)
-        rng = np.random.default_rng(seed)
-        norm = Normalization.from_data(
-            d.positions, d.edge_lengths, d.displacements, field_cfg.edge_weighting
-        )
-        model = DisplacementField(field_cfg, norm).to(dev)
-        gamma = model.encode(d.positions).to(dev)
-        target = torch.from_numpy(
-            (d.displacements / norm.out_scale).astype(np.float32)
-        ).to(dev)
-        plane = float(train_cfg.plane_weight)
-        if plane > 0 and d.normals is None:
-            raise ConfigError(
-                "TrainConfig.plane_weight > 0 needs FieldData.normals (the original's normals at "
-                "the targets, nmc.field.target_normals), or set plane_weight=0"
-            )
-        normals = torch.from_numpy(d.normals.astype(np.float32)).to(dev) if plane > 0 else None
-        graph = model.graph(d.indptr, d.indices, d.edge_lengths, device=dev) \
-            if field_cfg.ring_layers else None
-        opt = torch.optim.AdamW(
-            model.parameters(), lr=train_cfg.lr, weight_decay=train_cfg.weight_decay
-        )
-        pruner = Pruner(model, train_cfg.prune_keep, train_cfg.prune_scope)
-        prune_at = list(train_cfg.scaled_prune_epochs())
-        order = morton_order(d.positions) if train_cfg.batching == "patches" else None
-        n, epochs = d.n, train_cfg.epochs
-        steps_per_epoch = max(1, math.ceil(n / train_cfg.batch_size))
-        total_steps = epochs * steps_per_epoch
-        qat_from = total_steps if train_cfg.qat_bits is None else \
-            int(total_steps * (1.0 - train_cfg.qat_fraction))
-        lr0, lr1 = train_cfg.lr, train_cfg.lr_min
-        if max_steps is not None and max_steps < 1:
-            raise ConfigError(f"max_steps must be >= 1 or None, got {max_steps}")
-        history = np.zeros(epochs, dtype=np.float64)
-        done_prunes: list[int] = []
-        step = 0
-        bar = tqdm(total=epochs, disable=not progress, unit="epoch", desc="fit", leave=False)
-        t0 = time.perf_counter()
-        model.train()
-        for epoch in range(1, epochs + 1):
-            acc = torch.zeros((), dtype=torch.float64, device=dev)
-            seen = 0
-            for ids in _epoch_batches(rng, n, train_cfg, order):
-                if max_steps is not None and step >= max_steps:
-                    break
-                lr = lr1 + 0.5 * (lr0 - lr1) * (1.0 + math.cos(math.pi * step / total_steps))
-                for g in opt.param_groups:
-                    g["lr"] = lr
-                rows = torch.from_numpy(ids).to(dev)
-                if step >= qat_from:
-                    pred = torch.func.functional_call(
-                        model, _fake_quantized(model, train_cfg.qat_bits), (gamma, graph, rows))
-                else:
-                    pred = model(gamma, graph, rows)
-                err = pred - target.index_select(0, rows)
-                loss = torch.mean(err ** 2)
-                if normals is not None:  # point-to-plane: the error along the surface normal
-                    loss = loss + plane * torch.mean(
-                        (err * normals.index_select(0, rows)).sum(dim=1) ** 2)
-                opt.zero_grad(set_to_none=True)
-                loss.backward()
-                opt.step()
-                pruner.apply()
-                acc += loss.detach().double() * len(ids)
-                seen += len(ids)
-                step += 1
-            history[epoch - 1] = float(acc) / max(seen, 1)
-            if seen < n:  # stopped by max_steps
-                history = history[:epoch] if seen else history[:epoch - 1]
-                break
-            while prune_at and prune_at[0] <= epoch:
-                prune_at.pop(0)
-                pruner.step()
-                done_prunes.append(epoch)
-            bar.set_postfix(loss=f"{history[epoch - 1]:.3e}", density=f"{pruner.density():.3f}",
-                            refresh=False)
-            bar.update(1)
-        if dev.type == "cuda":
-            torch.cuda.synchronize(dev)
-        seconds = time.perf_counter() - t0
-        bar.close()
-    finally:
-        if torch.get_num_threads() != old_threads:
-            torch.set_num_threads(old_threads)
-    pruner.apply()
-    model = model.cpu().eval()
-    density = pruner.density()
-    log.info(
-        "fit: %d epochs, %d steps in %.1f s (%.2f steps/s), final loss %.3e, density %.3f",
-        epochs, step, seconds, step / seconds, history[-1], density,
-    )
-    return FitResult(
-        model=model,
-        loss_history=history,
-        prune_epochs=tuple(done_prunes),
-        density=density,
-        seconds=seconds,
-        seconds_per_epoch=seconds * steps_per_epoch / max(step, 1),
-        steps_per_second=step / seconds,
-        steps=step,
-        device=str(dev),
-        field_config=field_cfg,
-        train_config=train_cfg,
-        seed=seed,
-    )
+    if max_steps is not None and max_steps < 1:
+        raise ConfigError(f"max_steps must be >= 1 or None, got {max_steps}")
+    tr = Trainer(data, field_cfg, train_cfg, device=device, seed=seed, callbacks=callbacks)
+    return tr.run(progress=progress, max_steps=max_steps).result()
 
 
 def predict(
