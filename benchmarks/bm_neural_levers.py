@@ -3,10 +3,11 @@
 Armadillo at the configuration :func:`nmc.rate.neural_params_for` picks for a 32 KB budget
 (V_coarse, s, l, k from the rate model; Draco base mesh at 11 bits), trained for ``--epochs``
 epochs of the paper-shaped schedule (AdamW, cosine lr, progressive pruning to density 0.5) on one
-torch thread, same seed for every variant. Levers (issue 8; ../shared/docs/weight-coding.md):
+torch thread, same seed for every variant. Levers (../shared/docs/weight-coding.md):
 
-* ``baseline`` — nmc's neural path: the training loop of :func:`nmc.field.fit` (replicated here
-  step for step so that it can be branched), 8-bit per-tensor quantization and entropy coding
+* ``baseline`` — nmc's neural path: :class:`nmc.field.Trainer` (the loop of
+  :func:`nmc.field.fit`, run in stages and cloned so that variants branch from one state; MSE
+  only), 8-bit per-tensor quantization and entropy coding
   through :func:`nmc.codec.encode_neural`, decoded with :func:`nmc.codec.decompress`. The row's
   ``config.rate_control`` also holds the codec's own budget fit (extra magnitude pruning bisected
   into 32,000 B, as ``nmc compress --codec neural --size 32KB`` does).
@@ -46,7 +47,6 @@ from __future__ import annotations
 import argparse
 import copy
 import json
-import math
 import os
 import time
 from dataclasses import asdict, dataclass, replace
@@ -56,9 +56,15 @@ from types import SimpleNamespace
 import numpy as np
 import torch
 
-from nmc.field import DisplacementField, FieldConfig, FieldData, Normalization, TrainConfig
-from nmc.field.prune import Pruner
-from nmc.field.train import _epoch_batches
+from nmc.field import (
+    DisplacementField,
+    FieldConfig,
+    FieldData,
+    Normalization,
+    TrainCallback,
+    TrainConfig,
+    Trainer,
+)
 
 REPO = Path(__file__).resolve().parents[1]
 MESH = REPO.parent / "shared" / "meshes" / "armadillo.obj"
@@ -69,18 +75,6 @@ LATENT_PARAMS_ID, LATENTS_ID = 0x100, 0x101
 
 
 # --- training loop ------------------------------------------------------------------------------
-
-
-def qat_parameters(model: torch.nn.Module, bits: int) -> dict[str, torch.Tensor]:
-    """Every stored tensor of ``model`` fake-quantized as :func:`nmc.codec.quantize_model` does.
-
-    Returns ``{name: w_hat}`` for :func:`torch.func.functional_call`; ``w_hat`` equals
-    ``dequantize(quantize_tensor(w, bits))`` (per-tensor range, scale, zero point, rounding) and
-    passes gradients straight through to ``w``.
-    """
-    from nmc.coding.quantize import fake_quantize
-
-    return {n: fake_quantize(p, bits) for n, p in model.named_parameters()}
 
 
 @dataclass(frozen=True)
@@ -171,148 +165,108 @@ class LatentInput:
         return self.index_select(0, torch.arange(len(self.pe)))
 
 
-class Trainer:
-    """The loop of :func:`nmc.field.fit`, resumable and clonable, with the levers as options.
+class TiltTerm(TrainCallback):
+    """The normal-tilt loss term ``weight * mean(tilt^2)`` (module docstring) as a callback.
 
-    With ``loss == LossConfig()``, ``latent_dim == 0`` and no QAT it performs the same operations
-    in the same order as ``fit`` (same initialization, batches, lr schedule and pruning), so its
-    model is bit-identical to ``fit``'s on the CPU.
+    Keeps a detached cache of the latest error of every vertex: filled by one full forward at
+    setup, refreshed with each batch's errors.
 
     Parameters
     ----------
-    data : FieldData
-    field_cfg : FieldConfig or LatentFieldConfig
-    train_cfg : TrainConfig
-    seed : int
-    loss : LossConfig
-    normals : (N, 3) float array, optional
-        Unit normal of the original at each target (needed when ``loss.plane`` or ``loss.tilt``).
-    latent : dict, optional
-        ``{"base_faces", "coarse_face", "barycentric", "n_coarse", "lr", "init_std"}`` for a
-        :class:`LatentField` (``field_cfg`` must then be a :class:`LatentFieldConfig`).
+    weight : float
+    normals : (N, 3) float array
+        Unit normal of the original at each target.
     """
 
-    def __init__(self, data: FieldData, field_cfg: FieldConfig, train_cfg: TrainConfig, *,
-                 seed: int = 0, loss: LossConfig = LossConfig(), normals: np.ndarray | None = None,
-                 latent: dict | None = None) -> None:
-        self.cfg, self.tcfg, self.loss, self.seed = field_cfg, train_cfg, loss, seed
-        torch.manual_seed(seed)
-        np.random.seed(seed % 2**32)
-        self.rng = np.random.default_rng(seed)
-        norm = Normalization.from_data(data.positions, data.edge_lengths, data.displacements,
-                                       field_cfg.edge_weighting)
-        self.latent = latent
-        if latent is None:
-            self.model = DisplacementField(field_cfg, norm)
-            self.latents = None
-        else:
-            self.model = LatentField(field_cfg, norm)
-            c = field_cfg.latent_dim
-            self.latents = torch.nn.Parameter(torch.randn(latent["n_coarse"], c)
-                                              * latent["init_std"])
-        self.pe = DisplacementField.encode(self.model, data.positions)
-        self.target = torch.from_numpy((data.displacements / norm.out_scale).astype(np.float32))
-        self.graph = (self.model.graph(data.indptr, data.indices, data.edge_lengths)
-                      if field_cfg.ring_layers else None)
-        groups = [{"params": list(self.model.parameters())}]
-        if self.latents is not None:
-            groups.append({"params": [self.latents], "lr": train_cfg.lr * latent["lr"],
-                           "weight_decay": 0.0, "lr_scale": latent["lr"]})
-        self.opt = torch.optim.AdamW(groups, lr=train_cfg.lr, weight_decay=train_cfg.weight_decay)
-        self.pruner = Pruner(self.model, train_cfg.prune_keep, train_cfg.prune_scope)
-        self.prune_at = list(train_cfg.scaled_prune_epochs())
-        self.n = data.n
-        self.steps_per_epoch = max(1, math.ceil(self.n / train_cfg.batch_size))
-        self.total_steps = train_cfg.epochs * self.steps_per_epoch
-        self.step = 0
-        self.epoch = 0
-        self.history: list[float] = []
-        self.seconds = 0.0
-        self.normals = None if normals is None else torch.from_numpy(
-            np.asarray(normals, np.float32))
-        self.cache = None
-        if loss.tilt:
-            if self.graph is None:
-                raise ValueError("the tilt term needs the one-ring graph (ring_layers > 0)")
-            with torch.no_grad():
-                self.cache = self._forward(None) - self.target
+    def __init__(self, weight: float, normals: np.ndarray) -> None:
+        self.weight = float(weight)
+        self.normals = torch.from_numpy(np.asarray(normals, np.float32))
+        self.cache: torch.Tensor | None = None
 
-    def _gamma(self, full: bool):
-        if self.latents is None:
-            return self.pe
-        lat = self.latent
-        inp = LatentInput(self.pe, self.latents, lat["base_faces"], lat["coarse_face"],
-                          lat["barycentric"])
-        return inp.full() if full else inp
+    def setup(self, trainer: Trainer) -> None:
+        if trainer.graph is None:
+            raise ValueError("the tilt term needs the one-ring graph (ring_layers > 0)")
+        with torch.no_grad():
+            self.cache = trainer.forward(None) - trainer.target
 
-    def _forward(self, rows: torch.Tensor | None, qat_bits: int | None = None) -> torch.Tensor:
-        gamma = self._gamma(rows is None)
-        if qat_bits is None:
-            return self.model(gamma, self.graph, rows)
-        return torch.func.functional_call(self.model, qat_parameters(self.model, qat_bits),
-                                          (gamma, self.graph, rows))
-
-    def _loss(self, pred: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:
-        err = pred - self.target.index_select(0, rows)
-        loss = torch.mean(err ** 2)
-        if not (self.loss.plane or self.loss.tilt):
-            return loss
+    def loss_terms(self, trainer: Trainer, err: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:
+        g = trainer.graph
         n = self.normals.index_select(0, rows)
-        if self.loss.plane:
-            loss = loss + self.loss.plane * torch.mean((err * n).sum(dim=1) ** 2)
-        if self.loss.tilt:
-            g = self.graph
-            start = g.indptr[rows]
-            count = g.indptr[rows + 1] - start
-            i = torch.repeat_interleave(torch.arange(len(rows)), count)
-            crow = torch.zeros(len(rows) + 1, dtype=torch.int64)
-            torch.cumsum(count, 0, out=crow[1:])
-            pos = start[i] + torch.arange(len(i)) - crow[i]
-            j, w = g.indices[pos], g.weights[pos]  # w = e_ij / mean edge
-            tilt = ((err[i] - self.cache[j]) * n[i]).sum(dim=1) / w
-            loss = loss + self.loss.tilt * torch.mean(tilt ** 2)
-            self.cache[rows] = err.detach()
-        return loss
+        start = g.indptr[rows]
+        count = g.indptr[rows + 1] - start
+        i = torch.repeat_interleave(torch.arange(len(rows)), count)
+        crow = torch.zeros(len(rows) + 1, dtype=torch.int64)
+        torch.cumsum(count, 0, out=crow[1:])
+        pos = start[i] + torch.arange(len(i)) - crow[i]
+        j, w = g.indices[pos], g.weights[pos]  # w = e_ij / mean edge
+        tilt = ((err[i] - self.cache[j]) * n[i]).sum(dim=1) / w
+        self.cache[rows] = err.detach()
+        return self.weight * torch.mean(tilt ** 2)
 
-    def run(self, to_epoch: int, qat_bits: int | None = None) -> Trainer:
-        """Train epochs ``self.epoch + 1 .. to_epoch`` (QAT forward when ``qat_bits``)."""
-        lr0, lr1 = self.tcfg.lr, self.tcfg.lr_min
-        t0 = time.perf_counter()
-        self.model.train()
-        for epoch in range(self.epoch + 1, to_epoch + 1):
-            acc, seen = torch.zeros((), dtype=torch.float64), 0
-            for ids in _epoch_batches(self.rng, self.n, self.tcfg, None):
-                lr = lr1 + 0.5 * (lr0 - lr1) * (1.0 + math.cos(math.pi * self.step
-                                                                / self.total_steps))
-                for g in self.opt.param_groups:
-                    g["lr"] = lr * g.get("lr_scale", 1.0)
-                rows = torch.from_numpy(ids)
-                pred = self._forward(rows, qat_bits)
-                loss = self._loss(pred, rows)
-                self.opt.zero_grad(set_to_none=True)
-                loss.backward()
-                self.opt.step()
-                self.pruner.apply()
-                acc += loss.detach().double() * len(ids)
-                seen += len(ids)
-                self.step += 1
-            self.history.append(float(acc) / max(seen, 1))
-            while self.prune_at and self.prune_at[0] <= epoch:
-                self.prune_at.pop(0)
-                self.pruner.step()
-            self.epoch = epoch
-        self.seconds += time.perf_counter() - t0
-        self.pruner.apply()
-        self.model.eval()
-        return self
 
-    def clone(self) -> Trainer:
-        """An independent copy (model, optimizer, masks, rng, cache) sharing the input arrays."""
-        shared = {id(x): x for x in (self.pe, self.target, self.graph, self.normals)}
-        return copy.deepcopy(self, memo=shared)
+class LatentTrainer(Trainer):
+    """:class:`nmc.field.Trainer` of a :class:`LatentField` and its trainable coarse latents.
 
-    def final_latents(self) -> np.ndarray | None:
-        return None if self.latents is None else self.latents.detach().numpy().copy()
+    Parameters
+    ----------
+    latent : dict
+        ``{"base_faces", "coarse_face", "barycentric", "n_coarse", "lr", "init_std"}``:
+        the subdivision's interpolation (:func:`interpolate_latents`), the number of coarse
+        vertices, the latents' learning rate as a multiple of the network's and their initial
+        standard deviation. ``field_cfg`` must be a :class:`LatentFieldConfig`.
+    """
+
+    def __init__(self, data, field_cfg: LatentFieldConfig, train_cfg: TrainConfig, *,
+                 latent: dict, **kw) -> None:
+        self.latent = latent
+        super().__init__(data, field_cfg, train_cfg, **kw)
+
+    def build_model(self, norm: Normalization) -> LatentField:
+        model = LatentField(self.field_cfg, norm)
+        self.latents = torch.nn.Parameter(
+            torch.randn(self.latent["n_coarse"], self.field_cfg.latent_dim)
+            * self.latent["init_std"])
+        return model
+
+    def param_groups(self) -> list[dict]:
+        mult = self.latent["lr"]
+        return [*super().param_groups(),
+                {"params": [self.latents], "lr": self.train_cfg.lr * mult, "weight_decay": 0.0,
+                 "lr_scale": mult}]
+
+    def inputs(self, rows: torch.Tensor | None):
+        lat = self.latent
+        inp = LatentInput(self.gamma, self.latents, lat["base_faces"], lat["coarse_face"],
+                          lat["barycentric"])
+        return inp.full() if rows is None else inp
+
+    def final_latents(self) -> np.ndarray:
+        return self.latents.detach().numpy().copy()
+
+
+def make_trainer(data: FieldData, field_cfg: FieldConfig, train_cfg: TrainConfig, *,
+                 seed: int = 0, loss: LossConfig = LossConfig(),
+                 normals: np.ndarray | None = None, latent: dict | None = None) -> Trainer:
+    """The trainer of one variant: nmc's loop with the point-to-plane weight ``loss.plane``,
+    the tilt term as a callback and, with ``latent``, a :class:`LatentTrainer`.
+
+    With ``loss == LossConfig()`` and no ``latent`` this is :func:`nmc.field.fit`'s loop with
+    plane weight 0, bit for bit. ``normals`` ((N, 3), the original's at the targets) are needed
+    by either loss term.
+    """
+    if (loss.plane or loss.tilt) and normals is None:
+        raise ValueError("the plane and tilt terms need the normals at the targets")
+    if normals is not None:
+        data = replace(data, normals=normals)
+    tcfg = replace(train_cfg, plane_weight=loss.plane)
+    callbacks = [TiltTerm(loss.tilt, normals)] if loss.tilt else []
+    if latent is None:
+        tr = Trainer(data, field_cfg, tcfg, device="cpu", seed=seed, callbacks=callbacks)
+    else:
+        tr = LatentTrainer(data, field_cfg, tcfg, device="cpu", seed=seed, callbacks=callbacks,
+                           latent=latent)
+    tr.loss_config = loss
+    return tr
 
 
 # --- coding and scoring -------------------------------------------------------------------------
@@ -453,7 +407,7 @@ class Bench:
 
         fitted = SimpleNamespace(model=tr.model, seconds=tr.seconds,
                                  loss_history=np.asarray(tr.history))
-        params = replace(self.params, field=tr.cfg, weight_bits=bits,
+        params = replace(self.params, field=tr.field_cfg, weight_bits=bits,
                          extra_density=extra_density)
         return encode_neural(self.remesher, params, fitted=fitted, progress=False)
 
@@ -554,7 +508,8 @@ def _cached(cache: Path, name: str, make):
 
 
 def _train_config(tr: Trainer) -> dict:
-    return {"field": asdict(tr.cfg), "train": asdict(tr.tcfg), "loss": asdict(tr.loss),
+    return {"field": asdict(tr.field_cfg), "train": asdict(tr.train_cfg),
+            "loss": asdict(tr.loss_config),
             "seed": tr.seed, "final_loss": tr.history[-1] if tr.history else None,
             "steps": tr.step}
 
@@ -608,8 +563,8 @@ def main() -> None:
     e_qat = e - round(args.qat_fraction * e)
 
     def new(**kw) -> Trainer:
-        return Trainer(bench.data, kw.pop("field", bench.params.field), bench.params.train,
-                       seed=args.seed, normals=bench.normals, **kw)
+        return make_trainer(bench.data, kw.pop("field", bench.params.field), bench.params.train,
+                            seed=args.seed, normals=bench.normals, **kw)
 
     head = _cached(cache, "baseline_head", lambda: new().run(e_qat))
     base = _cached(cache, "baseline", lambda: head.clone().run(e))

@@ -323,26 +323,47 @@ def test_loss_goes_down(data, batching):
 # --- presets --------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("name,v,s,l,k", [
+def _paper_parameter_count(l: int, k: int, g: int = 4, q: int = 10) -> int:
+    """Parameters of the §3.4 network: l hidden layers of width k on a 6 Q encoding (Linear +
+    LayerNorm each), g auxiliary Linears with a LayerNorm between consecutive ones, a 3-d head."""
+    d = 6 * q
+    main = (d * k + k) + (l - 1) * (k * k + k) + l * 2 * k + (k * 3 + 3)
+    aux = (d * k + k) + (g - 1) * (k * k + k) + (g - 1) * 2 * k
+    return main + aux
+
+
+@pytest.mark.parametrize("name,v,s,l,k", [  # the paper's hyper-parameter table (§4)
     ("paper-85KB", 2000, 2, 20, 56),
     ("paper-130KB", 2500, 2, 24, 70),
     ("paper-187KB", 3000, 3, 28, 82),
     ("paper-260KB", 3500, 3, 32, 96),
 ])
-def test_paper_presets(name, v, s, l, k):
+def test_paper_presets_build_the_papers_network(data, name, v, s, l, k):
     p = PRESETS[name]
     assert (p.coarse_vertices, p.subdivisions) == (v, s)
-    assert (p.field.hidden_layers, p.field.width) == (l, k)
-    assert p.field.ring_layers == 4 and p.field.frequencies == 10
-    t = p.train
-    assert (t.epochs, t.batch_size, t.lr, t.prune_density) == (3500, 2048, 1e-3, 0.5)
-    assert t.scaled_prune_epochs() == (200, 400, 600, 800, 1000)
+    m = model_for(data, p.field)
+    assert sum(x.numel() for x in m.parameters()) == _paper_parameter_count(l, k)
+    # g = 4 ring layers, each with its auxiliary Linear
+    assert len(m.aux) == 4 and len(m.main) == l
+    # the paper's schedule: 5 pruning steps of keep^5 = 0.5 after epochs 200..1000 of 3500
+    pruner = Pruner(m, p.train.prune_keep, p.train.prune_scope)
+    for _ in p.train.scaled_prune_epochs():
+        pruner.step()
+    assert pruner.density() == pytest.approx(0.5, abs=1e-4)
+    assert p.train.scaled_prune_epochs()[-1] / p.train.epochs == pytest.approx(1000 / 3500)
 
 
-def test_other_presets():
-    assert {"fast", "smoke"} <= set(PRESETS)
-    assert PRESETS["fast"].train.epochs * 5 <= PRESETS["paper-85KB"].train.epochs
-    assert get_preset("paper-85KB", epochs=10).train.epochs == 10
+def test_get_preset_overrides_drive_training(data):
+    """A shortened smoke preset trains the shortened schedule: steps, pruning epochs, density."""
+    p = get_preset("smoke", epochs=6, num_threads=1)
+    r = fit(data, p.field, p.train, device="cpu", progress=False)
+    assert r.steps == 6 * int(np.ceil(data.n / p.train.batch_size))
+    # (2, 4, 6, 8, 10) of 12 epochs scaled to 6: after epochs 1, 2, 3, 4, 5
+    assert r.prune_epochs == (1, 2, 3, 4, 5)
+    assert density(r.model) == pytest.approx(0.5, abs=0.01)
+    assert r.loss_history.shape == (6,) and r.loss_history[-1] < r.loss_history[0]
+    # the preset table itself is untouched by the override
+    assert PRESETS["smoke"].train.epochs == 12
 
 
 def test_plane_term_cuts_the_error_along_the_normal(data):

@@ -1,7 +1,9 @@
-"""benchmarks/bm_neural_levers.py: the pieces that would move into nmc.field / nmc.codec.
+"""benchmarks/bm_neural_levers.py: its trainers, loss terms, QAT forward and latent file.
 
-The training loop replicates nmc.field.fit bit for bit, the QAT forward sees exactly the weights
-the decoder reconstructs, latents interpolate like the subdivision operator and survive the file.
+The variants train through nmc.field.Trainer (staged and cloned runs equal fit bit for bit), the
+QAT forward sees exactly the weights the decoder reconstructs, the tilt term is zero for an exact
+prediction and grows when one vertex tilts its edges, latents interpolate like the subdivision
+operator and survive the file.
 """
 
 from __future__ import annotations
@@ -59,14 +61,15 @@ def test_trainer_is_bit_identical_to_fit(bm):
     data = _data()
     tcfg = replace(SMOKE.train, num_threads=1)
     ref = fit(data, SMOKE.field, tcfg, device="cpu", seed=3, progress=False)
-    tr = bm.Trainer(data, SMOKE.field, tcfg, seed=3)
+    tr = bm.make_trainer(data, SMOKE.field, tcfg, seed=3)
     tr.run(5).clone()  # a clone must not disturb the original
     tr.run(tcfg.epochs)
     for (n, a), (_, b) in zip(ref.model.named_parameters(), tr.model.named_parameters()):
         assert torch.equal(a, b), n
     assert np.allclose(ref.loss_history, tr.history, rtol=1e-12)
+    assert tuple(tr.prune_epochs) == ref.prune_epochs
     # a clone continued from the middle reaches the same end point
-    tr2 = bm.Trainer(data, SMOKE.field, tcfg, seed=3).run(5).clone().run(tcfg.epochs)
+    tr2 = bm.make_trainer(data, SMOKE.field, tcfg, seed=3).run(5).clone().run(tcfg.epochs)
     assert all(torch.equal(a, b) for a, b in zip(tr.model.parameters(), tr2.model.parameters()))
 
 
@@ -74,7 +77,7 @@ def test_trainer_is_bit_identical_to_fit(bm):
 def test_qat_forward_equals_decoded_model(bm, bits):
     data = _data()
     tcfg = replace(SMOKE.train, num_threads=1, epochs=4)
-    tr = bm.Trainer(data, SMOKE.field, tcfg, seed=0).run(3)
+    tr = bm.make_trainer(data, SMOKE.field, tcfg, seed=0).run(3)
     tr.run(4, qat_bits=bits)  # QAT steps run and keep pruned weights at zero
     assert all(torch.all(p[~m] == 0) for p, m in zip(tr.pruner.params, tr.pruner.masks))
     # the weights the decoder rebuilds from the coded sections
@@ -85,15 +88,15 @@ def test_qat_forward_equals_decoded_model(bm, bits):
             p.copy_(torch.from_numpy(dequantize(t)))
     rows = torch.arange(50)
     tr.model.eval()
-    out = tr._forward(rows, qat_bits=bits)
+    out = tr.forward(rows, qat_bits=bits)
     with torch.no_grad():
-        ref = dec(tr.pe, tr.graph, rows)
+        ref = dec(tr.gamma, tr.graph, rows)
     assert torch.equal(out.detach(), ref)
     # straight-through: every tensor receives the gradient of the float model at w_hat
     out.sum().backward()
     assert all(p.grad is not None and torch.isfinite(p.grad).all()
                for p in tr.model.parameters())
-    plain = tr._forward(rows)
+    plain = tr.forward(rows)
     assert not torch.equal(plain.detach(), ref)  # quantization does change the output
 
 
@@ -101,26 +104,27 @@ def test_plane_and_tilt_terms(bm):
     data = _data()
     normals = data.positions / np.linalg.norm(data.positions, axis=1, keepdims=True)
     tcfg = replace(SMOKE.train, num_threads=1)
-    tr = bm.Trainer(data, SMOKE.field, tcfg, seed=0, loss=bm.LossConfig(plane=1.0, tilt=1.0),
-                    normals=normals)
+    tr = bm.make_trainer(data, SMOKE.field, tcfg, seed=0,
+                         loss=bm.LossConfig(plane=1.0, tilt=1.0), normals=normals)
+    tilt = tr.callbacks[0]
     rows = torch.arange(data.n)
     target = tr.target.index_select(0, rows)
-    tr.cache.zero_()
-    assert float(tr._loss(target.clone(), rows)) == 0.0
+    tilt.cache.zero_()
+    assert float(tr.loss(target.clone(), rows)) == 0.0
     # a uniform offset along the normals: plane term > 0, tilt only O(edge) (sphere curvature)
     off = 0.3 * torch.from_numpy(normals.astype(np.float32))
-    tr.cache.copy_(off)
-    loss_plane = float(tr._loss(target + off, rows))
+    tilt.cache.copy_(off)
+    loss_plane = float(tr.loss(target + off, rows))
     mse = float(torch.mean(off ** 2))
     assert loss_plane == pytest.approx(mse + 0.09, rel=0.05)
     # one vertex pushed along its normal tilts its edges: the tilt term grows
-    tr.cache.zero_()
+    tilt.cache.zero_()
     bump = torch.zeros_like(target)
     bump[0] = tr.normals[0]
-    with_tilt = float(tr._loss(target + bump, rows))
+    with_tilt = float(tr.loss(target + bump, rows))
     no_tilt = float(torch.mean(bump ** 2) + torch.mean((bump * tr.normals).sum(1) ** 2))
     assert with_tilt > no_tilt * 1.5
-    assert torch.equal(tr.cache[0], bump[0])  # the cache holds the latest errors
+    assert torch.equal(tilt.cache[0], bump[0])  # the cache holds the latest errors
 
 
 def test_latent_interpolation_matches_operator_and_codes_per_channel(bm):
@@ -149,8 +153,8 @@ def test_latent_file_decodes_from_bytes(bm):
     spec = {"base_faces": rm.coded.faces, "coarse_face": sub.coarse_face,
             "barycentric": sub.barycentric, "n_coarse": len(rm.coded.vertices), "lr": 10.0,
             "init_std": 0.1}
-    tr = bm.Trainer(data, cfg, replace(SMOKE.train, num_threads=1, epochs=4), seed=0,
-                    latent=spec).run(4)
+    tr = bm.make_trainer(data, cfg, replace(SMOKE.train, num_threads=1, epochs=4), seed=0,
+                         latent=spec).run(4)
     lat = tr.final_latents()
     blob = bm.encode_latent_file(rem, rm, tr.model, lat, 8)
     out = bm.decode_latent_file(blob)
@@ -161,7 +165,7 @@ def test_latent_file_decodes_from_bytes(bm):
             p.copy_(torch.from_numpy(dequantize(t)))
         zq = bm.interpolate_latents(torch.from_numpy(bm.decode_latents(*bm.code_latents(lat))),
                                     rm.coded.faces, sub.coarse_face, sub.barycentric)
-        pred = tr.model(torch.cat([tr.pe, zq], 1), tr.graph).double().numpy()
+        pred = tr.model(torch.cat([tr.gamma, zq], 1), tr.graph).double().numpy()
     pts = rem.frame.invert(rm.positions + pred * float(tr.model.out_scale))
     assert out.n_faces == len(sub.faces)
     assert np.allclose(out.vertices, pts, rtol=0, atol=1e-5 * np.ptp(pts))

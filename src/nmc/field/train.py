@@ -322,7 +322,8 @@ class Trainer:
     model : DisplacementField
         On ``device``; in eval mode between runs.
     gamma : (N, 6 Q) float32 tensor
-        Positional encoding of every vertex.
+        Positional encoding of every vertex (:meth:`DisplacementField.encode`); extra inputs
+        go through :meth:`inputs`.
     target : (N, 3) float32 tensor
         Displacements / ``out_scale``.
     normals : (N, 3) float32 tensor or None
@@ -354,7 +355,8 @@ class Trainer:
             d.positions, d.edge_lengths, d.displacements, field_cfg.edge_weighting
         )
         self.model = self.build_model(norm).to(dev)
-        self.gamma = self.model.encode(d.positions).to(dev)
+        # the positional encoding itself, also for subclasses whose encode() adds inputs
+        self.gamma = DisplacementField.encode(self.model, d.positions).to(dev)
         self.target = torch.from_numpy((d.displacements / norm.out_scale).astype(np.float32)).to(dev)
         if train_cfg.plane_weight > 0 and d.normals is None:
             raise ConfigError(
