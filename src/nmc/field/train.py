@@ -357,7 +357,8 @@ class Trainer:
         self.model = self.build_model(norm).to(dev)
         # the positional encoding itself, also for subclasses whose encode() adds inputs
         self.gamma = DisplacementField.encode(self.model, d.positions).to(dev)
-        self.target = torch.from_numpy((d.displacements / norm.out_scale).astype(np.float32)).to(dev)
+        self.target = torch.from_numpy(
+            (d.displacements / norm.out_scale).astype(np.float32)).to(dev)
         if train_cfg.plane_weight > 0 and d.normals is None:
             raise ConfigError(
                 "TrainConfig.plane_weight > 0 needs FieldData.normals (the original's normals at "
@@ -408,7 +409,8 @@ class Trainer:
     # --- the loop -------------------------------------------------------------------------
 
     def forward(self, rows: torch.Tensor | None, qat_bits: int | None = None) -> torch.Tensor:
-        """Normalized prediction of ``rows`` (None: every vertex), fake-quantized if ``qat_bits``."""
+        """Normalized prediction of ``rows`` (None: every vertex); fake-quantized weights if
+        ``qat_bits``."""
         gamma = self.inputs(rows)
         if qat_bits is None:
             return self.model(gamma, self.graph, rows)
