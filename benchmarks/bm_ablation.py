@@ -6,7 +6,7 @@ targets and the scalar normal frame, then the lowest ``d_pm`` against QS-DRC). E
 changes one lever of the configuration that run chose (``V``, ``s`` and the base bits of
 ``rd/<mesh>__nmc.json``, unless the lever *is* that choice), codes the mesh with the real encoder,
 bisects the quantization step for the largest file within the budget
-(:func:`nmc.rate._fit_wavelet_step`), decodes the file with :func:`nmc.codec.decompress` and
+(:func:`nmc.rate.fit_wavelet_step`), decodes the file with :func:`nmc.codec.decompress` and
 scores it with the metric of ``rd.py`` (1,000,000 samples per direction, seed 0; a
 :class:`nmc.metrics.ReferenceEvaluator`, which is :func:`nmc.metrics.evaluate` with the
 original's samples kept across rows).
@@ -208,7 +208,7 @@ class MeshJob:
     def run(self, row: Row, budget: int, auto: dict) -> dict:
         """Encode, decode and score ``row`` at ``budget``; ``auto`` is the rd nmc run there."""
         from nmc.codec import encode_draco, qsdrc_search
-        from nmc.rate import CompressConfig, _fit_wavelet_step, compress
+        from nmc.rate import CompressConfig, compress, fit_wavelet_step
 
         chosen = auto["config"]
         if row.kind == "wavelet-only":
@@ -230,7 +230,7 @@ class MeshJob:
             raise ValueError(f"{self.name} @ {budget}: the auto run chose {chosen.get('codec')}, "
                              "not the wavelet coder; this row changes a wavelet lever")
         params = wavelet_params(row, chosen, budget)
-        enc = _fit_wavelet_step(self.remesher, params, budget)
+        enc = fit_wavelet_step(self.remesher, params, budget)
         if enc is None:
             return {"bytes": None, "d_pm_x1e4": None, "d_norm_deg": None,
                     "config": {"error": "nothing fits the budget"}}

@@ -31,7 +31,7 @@ import numpy as np
 import torch
 
 from nmc.field import PRESETS, DisplacementField, FieldData, Normalization, fit
-from nmc.field.model import _spmm
+from nmc.field.model import ring_sum
 from nmc.subdivide import edge_lengths, one_ring, subdivide
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
@@ -107,7 +107,7 @@ def compile_check(d: FieldData, steps: int, rounds: int) -> dict:
         h, xa = gamma.index_select(0, rows), gamma.index_select(0, union)
         for i in range(n_ring):
             a = m.aux[i](xa)
-            z = (m.main[i](h) + _spmm(mat, a)) * 0.5
+            z = (m.main[i](h) + ring_sum(mat, a)) * 0.5
             if i + 1 < n_ring:
                 xa = m.act(m.aux_norms[i](a))
             h = m.act(m.norms[i](z))

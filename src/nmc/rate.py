@@ -48,7 +48,9 @@ from nmc.wavelet import WaveletConfig
 
 log = logging.getLogger(__name__)
 
-__all__ = ["CompressConfig", "compress", "field_parameters", "neural_params_for"]
+__all__ = [
+    "CompressConfig", "compress", "field_parameters", "fit_wavelet_step", "neural_params_for",
+]
 
 
 @dataclass(frozen=True)
@@ -176,7 +178,7 @@ def _wavelet_candidates(n_vertices: int, budget: int) -> list[tuple[int, int]]:
     return out
 
 
-def _fit_wavelet_step(remesher: Remesher, params: WaveletParams, budget: int) -> Encoded | None:
+def fit_wavelet_step(remesher: Remesher, params: WaveletParams, budget: int) -> Encoded | None:
     """Bisect the quantization step for the largest file within ``budget`` (None if none fits)."""
     remesher.remesh(params.coarse_vertices, params.subdivisions, params.base_coding,
                     params.base_bits, params.targets,
@@ -219,7 +221,7 @@ def _search_wavelet(remesher: Remesher, budget: int, cfg: CompressConfig, score:
     def attempt(params: WaveletParams) -> None:
         nonlocal error
         try:
-            enc = _fit_wavelet_step(remesher, params, budget)
+            enc = fit_wavelet_step(remesher, params, budget)
         except GeometryError as e:  # this base mesh cannot be coded: try the others
             rows.append({"codec": "wavelet", "coarse_vertices": params.coarse_vertices,
                          "subdivisions": params.subdivisions, "base_bits": params.base_bits,

@@ -112,16 +112,14 @@ class TrainConfig:
     """The epoch count that ``prune_epochs`` refers to."""
     plane_weight: float = 0.0
     """Weight of a point-to-plane term added to the MSE: the squared error along the original's
-    normal at the target (beyond the paper, which trains on MSE alone; nmc's own schedules use 10:
-    -25 % d_pm and -0.9 degrees d_norm at equal bytes on armadillo at 32 KB,
-    ``benchmarks/bm_neural_levers.py``)."""
+    normal at the target (beyond the paper, which trains on MSE alone; nmc's own schedules use 10,
+    measured by ``benchmarks/bm_neural_levers.py``)."""
     qat_bits: int | None = None
     """Quantization-aware fine-tuning: over the last ``qat_fraction`` of the steps the forward pass
     uses every parameter fake-quantized to this many bits exactly as the codec stores it
     (:func:`nmc.coding.quantize.fake_quantize`, straight-through gradient). None = off. The codec
-    turns it on for weight widths below 8 bits: d_pm -5 % at 6 bits, -11 % at 5, -23 % at 4
-    against post-training quantization at equal bytes, no effect at 8
-    (``benchmarks/bm_neural_levers.py``)."""
+    turns it on for weight widths below 8 bits (``benchmarks/bm_neural_levers.py`` measures it
+    against post-training quantization)."""
     qat_fraction: float = 0.25
     """Fraction of the steps, at the end, trained with fake-quantized weights."""
     prune_scope: Literal["global", "layer"] = "global"
@@ -136,10 +134,8 @@ class TrainConfig:
     """Vertices per patch when ``batching == "patches"``."""
     num_threads: int | None = None
     """torch CPU threads during training; None = ``os.cpu_count()``. On a machine whose cores are
-    busy with other jobs, one thread is much faster than all cores (OpenMP workers wait on each
-    other): 17.2 vs 4.1 steps/s for the 85KB network at load 5 on 2 cores, 3.1 vs 0.4 at load 8.8;
-    at load 2.7 two threads win (15.3 vs 13.3 steps/s; 8.6 vs 5.7 for the 260KB network)
-    (``benchmarks/bm_field_speed.py``)."""
+    busy with other jobs one thread can be much faster than all cores (OpenMP workers wait on each
+    other; ``benchmarks/bm_field_speed.py``)."""
 
     def __post_init__(self) -> None:
         if self.epochs < 1:
@@ -228,8 +224,8 @@ def _paper(size: str, v: int, s: int, l: int, k: int) -> Preset:
 #: The fast schedule (beyond the paper): 400 epochs, pruned to 0.5 per weight matrix within the
 #: first 2 % of training (after epochs 1, 2, 4, 6, 8: a sparse network trained almost from the
 #: start, rather than a dense one cut down after 200-1000 epochs), and the point-to-plane term
-#: with weight 10. On armadillo it reaches the paper schedule's d_pm in 400/3500 of its epochs;
-#: see the module docs of nmc.field.train for the measurements.
+#: with weight 10 (measured against the paper schedule by ``benchmarks/bm_field_armadillo.py`` and
+#: ``benchmarks/bm_paper_reproduction.py``; numbers in ``benchmarks/README.md``).
 FAST_TRAIN = TrainConfig(epochs=400, schedule_epochs=400, prune_epochs=(1, 2, 4, 6, 8),
                          prune_scope="layer", plane_weight=10.0)
 

@@ -34,40 +34,18 @@ Displacement Fields*:
   displacement), so that its targets have unit scale; :meth:`DisplacementField.displacement`
   multiplies back.
 
-**Activation.** The paper does not name one. Three candidates were trained the same way on the
-SSP remesh of armadillo (85KB network, V_coarse 2000, s = 2, 31,970 vertices; 80 epochs of the
-paper's schedule shape with pruning to 0.5; ``benchmarks/bm_field_armadillo.py
---variants e80,e80-relu,e80-gelu [--seed 1]``; d_pm in 1e-4 of the bounding-box side, 200k samples
-a side; ``benchmarks/results/field_armadillo.json``):
-
-    ==========  ===============  ===============  ===========  ==================
-    activation  d_pm seed 0 / 1  d_norm seed 0/1  loss seed 0  steps/s 85KB/260KB
-    ==========  ===============  ===============  ===========  ==================
-    SiLU         13.51 / 12.77    13.04 / 12.80      0.610        17.2 / 6.5
-    GELU         13.07 / 13.33    12.84 / 12.92      0.564        15.4 / 5.4
-    ReLU         15.23 /   -      13.39 /   -        0.811        17.2 / 7.3
-    ==========  ===============  ===============  ===========  ==================
-
-(the SSP targets themselves score 4.53 / 7.82, the subdivided coarse mesh 17.61 / 13.89; steps/s
-at batch 2048, 1 thread, best of 2 rounds at load 4.6-5.2, ``benchmarks/bm_field_speed.py``).
-ReLU is clearly worse: +13 % d_pm and a 33 % higher loss, more than the 0.7 spread between seeds,
-as expected of a piecewise-linear network fitting a smooth field. GELU and SiLU are tied (means
-13.20 and 13.14; the order flips between seeds). SiLU is the default: as good as GELU, smooth (so
-the field and the reconstructed normals vary smoothly), and 10-20 % faster to train here. GELU
-remains a valid choice and is stored in the file header like any other.
+**Activation.** The paper does not name one. SiLU is the default: smooth (so the field and the
+reconstructed normals vary smoothly), and in the comparison of SiLU, GELU and ReLU trained the
+same way (``benchmarks/bm_field_armadillo.py``, numbers in ``benchmarks/README.md``) as good as
+GELU and clearly better than ReLU. GELU and ReLU are stored in the file header like SiLU.
 
 **Evaluation cost.** The auxiliary branch runs once per *vertex*, not once per neighbour slot: for
 a batch of vertices, the union of their neighbours (sorted) goes through the auxiliary chain and the
 weighted sums are one sparse CSR ``(batch x union)`` product per ring layer (``torch.sparse.mm``,
-the fastest one-ring formulation measured on this CPU, see docs/ecosystem.md §8). Evaluating the
-full graph is the same computation with the batch = all vertices. With random batches of 2048 the
-union is still large (10,858 distinct neighbours for 12,288 one-ring slots on a 41k-vertex graph,
-``benchmarks/bm_field_speed.py``), so the 4 ring layers cost about as much as the 16 plain ones:
-one-ring on vs off is 17.2 vs 35.0 steps/s for the 85KB network and 6.5 vs 11.4 for the 260KB one
-(1 thread). Morton-patch batching (``TrainConfig.batching = "patches"``) shrinks the union: 19.2
-and 8.8 steps/s. ``torch.compile`` of the plain layers was measured and not adopted: 0.337 s vs
-0.322 s eager per training step, 1 thread, after a 28 s compile (the ring layers, with their sparse
-products and data-dependent union, stayed eager).
+see docs/ecosystem.md §8). Evaluating the full graph is the same computation with the batch = all
+vertices. Morton-patch batching (``TrainConfig.batching = "patches"``) shrinks the union of a
+batch's neighbours. Throughputs (ring on and off, random and patch batches, ``torch.compile``) are
+measured by ``benchmarks/bm_field_speed.py`` and listed in ``benchmarks/README.md``.
 
 The normalization (``center``, ``scale``, ``edge_scale``, ``out_scale``) is part of the module's
 state dict (float64 buffers); the decoder needs only the vertex positions of the subdivided mesh.
@@ -86,7 +64,7 @@ from torch import nn
 from nmc.errors import ConfigError, GeometryError, InvalidCoordinatesError
 from nmc.field.config import FieldConfig
 
-__all__ = ["Normalization", "RingGraph", "DisplacementField", "positional_encoding"]
+__all__ = ["Normalization", "RingGraph", "DisplacementField", "positional_encoding", "ring_sum"]
 
 _ACT = {"silu": nn.SiLU, "relu": nn.ReLU, "gelu": nn.GELU}
 
@@ -222,7 +200,21 @@ def _csr(crow, col, val, size) -> torch.Tensor:
         return torch.sparse_csr_tensor(crow, col, val, size=size, check_invariants=False)
 
 
-def _spmm(mat: torch.Tensor, dense: torch.Tensor) -> torch.Tensor:
+def ring_sum(mat: torch.Tensor, dense: torch.Tensor) -> torch.Tensor:
+    """The one-ring sums of Eq. 2: ``mat @ dense``.
+
+    Parameters
+    ----------
+    mat : sparse CSR tensor, (B, U)
+        Ring weights of a batch against the union of its neighbours (:meth:`RingGraph.batch`)
+        or of the full graph (:meth:`RingGraph.full`, U = B = N).
+    dense : (U, k) float tensor
+        Auxiliary features of the union's vertices.
+
+    Returns
+    -------
+    (B, k) tensor
+    """
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message=".*[Ss]parse CSR tensor support is in beta.*")
         return torch.sparse.mm(mat, dense)
@@ -324,7 +316,7 @@ class DisplacementField(nn.Module):
             z = lin(h)
             if i < n_ring:
                 a = self.aux[i](xa)
-                z = (z + _spmm(mat, a)) * 0.5
+                z = (z + ring_sum(mat, a)) * 0.5
                 if i + 1 < n_ring:
                     xa = self.act(self.aux_norms[i](a))
             h = self.act(ln(z))
