@@ -1,4 +1,4 @@
-"""Lever ablation of ``nmc --codec auto`` (issue 8): one lever removed at a time, same budget.
+"""Lever ablation of ``nmc --codec auto``: one lever removed at a time, same budget.
 
 The reference is the full nmc run of ``benchmarks/rd.py`` (``--codec auto``: per-mesh search over
 coarse size ``V`` and subdivisions ``s``, wavelet coder on the Loop subdivision with normal-ray
@@ -11,7 +11,7 @@ scores it with the metric of ``rd.py`` (1,000,000 samples per direction, seed 0;
 :class:`nmc.metrics.ReferenceEvaluator`, which is :func:`nmc.metrics.evaluate` with the
 original's samples kept across rows).
 
-Rows (``--rows`` keys; lever numbers of issue 8, displacement frames of paper §3.3 / V-DMC):
+Rows (``--rows`` keys; lever numbers, displacement frames of paper §3.3 / V-DMC):
 
 =============  ====================  ===========================================================
 key            lever                 variant

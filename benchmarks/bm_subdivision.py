@@ -1,4 +1,4 @@
-"""Which subdivision the explicit coder's displacements should sit on (issue 8, lever 6).
+"""Which subdivision the explicit coder's displacements should sit on (lever 6).
 
 The wavelet coder adds quantized normal offsets to a subdivided base mesh. Where the offsets
 quantize to zero the decoded surface *is* that subdivided base, so its smoothness decides much of

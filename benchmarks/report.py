@@ -1,7 +1,8 @@
 """Rate–distortion report: tables, BD-rate, RD plots, runtimes and renders (paper §4, Tables 1–2).
 
 Reads every ``benchmarks/results/rd/<mesh>__<codec>.json`` written by ``benchmarks/rd.py`` and
-``benchmarks/ngf_reference.py`` and writes ``benchmarks/results/REPORT.md`` with
+``benchmarks/ngf_reference.py`` (through ``benchmarks/results_schema.py``, which also reads the
+shapes written before it) and writes ``benchmarks/results/REPORT.md`` with
 
 * one table per metric layout of the paper: rows mesh × codec, columns budgets, cells
   ``d_pm ×1e4 / d_norm °`` with the actual size in bytes; the best ``d_pm`` per (mesh, budget)
@@ -13,7 +14,7 @@ Reads every ``benchmarks/results/rd/<mesh>__<codec>.json`` written by ``benchmar
   (negative: nmc needs fewer bytes for the same distortion);
 * per (mesh, budget) wins and losses of nmc against QS-DRC on d_pm at the same budget;
 * one RD plot per mesh (``rd_<mesh>.png``: x = KB, y = d_pm ×1e4 on a log scale, all codecs);
-* after the BD-rate, the ablations of issue 8 when their files exist in
+* after the BD-rate, the ablations when their files exist in
   ``benchmarks/results/ablation`` (``--ablation``): the lever table of ``levers.json``
   (``benchmarks/bm_ablation.py``; one row per lever and variant, one column per mesh@budget,
   the change of d_pm against nmc (auto)), the neural levers of ``neural_levers.json`` (same
@@ -44,7 +45,10 @@ from pathlib import Path
 
 import numpy as np
 
-from nmc.errors import ConfigError, NMCError
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from results_schema import NotRunResultsError, ResultsFile, Run  # noqa: E402
+
+from nmc.errors import ConfigError, NMCError  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 RESULTS = REPO / "benchmarks" / "results" / "rd"
@@ -79,10 +83,10 @@ class Series:
     Attributes
     ----------
     mesh, codec : str
-    runs : list of dict
-        Run records sorted by budget (schema of ``benchmarks/rd.py``).
-    failures : list of dict
-        ``{"budget", "error"}`` of runs that failed.
+    runs : list of Run
+        Successful runs sorted by budget (``benchmarks/results_schema.py``).
+    failures : list of Run
+        Runs that failed (``error`` set).
     faces : int or None
         Face count of the original mesh.
     samples : int or None
@@ -91,17 +95,17 @@ class Series:
 
     mesh: str
     codec: str
-    runs: list[dict]
-    failures: list[dict] = field(default_factory=list)
+    runs: list[Run]
+    failures: list[Run] = field(default_factory=list)
     faces: int | None = None
     samples: int | None = None
 
-    def by_budget(self) -> dict[int, dict]:
-        return {int(r["budget"]): r for r in self.runs}
+    def by_budget(self) -> dict[int, Run]:
+        return {int(r.budget): r for r in self.runs}
 
 
 def load_results(folder: Path) -> list[Series]:
-    """Read every ``<mesh>__<codec>.json`` in ``folder``.
+    """Read every ``<mesh>__<codec>.json`` in ``folder`` through the results schema.
 
     Returns
     -------
@@ -113,13 +117,21 @@ def load_results(folder: Path) -> list[Series]:
     out = []
     for p in sorted(folder.glob("*__*.json")):
         try:
-            doc = json.loads(p.read_text())
+            doc = ResultsFile.load(p)
         except json.JSONDecodeError as e:
             raise ReportError(f"{p} is not valid JSON ({e}); a run may still be writing it, "
                               "re-run the report when it has finished") from e
-        runs = sorted(doc.get("runs", []), key=lambda r: r["budget"])
-        out.append(Series(doc["mesh"], doc["codec"], runs, doc.get("failures", []),
-                          doc.get("faces"), doc.get("samples")))
+        except (ValueError, KeyError, TypeError) as e:
+            raise ReportError(f"{p} does not follow benchmarks/results_schema.py ({e})") from e
+        groups: dict[tuple[str, str], list[Run]] = {}
+        for r in doc.runs:
+            groups.setdefault((r.mesh, r.codec), []).append(r)
+        for (mesh, codec), runs in groups.items():
+            ok = sorted((r for r in runs if r.ok and r.budget is not None),
+                        key=lambda r: r.budget)
+            failed = [r for r in runs if not r.ok]
+            out.append(Series(mesh, codec, ok, failed, doc.meta.get("faces"),
+                              doc.meta.get("samples")))
     rank = {c: i for i, c in enumerate(CODEC_ORDER)}
     out.sort(key=lambda s: (s.mesh, rank.get(s.codec, len(rank)), s.codec))
     return out
@@ -270,12 +282,12 @@ def bd_table(series: Sequence[Series], method: str = "pchip",
     """BD-rate of every nmc codec against QS-DRC, per mesh that has both.
 
     ``max_budget`` (bytes) keeps only the runs whose requested budget is at most that, on both
-    curves (issue 8 states its dense-mesh goal over 8–85 KB).
+    curves (the dense-mesh goal is stated over 8–85 KB).
     """
     rows = []
 
-    def runs(s: Series) -> list[dict]:
-        return [r for r in s.runs if max_budget is None or r["budget"] <= max_budget]
+    def runs(s: Series) -> list[Run]:
+        return [r for r in s.runs if max_budget is None or r.budget <= max_budget]
 
     for mesh in _meshes(series):
         anchor = _find(series, mesh, ANCHOR)
@@ -289,8 +301,8 @@ def bd_table(series: Sequence[Series], method: str = "pchip",
             t = runs(test)
             vals = []
             for key, _ in METRICS:
-                vals.append(bd_rate([r["bytes"] for r in t], [r[key] for r in t],
-                                    [r["bytes"] for r in a], [r[key] for r in a],
+                vals.append(bd_rate([r.bytes for r in t], [r.metrics[key] for r in t],
+                                    [r.bytes for r in a], [r.metrics[key] for r in a],
                                     method=method))
             rows.append(BDRow(mesh, codec, vals[0], vals[1], len(t), len(a)))
     return rows
@@ -324,7 +336,7 @@ def outcomes(series: Sequence[Series], codec: str = "nmc") -> list[Outcome]:
             continue
         ra, rb = a.by_budget(), b.by_budget()
         for budget in sorted(set(ra) & set(rb)):
-            out.append(Outcome(mesh, budget, ra[budget]["d_pm_x1e4"], rb[budget]["d_pm_x1e4"]))
+            out.append(Outcome(mesh, budget, ra[budget].d_pm, rb[budget].d_pm))
     return out
 
 
@@ -362,10 +374,11 @@ def _num(x: float | None, fmt: str = "{:.2f}") -> str:
 
 def _grid_budgets(series: Sequence[Series], mesh: str | None = None) -> list[int]:
     """Budgets of the grid: those of every codec except NGF, whose sizes are fixed."""
-    return sorted({int(r["budget"]) for s in series if s.codec != "ngf"
+    return sorted({int(r.budget) for s in series if s.codec != "ngf"
                    and (mesh is None or s.mesh == mesh) for r in s.runs}
-                  | {int(f["budget"]) for s in series if s.codec != "ngf"
-                     and (mesh is None or s.mesh == mesh) for f in s.failures})
+                  | {int(f.budget) for s in series if s.codec != "ngf"
+                     and (mesh is None or s.mesh == mesh) for f in s.failures
+                     if f.budget is not None})
 
 
 def rd_table(series: Sequence[Series], *, with_bytes: bool = True) -> str:
@@ -375,7 +388,7 @@ def rd_table(series: Sequence[Series], *, with_bytes: bool = True) -> str:
     runs at sizes outside the grid (NGF) are listed in the last column.
     """
     budgets = _grid_budgets(series)
-    has_other = any(int(r["budget"]) not in budgets for s in series for r in s.runs)
+    has_other = any(int(r.budget) not in budgets for s in series for r in s.runs)
     head = ["mesh (faces)", "codec", *[_kb(b) for b in budgets]]
     if has_other:
         head.append("other sizes")
@@ -384,18 +397,18 @@ def rd_table(series: Sequence[Series], *, with_bytes: bool = True) -> str:
         ms = [s for s in series if s.mesh == mesh]
         best = {}
         for b in budgets:
-            vals = [s.by_budget()[b]["d_pm_x1e4"] for s in ms if b in s.by_budget()]
+            vals = [s.by_budget()[b].d_pm for s in ms if b in s.by_budget()]
             best[b] = min(vals) if len(vals) > 1 else None
         faces = next((s.faces for s in ms if s.faces), None)
         for i, s in enumerate(ms):
             name = (f"{mesh} ({faces:,})" if faces else mesh) if i == 0 else ""
             cells = [name, CODEC_LABEL.get(s.codec, s.codec)]
             runs = s.by_budget()
-            failed = {int(f["budget"]) for f in s.failures}
+            failed = {int(f.budget) for f in s.failures if f.budget is not None}
             for b in budgets:
                 if b in runs:
                     cells.append(_cell(runs[b], bold=best[b] is not None
-                                       and runs[b]["d_pm_x1e4"] == best[b], with_bytes=with_bytes))
+                                       and runs[b].d_pm == best[b], with_bytes=with_bytes))
                 else:
                     cells.append("failed" if b in failed else "")
             if has_other:
@@ -405,17 +418,17 @@ def rd_table(series: Sequence[Series], *, with_bytes: bool = True) -> str:
     return "\n".join(lines)
 
 
-def _cell(run: dict, *, bold: bool = False, with_bytes: bool = True, at: bool = False) -> str:
-    pm = f"{run['d_pm_x1e4']:.2f}"
+def _cell(run: Run, *, bold: bool = False, with_bytes: bool = True, at: bool = False) -> str:
+    pm = f"{run.d_pm:.2f}"
     if bold:
         pm = f"**{pm}**"
-    txt = f"{pm} / {run['d_norm_deg']:.1f}°"
+    txt = f"{pm} / {run.d_norm:.1f}°"
     if at:
-        return f"{txt} @ {run['bytes']:,} B"
-    if run["bytes"] > run["budget"]:
+        return f"{txt} @ {run.bytes:,} B"
+    if run.over_budget:
         txt += " !"
     if with_bytes:
-        txt += f" ({run['bytes']:,} B)"
+        txt += f" ({run.bytes:,} B)"
     return txt
 
 
@@ -448,16 +461,16 @@ def runtime_table(series: Sequence[Series]) -> str:
     for s in series:
         lines.append(
             f"| {s.mesh} | {CODEC_LABEL.get(s.codec, s.codec)} | {len(s.runs)} | "
-            f"{_num(mean([r.get('encode_s') for r in s.runs]), '{:.1f}')} | "
-            f"{_num(mean([r.get('decode_s') for r in s.runs]), '{:.3f}')} | "
-            f"{_num(mean([r.get('peak_mb') for r in s.runs]), '{:.0f}')} |")
+            f"{_num(mean([r.timings.get('encode_s') for r in s.runs]), '{:.1f}')} | "
+            f"{_num(mean([r.timings.get('decode_s') for r in s.runs]), '{:.3f}')} | "
+            f"{_num(mean([r.timings.get('peak_mb') for r in s.runs]), '{:.0f}')} |")
     return "\n".join(lines)
 
 
-# --- ablations (issue 8) ----------------------------------------------------------------------
+# --- ablations --------------------------------------------------------------------------------
 
 #: Files of ``benchmarks/results/ablation`` rendered by :func:`ablation_section`.
-#: Largest budget of the second BD-rate table (issue 8: dense meshes over 8–85 KB).
+#: Largest budget of the second BD-rate table (the dense-mesh goal's range, 8–85 KB).
 BD_GOAL_BUDGET = 85_000
 LEVERS_FILE = "levers.json"
 NEURAL_LEVERS_FILE = "neural_levers.json"
@@ -468,11 +481,11 @@ LEVERS_REFERENCE = "nmc (auto)"
 _REFERENCE_ORDER = ("nmc (auto)", "QS-DRC")
 
 
-def _read_json(path: Path) -> dict | None:
-    """``path`` parsed, or None when it is missing or not (yet) valid JSON."""
+def _read_results(path: Path) -> ResultsFile | None:
+    """``path`` through the results schema, or None when it is missing or not (yet) valid."""
     try:
-        return json.loads(Path(path).read_text())
-    except (FileNotFoundError, json.JSONDecodeError):
+        return ResultsFile.load(path)
+    except (FileNotFoundError, json.JSONDecodeError, NotRunResultsError):
         return None
 
 
@@ -481,33 +494,33 @@ def _lever_rank(lever: str) -> tuple[int, str]:
     return (int(head), lever) if head.isdigit() else (1 << 20, lever)
 
 
-def lever_table(rows: Sequence[dict], is_reference, *, show_bytes: bool = False) -> str:
-    """Markdown table of ablation rows: one row per (lever, variant), one column per mesh@budget.
+def lever_table(rows: Sequence[Run], is_reference, *, show_bytes: bool = False) -> str:
+    """Markdown table of ablation runs: one row per (lever, variant), one column per mesh@budget.
 
     Parameters
     ----------
-    rows : sequence of dict
-        Records with ``lever``, ``variant``, ``mesh``, ``budget``, ``bytes``, ``d_pm_x1e4`` and
-        ``d_norm_deg`` (schema of ``benchmarks/bm_ablation.py``; ``d_pm_x1e4`` None = failed).
+    rows : sequence of Run
+        Runs with ``lever``, ``variant``, ``mesh``, ``budget``, ``bytes`` and the two metrics
+        (``benchmarks/results_schema.py``; no d_pm = failed).
     is_reference : callable
-        ``is_reference(row) -> bool`` picks, per (mesh, budget), the row that the change in
+        ``is_reference(run) -> bool`` picks, per (mesh, budget), the run that the change in
         d_pm is measured against; reference rows are listed first.
 
     Cells are ``d_pm ×1e4 / d_norm °`` (``show_bytes``: then ``@`` the file size) with the change
     of d_pm against the reference in parentheses (``!`` = over the budget); the last column is the
     mean of those changes.
     """
-    cols = sorted({(r["mesh"], int(r["budget"])) for r in rows})
+    cols = sorted({(r.mesh, int(r.budget)) for r in rows})
     ref: dict[tuple[str, int], float] = {}
     for r in rows:
-        if is_reference(r) and r.get("d_pm_x1e4") is not None:
-            ref.setdefault((r["mesh"], int(r["budget"])), float(r["d_pm_x1e4"]))
+        if is_reference(r) and r.d_pm is not None:
+            ref.setdefault((r.mesh, int(r.budget)), float(r.d_pm))
     order: list[tuple[str, str]] = []
     for r in rows:
-        if (r["lever"], r["variant"]) not in order:
-            order.append((r["lever"], r["variant"]))
+        if (r.lever, r.variant) not in order:
+            order.append((r.lever, r.variant))
     first = {k: i for i, k in enumerate(order)}
-    refs = {(r["lever"], r["variant"]) for r in rows if is_reference(r)}
+    refs = {(r.lever, r.variant) for r in rows if is_reference(r)}
 
     def rank(k: tuple[str, str]):
         lev, var = k
@@ -519,7 +532,7 @@ def lever_table(rows: Sequence[dict], is_reference, *, show_bytes: bool = False)
         return (2, _lever_rank(lev), first[k])
 
     order.sort(key=rank)
-    cells = {(r["lever"], r["variant"], r["mesh"], int(r["budget"])): r for r in rows}
+    cells = {(r.lever, r.variant, r.mesh, int(r.budget)): r for r in rows}
     head = ["lever", "variant", *[f"{m} @ {_kb(b)}" for m, b in cols], "mean Δ d_pm"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for lev, var in order:
@@ -529,14 +542,14 @@ def lever_table(rows: Sequence[dict], is_reference, *, show_bytes: bool = False)
             if r is None:
                 out.append("")
                 continue
-            if r.get("d_pm_x1e4") is None:
+            if r.d_pm is None:
                 out.append("failed")
                 continue
-            pm = float(r["d_pm_x1e4"])
-            txt = f"{pm:.2f} / {float(r['d_norm_deg']):.1f}°"
-            if show_bytes and r.get("bytes") is not None:
-                txt += f" @ {int(r['bytes']):,} B"
-            if r.get("bytes") is not None and int(r["bytes"]) > b:
+            pm = float(r.d_pm)
+            txt = f"{pm:.2f} / {float(r.d_norm):.1f}°"
+            if show_bytes and r.bytes is not None:
+                txt += f" @ {r.bytes:,} B"
+            if r.over_budget:
                 txt += " !"
             base = ref.get((m, b))
             if base and (lev, var) not in refs:
@@ -549,52 +562,52 @@ def lever_table(rows: Sequence[dict], is_reference, *, show_bytes: bool = False)
     return "\n".join(lines)
 
 
-def _wavelet_ablation_table(doc: dict) -> str:
+def _wavelet_ablation_table(doc: ResultsFile) -> str:
     lines = ["| variant | bytes | d_pm ×1e4 | d_norm ° |", "|---|---|---|---|"]
-    for r in doc.get("rows", []):
-        if r.get("fits") is False or r.get("d_pm_x1e4") is None:
-            lines.append(f"| {r['variant']} | does not fit | | |")
+    for r in doc.runs:
+        if not r.ok:
+            lines.append(f"| {r.variant} | does not fit | | |")
         else:
-            lines.append(f"| {r['variant']} | {r['bytes']:,} | {r['d_pm_x1e4']:.2f} | "
-                         f"{r['d_norm_deg']:.1f} |")
+            lines.append(f"| {r.variant} | {r.bytes:,} | {r.d_pm:.2f} | {r.d_norm:.1f} |")
     return "\n".join(lines)
 
 
-def _subdivision_table(doc: dict) -> str:
-    """Rows of ``benchmarks/bm_subdivision.py``: one line per (case, variant)."""
+def _subdivision_table(doc: ResultsFile) -> str:
+    """Runs of ``benchmarks/bm_subdivision.py``: one line per (case, variant)."""
     lines = ["| mesh @ budget (V, s) | subdivision | bytes | d_pm ×1e4 | d_norm ° |",
              "|---|---|---|---|---|"]
-    for r in doc.get("rows", []):
-        lines.append(f"| {r['mesh']} @ {_kb(r['budget'])} ({r['coarse_vertices']}, "
-                     f"{r['subdivisions']}) | {r['variant']} | {r['bytes']:,} | "
-                     f"{r['d_pm_x1e4']:.2f} | {r['d_norm_deg']:.1f} |")
+    for r in doc.runs:
+        lines.append(f"| {r.mesh} @ {_kb(r.budget)} ({r.config.get('coarse_vertices')}, "
+                     f"{r.config.get('subdivisions')}) | {r.variant} | {r.bytes:,} | "
+                     f"{r.d_pm:.2f} | {r.d_norm:.1f} |")
     return "\n".join(lines)
 
 
-def _weight_bits_table(doc: dict) -> str:
+def _weight_bits_table(doc: ResultsFile) -> str:
     lines = ["| weight bits | file bytes | weight bytes | d_pm ×1e4 | d_norm ° |",
              "|---|---|---|---|---|"]
-    for r in doc.get("rows", []):
-        lines.append(f"| {r['weight_bits']} | {r['bytes']:,} | {r['weights_bytes']:,} | "
-                     f"{r['d_pm_x1e4']:.2f} | {r['d_norm_deg']:.1f} |")
+    for r in doc.runs:
+        lines.append(f"| {r.config['weight_bits']} | {r.bytes:,} | "
+                     f"{r.config['weights_bytes']:,} | {r.d_pm:.2f} | {r.d_norm:.1f} |")
     return "\n".join(lines)
 
 
 def ablation_section(folder: Path) -> str:
-    """The "Ablations (issue 8 levers)" section from the files in ``folder``.
+    """The "Ablations" section from the files in ``folder``.
 
-    Reads ``levers.json`` (``benchmarks/bm_ablation.py``), ``neural_levers.json`` (same row
-    schema, its reference = the row whose variant starts with "baseline"),
+    Reads ``levers.json`` (``benchmarks/bm_ablation.py``), ``neural_levers.json`` (its
+    reference = the row whose variant starts with "baseline"),
     ``wavelet_<mesh>_<budget>KB.json`` (``benchmarks/bm_wavelet_ablation.py``),
     ``subdivision.json`` (``benchmarks/bm_subdivision.py``) and ``weight_bits_armadillo.json``
-    (``benchmarks/bm_weight_bits.py``); missing or unreadable files are left out, and with none
+    (``benchmarks/bm_weight_bits.py``), all through ``benchmarks/results_schema.py``; missing or
+    unreadable files are left out, and with none
     of them the section is empty (``""``).
     """
     folder = Path(folder)
     parts: list[str] = []
-    levers = _read_json(folder / LEVERS_FILE)
-    if levers and levers.get("rows"):
-        n = levers.get("samples")
+    levers = _read_results(folder / LEVERS_FILE)
+    if levers and levers.runs:
+        n = levers.meta.get("samples")
         parts += [
             "Leave-one-out rows from nmc's wavelet configuration (`benchmarks/bm_ablation.py`, "
             f"`{_rel(folder / LEVERS_FILE, REPO)}`): each row changes one lever of the "
@@ -606,53 +619,55 @@ def ablation_section(folder: Path) -> str:
             "column: mean of those changes. The control row re-encodes the auto "
             "configuration with the current code.",
             "",
-            lever_table(levers["rows"], lambda r: r["variant"] == LEVERS_REFERENCE),
+            lever_table(levers.runs, lambda r: r.variant == LEVERS_REFERENCE),
             "",
         ]
-    neural = _read_json(folder / NEURAL_LEVERS_FILE)
-    if neural and neural.get("rows"):
+    neural = _read_results(folder / NEURAL_LEVERS_FILE)
+    if neural and neural.runs:
         parts += [
             "Neural-field levers (weight bits / QAT, latents, losses; "
             f"`{_rel(folder / NEURAL_LEVERS_FILE, REPO)}`), at their own operating point: the "
-            f"network rate control picks for that budget, {neural.get('epochs', '?')} epochs, "
+            f"network rate control picks for that budget, {neural.meta.get('epochs', '?')} epochs, "
             "files not trimmed to the budget, so compare at the bytes shown; the change of d_pm "
             "is against the row whose variant starts with \"baseline\".",
             "",
-            lever_table(neural["rows"], lambda r: str(r["variant"]).startswith("baseline"),
+            lever_table(neural.runs, lambda r: str(r.variant).startswith("baseline"),
                         show_bytes=True),
             "",
         ]
     for p in sorted(folder.glob("wavelet_*KB.json")):
-        doc = _read_json(p)
-        if not doc or not doc.get("rows"):
+        doc = _read_results(p)
+        if not doc or not doc.runs:
             continue
+        meta = doc.meta
         parts += [
-            f"Wavelet coder details on {doc.get('mesh', '?')} at {_kb(doc.get('budget', 0))}, "
-            f"fixed V = {doc.get('coarse')}, s = {doc.get('levels')} "
+            f"Wavelet coder details on {meta.get('mesh', '?')} at {_kb(meta.get('budget', 0))}, "
+            f"fixed V = {meta.get('coarse')}, s = {meta.get('levels')} "
             f"(`benchmarks/bm_wavelet_ablation.py`, `{_rel(p, REPO)}`, "
-            f"{doc.get('samples', 0):,} samples per direction).",
+            f"{meta.get('samples', 0):,} samples per direction).",
             "",
             _wavelet_ablation_table(doc),
             "",
         ]
-    sd = _read_json(folder / SUBDIVISION_FILE)
-    if sd and sd.get("rows"):
+    sd = _read_results(folder / SUBDIVISION_FILE)
+    if sd and sd.runs:
         parts += [
             "The subdivision under the wavelet coder's displacements "
             f"(`benchmarks/bm_subdivision.py`, `{_rel(folder / SUBDIVISION_FILE, REPO)}`, "
-            f"{sd.get('samples', 0):,} samples per direction): one (V, s) per case, the step "
+            f"{sd.meta.get('samples', 0):,} samples per direction): one (V, s) per case, the step "
             "bisected to the budget. nmc keeps Loop and tries midpoint; butterfly and creased "
             "Loop are measured here only.",
             "",
             _subdivision_table(sd),
             "",
         ]
-    wb = _read_json(folder / WEIGHT_BITS_FILE)
-    if wb and wb.get("rows"):
+    wb = _read_results(folder / WEIGHT_BITS_FILE)
+    if wb and wb.runs:
+        m = wb.meta
         parts += [
-            f"Neural weight bit width on {wb.get('mesh', '?')} ({wb.get('preset', '?')} "
-            f"network, {wb.get('epochs', '?')} epochs, `benchmarks/bm_weight_bits.py`, "
-            f"`{_rel(folder / WEIGHT_BITS_FILE, REPO)}`, {wb.get('samples', 0):,} samples per "
+            f"Neural weight bit width on {m.get('mesh', '?')} ({m.get('preset', '?')} "
+            f"network, {m.get('epochs', '?')} epochs, `benchmarks/bm_weight_bits.py`, "
+            f"`{_rel(folder / WEIGHT_BITS_FILE, REPO)}`, {m.get('samples', 0):,} samples per "
             "direction): post-training quantization of one field trained at full precision; "
             "the QAT rows of the neural lever table show what quantization-aware fine-tuning "
             "adds.",
@@ -662,7 +677,7 @@ def ablation_section(folder: Path) -> str:
         ]
     if not parts:
         return ""
-    return "\n".join(["## Ablations (issue 8 levers)", "", *parts])
+    return "\n".join(["## Ablations", "", *parts])
 
 
 # --- plots and renders ------------------------------------------------------------------------
@@ -683,8 +698,8 @@ def plot_rd(series: Sequence[Series], out: Path) -> list[Path]:
         fig, ax = plt.subplots(figsize=(6.4, 4.2), dpi=110)
         for s in (s for s in series if s.mesh == mesh and s.runs):
             fmt, color = style.get(s.codec, (".-", "k"))
-            kb = [r["bytes"] / 1000.0 for r in s.runs]
-            pm = [r["d_pm_x1e4"] for r in s.runs]
+            kb = [r.bytes / 1000.0 for r in s.runs]
+            pm = [r.d_pm for r in s.runs]
             ax.plot(kb, pm, fmt, color=color, label=CODEC_LABEL.get(s.codec, s.codec),
                     markersize=12 if s.codec == "ngf" else 6)
         ax.set_yscale("log")
@@ -755,8 +770,7 @@ def render_meshes(series: Sequence[Series], results: Path, out: Path,
         for codec, s in (("nmc", nmc), (ANCHOR, qs)):
             run = s.by_budget()[b]
             meshes.append(load_mesh(folder / f"{mesh}__{codec}__{b}.ply"))
-            labels.append(f"{CODEC_LABEL[codec]}  {run['bytes']:,} B  "
-                          f"d_pm {run['d_pm_x1e4']:.2f}")
+            labels.append(f"{CODEC_LABEL[codec]}  {run.bytes:,} B  d_pm {run.d_pm:.2f}")
         img = render_side_by_side(meshes, labels, size=size, reference=orig)
         p = out / f"render_{mesh}.png"
         save_png(p, img)
@@ -791,8 +805,7 @@ def build_report(series: Sequence[Series], *, method: str = "pchip",
         "",
         bd_markdown(bd_table(series, method), method),
         "",
-        f"Over budgets up to {_kb(BD_GOAL_BUDGET)} only (issue 8's range for its dense-mesh "
-        "goal):",
+        f"Over budgets up to {_kb(BD_GOAL_BUDGET)} only (the range of the dense-mesh goal):",
         "",
         bd_markdown(bd_table(series, method, BD_GOAL_BUDGET), method),
         "",

@@ -25,6 +25,7 @@ def _load_report():
 
 
 report = _load_report()
+schema = sys.modules["results_schema"]  # imported by report.py from benchmarks/
 
 RATES = np.array([8_000, 16_000, 32_000, 64_000, 130_000], dtype=float)
 DIST = 40.0 / np.sqrt(RATES / 1000.0)  # a smooth decreasing RD curve (d_pm-like)
@@ -205,7 +206,7 @@ def test_renders_from_saved_meshes(results, tmp_path, monkeypatch):
     assert Image.open(written[0]).size[0] == 3 * 64
 
 
-# --- ablation tables (issue 8) ----------------------------------------------------------------
+# --- ablation tables --------------------------------------------------------------------------
 
 
 def _lever(lever, variant, mesh, budget, d_pm, d_norm, nbytes=None):
@@ -232,9 +233,10 @@ def test_ablation_section_renders_levers(results, tmp_path):
     (abl / "neural_levers.json").write_text(json.dumps({"samples": 1000, "rows": neural}))
 
     text = report.write_report(results, tmp_path / "out", plots=False).read_text()
-    assert text.index("## BD-rate") < text.index("## Ablations (issue 8 levers)") \
+    assert text.index("## BD-rate") < text.index("## Ablations") \
         < text.index("## nmc against QS-DRC per budget")
-    table = report.lever_table(rows, lambda r: r["variant"] == "nmc (auto)")
+    runs = schema.ResultsFile.from_dict({"samples": 1000, "rows": rows}, "levers.json").runs
+    table = report.lever_table(runs, lambda r: r.variant == "nmc (auto)")
     lines = table.splitlines()
     assert lines[0] == ("| lever | variant | toy @ 16 KB | toy @ 32 KB | mean Δ d_pm |")
     assert [ln.split(" | ")[1] for ln in lines[2:]] == [
@@ -272,6 +274,98 @@ def test_lever_table_can_show_bytes():
              "bytes": 1200, "d_pm_x1e4": 2.0, "d_norm_deg": 3.0},
             {"lever": "2 QAT", "variant": "qat-5bit", "mesh": "m", "budget": 1000,
              "bytes": 900, "d_pm_x1e4": 2.2, "d_norm_deg": 3.1}]
-    t = report.lever_table(rows, lambda r: r["variant"] == "baseline", show_bytes=True)
+    runs = [schema.Run.from_flat(r, codec="nmc-neural") for r in rows]
+    t = report.lever_table(runs, lambda r: r.variant == "baseline", show_bytes=True)
     assert "2.00 / 3.0° @ 1,200 B !" in t and "2.20 / 3.1° @ 900 B (+10.0%)" in t
-    assert "@ 900 B" not in report.lever_table(rows, lambda r: r["variant"] == "baseline")
+    assert "@ 900 B" not in report.lever_table(runs, lambda r: r.variant == "baseline")
+
+
+# --- results schema ---------------------------------------------------------------------------
+
+RESULTS_DIR = REPO / "benchmarks" / "results"
+
+
+def _result_files() -> list[Path]:
+    return sorted(RESULTS_DIR.rglob("*.json"))
+
+
+@pytest.mark.parametrize("path", _result_files(), ids=lambda p: str(p.relative_to(RESULTS_DIR)))
+def test_every_results_file_loads_through_the_schema(path):
+    rel = str(path.relative_to(RESULTS_DIR))
+    if rel in schema.NOT_RUN_FILES:
+        with pytest.raises(schema.NotRunResultsError, match="not codec runs"):
+            schema.ResultsFile.load(path)
+        return
+    doc = schema.ResultsFile.load(path)
+    assert doc.runs, f"{rel}: no runs"
+    raw = json.loads(path.read_text())
+    records = raw.get("runs", raw.get("rows"))
+    records = list(records.values()) if isinstance(records, dict) else records
+    assert len(doc.runs) == len(records) + len(raw.get("failures", []))
+    for r, rec in zip(doc.runs, records):  # the numbers are the file's, not re-derived
+        assert r.mesh and r.codec
+        for key in ("d_pm_x1e4", "d_norm_deg"):
+            if isinstance(rec.get(key), float):
+                assert r.metrics[key] == rec[key]
+        if isinstance(rec.get("bytes"), int):
+            assert r.bytes == rec["bytes"]
+        if r.ok and r.codec != "field":
+            assert r.bytes > 0 and np.isfinite(r.d_pm)
+            assert r.d_norm is None or 0 <= r.d_norm <= 180
+    # written in the schema and read back, nothing changes
+    assert schema.ResultsFile.from_dict(json.loads(doc.to_json()), path.name) == doc
+
+
+def test_the_list_of_files_without_runs_names_existing_files():
+    # every other file must load as runs (the test above); the list itself must not go stale
+    names = {str(p.relative_to(RESULTS_DIR)) for p in _result_files()}
+    assert set(schema.NOT_RUN_FILES) <= names
+    assert names - set(schema.NOT_RUN_FILES), "no codec runs in benchmarks/results"
+
+
+def test_schema_round_trip_and_errors(tmp_path):
+    run = schema.Run("toy", "nmc", budget=8000, bytes=7990,
+                     metrics={"d_pm_x1e4": 2.5, "d_norm_deg": 7.0, "hausdorff_x1e4": float("nan")},
+                     timings={"encode_s": 1.5}, decoded_faces=4096, config={"coarse_vertices": 9})
+    assert run.metrics["hausdorff_x1e4"] is None  # JSON has no NaN
+    doc = schema.ResultsFile("rd", [run], {"samples": 1000})
+    p = doc.save(tmp_path / "toy__nmc.json")
+    back = schema.ResultsFile.load(p)
+    assert back == doc and back.runs[0].d_pm == 2.5 and not back.runs[0].over_budget
+    doc.upsert(schema.Run("toy", "nmc", budget=8000, bytes=8100, metrics={"d_pm_x1e4": 2.0}))
+    assert len(doc.runs) == 1 and doc.runs[0].over_budget and doc.has(budget=8000)
+    raw = json.loads(p.read_text())
+    raw["runs"][0]["dpm"] = 1.0
+    with pytest.raises(ValueError, match="unknown run fields"):
+        schema.ResultsFile.from_dict(raw)
+    raw["schema"] = 99
+    with pytest.raises(ValueError, match="schema 99"):
+        schema.ResultsFile.from_dict(raw)
+    with pytest.raises(ValueError, match="neither 'runs' nor 'rows'"):
+        schema.ResultsFile.from_dict({"mesh": "x"}, "odd.json")
+
+
+def test_report_reads_schema_files_like_the_old_shape(results, tmp_path):
+    new = tmp_path / "rd_new"
+    new.mkdir()
+    for p in results.glob("*.json"):
+        schema.ResultsFile.load(p).save(new / p.name)
+        assert "schema" in json.loads((new / p.name).read_text())
+    old_series, new_series = report.load_results(results), report.load_results(new)
+    assert report.rd_table(new_series) == report.rd_table(old_series)
+    assert report.bd_table(new_series) == report.bd_table(old_series)
+    assert report.runtime_table(new_series) == report.runtime_table(old_series)
+    failed = next(s for s in new_series if s.codec == "nmc").failures
+    assert [(f.budget, f.error) for f in failed] == [(130000, "boom")]
+
+
+def test_report_reads_the_stored_rd_results():
+    rd = RESULTS_DIR / "rd"
+    if not any(rd.glob("*__*.json")):
+        pytest.skip("no stored rd results")
+    series = report.load_results(rd)
+    raw = json.loads((rd / "armadillo__nmc.json").read_text())
+    arm = next(s for s in series if (s.mesh, s.codec) == ("armadillo", "nmc"))
+    assert [(r.budget, r.bytes, r.d_pm) for r in arm.runs] == sorted(
+        (r["budget"], r["bytes"], r["d_pm_x1e4"]) for r in raw["runs"])
+    assert "armadillo" in report.rd_table(series)
