@@ -47,15 +47,11 @@ misses keep the normal projection of the SSP image), so the 3-component frames a
 the SSP targets, whose tangential part they can code; ``local-normal`` measures the remaining
 pairing.
 
-Output ``benchmarks/results/ablation/levers.json``::
-
-    {"samples": N, "rows": [{"lever", "variant", "key", "mesh", "budget", "bytes",
-                             "d_pm_x1e4", "d_norm_deg", "hausdorff_x1e4", "config": {...},
-                             "seconds", "load"}, ...]}
-
-``seconds`` is the row's wall time (fit + decode + metric) on one thread, ``load`` the 1-minute
-load average when it finished. The run is resumable: a (key, mesh, budget) already in the file
-is skipped.
+Output ``benchmarks/results/ablation/levers.json`` in the schema of
+``benchmarks/results_schema.py`` (``benchmark: "ablation"``, ``meta.samples``): one run per
+(lever, variant, mesh, budget), its row key in ``config.key``; ``timings.seconds`` is the row's
+wall time (fit + decode + metric) on one thread, ``timings.load`` the 1-minute load average when
+it finished. The run is resumable: a (key, mesh, budget) already in the file is skipped.
 
 Usage::
 
@@ -73,10 +69,13 @@ for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_
 
 import argparse  # noqa: E402
 import importlib.util  # noqa: E402
-import json  # noqa: E402
+import sys  # noqa: E402
 import time  # noqa: E402
 from dataclasses import dataclass, replace  # noqa: E402
 from pathlib import Path  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from results_schema import ResultsFile, Run  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 RD = REPO / "benchmarks" / "results" / "rd"
@@ -133,13 +132,12 @@ def _rd_module():
     return rd
 
 
-def rd_run(mesh: str, codec: str, budget: int) -> dict | None:
-    """The run of ``rd/<mesh>__<codec>.json`` at ``budget`` (None if absent)."""
+def rd_run(mesh: str, codec: str, budget: int) -> Run | None:
+    """The successful run of ``rd/<mesh>__<codec>.json`` at ``budget`` (None if absent)."""
     p = RD / f"{mesh}__{codec}.json"
     if not p.exists():
         return None
-    doc = json.loads(p.read_text())
-    return next((r for r in doc["runs"] if r["budget"] == budget), None)
+    return next((r for r in ResultsFile.load(p).runs if r.budget == budget and r.ok), None)
 
 
 def _slim_config(cfg: dict) -> dict:
@@ -205,18 +203,19 @@ class MeshJob:
 
         return self.ev.evaluate(decompress(data)).to_json_dict()
 
-    def run(self, row: Row, budget: int, auto: dict) -> dict:
-        """Encode, decode and score ``row`` at ``budget``; ``auto`` is the rd nmc run there."""
+    def run(self, row: Row, budget: int, auto: Run) -> dict:
+        """Encode, decode and score ``row`` at ``budget``; ``auto`` is the rd nmc run there.
+
+        Returns a flat record (``bytes``, metric keys, ``config``) for :meth:`Run.from_flat`.
+        """
         from nmc.codec import encode_draco, qsdrc_search
         from nmc.rate import CompressConfig, compress, fit_wavelet_step
 
-        chosen = auto["config"]
+        chosen = auto.config
         if row.kind == "wavelet-only":
             if chosen.get("chosen_codec", chosen.get("codec")) == "wavelet":
                 cfg = {**_slim_config(chosen), "source": "rd nmc run (auto chose wavelet)"}
-                return {"bytes": auto["bytes"], "d_pm_x1e4": auto["d_pm_x1e4"],
-                        "d_norm_deg": auto["d_norm_deg"],
-                        "hausdorff_x1e4": auto.get("hausdorff_x1e4"), "config": cfg}
+                return {"bytes": auto.bytes, **auto.metrics, "config": cfg}
             enc = compress(self.mesh, CompressConfig(codec="wavelet", size=budget, seed=SEED,
                                                      progress=False), remesher=self.remesher)
             return {"bytes": enc.n_bytes, **self.score(enc.data),
@@ -238,30 +237,26 @@ class MeshJob:
                 "config": {k: v for k, v in enc.params.items() if k != "decimate_seconds"}}
 
 
-def reference_rows(mesh: str, budget: int) -> list[dict]:
-    """``nmc (auto)`` and ``QS-DRC`` rows copied from the rd results."""
+def reference_rows(mesh: str, budget: int) -> list[Run]:
+    """``nmc (auto)`` and ``QS-DRC`` runs copied from the rd results."""
     out = []
     for codec, variant in REFERENCE_VARIANTS.items():
         r = rd_run(mesh, codec, budget)
         if r is None:
             continue
-        out.append({"lever": "reference", "variant": variant, "key": f"reference-{codec}",
-                    "mesh": mesh, "budget": budget, "bytes": r["bytes"],
-                    "d_pm_x1e4": r["d_pm_x1e4"], "d_norm_deg": r["d_norm_deg"],
-                    "hausdorff_x1e4": r.get("hausdorff_x1e4"),
-                    "config": {**_slim_config(r["config"]),
-                               "source": f"benchmarks/results/rd/{mesh}__{codec}.json"},
-                    "seconds": r.get("encode_s"), "load": None})
+        out.append(Run(mesh, codec, budget=budget, bytes=r.bytes, metrics=dict(r.metrics),
+                       timings={"seconds": r.timings.get("encode_s"), "load": None},
+                       decoded_faces=r.decoded_faces, lever="reference", variant=variant,
+                       config={**_slim_config(r.config), "key": f"reference-{codec}",
+                               "source": f"benchmarks/results/rd/{mesh}__{codec}.json"}))
     return out
 
 
-def _save(doc: dict, path: Path) -> None:
+def _save(doc: ResultsFile, path: Path) -> None:
     order = {k: i for i, k in enumerate(("reference-nmc", "reference-qsdrc",
                                          *(r.key for r in ROWS)))}
-    doc["rows"].sort(key=lambda r: (r["mesh"], r["budget"], order.get(r["key"], 99)))
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(doc, indent=1))
-    tmp.replace(path)
+    doc.runs.sort(key=lambda r: (r.mesh, r.budget, order.get(r.config.get("key"), 99)))
+    doc.save(path)
 
 
 def main(argv=None) -> int:
@@ -286,11 +281,12 @@ def main(argv=None) -> int:
     rows = [r for r in ROWS if r.key in keys]
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    doc = json.loads(out.read_text()) if out.exists() else {"samples": args.samples, "rows": []}
-    if doc.get("samples") != args.samples:
-        raise SystemExit(f"{out} holds {doc.get('samples')} samples, not {args.samples}; "
+    doc = (ResultsFile.load(out) if out.exists()
+           else ResultsFile("ablation", [], {"samples": args.samples}))
+    if doc.meta.get("samples") != args.samples:
+        raise SystemExit(f"{out} holds {doc.meta.get('samples')} samples, not {args.samples}; "
                          "give another --out")
-    done = {(r["key"], r["mesh"], r["budget"]) for r in doc["rows"]}
+    done = {(r.config.get("key"), r.mesh, r.budget) for r in doc.runs}
     for mesh in args.meshes.split(","):
         budgets = ([int(b) * 1000 for b in args.budgets.split(",")] if args.budgets
                    else [kb * 1000 for kb in DEFAULT_GRID.get(mesh, (16, 32))])
@@ -301,9 +297,9 @@ def main(argv=None) -> int:
         if "reference" in keys:
             for b in budgets:
                 for r in reference_rows(mesh, b):
-                    if (r["key"], mesh, b) not in done:
-                        doc["rows"].append(r)
-                        done.add((r["key"], mesh, b))
+                    if (r.config["key"], mesh, b) not in done:
+                        doc.runs.append(r)
+                        done.add((r.config["key"], mesh, b))
             _save(doc, out)
         todo = [(row, b) for b in budgets for row in rows if (row.key, mesh, b) not in done]
         if not todo:
@@ -323,19 +319,17 @@ def main(argv=None) -> int:
             try:
                 res = job.run(row, b, auto)
             except Exception as e:  # noqa: BLE001 - recorded per row, the others go on
-                res = {"bytes": None, "d_pm_x1e4": None, "d_norm_deg": None,
-                       "config": {"error": f"{type(e).__name__}: {e}"}}
-            rec = {"lever": row.lever, "variant": row.variant, "key": row.key, "mesh": mesh,
-                   "budget": b, **res, "seconds": time.perf_counter() - t1,
-                   "load": os.getloadavg()[0]}
-            doc["rows"].append(rec)
+                res = {"bytes": None, "error": f"{type(e).__name__}: {e}"}
+            res["config"] = {**res.get("config", {}), "key": row.key}
+            rec = Run.from_flat({**res, "seconds": time.perf_counter() - t1,
+                                 "load": os.getloadavg()[0]}, mesh=mesh, codec="nmc",
+                                budget=b, lever=row.lever, variant=row.variant)
+            doc.runs.append(rec)
             _save(doc, out)
-            pm = rec["d_pm_x1e4"]
-            txt = (f"{rec['bytes']:>6} B  d_pm {pm:6.3f} (auto {auto['d_pm_x1e4']:6.3f})  "
-                   f"d_norm {rec['d_norm_deg']:5.2f}" if pm is not None
-                   else f"failed: {rec['config'].get('error')}")
+            txt = (f"{rec.bytes:>6} B  d_pm {rec.d_pm:6.3f} (auto {auto.d_pm:6.3f})  "
+                   f"d_norm {rec.d_norm:5.2f}" if rec.ok else f"failed: {rec.error}")
             bar.write(f"{mesh:>10} {b // 1000:>3} KB  {row.key:<12} {txt}  "
-                      f"{rec['seconds']:6.1f} s  load {rec['load']:.2f}")
+                      f"{rec.timings['seconds']:6.1f} s  load {rec.timings['load']:.2f}")
     return 0
 
 

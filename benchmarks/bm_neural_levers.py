@@ -37,17 +37,17 @@ Usage::
         [--only baseline,qat,loss,latents] [--losses plane=1,plane=10,tilt=1]
         [--latent-dims 4,8] [--latent-lr 10] [--cache /tmp/nmc_neural_levers] [--fresh]
 
-Writes benchmarks/results/ablation/neural_levers.json after every row (rows already there are
-kept and skipped unless ``--fresh``; trained models are cached under ``--cache``) and prints a
-Markdown table.
+Writes benchmarks/results/ablation/neural_levers.json after every run (schema of
+``benchmarks/results_schema.py``; runs already there are kept and skipped unless ``--fresh``;
+trained models are cached under ``--cache``) and prints a Markdown table.
 """
 
 from __future__ import annotations
 
 import argparse
 import copy
-import json
 import os
+import sys
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -65,6 +65,9 @@ from nmc.field import (
     TrainConfig,
     Trainer,
 )
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from results_schema import ResultsFile, Run  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 MESH = REPO.parent / "shared" / "meshes" / "armadillo.obj"
@@ -460,40 +463,44 @@ def _density(model, extra_density: float = 1.0) -> float:
     return d(m)
 
 
+def _fmt(x: float | None, spec: str) -> str:
+    return "" if x is None else format(x, spec)
+
+
 def _load() -> float:
     return float(os.getloadavg()[0])
 
 
 class Results:
-    """The JSON results file, rewritten after every row."""
+    """The results file (``benchmarks/results_schema.py``, ``benchmark: "neural_levers"``),
+    rewritten after every run."""
 
     def __init__(self, path: Path, args) -> None:
         self.path = path
-        self.doc = {"mesh": "armadillo", "budget": BUDGET, "epochs": args.epochs,
-                    "samples": args.samples, "rows": []}
+        meta = {"mesh": "armadillo", "budget": BUDGET, "epochs": args.epochs,
+                "samples": args.samples}
+        self.doc = ResultsFile("neural_levers", [], meta)
         if path.exists() and not args.fresh:
-            old = json.loads(path.read_text())
-            if (old.get("epochs"), old.get("samples")) == (args.epochs, args.samples):
-                self.doc["rows"] = old["rows"]
+            old = ResultsFile.load(path)
+            if (old.meta.get("epochs"), old.meta.get("samples")) == (args.epochs, args.samples):
+                self.doc.runs = old.runs
 
     def has(self, variant: str) -> bool:
-        return any(r["variant"] == variant for r in self.doc["rows"])
+        return self.doc.has(variant=variant)
 
     def add(self, lever: str, variant: str, scored: dict, seconds: float, load: float,
             config: dict) -> None:
-        row = {"lever": lever, "variant": variant, "mesh": "armadillo", "budget": BUDGET,
-               "bytes": int(scored["bytes"]), "d_pm_x1e4": float(scored["d_pm_x1e4"]),
-               "d_norm_deg": float(scored["d_norm_deg"]), "seconds": float(seconds),
-               "load": float(load),
-               "config": {**config, **{k: v for k, v in scored.items()
-                                       if k not in ("bytes", "d_pm_x1e4", "d_norm_deg")}}}
-        self.doc["rows"] = [r for r in self.doc["rows"] if r["variant"] != variant] + [row]
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = self.path.with_suffix(".tmp")
-        tmp.write_text(json.dumps(self.doc, indent=1))
-        tmp.replace(self.path)
-        print(f"{lever:14s} {variant:34s} {row['bytes']:6d} B  d_pm {row['d_pm_x1e4']:.3f}  "
-              f"d_norm {row['d_norm_deg']:.2f}  {seconds:.0f} s  load {load:.1f}", flush=True)
+        scored = dict(scored)
+        metrics = {k: scored.pop(k) for k in ("d_pm_x1e4", "d_norm_deg", "hausdorff_x1e4")}
+        n_bytes, eval_s = scored.pop("bytes"), scored.pop("eval_seconds", None)
+        run = Run("armadillo", "nmc-neural", budget=BUDGET, bytes=n_bytes, metrics=metrics,
+                  timings={"train_s": seconds, "eval_s": eval_s, "load": load},
+                  decoded_faces=scored.pop("decoded_faces", None), lever=lever,
+                  variant=variant, config={**config, **scored})
+        self.doc.upsert(run, key=lambda r: r.variant)
+        self.doc.save(self.path)
+        print(f"{lever:14s} {variant:34s} {run.bytes:6d} B  d_pm {run.d_pm:.3f}  "
+              f"d_norm {run.d_norm:.2f}  {seconds:.0f} s  load {load:.1f}", flush=True)
 
 
 def _cached(cache: Path, name: str, make):
@@ -624,9 +631,10 @@ def main() -> None:
     print(f"\ntotal {time.perf_counter() - t0:.0f} s\n")
     print("| lever | variant | bytes | d_pm x1e4 | d_norm ° | train s | load |")
     print("|---|---|---|---|---|---|---|")
-    for r in res.doc["rows"]:
-        print(f"| {r['lever']} | {r['variant']} | {r['bytes']} | {r['d_pm_x1e4']:.3f} | "
-              f"{r['d_norm_deg']:.2f} | {r['seconds']:.0f} | {r['load']:.1f} |")
+    for r in res.doc.runs:
+        t = r.timings
+        print(f"| {r.lever} | {r.variant} | {r.bytes} | {r.d_pm:.3f} | {r.d_norm:.2f} | "
+              f"{_fmt(t.get('train_s', t.get('seconds')), '.0f')} | {_fmt(t.get('load'), '.1f')} |")
 
 
 if __name__ == "__main__":

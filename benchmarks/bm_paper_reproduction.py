@@ -11,16 +11,21 @@ is Draco-coded, so files are smaller than the paper's raw-float ones).
 
 Usage: python benchmarks/bm_paper_reproduction.py [--mesh armadillo] [--presets paper-85KB]
        [--epochs 3500] [--samples 1000000]
-Writes benchmarks/results/paper_<mesh>.json (merged with earlier presets).
+Writes benchmarks/results/paper_<mesh>.json (schema of ``benchmarks/results_schema.py``,
+``benchmark: "paper_reproduction"``, one run per preset and epoch count, merged with earlier
+ones).
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import os
+import sys
 import time
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from results_schema import ResultsFile, Run  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared" / "meshes"
@@ -42,7 +47,8 @@ def main() -> None:
 
     mesh = load_mesh(next(SHARED.glob(f"{args.mesh}.*")))
     out = REPO / "benchmarks" / "results" / f"paper_{args.mesh}.json"
-    doc = json.loads(out.read_text()) if out.exists() else {"mesh": args.mesh, "rows": []}
+    doc = (ResultsFile.load(out) if out.exists()
+           else ResultsFile("paper_reproduction", [], {"mesh": args.mesh}))
     for name in args.presets.split(","):
         load0 = os.getloadavg()[0]
         t0 = time.perf_counter()
@@ -51,16 +57,17 @@ def main() -> None:
         enc_s = time.perf_counter() - t0
         rec = decompress(enc.data)
         m = evaluate(mesh, rec, samples=args.samples).to_json_dict()
-        row = {"preset": name, "epochs": enc.params["train"]["epochs"], "bytes": enc.n_bytes,
-               "sections": enc.sections, **m, "encode_s": enc_s,
-               "fit_seconds": enc.params["fit_seconds"], "density": enc.params["density"],
-               "threads": enc.params["train"]["num_threads"] or os.cpu_count(),
-               "load": f"{load0:.1f}-{os.getloadavg()[0]:.1f} (1-min average at start-end)",
-               "train": enc.params["train"]}
-        doc["rows"] = [r for r in doc["rows"] if (r["preset"], r["epochs"]) !=
-                       (name, row["epochs"])] + [row]
-        out.write_text(json.dumps(doc, indent=1))
-        print(json.dumps(row), flush=True)
+        run = Run(args.mesh, "nmc-neural", bytes=enc.n_bytes, metrics=m,
+                  timings={"encode_s": enc_s, "train_s": enc.params["fit_seconds"]},
+                  decoded_faces=rec.n_faces, variant=name,
+                  config={"preset": name, "epochs": enc.params["train"]["epochs"],
+                          "sections": enc.sections, "density": enc.params["density"],
+                          "threads": enc.params["train"]["num_threads"] or os.cpu_count(),
+                          "load": f"{load0:.1f}-{os.getloadavg()[0]:.1f} (1-min average at "
+                                  "start-end)", "train": enc.params["train"]})
+        doc.upsert(run, key=lambda r: (r.variant, r.config.get("epochs")))
+        doc.save(out)
+        print(run.to_dict(), flush=True)
 
 
 if __name__ == "__main__":

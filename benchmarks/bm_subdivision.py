@@ -22,7 +22,9 @@ Usage::
     python benchmarks/bm_subdivision.py                 # armadillo, lucy, fandisk, dragon
     python benchmarks/bm_subdivision.py --cases lucy:2200:3:16
 
-Writes ``benchmarks/results/ablation/subdivision.json`` and prints a Markdown table.
+Writes ``benchmarks/results/ablation/subdivision.json`` (schema of ``benchmarks/results_schema.py``,
+``benchmark: "subdivision"``; ``config.coarse_vertices`` / ``config.subdivisions`` per run) and
+prints a Markdown table.
 """
 
 from __future__ import annotations
@@ -34,13 +36,16 @@ for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_
 
 import argparse  # noqa: E402
 import importlib.util  # noqa: E402
-import json  # noqa: E402
+import sys  # noqa: E402
 import time  # noqa: E402
 from dataclasses import replace  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 import scipy.sparse as sp  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from results_schema import ResultsFile, Run  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 OUT = REPO / "benchmarks" / "results" / "ablation" / "subdivision.json"
@@ -146,7 +151,7 @@ def _local_variant(remesher, V, s, budget, overhead, positions_fn, ev):
     return base + best[0], ev.evaluate(Mesh(pts, sub.faces))
 
 
-def run_case(case: str, samples: int) -> list[dict]:
+def run_case(case: str, samples: int) -> list[Run]:
     from nmc.codec import Remesher, WaveletParams
     from nmc.metrics import ReferenceEvaluator
     from nmc.rate import fit_wavelet_step
@@ -160,12 +165,11 @@ def run_case(case: str, samples: int) -> list[dict]:
     rows = []
 
     def add(variant, n_bytes, m, t0):
-        rows.append({"mesh": name, "budget": budget, "coarse_vertices": V, "subdivisions": s,
-                     "variant": variant, "bytes": n_bytes, **m.to_json_dict(),
-                     "seconds": time.perf_counter() - t0})
+        rows.append(Run(name, "nmc-wavelet", budget=budget, bytes=n_bytes,
+                        metrics=m.to_json_dict(), timings={"seconds": time.perf_counter() - t0},
+                        config={"coarse_vertices": V, "subdivisions": s}, variant=variant))
         print(f"{name:>16} {kb:>4} KB V{V} s{s}  {variant:<22} {n_bytes:>7} B  "
-              f"d_pm {rows[-1]['d_pm_x1e4']:7.3f}  d_norm {rows[-1]['d_norm_deg']:5.2f}",
-              flush=True)
+              f"d_pm {rows[-1].d_pm:7.3f}  d_norm {rows[-1].d_norm:5.2f}", flush=True)
 
     overhead = 0
     for scheme in ("midpoint", "loop"):
@@ -202,14 +206,13 @@ def main(argv=None) -> int:
     rows = []
     for case in args.cases.split(","):
         rows += run_case(case, args.samples)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps({"samples": args.samples, "rows": rows}, indent=1))
+    ResultsFile("subdivision", rows, {"samples": args.samples}).save(args.out)
     print("\n| mesh @ budget (V, s) | variant | bytes | d_pm ×1e4 | d_norm ° |")
     print("|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['mesh']} @ {r['budget'] // 1000} KB ({r['coarse_vertices']}, "
-              f"{r['subdivisions']}) | {r['variant']} | {r['bytes']:,} | {r['d_pm_x1e4']:.2f} | "
-              f"{r['d_norm_deg']:.1f} |")
+        print(f"| {r.mesh} @ {r.budget // 1000} KB ({r.config['coarse_vertices']}, "
+              f"{r.config['subdivisions']}) | {r.variant} | {r.bytes:,} | {r.d_pm:.2f} | "
+              f"{r.d_norm:.1f} |")
     return 0
 
 

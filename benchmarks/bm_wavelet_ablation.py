@@ -11,16 +11,21 @@ step growth, and the base-mesh bits.
 
 Usage: python benchmarks/bm_wavelet_ablation.py [--mesh armadillo] [--budget 16] [--coarse 1000]
        [--levels 3] [--samples 1000000]
-Writes benchmarks/results/ablation/wavelet_<mesh>_<budget>KB.json and prints a Markdown table.
+Writes benchmarks/results/ablation/wavelet_<mesh>_<budget>KB.json (schema of
+``benchmarks/results_schema.py``, ``benchmark: "wavelet_ablation"``; a variant whose file does
+not fit the budget is a run with an ``error``) and prints a Markdown table.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
+import sys
 import time
 from dataclasses import replace
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from results_schema import ResultsFile, Run  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared" / "meshes"
@@ -63,31 +68,33 @@ def main() -> None:
         "level factor 3": replace(base, wavelet=replace(w, level_factor=3.0)),
         "base mesh 12 bits": replace(base, base_bits=12),
     }
-    rows = []
+    runs = []
+    cfg = {"coarse_vertices": args.coarse, "subdivisions": args.levels}
     for name, params in variants.items():
         t0 = time.perf_counter()
         enc = fit_wavelet_step(rem, params, budget)
+        run = Run(args.mesh, "nmc-wavelet", budget=budget, variant=name, config=dict(cfg))
         if enc is None:
-            rows.append({"variant": name, "fits": False})
-            continue
-        m = ev.evaluate(enc.mesh).to_json_dict()
-        rows.append({"variant": name, "bytes": enc.n_bytes, **m,
-                     "step": enc.params["wavelet"]["step"], "seconds": time.perf_counter() - t0})
-        print(json.dumps(rows[-1]), flush=True)
+            run.error = "does not fit the budget"
+        else:
+            run.bytes, run.decoded_faces = enc.n_bytes, enc.mesh.n_faces
+            run.metrics = ev.evaluate(enc.mesh).to_json_dict()
+            run.config["step"] = enc.params["wavelet"]["step"]
+            run.timings = {"seconds": time.perf_counter() - t0}
+        runs.append(run)
+        print(run.to_dict(), flush=True)
     out = REPO / "benchmarks" / "results" / "ablation" / f"wavelet_{args.mesh}_{args.budget}KB.json"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"mesh": args.mesh, "budget": budget, "coarse": args.coarse,
-                               "levels": args.levels, "samples": args.samples, "rows": rows},
-                              indent=1))
+    ResultsFile("wavelet_ablation", runs,
+                {"mesh": args.mesh, "budget": budget, "coarse": args.coarse,
+                 "levels": args.levels, "samples": args.samples}).save(out)
     print(f"\n| variant ({args.mesh}, {args.budget} KB, V={args.coarse}, s={args.levels}) "
           "| bytes | d_pm x1e4 | d_norm ° |")
     print("|---|---|---|---|")
-    for r in rows:
-        if r.get("fits") is False:
-            print(f"| {r['variant']} | does not fit | | |")
+    for r in runs:
+        if not r.ok:
+            print(f"| {r.variant} | does not fit | | |")
         else:
-            print(f"| {r['variant']} | {r['bytes']} | {r['d_pm_x1e4']:.3f} | "
-                  f"{r['d_norm_deg']:.2f} |")
+            print(f"| {r.variant} | {r.bytes} | {r.d_pm:.3f} | {r.d_norm:.2f} |")
 
 
 if __name__ == "__main__":

@@ -8,15 +8,20 @@ quantization: ``nmc compress --weight-bits`` below 8 also fine-tunes the field q
 which ``benchmarks/bm_neural_levers.py`` measures.
 
 Usage: python benchmarks/bm_weight_bits.py [--epochs 100] [--samples 300000]
-Writes benchmarks/results/ablation/weight_bits_armadillo.json and prints a Markdown table.
+Writes benchmarks/results/ablation/weight_bits_armadillo.json (schema of
+``benchmarks/results_schema.py``, ``benchmark: "weight_bits"``; ``config.weight_bits`` and
+``config.weights_bytes`` per run) and prints a Markdown table.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
+import sys
 from dataclasses import replace
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from results_schema import ResultsFile, Run  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 MESH = REPO.parent / "shared" / "meshes" / "armadillo.obj"
@@ -41,25 +46,25 @@ def main() -> None:
     params = NeuralParams(p.coarse_vertices, p.subdivisions, field=p.field,
                           train=replace(p.train, epochs=args.epochs, num_threads=1))
     first = encode_neural(rem, params, progress=True)
-    rows = []
+    runs = []
     for bits in (8, 7, 6, 5, 4):
         enc = encode_neural(rem, replace(params, weight_bits=bits), fitted=first.fitted,
                             progress=False)
-        m = ev.evaluate(enc.mesh).to_json_dict()
-        rows.append({"weight_bits": bits, "bytes": enc.n_bytes, "weights_bytes":
-                     enc.sections["WEIGHTS"] + enc.sections["QUANT_PARAMS"], **m})
-        print(json.dumps(rows[-1]), flush=True)
-    OUT.parent.mkdir(parents=True, exist_ok=True)
-    OUT.write_text(json.dumps({"mesh": "armadillo", "preset": "paper-85KB",
-                               "epochs": args.epochs, "samples": args.samples,
-                               "fit_seconds": first.params["fit_seconds"], "rows": rows},
-                              indent=1))
+        runs.append(Run("armadillo", "nmc-neural", bytes=enc.n_bytes,
+                        metrics=ev.evaluate(enc.mesh).to_json_dict(),
+                        decoded_faces=enc.mesh.n_faces, variant=f"{bits} bits",
+                        config={"weight_bits": bits, "weights_bytes":
+                                enc.sections["WEIGHTS"] + enc.sections["QUANT_PARAMS"]}))
+        print(runs[-1].to_dict(), flush=True)
+    ResultsFile("weight_bits", runs, {"mesh": "armadillo", "preset": "paper-85KB",
+                                      "epochs": args.epochs, "samples": args.samples,
+                                      "fit_seconds": first.params["fit_seconds"]}).save(OUT)
     print(f"\n| weight bits (paper-85KB, {args.epochs} epochs) | file bytes | weight bytes | "
           "d_pm x1e4 | d_norm ° |")
     print("|---|---|---|---|---|")
-    for r in rows:
-        print(f"| {r['weight_bits']} | {r['bytes']} | {r['weights_bytes']} | "
-              f"{r['d_pm_x1e4']:.3f} | {r['d_norm_deg']:.2f} |")
+    for r in runs:
+        print(f"| {r.config['weight_bits']} | {r.bytes} | {r.config['weights_bytes']} | "
+              f"{r.d_pm:.3f} | {r.d_norm:.2f} |")
 
 
 if __name__ == "__main__":

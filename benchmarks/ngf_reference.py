@@ -29,7 +29,8 @@ Usage::
     python benchmarks/ngf_reference.py                 # both models, 1M samples
     python benchmarks/ngf_reference.py --meshes armadillo --samples 200000
 
-Writes ``benchmarks/results/rd/<mesh>__ngf.json`` in the schema of ``benchmarks/rd.py``.
+Writes ``benchmarks/results/rd/<mesh>__ngf.json`` in the schema of
+``benchmarks/results_schema.py`` (``benchmark: "ngf"``; budget = the model's size).
 """
 
 from __future__ import annotations
@@ -53,6 +54,9 @@ from scipy.spatial import cKDTree
 
 from nmc.errors import BitstreamError, ConfigError
 from nmc.mesh.core import Mesh, bbox_frame
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from results_schema import ResultsFile, Run  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared" / "meshes"
@@ -372,9 +376,10 @@ def run_one(name: str, samples: int, seed: int) -> dict:
         "doc_numbers": {"d_pm_x1e4": DOC_NUMBERS[name][0],
                         "d_norm_deg_unoriented": DOC_NUMBERS[name][1]},
     }
-    return {"budget": model.n_bytes, "bytes": model.n_bytes, **m, "encode_s": None,
-            "decode_s": dec_s, "peak_mb": peak_mb, "config": config,
-            "mesh_vertices": ref.n_vertices, "mesh_faces": ref.n_faces}
+    run = Run(name, "ngf", budget=model.n_bytes, bytes=model.n_bytes, metrics=m,
+              timings={"encode_s": None, "decode_s": dec_s, "peak_mb": peak_mb},
+              decoded_faces=decoded.n_faces, config=config)
+    return {"run": run.to_dict(), "vertices": ref.n_vertices, "faces": ref.n_faces}
 
 
 def main(argv=None) -> int:
@@ -386,8 +391,8 @@ def main(argv=None) -> int:
     ap.add_argument("--child", metavar="MESH", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.child:
-        rec = run_one(args.child, args.samples, args.seed)
-        sys.stdout.write("RESULT " + json.dumps(rec) + "\n")
+        msg = run_one(args.child, args.samples, args.seed)
+        sys.stdout.write("RESULT " + json.dumps(msg) + "\n")
         return 0
     args.out.mkdir(parents=True, exist_ok=True)
     for name in args.meshes.split(","):
@@ -404,17 +409,18 @@ def main(argv=None) -> int:
         if proc.returncode != 0 or not lines:
             print(f"{name}: FAILED\n{proc.stderr}")
             return 1
-        rec = json.loads(lines[-1][len("RESULT "):])
-        doc = {"mesh": name, "codec": "ngf", "vertices": rec.pop("mesh_vertices"),
-               "faces": rec.pop("mesh_faces"), "samples": args.samples, "runs": [rec]}
-        (args.out / f"{name}__ngf.json").write_text(json.dumps(doc, indent=1))
-        c = rec["config"]
+        msg = json.loads(lines[-1][len("RESULT "):])
+        rec = Run.from_dict(msg["run"])
+        ResultsFile("ngf", [rec], {"mesh": name, "codec": "ngf", "vertices": msg["vertices"],
+                                   "faces": msg["faces"], "samples": args.samples}).save(
+            args.out / f"{name}__ngf.json")
+        c = rec.config
         doc_pm, doc_norm = DOC_NUMBERS[name]
-        print(f"{name:>10} {rec['bytes']:>7} B  d_pm {rec['d_pm_x1e4']:6.3f} "
+        print(f"{name:>10} {rec.bytes:>7} B  d_pm {rec.d_pm:6.3f} "
               f"(bbox only {c['bbox_only']['d_pm_x1e4']:6.3f}, doc {doc_pm:.2f})  "
-              f"d_norm {rec['d_norm_deg']:5.2f} (unoriented {c['d_norm_deg_unoriented']:5.2f}, "
-              f"doc {doc_norm:.1f})  haus {rec['hausdorff_x1e4']:6.2f}  "
-              f"decode {rec['decode_s']:5.2f} s  peak {rec['peak_mb']:5.0f} MB  "
+              f"d_norm {rec.d_norm:5.2f} (unoriented {c['d_norm_deg_unoriented']:5.2f}, "
+              f"doc {doc_norm:.1f})  haus {rec.metrics['hausdorff_x1e4']:6.2f}  "
+              f"decode {rec.timings['decode_s']:5.2f} s  peak {rec.timings['peak_mb']:5.0f} MB  "
               f"V {c['decoded_vertices']} F {c['decoded_faces']}  "
               f"({time.perf_counter() - t0:.0f} s, load {os.getloadavg()[0]:.1f})")
     return 0

@@ -1,16 +1,13 @@
 """Rate–distortion benchmark: nmc against the tuned QS-DRC baseline, same metric code.
 
 Each (mesh, codec) runs in its own child process, which goes through the budgets in increasing
-order and shares decimations between them (``peak_mb`` is that process's peak so far), and one
-JSON per (mesh, codec) collects the runs::
+order and shares decimations between them (``timings.peak_mb`` is that process's peak so far), and
+one JSON per (mesh, codec) collects the runs, ``benchmarks/results/rd/<mesh>__<codec>.json``, in
+the schema of ``benchmarks/results_schema.py`` (``benchmark: "rd"``; ``meta``: ``vertices`` and
+``faces`` of the original, metric ``samples``; one :class:`Run` per budget, failed budgets with
+their ``error``).
 
-    benchmarks/results/rd/<mesh>__<codec>.json
-    {"mesh": ..., "codec": ..., "vertices": V, "faces": F, "samples": N,
-     "runs": [{"budget": B, "bytes": ..., "d_pm_x1e4": ..., "d_norm_deg": ...,
-               "hausdorff_x1e4": ..., "encode_s": ..., "decode_s": ..., "peak_mb": ...,
-               "config": {...}}, ...]}
-
-The run is resumable: a (mesh, codec, budget) already in its JSON is skipped. Codecs:
+The run is resumable: a (mesh, codec, budget) already measured in its JSON is skipped. Codecs:
 
 * ``nmc``          ``compress(--codec auto)``: rate control over the wavelet coder and Draco
 * ``nmc-wavelet``  the explicit wavelet coder alone
@@ -34,6 +31,9 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from results_schema import ResultsFile, Run  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared" / "meshes"
@@ -80,8 +80,8 @@ class Runner:
         self.remesher = None
         self.search = None
 
-    def run(self, budget: int) -> dict:
-        """Encode, decode and evaluate at one budget; returns the run record."""
+    def run(self, budget: int) -> Run:
+        """Encode, decode and evaluate at one budget."""
         from nmc.codec import Remesher, decompress, qsdrc_search
         from nmc.mesh.io import save_mesh
 
@@ -121,9 +121,10 @@ class Runner:
                   overwrite=True)
         m = self.ev.evaluate(recon).to_json_dict()
         peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-        return {"budget": budget, "bytes": len(data), **m, "encode_s": enc_s,
-                "decode_s": dec_s, "peak_mb": peak_mb, "config": config,
-                "mesh_vertices": mesh.n_vertices, "mesh_faces": mesh.n_faces}
+        return Run(self.name, self.codec, budget=budget, bytes=len(data),
+                   metrics={k: m[k] for k in ("d_pm_x1e4", "d_norm_deg", "hausdorff_x1e4")},
+                   timings={"encode_s": enc_s, "decode_s": dec_s, "peak_mb": peak_mb},
+                   decoded_faces=recon.n_faces, config=config)
 
 
 def result_file(name: str, codec: str) -> Path:
@@ -150,12 +151,13 @@ def main(argv=None) -> int:
     if args.child:
         name, codec, budgets = args.child
         runner = Runner(name, codec, args.samples, args.seed)
+        mesh = {"vertices": runner.mesh.n_vertices, "faces": runner.mesh.n_faces}
         for b in budgets.split(","):
             try:
-                rec = runner.run(int(b))
+                rec = runner.run(int(b)).to_dict()
             except Exception as e:  # noqa: BLE001 - reported per budget, the others go on
-                rec = {"budget": int(b), "error": f"{type(e).__name__}: {e}"}
-            sys.stdout.write("RESULT " + json.dumps(rec) + "\n")
+                rec = Run(name, codec, budget=int(b), error=f"{type(e).__name__}: {e}").to_dict()
+            sys.stdout.write("RESULT " + json.dumps({"run": rec, "mesh": mesh}) + "\n")
             sys.stdout.flush()
         return 0
     meshes = ["armadillo"] if args.quick else args.meshes.split(",")
@@ -171,9 +173,9 @@ def main(argv=None) -> int:
             continue
         for codec in codecs:
             path = result_file(name, codec)
-            doc = json.loads(path.read_text()) if path.exists() else {
-                "mesh": name, "codec": codec, "samples": args.samples, "runs": []}
-            done = {r["budget"] for r in doc["runs"]}
+            doc = ResultsFile.load(path) if path.exists() else ResultsFile(
+                "rd", [], {"mesh": name, "codec": codec, "samples": args.samples})
+            done = {r.budget for r in doc.runs if r.ok}
             todo = [kb * 1000 for kb in budgets if kb * 1000 not in done]
             for kb in budgets:
                 if kb * 1000 in done:
@@ -190,21 +192,20 @@ def main(argv=None) -> int:
             for line in proc.stdout:
                 if not line.startswith("RESULT "):
                     continue
-                rec = json.loads(line[len("RESULT "):])
-                budget = rec["budget"]
-                kb = budget // 1000
-                if "error" in rec:
-                    print(f"{name:>16} {codec:<12} {kb:>4} KB  FAILED: {rec['error']}")
-                    doc.setdefault("failures", []).append(rec)
-                    path.write_text(json.dumps(doc, indent=1))
+                msg = json.loads(line[len("RESULT "):])
+                rec = Run.from_dict(msg["run"])
+                kb = rec.budget // 1000
+                doc.meta.update(msg["mesh"])
+                doc.upsert(rec)
+                doc.runs.sort(key=lambda r: r.budget)
+                doc.save(path)
+                if rec.error is not None:
+                    print(f"{name:>16} {codec:<12} {kb:>4} KB  FAILED: {rec.error}")
                     continue
-                doc["vertices"], doc["faces"] = rec.pop("mesh_vertices"), rec.pop("mesh_faces")
-                doc["runs"] = sorted([*doc["runs"], rec], key=lambda r: r["budget"])
-                doc["failures"] = [f for f in doc.get("failures", []) if f["budget"] != budget]
-                path.write_text(json.dumps(doc, indent=1))
-                print(f"{name:>16} {codec:<12} {kb:>4} KB  {rec['bytes']:>7} B  "
-                      f"d_pm {rec['d_pm_x1e4']:8.3f}  d_norm {rec['d_norm_deg']:6.2f}  "
-                      f"enc {rec['encode_s']:6.1f} s  peak {rec['peak_mb']:6.0f} MB  "
+                print(f"{name:>16} {codec:<12} {kb:>4} KB  {rec.bytes:>7} B  "
+                      f"d_pm {rec.d_pm:8.3f}  d_norm {rec.d_norm:6.2f}  "
+                      f"enc {rec.timings['encode_s']:6.1f} s  "
+                      f"peak {rec.timings['peak_mb']:6.0f} MB  "
                       f"({time.perf_counter() - t0:.0f} s)", flush=True)
             proc.wait()
             if proc.returncode:

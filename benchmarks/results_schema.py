@@ -163,6 +163,8 @@ class Run:
                                           "variant", "error", "decoded_faces") if k in rec}
         if rec.pop("fits", True) is False and "error" not in fields:
             fields["error"] = "does not fit the budget"
+        if "error" not in fields and isinstance(config.get("error"), str):
+            fields["error"] = config.pop("error")  # older ablation rows kept it in the config
         config.update(rec)
         args = {**defaults, **fields}
         return cls(metrics=metrics, timings=timings, config=config, **args)
