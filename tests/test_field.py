@@ -400,6 +400,7 @@ def test_target_normals_are_the_face_normals_of_the_nearest_point():
     np.testing.assert_allclose(target_normals(t, v, f), [[0, 0, -1], [0, -1, 0]], atol=1e-12)
 
 
+@pytest.mark.slow
 def test_qat_beats_post_training_quantization_at_3_bits(data):
     from nmc.codec import quantize_model
     from nmc.coding.quantize import dequantize
