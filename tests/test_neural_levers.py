@@ -172,3 +172,28 @@ def test_latent_file_decodes_from_bytes(bm):
     # the latents are in the file: a file without them is smaller by their coded size
     plain = len(bm.code_latents(lat)[0]) + len(bm.code_latents(lat)[1])
     assert len(blob) > plain > 0
+
+
+def test_results_are_written_in_the_schema_and_resume(bm, tmp_path):
+    from types import SimpleNamespace
+
+    from results_schema import ResultsFile
+
+    args = SimpleNamespace(epochs=3, samples=100, fresh=False)
+    path = tmp_path / "neural_levers.json"
+    res = bm.Results(path, args)
+    scored = {"bytes": 1234, "d_pm_x1e4": 5.0, "d_norm_deg": 9.0, "hausdorff_x1e4": 50.0,
+              "eval_seconds": 0.5, "weights_bytes": 800}
+    res.add("baseline", "baseline", scored, 12.0, 1.5, {"weight_bits": 8})
+    res.add("2 QAT", "qat-4bit", {**scored, "d_pm_x1e4": 6.0}, 3.0, 1.0, {"weight_bits": 4})
+    res.add("2 QAT", "qat-4bit", {**scored, "d_pm_x1e4": 5.5}, 3.0, 1.0, {"weight_bits": 4})
+    doc = ResultsFile.load(path)
+    assert doc.benchmark == "neural_levers" and doc.meta["epochs"] == 3
+    assert [(r.variant, r.d_pm) for r in doc.runs] == [("baseline", 5.0), ("qat-4bit", 5.5)]
+    r = doc.runs[0]
+    assert (r.bytes, r.budget, r.codec) == (1234, bm.BUDGET, "nmc-neural")
+    assert r.timings == {"train_s": 12.0, "eval_s": 0.5, "load": 1.5}
+    assert r.config == {"weight_bits": 8, "weights_bytes": 800}
+    assert bm.Results(path, args).has("qat-4bit")  # a rerun skips what is there
+    assert not bm.Results(path, SimpleNamespace(epochs=4, samples=100, fresh=False)).has(
+        "baseline")  # another schedule starts afresh
