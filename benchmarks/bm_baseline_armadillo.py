@@ -10,8 +10,8 @@ A row passes when its d_pm is within 10% of the reference (and d_norm, where giv
 from __future__ import annotations
 
 import argparse
-import json
 import os
+import sys
 import time
 from pathlib import Path
 
@@ -20,6 +20,9 @@ import igl
 from nmc.baselines.qsdrc import QSDRCConfig, QSDRCSearch
 from nmc.mesh import Mesh
 from nmc.units import parse_size
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from results_schema import ResultsFile  # noqa: E402
 
 SHARED = Path(__file__).resolve().parents[2] / "shared"
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -86,13 +89,12 @@ def main() -> None:
     n_ok = sum(r["within_tolerance"] for r in rows)
     print(f"total {total:.1f} s, load {os.getloadavg()[0]:.2f}; "
           f"{n_ok}/{len(rows)} rows within {TOLERANCE:.0%}")
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps({
+    if args.json:  # the QS-DRC rows as runs of the results schema (benchmark "baseline")
+        ResultsFile.from_dict({
             "mesh": args.mesh.name, "faces": mesh.n_faces, "samples": args.samples,
             "search_samples": args.search_samples, "oriented": not args.unoriented,
             "tolerance": TOLERANCE, "total_s": total, "rows": rows,
-        }, indent=1))
+        }, args.json.name).save(args.json)
 
 
 if __name__ == "__main__":

@@ -34,7 +34,6 @@ Usage:
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
@@ -50,9 +49,25 @@ from nmc.metrics import evaluate
 from nmc.subdivide import edge_lengths, one_ring, subdivide
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 from conftest import icosphere  # noqa: E402
+from results_schema import ResultsFile, Run  # noqa: E402
 
 SHARED = Path(__file__).resolve().parents[2] / "shared"
+
+
+def save_rows(path: Path, meta: dict, rows: dict[str, dict], mesh: str) -> None:
+    """Merge ``{variant: record}`` into ``path`` as runs of the results schema (codec ``field``:
+    a trained field measured without coding), re-reading the file first so that parallel
+    invocations writing it do not drop each other's rows."""
+    cur = (ResultsFile.load(path) if path.exists()
+           else ResultsFile("field", [], {k: v for k, v in meta.items() if k != "rows"}))
+    for name, rec in rows.items():
+        rec = dict(rec)
+        rec["d_norm_deg"] = rec.pop("d_norm")
+        cur.upsert(Run.from_flat(rec, mesh=mesh, codec="field", variant=name),
+                   key=lambda r: r.variant)
+    cur.save(path)
 
 
 def bumpy_sphere() -> Mesh:
@@ -181,10 +196,8 @@ def main() -> None:
     print(f"{source}: N={fd.n} training vertices, data in {time.perf_counter() - t0:.1f} s; "
           f"load average {os.getloadavg()}", flush=True)
 
-    doc = {"source": source, "N": fd.n, "samples": args.samples, "rows": {}}
-    if args.json and args.json.exists():
-        doc = json.loads(args.json.read_text())
-    rows = doc["rows"]
+    doc = {"source": source, "N": fd.n, "samples": args.samples}
+    rows: dict[str, dict] = {}
     if not args.no_baselines:
         gt = evaluate(orig, Mesh(a["targets"], faces), samples=args.samples)
         base = evaluate(orig, Mesh(pos, faces), samples=args.samples)
@@ -227,10 +240,8 @@ def main() -> None:
               f"loss {r['final_loss']:.3e}  (load {load0:.1f} -> {r['load_end']:.1f})",
               flush=True)
         if args.json:
-            # re-read so that parallel invocations writing the same file do not drop rows
-            cur = json.loads(args.json.read_text()) if args.json.exists() else doc
-            cur.setdefault("rows", {}).update({k: v for k, v in rows.items()})
-            args.json.write_text(json.dumps(cur, indent=2))
+            save_rows(args.json, doc, rows,
+                      "bumpy_sphere" if args.proxy else args.mesh.stem)
 
 
 if __name__ == "__main__":

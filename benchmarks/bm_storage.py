@@ -15,16 +15,21 @@ and the base mesh raw (the paper's float32 layout) against Draco at 11 bits. Als
 the paper's dynamic 8-bit activation quantization at decode on d_pm (200k samples).
 
 Usage: python benchmarks/bm_storage.py [--epochs 3] [--presets paper-85KB,...]
-Writes benchmarks/results/storage.json and prints a Markdown table.
+Writes benchmarks/results/storage.json (schema of ``benchmarks/results_schema.py``, benchmark
+``storage``: one run per preset, the sizes above in its ``config``) and prints a Markdown table.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from dataclasses import replace
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from results_schema import ResultsFile  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 MESH = REPO.parent / "shared" / "meshes" / "armadillo.obj"
@@ -99,8 +104,7 @@ def main() -> None:
         }
         rows.append(row)
         print(json.dumps(row))
-    OUT.parent.mkdir(parents=True, exist_ok=True)
-    OUT.write_text(json.dumps({"mesh": "armadillo", "rows": rows}, indent=1))
+    ResultsFile.from_dict({"mesh": "armadillo", "rows": rows}, OUT.name).save(OUT)
     keys = ["preset", "parameters", "float32_bytes", "q8_raw_bytes", "q8_entropy_unpruned_bytes",
             "q8_pruned_huffman_bytes", "q8_pruned_range_bytes", "q8_pruned_entropy_bytes",
             "base_raw_bytes", "base_draco11_bytes", "d_pm_x1e4_float_act", "d_pm_x1e4_act8"]
