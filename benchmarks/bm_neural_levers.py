@@ -421,7 +421,8 @@ class Bench:
                 "base_bytes": enc.sections["BASE_MESH"], "density": enc.params["density"]}
 
     def rate_control(self, tr: Trainer, bits: int = 8) -> dict:
-        """Extra pruning bisected into the budget, as ``nmc.rate._fit_neural_budget`` does."""
+        """Extra pruning bisected into the budget, as the neural rate control of ``nmc compress``
+        does."""
         enc = self.encode_standard(tr, bits)
         keep = 1.0
         if enc.n_bytes > BUDGET:
