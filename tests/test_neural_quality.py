@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import torch
 from conftest import icosphere
 
 from nmc.codec import NeuralParams, Remesher, decompress, encode_neural
@@ -25,14 +24,6 @@ SAMPLES = 20_000
 def _relief(v: np.ndarray) -> np.ndarray:
     """Radial relief of the unit sphere at directions ``v`` (N, 3): about ±0.12 of the radius."""
     return 0.08 * np.sin(5 * v[:, 0]) * np.cos(4 * v[:, 1]) + 0.04 * np.sin(9 * v[:, 2])
-
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
 
 
 @pytest.mark.slow

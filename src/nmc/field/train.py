@@ -579,24 +579,18 @@ def fit(
 ) -> FitResult:
     """Overfit a displacement field to ``data`` (see the module docstring).
 
+    ``data``, ``field_cfg``, ``train_cfg``, ``device`` (``"auto"`` picks CUDA when available),
+    ``seed`` and ``callbacks`` are those of :class:`Trainer`. The seed sets torch (initialisation)
+    and numpy (batch order); on the CPU the result is bit-reproducible for a given thread count.
+
     Parameters
     ----------
-    data : FieldData or any object with its five attributes
-    field_cfg : FieldConfig
-    train_cfg : TrainConfig
-    device : {"auto", "cpu", "cuda"}
-        ``"auto"`` picks CUDA when available.
-    seed : int
-        Seeds torch (initialisation) and numpy (batch order); on the CPU the result is
-        bit-reproducible for a given thread count.
     progress : bool
         Show a tqdm bar (epochs, loss, ETA).
     max_steps : int, optional
         Stop after this many optimizer steps (throughput measurements); the learning-rate and
         pruning schedules stay those of the full ``train_cfg.epochs``. ``loss_history`` then
         holds the epochs begun, the last one averaged over the vertices it reached.
-    callbacks : sequence of TrainCallback
-        Hooks into the loop (:class:`Trainer`).
 
     Returns
     -------
