@@ -17,7 +17,9 @@ from nmc.field import (
     FieldData,
     Normalization,
     Pruner,
+    TrainCallback,
     TrainConfig,
+    Trainer,
     density,
     fit,
     get_preset,
@@ -307,6 +309,56 @@ def test_fit_max_steps(data):
     assert r.loss_history.shape == (2,) and np.isfinite(r.loss_history).all()
     with pytest.raises(ConfigError):
         fit(data, SMALL, cfg, device="cpu", progress=False, max_steps=0)
+
+
+class _Recorder(TrainCallback):
+    """Counts the hooks and optionally adds ``weight * mean(err)^2`` to the loss."""
+
+    def __init__(self, weight: float | None = None) -> None:
+        self.weight, self.steps, self.epochs, self.prunes, self.setups = weight, 0, [], [], 0
+
+    def setup(self, trainer):
+        self.setups += 1
+
+    def loss_terms(self, trainer, err, rows):
+        return None if self.weight is None else self.weight * err.mean() ** 2
+
+    def on_step_end(self, trainer, rows, loss):
+        self.steps += 1
+
+    def on_epoch_end(self, trainer, epoch, loss):
+        self.epochs.append((epoch, loss))
+
+    def on_prune(self, trainer, epoch):
+        self.prunes.append((epoch, trainer.pruner.density()))
+
+
+def test_trainer_hooks_fire_in_the_loop_and_staged_runs_equal_fit(data):
+    cfg = replace(TINY_TRAIN, epochs=6, prune_epochs=(2, 4, 4), schedule_epochs=6)
+    ref = fit(data, SMALL, cfg, device="cpu", seed=1, progress=False)
+    rec = _Recorder()
+    tr = Trainer(data, SMALL, cfg, device="cpu", seed=1, callbacks=[rec])
+    tr.run(2)
+    tr.clone().run()  # a clone trains on its own
+    tr.run(4).run()
+    res = tr.result()
+    for (n, a), (_, b) in zip(ref.model.state_dict().items(), res.model.state_dict().items()):
+        assert torch.equal(a, b), n  # a no-op callback and three stages change nothing
+    assert rec.setups == 1 and rec.steps == ref.steps
+    assert [e for e, _ in rec.epochs] == [1, 2, 3, 4, 5, 6]
+    np.testing.assert_array_equal([x for _, x in rec.epochs], ref.loss_history)
+    # one pruning step after epoch 2 and two after epoch 4, each hook seeing its new density
+    assert [e for e, _ in rec.prunes] == [2, 4, 4] and res.prune_epochs == ref.prune_epochs
+    keep = cfg.prune_keep
+    assert [d for _, d in rec.prunes] == pytest.approx([keep, keep ** 2, keep ** 3], abs=0.01)
+    # an extra loss term goes into the gradient: other weights
+    extra = fit(data, SMALL, cfg, device="cpu", seed=1, progress=False,
+                callbacks=[_Recorder(weight=100.0)])
+    assert not torch.equal(extra.model.head.weight, ref.model.head.weight)
+    with pytest.raises(ConfigError, match="to_epoch"):
+        tr.run(3)  # behind the epochs already trained
+    with pytest.raises(ConfigError, match="to_epoch"):
+        Trainer(data, SMALL, cfg, device="cpu").run(7)
 
 
 @pytest.mark.parametrize("batching", ["random", "patches"])
