@@ -61,7 +61,7 @@ def save_rows(path: Path, meta: dict, rows: dict[str, dict], mesh: str) -> None:
     a trained field measured without coding), re-reading the file first so that parallel
     invocations writing it do not drop each other's rows."""
     cur = (ResultsFile.load(path) if path.exists()
-           else ResultsFile("field", [], {k: v for k, v in meta.items() if k != "rows"}))
+           else ResultsFile("field", [], dict(meta)))
     for name, rec in rows.items():
         rec = dict(rec)
         rec["d_norm_deg"] = rec.pop("d_norm")
