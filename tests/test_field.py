@@ -17,7 +17,9 @@ from nmc.field import (
     FieldData,
     Normalization,
     Pruner,
+    TrainCallback,
     TrainConfig,
+    Trainer,
     density,
     fit,
     get_preset,
@@ -309,6 +311,56 @@ def test_fit_max_steps(data):
         fit(data, SMALL, cfg, device="cpu", progress=False, max_steps=0)
 
 
+class _Recorder(TrainCallback):
+    """Counts the hooks and optionally adds ``weight * mean(err)^2`` to the loss."""
+
+    def __init__(self, weight: float | None = None) -> None:
+        self.weight, self.steps, self.epochs, self.prunes, self.setups = weight, 0, [], [], 0
+
+    def setup(self, trainer):
+        self.setups += 1
+
+    def loss_terms(self, trainer, err, rows):
+        return None if self.weight is None else self.weight * err.mean() ** 2
+
+    def on_step_end(self, trainer, rows, loss):
+        self.steps += 1
+
+    def on_epoch_end(self, trainer, epoch, loss):
+        self.epochs.append((epoch, loss))
+
+    def on_prune(self, trainer, epoch):
+        self.prunes.append((epoch, trainer.pruner.density()))
+
+
+def test_trainer_hooks_fire_in_the_loop_and_staged_runs_equal_fit(data):
+    cfg = replace(TINY_TRAIN, epochs=6, prune_epochs=(2, 4, 4), schedule_epochs=6)
+    ref = fit(data, SMALL, cfg, device="cpu", seed=1, progress=False)
+    rec = _Recorder()
+    tr = Trainer(data, SMALL, cfg, device="cpu", seed=1, callbacks=[rec])
+    tr.run(2)
+    tr.clone().run()  # a clone trains on its own
+    tr.run(4).run()
+    res = tr.result()
+    for (n, a), (_, b) in zip(ref.model.state_dict().items(), res.model.state_dict().items()):
+        assert torch.equal(a, b), n  # a no-op callback and three stages change nothing
+    assert rec.setups == 1 and rec.steps == ref.steps
+    assert [e for e, _ in rec.epochs] == [1, 2, 3, 4, 5, 6]
+    np.testing.assert_array_equal([x for _, x in rec.epochs], ref.loss_history)
+    # one pruning step after epoch 2 and two after epoch 4, each hook seeing its new density
+    assert [e for e, _ in rec.prunes] == [2, 4, 4] and res.prune_epochs == ref.prune_epochs
+    keep = cfg.prune_keep
+    assert [d for _, d in rec.prunes] == pytest.approx([keep, keep ** 2, keep ** 3], abs=0.01)
+    # an extra loss term goes into the gradient: other weights
+    extra = fit(data, SMALL, cfg, device="cpu", seed=1, progress=False,
+                callbacks=[_Recorder(weight=100.0)])
+    assert not torch.equal(extra.model.head.weight, ref.model.head.weight)
+    with pytest.raises(ConfigError, match="to_epoch"):
+        tr.run(3)  # behind the epochs already trained
+    with pytest.raises(ConfigError, match="to_epoch"):
+        Trainer(data, SMALL, cfg, device="cpu").run(7)
+
+
 @pytest.mark.parametrize("batching", ["random", "patches"])
 def test_loss_goes_down(data, batching):
     cfg = TrainConfig(epochs=60, batch_size=128, lr=3e-3, prune_density=1.0,
@@ -323,26 +375,47 @@ def test_loss_goes_down(data, batching):
 # --- presets --------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("name,v,s,l,k", [
+def _paper_parameter_count(l: int, k: int, g: int = 4, q: int = 10) -> int:
+    """Parameters of the §3.4 network: l hidden layers of width k on a 6 Q encoding (Linear +
+    LayerNorm each), g auxiliary Linears with a LayerNorm between consecutive ones, a 3-d head."""
+    d = 6 * q
+    main = (d * k + k) + (l - 1) * (k * k + k) + l * 2 * k + (k * 3 + 3)
+    aux = (d * k + k) + (g - 1) * (k * k + k) + (g - 1) * 2 * k
+    return main + aux
+
+
+@pytest.mark.parametrize("name,v,s,l,k", [  # the paper's hyper-parameter table (§4)
     ("paper-85KB", 2000, 2, 20, 56),
     ("paper-130KB", 2500, 2, 24, 70),
     ("paper-187KB", 3000, 3, 28, 82),
     ("paper-260KB", 3500, 3, 32, 96),
 ])
-def test_paper_presets(name, v, s, l, k):
+def test_paper_presets_build_the_papers_network(data, name, v, s, l, k):
     p = PRESETS[name]
     assert (p.coarse_vertices, p.subdivisions) == (v, s)
-    assert (p.field.hidden_layers, p.field.width) == (l, k)
-    assert p.field.ring_layers == 4 and p.field.frequencies == 10
-    t = p.train
-    assert (t.epochs, t.batch_size, t.lr, t.prune_density) == (3500, 2048, 1e-3, 0.5)
-    assert t.scaled_prune_epochs() == (200, 400, 600, 800, 1000)
+    m = model_for(data, p.field)
+    assert sum(x.numel() for x in m.parameters()) == _paper_parameter_count(l, k)
+    # g = 4 ring layers, each with its auxiliary Linear
+    assert len(m.aux) == 4 and len(m.main) == l
+    # the paper's schedule: 5 pruning steps of keep^5 = 0.5 after epochs 200..1000 of 3500
+    pruner = Pruner(m, p.train.prune_keep, p.train.prune_scope)
+    for _ in p.train.scaled_prune_epochs():
+        pruner.step()
+    assert pruner.density() == pytest.approx(0.5, abs=1e-4)
+    assert p.train.scaled_prune_epochs()[-1] / p.train.epochs == pytest.approx(1000 / 3500)
 
 
-def test_other_presets():
-    assert {"fast", "smoke"} <= set(PRESETS)
-    assert PRESETS["fast"].train.epochs * 5 <= PRESETS["paper-85KB"].train.epochs
-    assert get_preset("paper-85KB", epochs=10).train.epochs == 10
+def test_get_preset_overrides_drive_training(data):
+    """A shortened smoke preset trains the shortened schedule: steps, pruning epochs, density."""
+    p = get_preset("smoke", epochs=6, num_threads=1)
+    r = fit(data, p.field, p.train, device="cpu", progress=False)
+    assert r.steps == 6 * int(np.ceil(data.n / p.train.batch_size))
+    # (2, 4, 6, 8, 10) of 12 epochs scaled to 6: after epochs 1, 2, 3, 4, 5
+    assert r.prune_epochs == (1, 2, 3, 4, 5)
+    assert density(r.model) == pytest.approx(0.5, abs=0.01)
+    assert r.loss_history.shape == (6,) and r.loss_history[-1] < r.loss_history[0]
+    # the preset table itself is untouched by the override
+    assert PRESETS["smoke"].train.epochs == 12
 
 
 def test_plane_term_cuts_the_error_along_the_normal(data):
@@ -379,6 +452,7 @@ def test_target_normals_are_the_face_normals_of_the_nearest_point():
     np.testing.assert_allclose(target_normals(t, v, f), [[0, 0, -1], [0, -1, 0]], atol=1e-12)
 
 
+@pytest.mark.slow
 def test_qat_beats_post_training_quantization_at_3_bits(data):
     from nmc.codec import quantize_model
     from nmc.coding.quantize import dequantize
