@@ -43,6 +43,7 @@ Loop positions are one sparse matrix product per level, in a fixed summation ord
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -123,25 +124,24 @@ def unique_edges(faces: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.nda
     Parameters
     ----------
     faces : (F, 3) int
+        Indices in ``0..n_vertices - 1``.
     n_vertices : int
 
     Returns
     -------
     edges : (E, 2) int64
-        ``edges[e] = (a, b)`` with ``a < b``, rows sorted by ``(a, b)``.
+        ``edges[e] = (a, b)`` with ``a <= b``, rows sorted by ``(a, b)``, no repeats.
     face_edge : (F, 3) int64
         Index into ``edges`` of the face edges (b, c), (c, a), (a, b): the edge opposite each
         corner.
     """
-    f = np.asarray(faces, dtype=np.int64)
-    half = np.stack([f[:, [1, 2]], f[:, [2, 0]], f[:, [0, 1]]], axis=1).reshape(-1, 2)
-    lo = half.min(axis=1)
-    hi = half.max(axis=1)
-    key = lo * np.int64(n_vertices) + hi
-    uniq, inverse = np.unique(key, return_inverse=True)
-    edges = np.stack([uniq // n_vertices, uniq % n_vertices], axis=1)
-    return edges, inverse.reshape(-1, 3)
-
+    f = np.ascontiguousarray(faces, dtype=np.int64)
+    if f.ndim != 2 or f.shape[1] != 3:
+        raise MeshError(f"faces must be an (F, 3) array, got shape {f.shape}")
+    if len(f) and (f.min() < 0 or f.max() >= n_vertices):
+        raise MeshError(f"face indices must lie in 0..{n_vertices - 1}, found "
+                        f"{f.min()}..{f.max()}; pass the mesh's vertex count")
+    return _edges_kernel(f, int(n_vertices))
 
 def _check(vertices: np.ndarray, faces: np.ndarray, levels: int) -> None:
     if not isinstance(levels, (int, np.integer)) or levels < 0 or levels > MAX_LEVELS:
@@ -172,46 +172,18 @@ def edge_slots(face_edge: np.ndarray, n_edges: int) -> tuple[np.ndarray, np.ndar
     interior : (E,) bool
         Exactly two faces hold the edge.
     """
-    slot_edge = face_edge.ravel()
-    count = np.bincount(slot_edge, minlength=n_edges)
-    order = np.argsort(slot_edge, kind="stable")
-    start = np.r_[0, np.cumsum(count)[:-1]]
-    interior = count == 2
-    first = order[start]  # every edge has at least one slot
-    second = np.where(interior, order[np.minimum(start + 1, len(order) - 1)], -1)
-    return first, second, interior
+    fe = np.ascontiguousarray(face_edge, dtype=np.int64).ravel()
+    if len(fe) and (fe.min() < 0 or fe.max() >= n_edges):
+        raise MeshError(f"face_edge must index 0..{n_edges - 1}, found {fe.min()}..{fe.max()}")
+    return _slots_kernel(fe, int(n_edges))
 
 
 def _loop_matrix(f: np.ndarray, n: int, edges: np.ndarray, face_edge: np.ndarray) -> sp.csr_matrix:
     """One level of Loop's rules as a sparse (n + E, n) matrix (see the module docstring)."""
-    n_edges = len(edges)
-    first, second, interior = edge_slots(face_edge, n_edges)
-    corners = f.ravel()
-    c = corners[first[interior]]
-    d = corners[second[interior]]
-    a, b = edges[:, 0], edges[:, 1]
-    fixed = np.zeros(n, dtype=bool)  # ends of boundary and non-manifold edges
-    fixed[a[~interior]] = True
-    fixed[b[~interior]] = True
-    # even vertices: (1 - k beta) v + beta * neighbours, fixed ones keep their position
-    valence = np.bincount(np.concatenate([a, b]), minlength=n)
-    beta = np.where(valence == 3, 3.0 / 16.0, 3.0 / (8.0 * np.maximum(valence, 1)))
-    beta[fixed | (valence == 0)] = 0.0
-    e_int = np.flatnonzero(interior)
-    odd = n + np.arange(n_edges)
-    rows = np.concatenate([np.arange(n), a, b,
-                           odd[~interior], odd[~interior],
-                           odd[e_int], odd[e_int], odd[e_int], odd[e_int]])
-    cols = np.concatenate([np.arange(n), b, a, a[~interior], b[~interior],
-                           a[e_int], b[e_int], c, d])
-    data = np.concatenate([1.0 - valence * beta, beta[a], beta[b],
-                           np.full(2 * (n_edges - len(e_int)), 0.5),
-                           np.full(2 * len(e_int), 0.375), np.full(2 * len(e_int), 0.125)])
-    m = sp.csr_matrix((data, (rows, cols)), shape=(n + n_edges, n))
-    m.sum_duplicates()
-    m.sort_indices()
-    return m
-
+    data, indices, indptr = _loop_csr(np.ascontiguousarray(f, dtype=np.int64).ravel(), n,
+                                      np.ascontiguousarray(edges, dtype=np.int64),
+                                      *edge_slots(face_edge, len(edges)))
+    return sp.csr_matrix((data, indices, indptr), shape=(n + len(edges), n))
 
 def level_faces(sub: Subdivision) -> list[np.ndarray]:
     """Faces of every level 0..s, recovered from the finest (children ``4f .. 4f+3``)."""
@@ -259,87 +231,47 @@ def subdivide(vertices: np.ndarray, faces: np.ndarray, levels: int,
     v = np.ascontiguousarray(vertices, dtype=np.float64)
     f = np.ascontiguousarray(faces, dtype=np.int64)
     _check(v, f, levels)
-    n_coarse, n_coarse_faces = len(v), len(f)
+    n_coarse = len(v)
 
-    # Barycentric coordinates of each face corner with respect to its coarse ancestor face.
-    corner_bary = np.broadcast_to(np.eye(3), (n_coarse_faces, 3, 3)).copy()
-    level_sizes = [n_coarse]
     # Coarse vertices: the lowest-numbered incident face, one-hot barycentric.
-    first_face = np.full(n_coarse, -1, dtype=np.int64)
-    first_corner = np.zeros(n_coarse, dtype=np.int64)
-    flat = f.ravel()
-    order = np.argsort(flat, kind="stable")  # stable: lowest face index first per vertex
-    vids = flat[order]
-    starts = np.r_[0, np.flatnonzero(np.diff(vids)) + 1]
-    first_face[vids[starts]] = order[starts] // 3
-    first_corner[vids[starts]] = order[starts] % 3
+    first_face, first_corner = _first_slot_kernel(f.ravel(), n_coarse)
     coarse_face = [first_face]
     bary = np.zeros((n_coarse, 3))
     referenced = first_face >= 0
     bary[np.flatnonzero(referenced), first_corner[referenced]] = 1.0
     barys = [bary]
     parents = [np.zeros((0, 2), dtype=np.int64)]
+    level_sizes = [n_coarse]
+    # Barycentric coordinates of each face corner with respect to its coarse ancestor face.
+    corner_bary = np.broadcast_to(np.eye(3), (len(f), 3, 3)).copy()
 
     for level in range(levels):
         n = len(v)
-        edges, face_edge = unique_edges(f, n)
-        mid = n + face_edge  # (F, 3): new vertex opposite each corner
-        a, b, c = f[:, 0], f[:, 1], f[:, 2]
-        mbc, mca, mab = mid[:, 0], mid[:, 1], mid[:, 2]
-
-        # Barycentrics of the new vertices: the lowest-numbered face holding each edge.
-        e_flat = face_edge.ravel()
-        order = np.argsort(e_flat, kind="stable")
-        starts = np.r_[0, np.flatnonzero(np.diff(e_flat[order])) + 1]
-        slot = order[starts]  # first (face, corner) slot per edge, edges in sorted order
-        face_of_edge, corner_of_edge = slot // 3, slot % 3
-        ends = np.stack([(corner_of_edge + 1) % 3, (corner_of_edge + 2) % 3], axis=1)
-        cb = corner_bary[face_of_edge]  # (E, 3, 3)
-        rows = np.arange(len(slot))
-        new_bary = 0.5 * (cb[rows, ends[:, 0]] + cb[rows, ends[:, 1]])
-        coarse_face.append(face_of_edge >> (2 * level))
+        edges, face_edge = _edges_kernel(f, n)
+        first, second, interior = _slots_kernel(face_edge.ravel(), len(edges))
+        # New vertices: barycentrics from the lowest-numbered face holding each edge.
+        f_next, new_bary, new_coarse, corner_bary = _split_kernel(
+            f, n, face_edge, first, corner_bary, 2 * level, level + 1 < levels)
+        coarse_face.append(new_coarse)
         barys.append(new_bary)
-
         parents.append(edges)
         if scheme == "loop":
-            v = _loop_matrix(f, n, edges, face_edge) @ v
+            data, indices, indptr = _loop_csr(f.ravel(), n, edges, first, second, interior)
+            v = _csr_apply(data, indices, indptr, v)
         else:
-            v = np.vstack([v, 0.5 * (v[edges[:, 0]] + v[edges[:, 1]])])
-        children = np.stack(
-            [
-                np.stack([a, mab, mca], axis=1),
-                np.stack([mab, b, mbc], axis=1),
-                np.stack([mca, mbc, c], axis=1),
-                np.stack([mab, mbc, mca], axis=1),
-            ],
-            axis=1,
-        )  # (F, 4, 3)
-        ba, bb, bc = corner_bary[:, 0], corner_bary[:, 1], corner_bary[:, 2]
-        bab, bbc, bca = 0.5 * (ba + bb), 0.5 * (bb + bc), 0.5 * (bc + ba)
-        corner_bary = np.stack(
-            [
-                np.stack([ba, bab, bca], axis=1),
-                np.stack([bab, bb, bbc], axis=1),
-                np.stack([bca, bbc, bc], axis=1),
-                np.stack([bab, bbc, bca], axis=1),
-            ],
-            axis=1,
-        ).reshape(-1, 3, 3)
-        f = children.reshape(-1, 3)
+            v = _midpoint_kernel(v, edges)
+        f = f_next
         level_sizes.append(len(v))
 
-    cf = np.concatenate(coarse_face)
-    bc = np.concatenate(barys)
     return Subdivision(
         vertices=v,
         faces=f,
-        coarse_face=cf,
-        barycentric=bc,
+        coarse_face=np.concatenate(coarse_face),
+        barycentric=np.concatenate(barys),
         level_sizes=tuple(level_sizes),
         parents=np.concatenate(parents),
         scheme=scheme,
     )
-
 
 def _operator(faces: np.ndarray, coarse_face: np.ndarray, bary: np.ndarray,
               n_coarse: int) -> sp.csr_matrix:
@@ -376,13 +308,7 @@ def one_ring(faces: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.ndarray
         Neighbours of vertex ``i`` are ``indices[indptr[i]:indptr[i+1]]``, ascending.
     """
     edges, _ = unique_edges(faces, n_vertices)
-    src = np.concatenate([edges[:, 0], edges[:, 1]])
-    dst = np.concatenate([edges[:, 1], edges[:, 0]])
-    order = np.lexsort((dst, src))
-    src, dst = src[order], dst[order]
-    indptr = np.zeros(n_vertices + 1, dtype=np.int64)
-    np.add.at(indptr, src + 1, 1)
-    return np.cumsum(indptr), dst.astype(np.int64)
+    return _ring_kernel(edges, int(n_vertices))
 
 
 def edge_lengths(vertices: np.ndarray, indptr: np.ndarray, indices: np.ndarray) -> np.ndarray:
@@ -397,7 +323,311 @@ def edge_lengths(vertices: np.ndarray, indptr: np.ndarray, indices: np.ndarray) 
     Returns
     -------
     (K,) float64
-        ``|vertices[i] - vertices[j]|`` aligned with ``indices``.
+        ``|vertices[i] - vertices[j]|`` aligned with ``indices``, as
+        ``sqrt((dx^2 + dy^2) + dz^2)``.
     """
-    src = np.repeat(np.arange(len(indptr) - 1), np.diff(indptr))
-    return np.linalg.norm(vertices[src] - vertices[indices], axis=1)
+    v = np.ascontiguousarray(vertices, dtype=np.float64)
+    ptr = np.ascontiguousarray(indptr, dtype=np.int64)
+    idx = np.ascontiguousarray(indices, dtype=np.int64)
+    if v.ndim != 2 or v.shape[1] != 3 or len(ptr) != len(v) + 1:
+        raise MeshError(f"edge_lengths needs (N, 3) vertices and N + 1 indptr, got {v.shape} "
+                        f"and {ptr.shape}")
+    if ptr[0] != 0 or ptr[-1] != len(idx) or np.any(np.diff(ptr) < 0):
+        raise MeshError("indptr must rise from 0 to len(indices)")
+    if len(idx) and (idx.min() < 0 or idx.max() >= len(v)):
+        raise MeshError(f"indices must lie in 0..{len(v) - 1}")
+    return _edge_lengths_kernel(v, ptr, idx)
+
+
+# --- numba kernels --------------------------------------------------------------------------------
+# Compiled on first call (``cache=True``), so importing this module does not import numba. Every
+# float expression is written in the order of the numpy/scipy formulation it replaces (the
+# module docstring's rules; scipy's CSR product sums each row from 0.0 in column order), so the
+# results are bit-identical to it.
+
+
+def numba_kernel(fn):
+    """Wrap ``fn`` so that it is compiled with ``numba.njit(cache=True)`` on its first call.
+
+    The kernel may not call other wrapped kernels (they are plain Python until compiled).
+    """
+    compiled = []
+
+    @functools.wraps(fn)
+    def call(*args):
+        if not compiled:
+            from numba import njit
+
+            compiled.append(njit(cache=True)(fn))
+        return compiled[0](*args)
+
+    return call
+
+
+@numba_kernel
+def _edges_kernel(f, n):  # pragma: no cover - numba
+    """Sorted unique edges (E, 2) and the edge opposite each corner (F, 3) of faces ``f``.
+
+    Half-edges are bucketed by their lower end (counting sort), each bucket sorted by the upper
+    end, and equal neighbours in a bucket share one edge id: the ids follow the key (lo, hi).
+    """
+    nf = f.shape[0]
+    start = np.zeros(n + 1, dtype=np.int64)
+    for i in range(nf):
+        for k in range(3):
+            a, b = f[i, (k + 1) % 3], f[i, (k + 2) % 3]
+            start[min(a, b) + 1] += 1
+    for i in range(n):
+        start[i + 1] += start[i]
+    fill = start[:-1].copy()
+    hi = np.empty(3 * nf, dtype=np.int64)
+    slot = np.empty(3 * nf, dtype=np.int64)
+    for i in range(nf):
+        for k in range(3):
+            a, b = f[i, (k + 1) % 3], f[i, (k + 2) % 3]
+            lo = min(a, b)
+            hi[fill[lo]] = max(a, b)
+            slot[fill[lo]] = 3 * i + k
+            fill[lo] += 1
+    face_edge = np.empty(3 * nf, dtype=np.int64)
+    edges = np.empty((3 * nf, 2), dtype=np.int64)
+    ne = 0
+    for lo in range(n):
+        s, e = start[lo], start[lo + 1]
+        if e - s > 16:
+            order = np.argsort(hi[s:e])
+            hi[s:e] = hi[s:e][order]
+            slot[s:e] = slot[s:e][order]
+        else:  # insertion sort: buckets hold about twice the valence
+            for p in range(s + 1, e):
+                h, sl = hi[p], slot[p]
+                q = p - 1
+                while q >= s and hi[q] > h:
+                    hi[q + 1], slot[q + 1] = hi[q], slot[q]
+                    q -= 1
+                hi[q + 1], slot[q + 1] = h, sl
+        prev = -1
+        for p in range(s, e):
+            if hi[p] != prev:
+                prev = hi[p]
+                edges[ne, 0], edges[ne, 1] = lo, prev
+                ne += 1
+            face_edge[slot[p]] = ne - 1
+    return edges[:ne].copy(), face_edge.reshape(nf, 3)
+
+
+@numba_kernel
+def _slots_kernel(fe, ne):  # pragma: no cover - numba
+    """First and second slot (-1 unless interior) and interiority per edge; ``fe`` is (3F,)."""
+    first = np.full(ne, -1, dtype=np.int64)
+    second = np.full(ne, -1, dtype=np.int64)
+    count = np.zeros(ne, dtype=np.int64)
+    for s in range(fe.shape[0]):
+        e = fe[s]
+        if count[e] == 0:
+            first[e] = s
+        elif count[e] == 1:
+            second[e] = s
+        count[e] += 1
+    interior = count == 2
+    for e in range(ne):
+        if not interior[e]:
+            second[e] = -1
+    return first, second, interior
+
+
+@numba_kernel
+def _first_slot_kernel(flat, n):  # pragma: no cover - numba
+    """Lowest (face, corner) holding each vertex (-1, 0 where none); ``flat`` is (3F,)."""
+    face = np.full(n, -1, dtype=np.int64)
+    corner = np.zeros(n, dtype=np.int64)
+    for s in range(flat.shape[0]):
+        if face[flat[s]] < 0:
+            face[flat[s]] = s // 3
+            corner[flat[s]] = s % 3
+    return face, corner
+
+
+@numba_kernel
+def _split_kernel(f, n, face_edge, first, cb, shift, need_next):  # pragma: no cover - numba
+    """One 1-to-4 split: child faces (4F, 3), new vertices' barycentrics (E, 3) and coarse faces
+    (E,), and the children's corner barycentrics (4F, 3, 3) if ``need_next`` (else (0, 3, 3)).
+
+    ``cb`` (F, 3, 3) holds the corner barycentrics of ``f`` in their coarse ancestor faces.
+    """
+    nf, ne = f.shape[0], first.shape[0]
+    new_bary = np.empty((ne, 3))
+    new_coarse = np.empty(ne, dtype=np.int64)
+    for e in range(ne):
+        face, k = first[e] // 3, first[e] % 3
+        k1, k2 = (k + 1) % 3, (k + 2) % 3
+        for j in range(3):
+            new_bary[e, j] = 0.5 * (cb[face, k1, j] + cb[face, k2, j])
+        new_coarse[e] = face >> shift
+    out = np.empty((4 * nf, 3), dtype=np.int64)
+    for i in range(nf):
+        a, b, c = f[i, 0], f[i, 1], f[i, 2]
+        mbc, mca, mab = n + face_edge[i, 0], n + face_edge[i, 1], n + face_edge[i, 2]
+        out[4 * i, 0], out[4 * i, 1], out[4 * i, 2] = a, mab, mca
+        out[4 * i + 1, 0], out[4 * i + 1, 1], out[4 * i + 1, 2] = mab, b, mbc
+        out[4 * i + 2, 0], out[4 * i + 2, 1], out[4 * i + 2, 2] = mca, mbc, c
+        out[4 * i + 3, 0], out[4 * i + 3, 1], out[4 * i + 3, 2] = mab, mbc, mca
+    nxt = np.empty((4 * nf if need_next else 0, 3, 3))
+    if need_next:
+        for i in range(nf):
+            for j in range(3):
+                ba, bb, bc = cb[i, 0, j], cb[i, 1, j], cb[i, 2, j]
+                bab, bbc, bca = 0.5 * (ba + bb), 0.5 * (bb + bc), 0.5 * (bc + ba)
+                nxt[4 * i, 0, j], nxt[4 * i, 1, j], nxt[4 * i, 2, j] = ba, bab, bca
+                nxt[4 * i + 1, 0, j], nxt[4 * i + 1, 1, j], nxt[4 * i + 1, 2, j] = bab, bb, bbc
+                nxt[4 * i + 2, 0, j], nxt[4 * i + 2, 1, j], nxt[4 * i + 2, 2, j] = bca, bbc, bc
+                nxt[4 * i + 3, 0, j], nxt[4 * i + 3, 1, j], nxt[4 * i + 3, 2, j] = bab, bbc, bca
+    return out, new_bary, new_coarse, nxt
+
+
+@numba_kernel
+def _midpoint_kernel(v, edges):  # pragma: no cover - numba
+    """``v`` (n, 3) followed by ``0.5 * (v[a] + v[b])`` per edge, (n + E, 3)."""
+    n = v.shape[0]
+    out = np.empty((n + edges.shape[0], 3))
+    out[:n] = v
+    for e in range(edges.shape[0]):
+        a, b = edges[e, 0], edges[e, 1]
+        for j in range(3):
+            out[n + e, j] = 0.5 * (v[a, j] + v[b, j])
+    return out
+
+
+@numba_kernel
+def _ring_kernel(edges, n):  # pragma: no cover - numba
+    """CSR one-ring (indptr (n + 1,), indices (2E,)) of sorted edges, neighbours ascending."""
+    indptr = np.zeros(n + 1, dtype=np.int64)
+    for e in range(edges.shape[0]):
+        indptr[edges[e, 0] + 1] += 1
+        indptr[edges[e, 1] + 1] += 1
+    for i in range(n):
+        indptr[i + 1] += indptr[i]
+    fill = indptr[:-1].copy()
+    indices = np.empty(2 * edges.shape[0], dtype=np.int64)
+    # lower neighbours first (edges with b == i, a ascending), then the upper ones
+    for e in range(edges.shape[0]):
+        b = edges[e, 1]
+        indices[fill[b]] = edges[e, 0]
+        fill[b] += 1
+    for e in range(edges.shape[0]):
+        a = edges[e, 0]
+        indices[fill[a]] = edges[e, 1]
+        fill[a] += 1
+    return indptr, indices
+
+
+@numba_kernel
+def _edge_lengths_kernel(v, indptr, indices):  # pragma: no cover - numba
+    out = np.empty(indices.shape[0])
+    for i in range(indptr.shape[0] - 1):
+        for k in range(indptr[i], indptr[i + 1]):
+            j = indices[k]
+            dx, dy, dz = v[i, 0] - v[j, 0], v[i, 1] - v[j, 1], v[i, 2] - v[j, 2]
+            out[k] = np.sqrt((dx * dx + dy * dy) + dz * dz)
+    return out
+
+
+@numba_kernel
+def _loop_csr(corners, n, edges, first, second, interior):  # pragma: no cover - numba
+    """Loop's level matrix (n + E, n) in canonical CSR (data, indices, indptr).
+
+    Rows hold columns ascending with repeated columns merged, each sum taken in the order
+    (vertex itself, edges as lower end, edges as upper end) for even rows and (a, b, c, d) for
+    odd ones; the weights are those of the module docstring.
+    """
+    ne = edges.shape[0]
+    valence = np.zeros(n, dtype=np.int64)
+    fixed = np.zeros(n, dtype=np.bool_)
+    for e in range(ne):
+        a, b = edges[e, 0], edges[e, 1]
+        valence[a] += 1
+        valence[b] += 1
+        if not interior[e]:
+            fixed[a] = True
+            fixed[b] = True
+    # CSR one-ring of the level, neighbours ascending (a self edge (i, i) lists i twice)
+    rptr = np.zeros(n + 1, dtype=np.int64)
+    for i in range(n):
+        rptr[i + 1] = rptr[i] + valence[i]
+    fill = rptr[:-1].copy()
+    nbr = np.empty(2 * ne, dtype=np.int64)
+    for e in range(ne):
+        nbr[fill[edges[e, 1]]] = edges[e, 0]
+        fill[edges[e, 1]] += 1
+    for e in range(ne):
+        nbr[fill[edges[e, 0]]] = edges[e, 1]
+        fill[edges[e, 0]] += 1
+    data = np.empty(n + 6 * ne)
+    ind = np.empty(n + 6 * ne, dtype=np.int64)
+    ptr = np.zeros(n + ne + 1, dtype=np.int64)
+    p = 0
+    for i in range(n):
+        k = valence[i]
+        beta = 3.0 / 16.0 if k == 3 else 3.0 / (8.0 * max(k, 1))
+        if fixed[i] or k == 0:
+            beta = 0.0
+        j, end = rptr[i], rptr[i + 1]
+        while j < end and nbr[j] < i:
+            data[p], ind[p] = beta, nbr[j]
+            p += 1
+            j += 1
+        w = 1.0 - k * beta
+        while j < end and nbr[j] == i:
+            w += beta
+            j += 1
+        data[p], ind[p] = w, i
+        p += 1
+        while j < end:
+            data[p], ind[p] = beta, nbr[j]
+            p += 1
+            j += 1
+        ptr[i + 1] = p
+    cols = np.empty(4, dtype=np.int64)
+    ws = np.empty(4)
+    for e in range(ne):
+        cols[0], cols[1], ws[0], ws[1] = edges[e, 0], edges[e, 1], 0.375, 0.375
+        m = 2
+        if interior[e]:
+            cols[2], cols[3], ws[2], ws[3] = corners[first[e]], corners[second[e]], 0.125, 0.125
+            m = 4
+        else:
+            ws[0], ws[1] = 0.5, 0.5
+        for q in range(1, m):  # stable insertion sort by column
+            c, w = cols[q], ws[q]
+            r = q - 1
+            while r >= 0 and cols[r] > c:
+                cols[r + 1], ws[r + 1] = cols[r], ws[r]
+                r -= 1
+            cols[r + 1], ws[r + 1] = c, w
+        q = 0
+        while q < m:
+            c, w = cols[q], ws[q]
+            q += 1
+            while q < m and cols[q] == c:
+                w += ws[q]
+                q += 1
+            data[p], ind[p] = w, c
+            p += 1
+        ptr[n + e + 1] = p
+    return data[:p].copy(), ind[:p].copy(), ptr
+
+
+@numba_kernel
+def _csr_apply(data, indices, indptr, x):  # pragma: no cover - numba
+    """``A @ x`` for CSR ``A`` and ``x`` (n, 3), each row summed from 0.0 in stored order."""
+    rows = indptr.shape[0] - 1
+    out = np.empty((rows, 3))
+    for r in range(rows):
+        s0 = s1 = s2 = 0.0
+        for jj in range(indptr[r], indptr[r + 1]):
+            a, c = data[jj], indices[jj]
+            s0 += a * x[c, 0]
+            s1 += a * x[c, 1]
+            s2 += a * x[c, 2]
+        out[r, 0], out[r, 1], out[r, 2] = s0, s1, s2
+    return out
