@@ -180,9 +180,10 @@ def edge_slots(face_edge: np.ndarray, n_edges: int) -> tuple[np.ndarray, np.ndar
 
 def _loop_matrix(f: np.ndarray, n: int, edges: np.ndarray, face_edge: np.ndarray) -> sp.csr_matrix:
     """One level of Loop's rules as a sparse (n + E, n) matrix (see the module docstring)."""
-    data, indices, indptr = _loop_csr(np.ascontiguousarray(f, dtype=np.int64).ravel(), n,
-                                      np.ascontiguousarray(edges, dtype=np.int64),
-                                      *edge_slots(face_edge, len(edges)))
+    _, data, indices, indptr = _loop_kernel(np.ascontiguousarray(f, dtype=np.int64).ravel(), n,
+                                            np.ascontiguousarray(edges, dtype=np.int64),
+                                            *edge_slots(face_edge, len(edges)),
+                                            np.zeros((n, 3)), True)
     return sp.csr_matrix((data, indices, indptr), shape=(n + len(edges), n))
 
 def level_faces(sub: Subdivision) -> list[np.ndarray]:
@@ -242,22 +243,18 @@ def subdivide(vertices: np.ndarray, faces: np.ndarray, levels: int,
     barys = [bary]
     parents = [np.zeros((0, 2), dtype=np.int64)]
     level_sizes = [n_coarse]
-    # Barycentric coordinates of each face corner with respect to its coarse ancestor face.
-    corner_bary = np.broadcast_to(np.eye(3), (len(f), 3, 3)).copy()
 
     for level in range(levels):
         n = len(v)
         edges, face_edge = _edges_kernel(f, n)
         first, second, interior = _slots_kernel(face_edge.ravel(), len(edges))
         # New vertices: barycentrics from the lowest-numbered face holding each edge.
-        f_next, new_bary, new_coarse, corner_bary = _split_kernel(
-            f, n, face_edge, first, corner_bary, 2 * level, level + 1 < levels)
+        f_next, new_bary, new_coarse = _split_kernel(f, n, face_edge, first, level)
         coarse_face.append(new_coarse)
         barys.append(new_bary)
         parents.append(edges)
         if scheme == "loop":
-            data, indices, indptr = _loop_csr(f.ravel(), n, edges, first, second, interior)
-            v = _csr_apply(data, indices, indptr, v)
+            v = _loop_kernel(f.ravel(), n, edges, first, second, interior, v, False)[0]
         else:
             v = _midpoint_kernel(v, edges)
         f = f_next
@@ -449,21 +446,42 @@ def _first_slot_kernel(flat, n):  # pragma: no cover - numba
 
 
 @numba_kernel
-def _split_kernel(f, n, face_edge, first, cb, shift, need_next):  # pragma: no cover - numba
-    """One 1-to-4 split: child faces (4F, 3), new vertices' barycentrics (E, 3) and coarse faces
-    (E,), and the children's corner barycentrics (4F, 3, 3) if ``need_next`` (else (0, 3, 3)).
+def _split_kernel(f, n, face_edge, first, level):  # pragma: no cover - numba
+    """One 1-to-4 split of the level-``level`` faces ``f``: child faces (4F, 3), and the new
+    vertices' barycentrics (E, 3) and coarse faces (E,), from the lowest face holding each edge.
 
-    ``cb`` (F, 3, 3) holds the corner barycentrics of ``f`` in their coarse ancestor faces.
+    A face's corners in its coarse ancestor are found by walking the child digits of its index
+    (two bits per level, coarsest first) in integers scaled by ``2^level``: every barycentric is
+    a dyadic rational, so the float results are exact.
     """
     nf, ne = f.shape[0], first.shape[0]
     new_bary = np.empty((ne, 3))
     new_coarse = np.empty(ne, dtype=np.int64)
+    corner = np.empty((3, 3), dtype=np.int64)
+    scratch = np.empty((3, 3), dtype=np.int64)
+    scale = 2.0 ** (level + 1)
     for e in range(ne):
         face, k = first[e] // 3, first[e] % 3
+        corner[:] = 0
+        for j in range(3):
+            corner[j, j] = 1
+        for t in range(level - 1, -1, -1):
+            digit = (face >> (2 * t)) & 3
+            for j in range(3):
+                a, b, c = corner[0, j], corner[1, j], corner[2, j]
+                if digit == 0:
+                    scratch[0, j], scratch[1, j], scratch[2, j] = 2 * a, a + b, c + a
+                elif digit == 1:
+                    scratch[0, j], scratch[1, j], scratch[2, j] = a + b, 2 * b, b + c
+                elif digit == 2:
+                    scratch[0, j], scratch[1, j], scratch[2, j] = c + a, b + c, 2 * c
+                else:
+                    scratch[0, j], scratch[1, j], scratch[2, j] = a + b, b + c, c + a
+            corner[:] = scratch
         k1, k2 = (k + 1) % 3, (k + 2) % 3
         for j in range(3):
-            new_bary[e, j] = 0.5 * (cb[face, k1, j] + cb[face, k2, j])
-        new_coarse[e] = face >> shift
+            new_bary[e, j] = (corner[k1, j] + corner[k2, j]) / scale
+        new_coarse[e] = face >> (2 * level)
     out = np.empty((4 * nf, 3), dtype=np.int64)
     for i in range(nf):
         a, b, c = f[i, 0], f[i, 1], f[i, 2]
@@ -472,17 +490,7 @@ def _split_kernel(f, n, face_edge, first, cb, shift, need_next):  # pragma: no c
         out[4 * i + 1, 0], out[4 * i + 1, 1], out[4 * i + 1, 2] = mab, b, mbc
         out[4 * i + 2, 0], out[4 * i + 2, 1], out[4 * i + 2, 2] = mca, mbc, c
         out[4 * i + 3, 0], out[4 * i + 3, 1], out[4 * i + 3, 2] = mab, mbc, mca
-    nxt = np.empty((4 * nf if need_next else 0, 3, 3))
-    if need_next:
-        for i in range(nf):
-            for j in range(3):
-                ba, bb, bc = cb[i, 0, j], cb[i, 1, j], cb[i, 2, j]
-                bab, bbc, bca = 0.5 * (ba + bb), 0.5 * (bb + bc), 0.5 * (bc + ba)
-                nxt[4 * i, 0, j], nxt[4 * i, 1, j], nxt[4 * i, 2, j] = ba, bab, bca
-                nxt[4 * i + 1, 0, j], nxt[4 * i + 1, 1, j], nxt[4 * i + 1, 2, j] = bab, bb, bbc
-                nxt[4 * i + 2, 0, j], nxt[4 * i + 2, 1, j], nxt[4 * i + 2, 2, j] = bca, bbc, bc
-                nxt[4 * i + 3, 0, j], nxt[4 * i + 3, 1, j], nxt[4 * i + 3, 2, j] = bab, bbc, bca
-    return out, new_bary, new_coarse, nxt
+    return out, new_bary, new_coarse
 
 
 @numba_kernel
@@ -533,12 +541,14 @@ def _edge_lengths_kernel(v, indptr, indices):  # pragma: no cover - numba
 
 
 @numba_kernel
-def _loop_csr(corners, n, edges, first, second, interior):  # pragma: no cover - numba
-    """Loop's level matrix (n + E, n) in canonical CSR (data, indices, indptr).
+def _loop_kernel(corners, n, edges, first, second, interior, v, build):  # pragma: no cover
+    """One level of Loop's rules: positions (n + E, 3) of ``v`` (n, 3), and if ``build`` the
+    level matrix (n + E, n) in canonical CSR (data, indices, indptr; empty otherwise).
 
-    Rows hold columns ascending with repeated columns merged, each sum taken in the order
-    (vertex itself, edges as lower end, edges as upper end) for even rows and (a, b, c, d) for
-    odd ones; the weights are those of the module docstring.
+    Row ``r`` lists its columns ascending with repeated columns merged, each merged weight summed
+    in the order (vertex itself, edges as lower end, edges as upper end) for even rows and
+    (a, b, c, d) for odd ones; its position is summed from 0.0 over that list, as scipy's CSR
+    product does.
     """
     ne = edges.shape[0]
     valence = np.zeros(n, dtype=np.int64)
@@ -562,72 +572,74 @@ def _loop_csr(corners, n, edges, first, second, interior):  # pragma: no cover -
     for e in range(ne):
         nbr[fill[edges[e, 0]]] = edges[e, 1]
         fill[edges[e, 0]] += 1
-    data = np.empty(n + 6 * ne)
-    ind = np.empty(n + 6 * ne, dtype=np.int64)
-    ptr = np.zeros(n + ne + 1, dtype=np.int64)
-    p = 0
+    cap = n + 6 * ne if build else 0
+    data = np.empty(cap)
+    ind = np.empty(cap, dtype=np.int64)
+    ptr = np.zeros(n + ne + 1 if build else 0, dtype=np.int64)
+    out = np.empty((n + ne, 3))
+    width = 4
     for i in range(n):
-        k = valence[i]
-        beta = 3.0 / 16.0 if k == 3 else 3.0 / (8.0 * max(k, 1))
-        if fixed[i] or k == 0:
-            beta = 0.0
-        j, end = rptr[i], rptr[i + 1]
-        while j < end and nbr[j] < i:
-            data[p], ind[p] = beta, nbr[j]
-            p += 1
-            j += 1
-        w = 1.0 - k * beta
-        while j < end and nbr[j] == i:
-            w += beta
-            j += 1
-        data[p], ind[p] = w, i
-        p += 1
-        while j < end:
-            data[p], ind[p] = beta, nbr[j]
-            p += 1
-            j += 1
-        ptr[i + 1] = p
-    cols = np.empty(4, dtype=np.int64)
-    ws = np.empty(4)
-    for e in range(ne):
-        cols[0], cols[1], ws[0], ws[1] = edges[e, 0], edges[e, 1], 0.375, 0.375
-        m = 2
-        if interior[e]:
-            cols[2], cols[3], ws[2], ws[3] = corners[first[e]], corners[second[e]], 0.125, 0.125
-            m = 4
-        else:
-            ws[0], ws[1] = 0.5, 0.5
-        for q in range(1, m):  # stable insertion sort by column
-            c, w = cols[q], ws[q]
-            r = q - 1
-            while r >= 0 and cols[r] > c:
-                cols[r + 1], ws[r + 1] = cols[r], ws[r]
-                r -= 1
-            cols[r + 1], ws[r + 1] = c, w
-        q = 0
-        while q < m:
-            c, w = cols[q], ws[q]
-            q += 1
-            while q < m and cols[q] == c:
-                w += ws[q]
+        width = max(width, valence[i] + 1)
+    cols = np.empty(width, dtype=np.int64)
+    ws = np.empty(width)
+    p = 0
+    for r in range(n + ne):
+        m = 0
+        if r < n:  # even vertex: (1 - k beta) v + beta * neighbours (beta = 0: fixed)
+            k = valence[r]
+            beta = 3.0 / 16.0 if k == 3 else 3.0 / (8.0 * max(k, 1))
+            if fixed[r] or k == 0:
+                beta = 0.0
+            j, end = rptr[r], rptr[r + 1]
+            while j < end and nbr[j] < r:
+                cols[m], ws[m] = nbr[j], beta
+                m += 1
+                j += 1
+            w = 1.0 - k * beta
+            while j < end and nbr[j] == r:
+                w += beta
+                j += 1
+            cols[m], ws[m] = r, w
+            m += 1
+            while j < end:
+                cols[m], ws[m] = nbr[j], beta
+                m += 1
+                j += 1
+        else:  # odd vertex of edge e = (a, b): midpoint, or 3/8 (a + b) + 1/8 (c + d)
+            e = r - n
+            cols[0], cols[1], ws[0], ws[1] = edges[e, 0], edges[e, 1], 0.5, 0.5
+            m = 2
+            if interior[e]:
+                cols[2], cols[3] = corners[first[e]], corners[second[e]]
+                ws[0], ws[1], ws[2], ws[3] = 0.375, 0.375, 0.125, 0.125
+                m = 4
+            for q in range(1, m):  # stable insertion sort by column
+                c, w = cols[q], ws[q]
+                t = q - 1
+                while t >= 0 and cols[t] > c:
+                    cols[t + 1], ws[t + 1] = cols[t], ws[t]
+                    t -= 1
+                cols[t + 1], ws[t + 1] = c, w
+            q, kept = 0, 0
+            while q < m:  # merge repeated columns
+                c, w = cols[q], ws[q]
                 q += 1
-            data[p], ind[p] = w, c
-            p += 1
-        ptr[n + e + 1] = p
-    return data[:p].copy(), ind[:p].copy(), ptr
-
-
-@numba_kernel
-def _csr_apply(data, indices, indptr, x):  # pragma: no cover - numba
-    """``A @ x`` for CSR ``A`` and ``x`` (n, 3), each row summed from 0.0 in stored order."""
-    rows = indptr.shape[0] - 1
-    out = np.empty((rows, 3))
-    for r in range(rows):
+                while q < m and cols[q] == c:
+                    w += ws[q]
+                    q += 1
+                cols[kept], ws[kept] = c, w
+                kept += 1
+            m = kept
         s0 = s1 = s2 = 0.0
-        for jj in range(indptr[r], indptr[r + 1]):
-            a, c = data[jj], indices[jj]
-            s0 += a * x[c, 0]
-            s1 += a * x[c, 1]
-            s2 += a * x[c, 2]
+        for q in range(m):
+            c, w = cols[q], ws[q]
+            s0 += w * v[c, 0]
+            s1 += w * v[c, 1]
+            s2 += w * v[c, 2]
+            if build:
+                data[p], ind[p] = w, c
+                p += 1
         out[r, 0], out[r, 1], out[r, 2] = s0, s1, s2
-    return out
+        if build:
+            ptr[r + 1] = p
+    return out, data[:p].copy(), ind[:p].copy(), ptr

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from nmc.errors import ConfigError, CorruptFileError
-from nmc.subdivide import SCHEMES, Subdivision
+from nmc.subdivide import SCHEMES, Subdivision, numba_kernel
 
 FRAMES = ("normal", "local", "xyz")
 
@@ -83,47 +83,76 @@ class WaveletConfig:
 
 
 def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """Area-weighted unit vertex normals, (N, 3) float64 (zero-area neighbourhoods give +z)."""
-    v = np.asarray(vertices, dtype=np.float64)
-    fn = np.cross(v[faces[:, 1]] - v[faces[:, 0]], v[faces[:, 2]] - v[faces[:, 0]])
-    n = np.zeros_like(v)
-    for k in range(3):
-        np.add.at(n, faces[:, k], fn)
-    length = np.linalg.norm(n, axis=1, keepdims=True)
-    out = np.divide(n, length, out=np.zeros_like(n), where=length > 0)
-    out[length[:, 0] == 0] = (0.0, 0.0, 1.0)
-    return out
+    """Area-weighted unit vertex normals, (N, 3) float64 (zero-area neighbourhoods give +z).
+
+    Parameters
+    ----------
+    vertices : (N, 3) float
+    faces : (F, 3) int
+        Indices in ``0..N - 1``.
+
+    Returns
+    -------
+    (N, 3) float64
+        The sum of the incident faces' cross products ``(v1 - v0) x (v2 - v0)`` (summed over the
+        faces' first corners, then their second, then their third, each in face order), divided
+        by its length ``sqrt((x^2 + y^2) + z^2)``.
+    """
+    v = np.ascontiguousarray(vertices, dtype=np.float64)
+    f = np.ascontiguousarray(faces, dtype=np.int64)
+    if v.ndim != 2 or v.shape[1] != 3 or f.ndim != 2 or f.shape[1] != 3:
+        raise ConfigError(f"vertex_normals needs (N, 3) vertices and (F, 3) faces, got {v.shape} "
+                          f"and {f.shape}")
+    if len(f) and (f.min() < 0 or f.max() >= len(v)):
+        raise ConfigError(f"face indices must lie in 0..{len(v) - 1}, found {f.min()}..{f.max()}")
+    return _normals_kernel(v, f)
 
 
 def local_frames(normals: np.ndarray) -> np.ndarray:
     """Orthonormal frames (normal, tangent, bitangent) per vertex, (N, 3, 3) float64.
 
-    The tangent is the world axis least aligned with the normal, made orthogonal to it.
+    The tangent is the world axis least aligned with the normal (the first on ties), made
+    orthogonal to it and normalized; the bitangent is ``normal x tangent``.
     """
-    n = np.asarray(normals, dtype=np.float64)
-    axis = np.argmin(np.abs(n), axis=1)
-    e = np.zeros_like(n)
-    e[np.arange(len(n)), axis] = 1.0
-    t = e - np.einsum("ij,ij->i", n, e)[:, None] * n
-    t /= np.linalg.norm(t, axis=1, keepdims=True)
-    b = np.cross(n, t)
-    return np.stack([n, t, b], axis=1)
+    n = np.ascontiguousarray(normals, dtype=np.float64)
+    if n.ndim != 2 or n.shape[1] != 3:
+        raise ConfigError(f"local_frames needs (N, 3) normals, got shape {n.shape}")
+    return _frames_kernel(n)
 
 
 def frame_basis(sub: Subdivision, frame: str) -> np.ndarray:
     """Per-vertex basis rows for the coded components, (N, C, 3) float64."""
     if frame == "xyz":
         return np.broadcast_to(np.eye(3), (len(sub.vertices), 3, 3))
-    frames = local_frames(vertex_normals(sub.vertices, sub.faces))
-    return frames[:, :1] if frame == "normal" else frames
+    normals = vertex_normals(sub.vertices, sub.faces)
+    if frame == "normal":  # the frames' first row is the normal itself
+        return normals[:, None, :]
+    return local_frames(normals)
 
 
 # --- lifting --------------------------------------------------------------------------------------
 
 
+def _lift(signal: np.ndarray, sub: Subdivision, predict: float, update: float,
+          inverse: bool) -> np.ndarray:
+    d = np.array(signal, dtype=np.float64, copy=True, order="C")
+    if len(d) != len(sub.vertices):
+        raise ConfigError(f"lifting needs one value per subdivided vertex ({len(sub.vertices)}), "
+                          f"got {len(d)}")
+    flat = d.reshape(len(d), -1)
+    _lift_kernel(flat, np.ascontiguousarray(sub.parents, dtype=np.int64),
+                 np.asarray(sub.level_sizes, dtype=np.int64), float(predict), float(update),
+                 inverse)
+    return d
+
+
 def lifting_forward(signal: np.ndarray, sub: Subdivision, predict: float = 0.5,
                     update: float = 0.125) -> np.ndarray:
     """Forward linear lifting, finest level first.
+
+    Per level ``l`` (new vertices ``i`` with parents ``p0, p1``): ``d[i] -= predict * (d[p0] +
+    d[p1])`` for all ``i``, then ``d[p0] += update * d[i]`` for all ``i`` in order, then the same
+    for ``p1`` (the update is skipped when ``update == 0``).
 
     Parameters
     ----------
@@ -136,31 +165,13 @@ def lifting_forward(signal: np.ndarray, sub: Subdivision, predict: float = 0.5,
     (N, C) float64
         Level 0 holds the low-pass coefficients, level ``l >= 1`` its detail coefficients.
     """
-    d = np.array(signal, dtype=np.float64, copy=True)
-    sizes, n0 = sub.level_sizes, sub.level_sizes[0]
-    for lev in range(len(sizes) - 2, -1, -1):
-        lo, hi = sizes[lev], sizes[lev + 1]
-        p = sub.parents[lo - n0:hi - n0]
-        d[lo:hi] -= predict * (d[p[:, 0]] + d[p[:, 1]])
-        if update:
-            np.add.at(d, p[:, 0], update * d[lo:hi])
-            np.add.at(d, p[:, 1], update * d[lo:hi])
-    return d
+    return _lift(signal, sub, predict, update, False)
 
 
 def lifting_inverse(coeffs: np.ndarray, sub: Subdivision, predict: float = 0.5,
                     update: float = 0.125) -> np.ndarray:
-    """Inverse of :func:`lifting_forward` (coarsest level first)."""
-    d = np.array(coeffs, dtype=np.float64, copy=True)
-    sizes, n0 = sub.level_sizes, sub.level_sizes[0]
-    for lev in range(len(sizes) - 1):
-        lo, hi = sizes[lev], sizes[lev + 1]
-        p = sub.parents[lo - n0:hi - n0]
-        if update:
-            np.add.at(d, p[:, 0], -update * d[lo:hi])
-            np.add.at(d, p[:, 1], -update * d[lo:hi])
-        d[lo:hi] += predict * (d[p[:, 0]] + d[p[:, 1]])
-    return d
+    """Inverse of :func:`lifting_forward` (coarsest level first, each step undone in reverse)."""
+    return _lift(coeffs, sub, predict, update, True)
 
 
 # --- quantization ---------------------------------------------------------------------------------
@@ -322,3 +333,94 @@ def decode_displacements(data: bytes, sub: Subdivision, cfg: WaveletConfig) -> n
     """Displacements (N, 3) from a coefficient stream made by :func:`encode_displacements`."""
     q = decode_coefficients(data, sub.level_sizes, cfg.components)
     return reconstruct(q, sub, cfg)
+
+
+# --- numba kernels (compiled on first use; float expressions in the numpy formulation's order) ----
+
+
+@numba_kernel
+def _normals_kernel(v, f):  # pragma: no cover - numba
+    nf = f.shape[0]
+    fn = np.empty((nf, 3))
+    for i in range(nf):
+        a, b, c = f[i, 0], f[i, 1], f[i, 2]
+        x0, x1, x2 = v[b, 0] - v[a, 0], v[b, 1] - v[a, 1], v[b, 2] - v[a, 2]
+        y0, y1, y2 = v[c, 0] - v[a, 0], v[c, 1] - v[a, 1], v[c, 2] - v[a, 2]
+        fn[i, 0] = x1 * y2 - x2 * y1
+        fn[i, 1] = x2 * y0 - x0 * y2
+        fn[i, 2] = x0 * y1 - x1 * y0
+    acc = np.zeros((v.shape[0], 3))
+    for k in range(3):
+        for i in range(nf):
+            j = f[i, k]
+            acc[j, 0] += fn[i, 0]
+            acc[j, 1] += fn[i, 1]
+            acc[j, 2] += fn[i, 2]
+    out = np.zeros((v.shape[0], 3))
+    for j in range(v.shape[0]):
+        length = np.sqrt((acc[j, 0] * acc[j, 0] + acc[j, 1] * acc[j, 1]) + acc[j, 2] * acc[j, 2])
+        if length > 0:
+            out[j, 0], out[j, 1], out[j, 2] = acc[j, 0] / length, acc[j, 1] / length, \
+                acc[j, 2] / length
+        elif length == 0:
+            out[j, 2] = 1.0
+    return out
+
+
+@numba_kernel
+def _frames_kernel(n):  # pragma: no cover - numba
+    out = np.empty((n.shape[0], 3, 3))
+    for i in range(n.shape[0]):
+        axis, best = 0, abs(n[i, 0])
+        if not np.isnan(best):
+            for k in (1, 2):
+                x = abs(n[i, k])
+                if np.isnan(x) or x < best:
+                    axis, best = k, x
+                    if np.isnan(x):
+                        break
+        dot = n[i, axis]  # n . e with e the one-hot axis
+        t0, t1, t2 = 0.0 - dot * n[i, 0], 0.0 - dot * n[i, 1], 0.0 - dot * n[i, 2]
+        if axis == 0:
+            t0 = 1.0 - dot * n[i, 0]
+        elif axis == 1:
+            t1 = 1.0 - dot * n[i, 1]
+        else:
+            t2 = 1.0 - dot * n[i, 2]
+        length = np.sqrt((t0 * t0 + t1 * t1) + t2 * t2)
+        t0, t1, t2 = t0 / length, t1 / length, t2 / length
+        a0, a1, a2 = n[i, 0], n[i, 1], n[i, 2]
+        out[i, 0, 0], out[i, 0, 1], out[i, 0, 2] = a0, a1, a2
+        out[i, 1, 0], out[i, 1, 1], out[i, 1, 2] = t0, t1, t2
+        out[i, 2, 0] = a1 * t2 - a2 * t1
+        out[i, 2, 1] = a2 * t0 - a0 * t2
+        out[i, 2, 2] = a0 * t1 - a1 * t0
+    return out
+
+
+@numba_kernel
+def _lift_kernel(d, parents, sizes, predict, update, inverse):  # pragma: no cover - numba
+    """In-place lifting of ``d`` (N, C) over the levels ``sizes`` with ``parents`` (N - n0, 2)."""
+    n0, nc, nlev = sizes[0], d.shape[1], sizes.shape[0] - 1
+    for step in range(nlev):
+        lev = step if inverse else nlev - 1 - step
+        lo, hi = sizes[lev], sizes[lev + 1]
+        if inverse and update != 0.0:
+            for side in range(2):
+                for i in range(lo, hi):
+                    p = parents[i - n0, side]
+                    for c in range(nc):
+                        d[p, c] += -update * d[i, c]
+        for i in range(lo, hi):
+            p0, p1 = parents[i - n0, 0], parents[i - n0, 1]
+            for c in range(nc):
+                if inverse:
+                    d[i, c] += predict * (d[p0, c] + d[p1, c])
+                else:
+                    d[i, c] -= predict * (d[p0, c] + d[p1, c])
+        if not inverse and update != 0.0:
+            for side in range(2):
+                for i in range(lo, hi):
+                    p = parents[i - n0, side]
+                    for c in range(nc):
+                        d[p, c] += update * d[i, c]
