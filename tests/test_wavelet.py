@@ -94,3 +94,66 @@ def test_bad_config_and_corrupt_stream(sphere_sub):
         WaveletConfig(frame="polar")
     with pytest.raises(CorruptFileError):
         decode_coefficients(b"\x00\x01", (10, 20), 1)
+
+
+# --- the compiled kernels against brute force ----------------------------------------------------
+
+
+def _brute_lifting(x, sub, predict, update, inverse):
+    d = np.array(x, dtype=float)
+    sizes, n0 = sub.level_sizes, sub.level_sizes[0]
+    levels = range(len(sizes) - 1) if inverse else range(len(sizes) - 2, -1, -1)
+    for lev in levels:
+        new = range(sizes[lev], sizes[lev + 1])
+        par = {i: tuple(sub.parents[i - n0]) for i in new}
+        if inverse:
+            for side in (0, 1):
+                for i in new:
+                    d[par[i][side]] -= update * d[i]
+        for i in new:
+            d[i] += (1 if inverse else -1) * predict * (d[par[i][0]] + d[par[i][1]])
+        if not inverse:
+            for side in (0, 1):
+                for i in new:
+                    d[par[i][side]] += update * d[i]
+    return d
+
+
+@pytest.mark.parametrize("update", [0.0, 0.125])
+def test_lifting_matches_brute_force(update):
+    v, f = icosphere(0)
+    sub = subdivide(v, f, 2, "loop")
+    x = np.random.default_rng(4).normal(size=(len(sub.vertices), 2))
+    for inverse, fn in ((False, lifting_forward), (True, lifting_inverse)):
+        np.testing.assert_allclose(fn(x, sub, 0.5, update), _brute_lifting(x, sub, 0.5, update,
+                                                                            inverse),
+                                   rtol=0, atol=1e-13)
+    one_d = lifting_forward(x[:, 0], sub, 0.5, update)
+    assert one_d.shape == (len(sub.vertices),)
+    np.testing.assert_allclose(one_d, _brute_lifting(x[:, :1], sub, 0.5, update, False)[:, 0],
+                               rtol=0, atol=1e-13)
+
+
+def test_vertex_normals_and_frames_match_brute_force():
+    from nmc.wavelet import local_frames, vertex_normals
+
+    v, f = icosphere(1)
+    v = v * np.random.default_rng(5).uniform(0.5, 1.5, size=(len(v), 1))
+    v = np.vstack([v, [[3, 3, 3], [4, 4, 4], [5, 5, 5]]])  # a zero-area face and a lone vertex
+    f = np.vstack([f, [[len(v) - 3, len(v) - 2, len(v) - 3]]])
+    n = vertex_normals(v, f)
+    for i in range(len(v)):
+        acc = np.zeros(3)
+        for a, b, c in f:
+            if i in (a, b, c):
+                acc += np.cross(v[b] - v[a], v[c] - v[a]) * [a, b, c].count(i)
+        expect = acc / np.linalg.norm(acc) if np.linalg.norm(acc) > 0 else [0.0, 0.0, 1.0]
+        np.testing.assert_allclose(n[i], expect, rtol=0, atol=1e-14)
+    fr = local_frames(n)
+    for i in range(len(v)):
+        axis = int(np.argmin(np.abs(n[i])))
+        t = np.eye(3)[axis] - n[i][axis] * n[i]
+        t /= np.linalg.norm(t)
+        np.testing.assert_allclose(fr[i], [n[i], t, np.cross(n[i], t)], rtol=0, atol=1e-14)
+    np.testing.assert_allclose(np.einsum("nij,nkj->nik", fr, fr), np.broadcast_to(np.eye(3), fr.shape),
+                               atol=1e-14)

@@ -141,7 +141,9 @@ def unique_edges(faces: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.nda
     if len(f) and (f.min() < 0 or f.max() >= n_vertices):
         raise MeshError(f"face indices must lie in 0..{n_vertices - 1}, found "
                         f"{f.min()}..{f.max()}; pass the mesh's vertex count")
-    return _edges_kernel(f, int(n_vertices))
+    out = np.empty((3 * len(f), 2), dtype=np.int64)
+    ne, face_edge = _edges_kernel(f, int(n_vertices), out)
+    return out[:ne].copy(), face_edge
 
 def _check(vertices: np.ndarray, faces: np.ndarray, levels: int) -> None:
     if not isinstance(levels, (int, np.integer)) or levels < 0 or levels > MAX_LEVELS:
@@ -234,39 +236,60 @@ def subdivide(vertices: np.ndarray, faces: np.ndarray, levels: int,
     _check(v, f, levels)
     n_coarse = len(v)
 
+    n0, f0 = len(v), len(f)
+    # Outputs are written in place. Every level-(l+1) edge halves a level-l edge or lies inside
+    # a level-l face, so E_{l+1} <= 2 E_l + 3 F_l (equal without repeated corners or faces).
+    if levels:
+        buf = np.empty((3 * f0, 2), dtype=np.int64)
+        ne0, face_edge = _edges_kernel(f, n0, buf)
+    cap, ne, nf = n0, (ne0 if levels else 0), f0
+    for _ in range(levels):
+        cap, ne, nf = cap + ne, 2 * ne + 3 * nf, 4 * nf
+    coarse_face = np.empty(cap, dtype=np.int64)
+    bary = np.empty((cap, 3))
+    parents = np.empty((cap - n0, 2), dtype=np.int64)
     # Coarse vertices: the lowest-numbered incident face, one-hot barycentric.
-    first_face, first_corner = _first_slot_kernel(f.ravel(), n_coarse)
-    coarse_face = [first_face]
-    bary = np.zeros((n_coarse, 3))
+    first_face, first_corner = _first_slot_kernel(f.ravel(), n0)
+    coarse_face[:n0] = first_face
+    bary[:n0] = 0.0
     referenced = first_face >= 0
     bary[np.flatnonzero(referenced), first_corner[referenced]] = 1.0
-    barys = [bary]
-    parents = [np.zeros((0, 2), dtype=np.int64)]
-    level_sizes = [n_coarse]
-
+    if scheme == "midpoint":
+        pos = np.empty((cap, 3))
+        pos[:n0] = v
+    level_sizes = [n0]
+    n = n0
     for level in range(levels):
-        n = len(v)
-        edges, face_edge = _edges_kernel(f, n)
-        first, second, interior = _slots_kernel(face_edge.ravel(), len(edges))
+        if level == 0:
+            parents[:ne0] = buf[:ne0]
+            ne = ne0
+        else:
+            ne, face_edge = _edges_kernel(f, n, parents[n - n0:])
+            if ne < 0:  # pragma: no cover - excluded by the bound above
+                raise MeshError("internal error: more edges than 2 E + 3 F")
+        edges = parents[n - n0:n - n0 + ne]
+        first, second, interior = _slots_kernel(face_edge.ravel(), ne)
         # New vertices: barycentrics from the lowest-numbered face holding each edge.
-        f_next, new_bary, new_coarse = _split_kernel(f, n, face_edge, first, level)
-        coarse_face.append(new_coarse)
-        barys.append(new_bary)
-        parents.append(edges)
+        f_next = _split_kernel(f, n, face_edge, first, level, bary[n:n + ne],
+                               coarse_face[n:n + ne])
         if scheme == "loop":
             v = _loop_kernel(f.ravel(), n, edges, first, second, interior, v, False)[0]
         else:
-            v = _midpoint_kernel(v, edges)
+            _midpoint_kernel(pos, n, edges)
         f = f_next
-        level_sizes.append(len(v))
-
+        n += ne
+        level_sizes.append(n)
+    if scheme == "midpoint":
+        v = pos if n == cap else pos[:n].copy()
+    if n < cap:  # repeated corners or faces: fewer edges than the bound
+        coarse_face, bary, parents = coarse_face[:n].copy(), bary[:n].copy(), parents[:n - n0].copy()
     return Subdivision(
         vertices=v,
         faces=f,
-        coarse_face=np.concatenate(coarse_face),
-        barycentric=np.concatenate(barys),
+        coarse_face=coarse_face,
+        barycentric=bary,
         level_sizes=tuple(level_sizes),
-        parents=np.concatenate(parents),
+        parents=parents,
         scheme=scheme,
     )
 
@@ -362,8 +385,9 @@ def numba_kernel(fn):
 
 
 @numba_kernel
-def _edges_kernel(f, n):  # pragma: no cover - numba
-    """Sorted unique edges (E, 2) and the edge opposite each corner (F, 3) of faces ``f``.
+def _edges_kernel(f, n, edges):  # pragma: no cover - numba
+    """Sorted unique edges of faces ``f``, written to ``edges[:E]``: E (-1 if ``edges`` is too
+    short), and the edge opposite each corner (F, 3).
 
     Half-edges are bucketed by their lower end (counting sort), each bucket sorted by the upper
     end, and equal neighbours in a bucket share one edge id: the ids follow the key (lo, hi).
@@ -387,7 +411,6 @@ def _edges_kernel(f, n):  # pragma: no cover - numba
             slot[fill[lo]] = 3 * i + k
             fill[lo] += 1
     face_edge = np.empty(3 * nf, dtype=np.int64)
-    edges = np.empty((3 * nf, 2), dtype=np.int64)
     ne = 0
     for lo in range(n):
         s, e = start[lo], start[lo + 1]
@@ -407,10 +430,12 @@ def _edges_kernel(f, n):  # pragma: no cover - numba
         for p in range(s, e):
             if hi[p] != prev:
                 prev = hi[p]
+                if ne == edges.shape[0]:
+                    return -1, face_edge.reshape(nf, 3)
                 edges[ne, 0], edges[ne, 1] = lo, prev
                 ne += 1
             face_edge[slot[p]] = ne - 1
-    return edges[:ne].copy(), face_edge.reshape(nf, 3)
+    return ne, face_edge.reshape(nf, 3)
 
 
 @numba_kernel
@@ -446,17 +471,16 @@ def _first_slot_kernel(flat, n):  # pragma: no cover - numba
 
 
 @numba_kernel
-def _split_kernel(f, n, face_edge, first, level):  # pragma: no cover - numba
-    """One 1-to-4 split of the level-``level`` faces ``f``: child faces (4F, 3), and the new
-    vertices' barycentrics (E, 3) and coarse faces (E,), from the lowest face holding each edge.
+def _split_kernel(f, n, face_edge, first, level, new_bary, new_coarse):  # pragma: no cover
+    """One 1-to-4 split of the level-``level`` faces ``f``: returns the child faces (4F, 3) and
+    writes the new vertices' barycentrics ``new_bary`` (E, 3) and coarse faces ``new_coarse``
+    (E,), from the lowest face holding each edge.
 
     A face's corners in its coarse ancestor are found by walking the child digits of its index
     (two bits per level, coarsest first) in integers scaled by ``2^level``: every barycentric is
     a dyadic rational, so the float results are exact.
     """
     nf, ne = f.shape[0], first.shape[0]
-    new_bary = np.empty((ne, 3))
-    new_coarse = np.empty(ne, dtype=np.int64)
     corner = np.empty((3, 3), dtype=np.int64)
     scratch = np.empty((3, 3), dtype=np.int64)
     scale = 2.0 ** (level + 1)
@@ -490,20 +514,16 @@ def _split_kernel(f, n, face_edge, first, level):  # pragma: no cover - numba
         out[4 * i + 1, 0], out[4 * i + 1, 1], out[4 * i + 1, 2] = mab, b, mbc
         out[4 * i + 2, 0], out[4 * i + 2, 1], out[4 * i + 2, 2] = mca, mbc, c
         out[4 * i + 3, 0], out[4 * i + 3, 1], out[4 * i + 3, 2] = mab, mbc, mca
-    return out, new_bary, new_coarse
+    return out
 
 
 @numba_kernel
-def _midpoint_kernel(v, edges):  # pragma: no cover - numba
-    """``v`` (n, 3) followed by ``0.5 * (v[a] + v[b])`` per edge, (n + E, 3)."""
-    n = v.shape[0]
-    out = np.empty((n + edges.shape[0], 3))
-    out[:n] = v
+def _midpoint_kernel(pos, n, edges):  # pragma: no cover - numba
+    """Write ``pos[n + e] = 0.5 * (pos[a] + pos[b])`` for every edge ``e = (a, b)``."""
     for e in range(edges.shape[0]):
         a, b = edges[e, 0], edges[e, 1]
         for j in range(3):
-            out[n + e, j] = 0.5 * (v[a, j] + v[b, j])
-    return out
+            pos[n + e, j] = 0.5 * (pos[a, j] + pos[b, j])
 
 
 @numba_kernel

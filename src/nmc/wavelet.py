@@ -321,11 +321,27 @@ def encode_displacements(displacements: np.ndarray, sub: Subdivision,
 
 def reconstruct(q: np.ndarray, sub: Subdivision, cfg: WaveletConfig,
                 basis: np.ndarray | None = None) -> np.ndarray:
-    """Displacements (N, 3) from quantized coefficients (N, C)."""
+    """Displacements (N, 3) from quantized coefficients (N, C).
+
+    ``sum_c basis[n, c] * lifting_inverse(q * step)[n, c]``, each sum taken from 0.0.
+    """
     if basis is None:
         basis = frame_basis(sub, cfg.frame)
-    st = np.repeat(steps(cfg, sub.levels), np.diff((0, *sub.level_sizes)), axis=0)
-    comp = lifting_inverse(q * st, sub, cfg.predict, cfg.update)
+    q = np.asarray(q)
+    if q.shape != (len(sub.vertices), cfg.components):
+        raise ConfigError(f"reconstruct needs ({len(sub.vertices)}, {cfg.components}) "
+                          f"coefficients, got {q.shape}")
+    comp = np.empty(q.shape)
+    bounds = (0, *sub.level_sizes)
+    for lev, st in enumerate(steps(cfg, sub.levels)):  # q * step, level by level
+        np.multiply(q[bounds[lev]:bounds[lev + 1]], st, out=comp[bounds[lev]:bounds[lev + 1]])
+    _lift_kernel(comp, np.ascontiguousarray(sub.parents, dtype=np.int64),
+                 np.asarray(sub.level_sizes, dtype=np.int64), float(cfg.predict),
+                 float(cfg.update), True)
+    if cfg.components == 1:  # one product per entry (the einsum below, without its overhead)
+        disp = basis[:, 0, :] * comp
+        disp += 0.0  # the sum from 0.0: -0.0 becomes 0.0 as in the einsum
+        return disp
     return np.einsum("ncd,nc->nd", basis, comp)
 
 
@@ -340,31 +356,28 @@ def decode_displacements(data: bytes, sub: Subdivision, cfg: WaveletConfig) -> n
 
 @numba_kernel
 def _normals_kernel(v, f):  # pragma: no cover - numba
-    nf = f.shape[0]
-    fn = np.empty((nf, 3))
-    for i in range(nf):
-        a, b, c = f[i, 0], f[i, 1], f[i, 2]
-        x0, x1, x2 = v[b, 0] - v[a, 0], v[b, 1] - v[a, 1], v[b, 2] - v[a, 2]
-        y0, y1, y2 = v[c, 0] - v[a, 0], v[c, 1] - v[a, 1], v[c, 2] - v[a, 2]
-        fn[i, 0] = x1 * y2 - x2 * y1
-        fn[i, 1] = x2 * y0 - x0 * y2
-        fn[i, 2] = x0 * y1 - x1 * y0
+    """Unit normals (N, 3): face cross products added corner 0, 1, 2 in turn, faces in order.
+
+    Each pass recomputes the cross products rather than storing them (less memory traffic).
+    """
     acc = np.zeros((v.shape[0], 3))
     for k in range(3):
-        for i in range(nf):
+        for i in range(f.shape[0]):
+            a, b, c = f[i, 0], f[i, 1], f[i, 2]
+            x0, x1, x2 = v[b, 0] - v[a, 0], v[b, 1] - v[a, 1], v[b, 2] - v[a, 2]
+            y0, y1, y2 = v[c, 0] - v[a, 0], v[c, 1] - v[a, 1], v[c, 2] - v[a, 2]
             j = f[i, k]
-            acc[j, 0] += fn[i, 0]
-            acc[j, 1] += fn[i, 1]
-            acc[j, 2] += fn[i, 2]
-    out = np.zeros((v.shape[0], 3))
+            acc[j, 0] += x1 * y2 - x2 * y1
+            acc[j, 1] += x2 * y0 - x0 * y2
+            acc[j, 2] += x0 * y1 - x1 * y0
     for j in range(v.shape[0]):
         length = np.sqrt((acc[j, 0] * acc[j, 0] + acc[j, 1] * acc[j, 1]) + acc[j, 2] * acc[j, 2])
         if length > 0:
-            out[j, 0], out[j, 1], out[j, 2] = acc[j, 0] / length, acc[j, 1] / length, \
+            acc[j, 0], acc[j, 1], acc[j, 2] = acc[j, 0] / length, acc[j, 1] / length, \
                 acc[j, 2] / length
-        elif length == 0:
-            out[j, 2] = 1.0
-    return out
+        else:  # zero length gives +z; NaN gives 0
+            acc[j, 0], acc[j, 1], acc[j, 2] = 0.0, 0.0, 1.0 if length == 0 else 0.0
+    return acc
 
 
 @numba_kernel
