@@ -70,10 +70,11 @@ class Subdivision:
     faces : (F_c * 4^s, 3) int64
         Subdivided faces; children of coarse face ``j`` are the block ``j*4^s .. (j+1)*4^s - 1``.
     coarse_face : (N,) int64
-        For each vertex, one coarse face that contains it (the lowest-numbered candidate).
+        For each vertex, one coarse face that contains it (the lowest-numbered candidate; -1
+        for a coarse vertex no face uses). Computed on first use.
     barycentric : (N, 3) float64
         Parametric barycentric coordinates of each vertex in ``coarse_face`` (exact dyadic
-        rationals; the midpoint rule's position).
+        rationals; the midpoint rule's position). Computed on first use.
     operator : scipy.sparse.csr_matrix, shape (N, V_c)
         Linear map with ``vertices == operator @ coarse_vertices`` (up to float rounding), built
         on first use (the wavelet coder never needs it; Loop's rows reach two coarse rings).
@@ -89,16 +90,34 @@ class Subdivision:
 
     vertices: np.ndarray
     faces: np.ndarray
-    coarse_face: np.ndarray
-    barycentric: np.ndarray
     level_sizes: tuple[int, ...]
     parents: np.ndarray
     scheme: str = "midpoint"
+    first_slot: np.ndarray | None = field(default=None, repr=False, compare=False)
+    """(N,) int64: per vertex, the lowest slot ``3 * face + corner`` that holds it (coarse
+    vertices, -1 where none) or the edge it splits (new vertices, faces of the level below)."""
     _operator: sp.csr_matrix | None = field(default=None, repr=False, compare=False)
+    _parametric: tuple | None = field(default=None, repr=False, compare=False)
 
     @property
     def levels(self) -> int:
         return len(self.level_sizes) - 1
+
+    def _coarse_parametric(self) -> tuple[np.ndarray, np.ndarray]:
+        if self._parametric is None:
+            object.__setattr__(self, "_parametric", _parametric_kernel(
+                self.first_slot, np.asarray(self.level_sizes, dtype=np.int64)))
+        return self._parametric
+
+    @property
+    def coarse_face(self) -> np.ndarray:
+        """(N,) int64, see the class docstring."""
+        return self._coarse_parametric()[0]
+
+    @property
+    def barycentric(self) -> np.ndarray:
+        """(N, 3) float64, see the class docstring."""
+        return self._coarse_parametric()[1]
 
     @property
     def operator(self) -> sp.csr_matrix:
@@ -177,7 +196,7 @@ def edge_slots(face_edge: np.ndarray, n_edges: int) -> tuple[np.ndarray, np.ndar
     fe = np.ascontiguousarray(face_edge, dtype=np.int64).ravel()
     if len(fe) and (fe.min() < 0 or fe.max() >= n_edges):
         raise MeshError(f"face_edge must index 0..{n_edges - 1}, found {fe.min()}..{fe.max()}")
-    return _slots_kernel(fe, int(n_edges))
+    return _slots_kernel(fe, int(n_edges), np.empty(int(n_edges), dtype=np.int64))
 
 
 def _loop_matrix(f: np.ndarray, n: int, edges: np.ndarray, face_edge: np.ndarray) -> sp.csr_matrix:
@@ -245,15 +264,9 @@ def subdivide(vertices: np.ndarray, faces: np.ndarray, levels: int,
     cap, ne, nf = n0, (ne0 if levels else 0), f0
     for _ in range(levels):
         cap, ne, nf = cap + ne, 2 * ne + 3 * nf, 4 * nf
-    coarse_face = np.empty(cap, dtype=np.int64)
-    bary = np.empty((cap, 3))
+    first_slot = np.empty(cap, dtype=np.int64)
     parents = np.empty((cap - n0, 2), dtype=np.int64)
-    # Coarse vertices: the lowest-numbered incident face, one-hot barycentric.
-    first_face, first_corner = _first_slot_kernel(f.ravel(), n0)
-    coarse_face[:n0] = first_face
-    bary[:n0] = 0.0
-    referenced = first_face >= 0
-    bary[np.flatnonzero(referenced), first_corner[referenced]] = 1.0
+    _first_slot_kernel(f.ravel(), first_slot[:n0])
     if scheme == "midpoint":
         pos = np.empty((cap, 3))
         pos[:n0] = v
@@ -268,10 +281,8 @@ def subdivide(vertices: np.ndarray, faces: np.ndarray, levels: int,
             if ne < 0:  # pragma: no cover - excluded by the bound above
                 raise MeshError("internal error: more edges than 2 E + 3 F")
         edges = parents[n - n0:n - n0 + ne]
-        first, second, interior = _slots_kernel(face_edge.ravel(), ne)
-        # New vertices: barycentrics from the lowest-numbered face holding each edge.
-        f_next = _split_kernel(f, n, face_edge, first, level, bary[n:n + ne],
-                               coarse_face[n:n + ne])
+        first, second, interior = _slots_kernel(face_edge.ravel(), ne, first_slot[n:n + ne])
+        f_next = _split_kernel(f, n, face_edge)
         if scheme == "loop":
             v = _loop_kernel(f.ravel(), n, edges, first, second, interior, v, False)[0]
         else:
@@ -282,16 +293,9 @@ def subdivide(vertices: np.ndarray, faces: np.ndarray, levels: int,
     if scheme == "midpoint":
         v = pos if n == cap else pos[:n].copy()
     if n < cap:  # repeated corners or faces: fewer edges than the bound
-        coarse_face, bary, parents = coarse_face[:n].copy(), bary[:n].copy(), parents[:n - n0].copy()
-    return Subdivision(
-        vertices=v,
-        faces=f,
-        coarse_face=coarse_face,
-        barycentric=bary,
-        level_sizes=tuple(level_sizes),
-        parents=parents,
-        scheme=scheme,
-    )
+        first_slot, parents = first_slot[:n].copy(), parents[:n - n0].copy()
+    return Subdivision(vertices=v, faces=f, level_sizes=tuple(level_sizes), parents=parents,
+                       scheme=scheme, first_slot=first_slot)
 
 def _operator(faces: np.ndarray, coarse_face: np.ndarray, bary: np.ndarray,
               n_coarse: int) -> sp.csr_matrix:
@@ -439,9 +443,10 @@ def _edges_kernel(f, n, edges):  # pragma: no cover - numba
 
 
 @numba_kernel
-def _slots_kernel(fe, ne):  # pragma: no cover - numba
-    """First and second slot (-1 unless interior) and interiority per edge; ``fe`` is (3F,)."""
-    first = np.full(ne, -1, dtype=np.int64)
+def _slots_kernel(fe, ne, first):  # pragma: no cover - numba
+    """First (written to ``first`` (E,)) and second slot (-1 unless interior) and interiority
+    per edge; ``fe`` is (3F,)."""
+    first[:] = -1
     second = np.full(ne, -1, dtype=np.int64)
     count = np.zeros(ne, dtype=np.int64)
     for s in range(fe.shape[0]):
@@ -459,53 +464,18 @@ def _slots_kernel(fe, ne):  # pragma: no cover - numba
 
 
 @numba_kernel
-def _first_slot_kernel(flat, n):  # pragma: no cover - numba
-    """Lowest (face, corner) holding each vertex (-1, 0 where none); ``flat`` is (3F,)."""
-    face = np.full(n, -1, dtype=np.int64)
-    corner = np.zeros(n, dtype=np.int64)
+def _first_slot_kernel(flat, slot):  # pragma: no cover - numba
+    """Write the lowest slot holding each vertex (-1 where none) to ``slot``; ``flat`` is (3F,)."""
+    slot[:] = -1
     for s in range(flat.shape[0]):
-        if face[flat[s]] < 0:
-            face[flat[s]] = s // 3
-            corner[flat[s]] = s % 3
-    return face, corner
+        if slot[flat[s]] < 0:
+            slot[flat[s]] = s
 
 
 @numba_kernel
-def _split_kernel(f, n, face_edge, first, level, new_bary, new_coarse):  # pragma: no cover
-    """One 1-to-4 split of the level-``level`` faces ``f``: returns the child faces (4F, 3) and
-    writes the new vertices' barycentrics ``new_bary`` (E, 3) and coarse faces ``new_coarse``
-    (E,), from the lowest face holding each edge.
-
-    A face's corners in its coarse ancestor are found by walking the child digits of its index
-    (two bits per level, coarsest first) in integers scaled by ``2^level``: every barycentric is
-    a dyadic rational, so the float results are exact.
-    """
-    nf, ne = f.shape[0], first.shape[0]
-    corner = np.empty((3, 3), dtype=np.int64)
-    scratch = np.empty((3, 3), dtype=np.int64)
-    scale = 2.0 ** (level + 1)
-    for e in range(ne):
-        face, k = first[e] // 3, first[e] % 3
-        corner[:] = 0
-        for j in range(3):
-            corner[j, j] = 1
-        for t in range(level - 1, -1, -1):
-            digit = (face >> (2 * t)) & 3
-            for j in range(3):
-                a, b, c = corner[0, j], corner[1, j], corner[2, j]
-                if digit == 0:
-                    scratch[0, j], scratch[1, j], scratch[2, j] = 2 * a, a + b, c + a
-                elif digit == 1:
-                    scratch[0, j], scratch[1, j], scratch[2, j] = a + b, 2 * b, b + c
-                elif digit == 2:
-                    scratch[0, j], scratch[1, j], scratch[2, j] = c + a, b + c, 2 * c
-                else:
-                    scratch[0, j], scratch[1, j], scratch[2, j] = a + b, b + c, c + a
-            corner[:] = scratch
-        k1, k2 = (k + 1) % 3, (k + 2) % 3
-        for j in range(3):
-            new_bary[e, j] = (corner[k1, j] + corner[k2, j]) / scale
-        new_coarse[e] = face >> (2 * level)
+def _split_kernel(f, n, face_edge):  # pragma: no cover - numba
+    """Child faces (4F, 3) of a 1-to-4 split (module docstring), new vertex ``n + face_edge``."""
+    nf = f.shape[0]
     out = np.empty((4 * nf, 3), dtype=np.int64)
     for i in range(nf):
         a, b, c = f[i, 0], f[i, 1], f[i, 2]
@@ -515,6 +485,52 @@ def _split_kernel(f, n, face_edge, first, level, new_bary, new_coarse):  # pragm
         out[4 * i + 2, 0], out[4 * i + 2, 1], out[4 * i + 2, 2] = mca, mbc, c
         out[4 * i + 3, 0], out[4 * i + 3, 1], out[4 * i + 3, 2] = mab, mbc, mca
     return out
+
+
+@numba_kernel
+def _parametric_kernel(first_slot, level_sizes):  # pragma: no cover - numba
+    """Coarse face (N,) and barycentrics (N, 3) of every vertex from its ``first_slot``.
+
+    A coarse vertex is the one-hot corner of its slot. A vertex of level l + 1 is the midpoint
+    of its edge's two corners in the slot's level-l face, whose corners in the coarse ancestor
+    come from walking the child digits of the face index (two bits per level, coarsest first)
+    in integers scaled by ``2^l``: every barycentric is a dyadic rational, so the floats are
+    exact.
+    """
+    n = first_slot.shape[0]
+    coarse = np.empty(n, dtype=np.int64)
+    bary = np.zeros((n, 3))
+    corner = np.empty((3, 3), dtype=np.int64)
+    scratch = np.empty((3, 3), dtype=np.int64)
+    for i in range(level_sizes[0]):
+        coarse[i] = first_slot[i] // 3 if first_slot[i] >= 0 else -1
+        if first_slot[i] >= 0:
+            bary[i, first_slot[i] % 3] = 1.0
+    for level in range(level_sizes.shape[0] - 1):
+        scale = 2.0 ** (level + 1)
+        for v in range(level_sizes[level], level_sizes[level + 1]):
+            face, k = first_slot[v] // 3, first_slot[v] % 3
+            corner[:] = 0
+            for j in range(3):
+                corner[j, j] = 1
+            for t in range(level - 1, -1, -1):
+                digit = (face >> (2 * t)) & 3
+                for j in range(3):
+                    a, b, c = corner[0, j], corner[1, j], corner[2, j]
+                    if digit == 0:
+                        scratch[0, j], scratch[1, j], scratch[2, j] = 2 * a, a + b, c + a
+                    elif digit == 1:
+                        scratch[0, j], scratch[1, j], scratch[2, j] = a + b, 2 * b, b + c
+                    elif digit == 2:
+                        scratch[0, j], scratch[1, j], scratch[2, j] = c + a, b + c, 2 * c
+                    else:
+                        scratch[0, j], scratch[1, j], scratch[2, j] = a + b, b + c, c + a
+                corner[:] = scratch
+            k1, k2 = (k + 1) % 3, (k + 2) % 3
+            for j in range(3):
+                bary[v, j] = (corner[k1, j] + corner[k2, j]) / scale
+            coarse[v] = face >> (2 * level)
+    return coarse, bary
 
 
 @numba_kernel
