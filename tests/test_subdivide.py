@@ -168,7 +168,7 @@ def test_bad_scheme():
 
 
 
-# --- the compiled kernels against a brute-force statement of the rules ------------------------------
+# --- the compiled kernels against a brute-force statement of the rules -------------------------
 
 
 def _grid(n=4):

@@ -155,5 +155,5 @@ def test_vertex_normals_and_frames_match_brute_force():
         t = np.eye(3)[axis] - n[i][axis] * n[i]
         t /= np.linalg.norm(t)
         np.testing.assert_allclose(fr[i], [n[i], t, np.cross(n[i], t)], rtol=0, atol=1e-14)
-    np.testing.assert_allclose(np.einsum("nij,nkj->nik", fr, fr), np.broadcast_to(np.eye(3), fr.shape),
-                               atol=1e-14)
+    np.testing.assert_allclose(np.einsum("nij,nkj->nik", fr, fr),
+                               np.broadcast_to(np.eye(3), fr.shape), atol=1e-14)

@@ -38,7 +38,11 @@ Numbering (fixed by sorted keys, never by hash order)::
 
 so the 4^s faces of level s that descend from coarse face j are the contiguous block
 ``j * 4^s .. (j + 1) * 4^s - 1``. Midpoint positions are the exact float64 ``0.5 * (va + vb)``;
-Loop positions are one sparse matrix product per level, in a fixed summation order.
+Loop positions are, per level, the product with the level's sparse matrix (:func:`loop_matrices`),
+each row summed from 0.0 over its columns in ascending order.
+
+The per-element work runs in numba kernels (compiled on first use, cached on disk): edges by a
+counting sort on their lower end, every output written once in place.
 """
 
 from __future__ import annotations
@@ -253,8 +257,6 @@ def subdivide(vertices: np.ndarray, faces: np.ndarray, levels: int,
     v = np.ascontiguousarray(vertices, dtype=np.float64)
     f = np.ascontiguousarray(faces, dtype=np.int64)
     _check(v, f, levels)
-    n_coarse = len(v)
-
     n0, f0 = len(v), len(f)
     # Outputs are written in place. Every level-(l+1) edge halves a level-l edge or lies inside
     # a level-l face, so E_{l+1} <= 2 E_l + 3 F_l (equal without repeated corners or faces).
@@ -296,6 +298,7 @@ def subdivide(vertices: np.ndarray, faces: np.ndarray, levels: int,
         first_slot, parents = first_slot[:n].copy(), parents[:n - n0].copy()
     return Subdivision(vertices=v, faces=f, level_sizes=tuple(level_sizes), parents=parents,
                        scheme=scheme, first_slot=first_slot)
+
 
 def _operator(faces: np.ndarray, coarse_face: np.ndarray, bary: np.ndarray,
               n_coarse: int) -> sp.csr_matrix:
