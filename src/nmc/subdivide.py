@@ -58,6 +58,9 @@ from nmc.errors import ConfigError, MeshError
 #: Subdivision levels above this are refused (4^8 = 65,536 faces per coarse face).
 MAX_LEVELS = 8
 
+#: Bound on corner and vertex indices inside the edge kernel (int32 scratch arrays).
+_INT32 = 2**31 - 1
+
 #: Position rules of :func:`subdivide`.
 SCHEMES = ("midpoint", "loop")
 
@@ -161,6 +164,9 @@ def unique_edges(faces: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.nda
     f = np.ascontiguousarray(faces, dtype=np.int64)
     if f.ndim != 2 or f.shape[1] != 3:
         raise MeshError(f"faces must be an (F, 3) array, got shape {f.shape}")
+    if 3 * len(f) >= _INT32 or n_vertices >= _INT32:
+        raise MeshError(f"{len(f)} faces on {n_vertices} vertices exceed the 2^31 - 1 corners "
+                        "the edge kernel indexes")
     if len(f) and (f.min() < 0 or f.max() >= n_vertices):
         raise MeshError(f"face indices must lie in 0..{n_vertices - 1}, found "
                         f"{f.min()}..{f.max()}; pass the mesh's vertex count")
@@ -179,6 +185,9 @@ def _check(vertices: np.ndarray, faces: np.ndarray, levels: int) -> None:
         raise MeshError(
             f"face indices must lie in 0..{len(vertices) - 1}, found {faces.min()}..{faces.max()}"
         )
+    if 3 * len(faces) * 4 ** max(levels - 1, 0) >= _INT32 or len(vertices) >= _INT32:
+        raise MeshError(f"{len(faces)} faces subdivided {levels} times exceed the 2^31 - 1 "
+                        "corners the edge kernel indexes; use fewer levels")
 
 
 def edge_slots(face_edge: np.ndarray, n_edges: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -408,8 +417,8 @@ def _edges_kernel(f, n, edges):  # pragma: no cover - numba
     for i in range(n):
         start[i + 1] += start[i]
     fill = start[:-1].copy()
-    hi = np.empty(3 * nf, dtype=np.int64)
-    slot = np.empty(3 * nf, dtype=np.int64)
+    hi = np.empty(3 * nf, dtype=np.int32)  # half the traffic of int64 (callers keep 3F < 2^31)
+    slot = np.empty(3 * nf, dtype=np.int32)
     for i in range(nf):
         for k in range(3):
             a, b = f[i, (k + 1) % 3], f[i, (k + 2) % 3]

@@ -325,7 +325,11 @@ def reconstruct(q: np.ndarray, sub: Subdivision, cfg: WaveletConfig,
 
     ``sum_c basis[n, c] * lifting_inverse(q * step)[n, c]``, each sum taken from 0.0.
     """
-    if basis is None:
+    normals = None
+    if basis is None and cfg.frame == "normal":  # made here, so it may be overwritten
+        normals = vertex_normals(sub.vertices, sub.faces)
+        basis = normals[:, None, :]
+    elif basis is None:
         basis = frame_basis(sub, cfg.frame)
     q = np.asarray(q)
     if q.shape != (len(sub.vertices), cfg.components):
@@ -339,7 +343,11 @@ def reconstruct(q: np.ndarray, sub: Subdivision, cfg: WaveletConfig,
                  np.asarray(sub.level_sizes, dtype=np.int64), float(cfg.predict),
                  float(cfg.update), True)
     if cfg.components == 1:  # one product per entry (the einsum below, without its overhead)
-        disp = basis[:, 0, :] * comp
+        if normals is not None:
+            disp = normals
+            disp *= comp
+        else:
+            disp = basis[:, 0, :] * comp
         disp += 0.0  # the sum from 0.0: -0.0 becomes 0.0 as in the einsum
         return disp
     return np.einsum("ncd,nc->nd", basis, comp)
