@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from nmc.errors import ConfigError, CorruptFileError
+from nmc.errors import ConfigError, CorruptFileError, MeshError
 from nmc.subdivide import SCHEMES, Subdivision, numba_kernel
 
 FRAMES = ("normal", "local", "xyz")
@@ -101,10 +101,10 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     v = np.ascontiguousarray(vertices, dtype=np.float64)
     f = np.ascontiguousarray(faces, dtype=np.int64)
     if v.ndim != 2 or v.shape[1] != 3 or f.ndim != 2 or f.shape[1] != 3:
-        raise ConfigError(f"vertex_normals needs (N, 3) vertices and (F, 3) faces, got {v.shape} "
-                          f"and {f.shape}")
+        raise MeshError(f"vertex_normals needs (N, 3) vertices and (F, 3) faces, got {v.shape} "
+                        f"and {f.shape}")
     if len(f) and (f.min() < 0 or f.max() >= len(v)):
-        raise ConfigError(f"face indices must lie in 0..{len(v) - 1}, found {f.min()}..{f.max()}")
+        raise MeshError(f"face indices must lie in 0..{len(v) - 1}, found {f.min()}..{f.max()}")
     return _normals_kernel(v, f)
 
 
