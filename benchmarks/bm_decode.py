@@ -169,8 +169,9 @@ def main() -> None:
             print(f"{name} {kb} KB", flush=True)
             rows.append(measure(name, kb, args.repeats, args.cli_repeats))
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps({"python": sys.version.split()[0], "rows": rows},
-                                         indent=2) + "\n")
+    meta = {"python": sys.version.split()[0], "cpus": os.cpu_count(),
+            "load_average_1min": os.getloadavg()[0]}  # wall times suffer on a busy machine
+    Path(args.out).write_text(json.dumps({**meta, "rows": rows}, indent=2) + "\n")
     print(table(rows))
 
 
