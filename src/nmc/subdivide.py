@@ -174,6 +174,7 @@ def unique_edges(faces: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.nda
     ne, face_edge = _edges_kernel(f, int(n_vertices), out)
     return out[:ne].copy(), face_edge
 
+
 def _check(vertices: np.ndarray, faces: np.ndarray, levels: int) -> None:
     if not isinstance(levels, (int, np.integer)) or levels < 0 or levels > MAX_LEVELS:
         raise ConfigError(
@@ -219,6 +220,7 @@ def _loop_matrix(f: np.ndarray, n: int, edges: np.ndarray, face_edge: np.ndarray
                                             *edge_slots(face_edge, len(edges)),
                                             np.zeros((n, 3)), True)
     return sp.csr_matrix((data, indices, indptr), shape=(n + len(edges), n))
+
 
 def level_faces(sub: Subdivision) -> list[np.ndarray]:
     """Faces of every level 0..s, recovered from the finest (children ``4f .. 4f+3``)."""
