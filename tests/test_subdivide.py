@@ -167,7 +167,6 @@ def test_bad_scheme():
         subdivide(v, f, 1, "butterfly")
 
 
-
 # --- the compiled kernels against a brute-force statement of the rules -------------------------
 
 
