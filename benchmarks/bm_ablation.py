@@ -6,7 +6,7 @@ targets and the scalar normal frame, then the lowest ``d_pm`` against QS-DRC). E
 changes one lever of the configuration that run chose (``V``, ``s`` and the base bits of
 ``rd/<mesh>__nmc.json``, unless the lever *is* that choice), codes the mesh with the real encoder,
 bisects the quantization step for the largest file within the budget
-(:func:`nmc.rate._fit_wavelet_step`), decodes the file with :func:`nmc.codec.decompress` and
+(:func:`nmc.rate.fit_wavelet_step`), decodes the file with :func:`nmc.decode.decompress` and
 scores it with the metric of ``rd.py`` (1,000,000 samples per direction, seed 0; a
 :class:`nmc.metrics.ReferenceEvaluator`, which is :func:`nmc.metrics.evaluate` with the
 original's samples kept across rows).
@@ -35,7 +35,7 @@ no-update      6 wavelet coder       lifting predict only (update = 0)
 midpoint       6 wavelet coder       displacements on the midpoint subdivision (the paper's,
                                      flat inside each coarse face) instead of Loop's
 draco          6 wavelet coder       auto without the wavelet coder: QS-DRC inside the ``.nmc``
-                                     container (:func:`nmc.codec.encode_draco`)
+                                     container (:func:`nmc.codecs.draco.encode_draco`)
 wavelet-only   7 codec choice        ``--codec wavelet`` (no choice against QS-DRC); where auto
                                      chose the wavelet file this is that file, taken from
                                      ``rd/<mesh>__nmc.json``, else it is encoded
@@ -148,13 +148,14 @@ def _slim_config(cfg: dict) -> dict:
 
 
 def wavelet_params(row: Row, chosen: dict, budget: int):
-    """The :class:`~nmc.codec.WaveletParams` of ``row`` given the auto run's ``chosen`` config.
+    """The :class:`~nmc.codecs.wavelet.WaveletParams` of ``row`` given the auto run's ``chosen``
+    config.
 
     ``chosen`` is the ``config`` of the rd nmc run (a wavelet configuration): its ``V``, ``s``,
     base coding and bits and its wavelet parameters (except the step, which is refitted) are
     kept, and only the row's lever is changed.
     """
-    from nmc.codec import WaveletParams
+    from nmc.codecs.wavelet import WaveletParams
     from nmc.rate import BASE_BYTES_PER_VERTEX
     from nmc.wavelet import WaveletConfig
 
@@ -191,8 +192,8 @@ class MeshJob:
     """One mesh: its remesher, QS-DRC search and metric, shared by every row and budget."""
 
     def __init__(self, name: str, samples: int) -> None:
-        from nmc.codec import Remesher
         from nmc.metrics import ReferenceEvaluator
+        from nmc.remesh import Remesher
 
         self.name = name
         self.mesh = _rd_module().load(name)
@@ -201,14 +202,14 @@ class MeshJob:
         self._search = None
 
     def score(self, data: bytes) -> dict:
-        from nmc.codec import decompress
+        from nmc.decode import decompress
 
         return self.ev.evaluate(decompress(data)).to_json_dict()
 
     def run(self, row: Row, budget: int, auto: dict) -> dict:
         """Encode, decode and score ``row`` at ``budget``; ``auto`` is the rd nmc run there."""
-        from nmc.codec import encode_draco, qsdrc_search
-        from nmc.rate import CompressConfig, _fit_wavelet_step, compress
+        from nmc.codecs.draco import encode_draco, qsdrc_search
+        from nmc.rate import CompressConfig, compress, fit_wavelet_step
 
         chosen = auto["config"]
         if row.kind == "wavelet-only":
@@ -230,7 +231,7 @@ class MeshJob:
             raise ValueError(f"{self.name} @ {budget}: the auto run chose {chosen.get('codec')}, "
                              "not the wavelet coder; this row changes a wavelet lever")
         params = wavelet_params(row, chosen, budget)
-        enc = _fit_wavelet_step(self.remesher, params, budget)
+        enc = fit_wavelet_step(self.remesher, params, budget)
         if enc is None:
             return {"bytes": None, "d_pm_x1e4": None, "d_norm_deg": None,
                     "config": {"error": "nothing fits the budget"}}

@@ -7,7 +7,7 @@ truncation, random bytes, preamble fields, section framing, payload edits with v
 varints, header-block bytes with a valid CRC) or with kind 8 here: one typed header field
 (codec, subdivisions, network shape, activation, base-mesh coding and bits, frame, an ``extra``
 entry) set to a legal-to-write but wrong or extreme value, CRCs valid. Then
-:func:`nmc.codec.decompress` runs. Outcomes: ``decoded`` (no error), the NMCError subclass name,
+:func:`nmc.decode.decompress` runs. Outcomes: ``decoded`` (no error), the NMCError subclass name,
 or ``BUG`` (any other exception, MemoryError included; also a case over the per-case time
 limit). The address space is limited to the start-up size plus 1 GiB, as in the tests.
 
@@ -44,16 +44,12 @@ def base_files() -> dict[str, bytes]:
     """Real encoder outputs, by name."""
     from conftest import icosphere
 
-    from nmc.codec import (
-        NeuralParams,
-        Remesher,
-        WaveletParams,
-        encode_draco,
-        encode_neural,
-        encode_wavelet,
-    )
+    from nmc.codecs.draco import encode_draco
+    from nmc.codecs.neural import NeuralParams, encode_neural
+    from nmc.codecs.wavelet import WaveletParams, encode_wavelet
     from nmc.field import PRESETS, TrainConfig
     from nmc.mesh.core import Mesh
+    from nmc.remesh import Remesher
     from nmc.wavelet import WaveletConfig
 
     v, f = icosphere(2)
@@ -135,7 +131,7 @@ def _alarm(signum, frame):  # noqa: ARG001 - signal handler signature
 def run(n_cases: int, seed: int) -> dict:
     from test_fuzz_container import _mutate
 
-    from nmc.codec import decompress
+    from nmc.decode import decompress
     from nmc.errors import NMCError
 
     t_build = time.perf_counter()

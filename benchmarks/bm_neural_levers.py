@@ -7,13 +7,14 @@ torch thread, same seed for every variant. Levers (issue 8; ../shared/docs/weigh
 
 * ``baseline`` — nmc's neural path: the training loop of :func:`nmc.field.fit` (replicated here
   step for step so that it can be branched), 8-bit per-tensor quantization and entropy coding
-  through :func:`nmc.codec.encode_neural`, decoded with :func:`nmc.codec.decompress`. The row's
+  through :func:`nmc.codecs.neural.encode_neural`, decoded with :func:`nmc.decode.decompress`.
+  The row's
   ``config.rate_control`` also holds the codec's own budget fit (extra magnitude pruning bisected
   into 32,000 B, as ``nmc compress --codec neural --size 32KB`` does).
 * ``2 weight bits`` — the baseline's weights post-training quantized at 6, 5 and 4 bits.
 * ``2 QAT`` — the baseline's state at 75 % of the epochs, continued for the last 25 % with every
   stored tensor fake-quantized in the forward pass (straight-through gradient; per-tensor range,
-  scale, zero point and rounding of :func:`nmc.codec.quantize_model`) at 8, 6, 5 and 4 bits.
+  scale, zero point and rounding of :func:`nmc.codecs.neural.quantize_model`) at 8, 6, 5 and 4 bits.
 * ``5 loss`` — MSE plus ``lam * mean(((pred - target) . n)^2)`` (point-to-plane, ``n`` the
   original's face normal at the target's closest point, from ``igl.point_mesh_squared_distance``)
   and optionally ``mu * mean(tilt^2)``, ``tilt_ij = ((err_i - err_j) . n_i) * mean_edge / e_ij``
@@ -72,7 +73,8 @@ LATENT_PARAMS_ID, LATENTS_ID = 0x100, 0x101
 
 
 def qat_parameters(model: torch.nn.Module, bits: int) -> dict[str, torch.Tensor]:
-    """Every stored tensor of ``model`` fake-quantized as :func:`nmc.codec.quantize_model` does.
+    """Every stored tensor of ``model`` fake-quantized as
+    :func:`nmc.codecs.neural.quantize_model` does.
 
     Returns ``{name: w_hat}`` for :func:`torch.func.functional_call`; ``w_hat`` equals
     ``dequantize(quantize_tensor(w, bits))`` (per-tensor range, scale, zero point, rounding) and
@@ -339,7 +341,8 @@ def encode_latent_file(remesher, rm, model: LatentField, latents: np.ndarray, we
     """A ``.nmc`` container of the latent field: the neural header, base mesh, weights, latents."""
     from nmc.bitstream.container import Header, write_container
     from nmc.bitstream.ids import CodecKind, SectionId
-    from nmc.codec import _ACTIVATIONS, _base_header, _seam_extra, extra_prune, quantize_model
+    from nmc.codecs.neural import ACTIVATIONS, extra_prune, quantize_model
+    from nmc.codecs.surface import SurfaceFields, base_header
     from nmc.coding.quantize import encode_tensors
 
     m = copy.deepcopy(model)
@@ -348,11 +351,11 @@ def encode_latent_file(remesher, rm, model: LatentField, latents: np.ndarray, we
     lparams, lstream = code_latents(latents)
     cfg, norm = m.cfg, m.normalization
     header = Header(
-        **_base_header(rm, remesher, CodecKind.NEURAL_FIELD),
+        **base_header(rm, remesher, CodecKind.NEURAL_FIELD),
         pe_frequencies=cfg.frequencies, layers=cfg.hidden_layers, width=cfg.width,
-        ring_layers=cfg.ring_layers, activation=_ACTIVATIONS[cfg.activation],
+        ring_layers=cfg.ring_layers, activation=ACTIVATIONS[cfg.activation],
         weight_bits=weight_bits,
-        extra={**_seam_extra(remesher), "f.cx": float(norm.center[0]),
+        extra={**SurfaceFields(seams=int(remesher.split)).to_extra(), "f.cx": float(norm.center[0]),
                "f.cy": float(norm.center[1]), "f.cz": float(norm.center[2]),
                "f.s": float(norm.scale), "f.e": float(norm.edge_scale),
                "f.o": float(norm.out_scale), "l.c": int(latents.shape[1])},
@@ -366,13 +369,8 @@ def decode_latent_file(data: bytes):
     """Reconstruct the mesh of :func:`encode_latent_file` from its bytes alone (a Mesh)."""
     from nmc.bitstream.container import read_container
     from nmc.bitstream.ids import SectionId
-    from nmc.codec import (
-        _ACTIVATION_NAMES,
-        _close_seams,
-        _decode_base,
-        _field_displacements,
-        _model_tensors,
-    )
+    from nmc.codecs.neural import ACTIVATION_NAMES, field_displacements, model_tensors
+    from nmc.codecs.surface import close_seams, decode_base
     from nmc.coding.quantize import decode_tensors, dequantize
     from nmc.mesh.core import Frame, Mesh
     from nmc.subdivide import subdivide
@@ -382,26 +380,26 @@ def decode_latent_file(data: bytes):
     ex = h.extra
     cfg = LatentFieldConfig(hidden_layers=h.layers, width=h.width, ring_layers=h.ring_layers,
                             frequencies=h.pe_frequencies,
-                            activation=_ACTIVATION_NAMES[h.activation], latent_dim=ex["l.c"])
+                            activation=ACTIVATION_NAMES[h.activation], latent_dim=ex["l.c"])
     norm = Normalization(center=np.array([ex["f.cx"], ex["f.cy"], ex["f.cz"]]), scale=ex["f.s"],
                          edge_scale=ex["f.e"], out_scale=ex["f.o"])
     model = LatentField(cfg, norm)
     tensors = decode_tensors(c.section(SectionId.QUANT_PARAMS), c.section(SectionId.WEIGHTS))
     with torch.no_grad():
-        for (_, p), t in zip(_model_tensors(model), tensors, strict=True):
+        for (_, p), t in zip(model_tensors(model), tensors, strict=True):
             p.copy_(torch.from_numpy(dequantize(t)))
     model.eval()
-    v, f = _decode_base(c, h)
+    v, f = decode_base(c, h)
     sub = subdivide(v, f, h.subdivisions)
     lat = torch.from_numpy(decode_latents(c.section(LATENT_PARAMS_ID), c.section(LATENTS_ID)))
     if len(lat) != len(v):
         raise ValueError(f"{len(lat)} latents for {len(v)} base vertices")
     model.z = interpolate_latents(lat, f, sub.coarse_face, sub.barycentric)
     n = len(sub.vertices)
-    pts = sub.vertices + _field_displacements(model, sub, n)
+    pts = sub.vertices + field_displacements(model, sub, n)
     faces = sub.faces
     if ex.get("seams") == 1:
-        pts, faces = _close_seams(pts, faces)
+        pts, faces = close_seams(pts, faces)
     frame = Frame(center=np.asarray(h.center, dtype=np.float64), scale=h.scale)
     return Mesh(frame.invert(pts), faces)
 
@@ -412,10 +410,10 @@ class Bench:
     def __init__(self, args) -> None:
         import igl
 
-        from nmc.codec import Remesher
         from nmc.mesh.io import load_mesh
         from nmc.metrics import ReferenceEvaluator, face_normals
         from nmc.rate import CompressConfig, neural_params_for
+        from nmc.remesh import Remesher
         from nmc.subdivide import edge_lengths, one_ring
 
         self.mesh = load_mesh(MESH)
@@ -449,7 +447,7 @@ class Bench:
 
     def encode_standard(self, tr: Trainer, bits: int, extra_density: float = 1.0):
         """The codec's own file for a standard field (``encode_neural`` with the trained model)."""
-        from nmc.codec import encode_neural
+        from nmc.codecs.neural import encode_neural
 
         fitted = SimpleNamespace(model=tr.model, seconds=tr.seconds,
                                  loss_history=np.asarray(tr.history))
@@ -498,8 +496,8 @@ class Bench:
 
 def _density(model, extra_density: float = 1.0) -> float:
     """Non-zero fraction of the Linear weights after the codec's extra pruning."""
-    from nmc.codec import _density as d
-    from nmc.codec import extra_prune
+    from nmc.codecs.neural import density as d
+    from nmc.codecs.neural import extra_prune
 
     m = copy.deepcopy(model)
     extra_prune(m, extra_density)

@@ -35,7 +35,7 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=None, help="torch threads (default: cores)")
     args = ap.parse_args()
 
-    from nmc.codec import decompress
+    from nmc.decode import decompress
     from nmc.mesh.io import load_mesh
     from nmc.metrics import evaluate
     from nmc.rate import CompressConfig, compress

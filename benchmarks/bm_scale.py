@@ -31,8 +31,8 @@ def _peak_mb() -> float:
 
 
 def part_huge() -> dict:
-    from nmc.codec import Remesher
     from nmc.example import example_mesh
+    from nmc.remesh import Remesher
 
     t0 = time.perf_counter()
     mesh = example_mesh("huge")
@@ -51,7 +51,7 @@ def part_huge() -> dict:
 
 
 def part_dragon() -> dict:
-    from nmc.codec import decompress
+    from nmc.decode import decompress
     from nmc.mesh.io import load_mesh
     from nmc.metrics import evaluate
     from nmc.rate import CompressConfig, compress

@@ -39,12 +39,14 @@ def main() -> None:
     args = ap.parse_args()
 
     from nmc.basemesh import encode_raw
-    from nmc.codec import NeuralParams, Remesher, decompress, encode_neural, quantize_model
+    from nmc.codecs.neural import NeuralParams, encode_neural, quantize_model
     from nmc.coding.entropy import empirical_entropy_bits, encode_symbols
     from nmc.coding.quantize import tensor_symbols
+    from nmc.decode import decompress
     from nmc.field import get_preset
     from nmc.mesh.io import load_mesh
     from nmc.metrics import ReferenceEvaluator
+    from nmc.remesh import Remesher
 
     mesh = load_mesh(MESH)
     rem = Remesher(mesh, progress=True)

@@ -147,9 +147,10 @@ def _local_variant(remesher, V, s, budget, overhead, positions_fn, ev):
 
 
 def run_case(case: str, samples: int) -> list[dict]:
-    from nmc.codec import Remesher, WaveletParams
+    from nmc.codecs.wavelet import WaveletParams
     from nmc.metrics import ReferenceEvaluator
-    from nmc.rate import _fit_wavelet_step
+    from nmc.rate import fit_wavelet_step
+    from nmc.remesh import Remesher
     from nmc.wavelet import WaveletConfig
 
     name, V, s, kb = case.split(":")
@@ -170,7 +171,7 @@ def run_case(case: str, samples: int) -> list[dict]:
     overhead = 0
     for scheme in ("midpoint", "loop"):
         t0 = time.perf_counter()
-        enc = _fit_wavelet_step(remesher, WaveletParams(V, s, "draco", 10,
+        enc = fit_wavelet_step(remesher, WaveletParams(V, s, "draco", 10,
                                                         WaveletConfig(scheme=scheme)), budget)
         if scheme == "loop":
             from nmc.bitstream import SectionId, read_container

@@ -2,7 +2,7 @@
 
 Fixed remesh (default armadillo, V_coarse = 1000, s = 3, Draco base at 10 bits); for every
 variant the quantization step is bisected so the file is the largest within the budget
-(:func:`nmc.rate._fit_wavelet_step`), then decoded and scored with the full metric.
+(:func:`nmc.rate.fit_wavelet_step`), then decoded and scored with the full metric.
 
 Variants: the subdivision the displacements add to (Loop, the default, or the paper's midpoint),
 the displacement parametrization (frame ``normal`` / ``local`` / ``xyz``, targets
@@ -35,10 +35,11 @@ def main() -> None:
     ap.add_argument("--samples", type=int, default=1_000_000)
     args = ap.parse_args()
 
-    from nmc.codec import Remesher, WaveletParams
+    from nmc.codecs.wavelet import WaveletParams
     from nmc.mesh.io import load_mesh
     from nmc.metrics import ReferenceEvaluator
-    from nmc.rate import _fit_wavelet_step
+    from nmc.rate import fit_wavelet_step
+    from nmc.remesh import Remesher
     from nmc.wavelet import WaveletConfig
 
     path = next(p for p in SHARED.glob(f"{args.mesh}.*"))
@@ -66,7 +67,7 @@ def main() -> None:
     rows = []
     for name, params in variants.items():
         t0 = time.perf_counter()
-        enc = _fit_wavelet_step(rem, params, budget)
+        enc = fit_wavelet_step(rem, params, budget)
         if enc is None:
             rows.append({"variant": name, "fits": False})
             continue

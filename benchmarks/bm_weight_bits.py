@@ -2,8 +2,8 @@
 
 One field (the ``paper-85KB`` network on armadillo, ``--epochs`` epochs of the paper-shaped
 schedule, one torch thread) is trained once and then quantized per tensor at each bit width and
-entropy coded exactly as ``nmc compress`` does (:func:`nmc.codec.encode_neural` with the trained
-field); every file is decoded and scored against the original. This is post-training
+entropy coded exactly as ``nmc compress`` does (:func:`nmc.codecs.neural.encode_neural` with the
+trained field); every file is decoded and scored against the original. This is post-training
 quantization: ``nmc compress --weight-bits`` below 8 also fine-tunes the field quantization-aware,
 which ``benchmarks/bm_neural_levers.py`` measures.
 
@@ -29,10 +29,11 @@ def main() -> None:
     ap.add_argument("--samples", type=int, default=300_000)
     args = ap.parse_args()
 
-    from nmc.codec import NeuralParams, Remesher, encode_neural
+    from nmc.codecs.neural import NeuralParams, encode_neural
     from nmc.field import get_preset
     from nmc.mesh.io import load_mesh
     from nmc.metrics import ReferenceEvaluator
+    from nmc.remesh import Remesher
 
     mesh = load_mesh(MESH)
     ev = ReferenceEvaluator(mesh, samples=args.samples)

@@ -82,8 +82,10 @@ class Runner:
 
     def run(self, budget: int) -> dict:
         """Encode, decode and evaluate at one budget; returns the run record."""
-        from nmc.codec import Remesher, decompress, qsdrc_search
+        from nmc.codecs.draco import qsdrc_search
+        from nmc.decode import decompress
         from nmc.mesh.io import save_mesh
+        from nmc.remesh import Remesher
 
         mesh = self.mesh
         t0 = time.perf_counter()

@@ -11,7 +11,7 @@ from conftest import icosphere
 
 import nmc.rate
 from nmc.batch import collect_inputs, compress_batch, format_summary, output_is_valid
-from nmc.codec import decompress
+from nmc.decode import decompress
 from nmc.errors import ConfigError, MissingDependencyError
 from nmc.mesh.core import Mesh
 from nmc.mesh.io import save_mesh
@@ -188,8 +188,9 @@ def test_wavelet_compress_is_bit_identical_and_decodes_identically():
 def test_neural_with_fixed_threads_is_bit_identical():
     import torch
 
-    from nmc.codec import NeuralParams, Remesher, encode_neural
+    from nmc.codecs.neural import NeuralParams, encode_neural
     from nmc.field import PRESETS, TrainConfig
+    from nmc.remesh import Remesher
 
     p = PRESETS["smoke"]
     train = TrainConfig(epochs=2, batch_size=128, prune_epochs=(1,), schedule_epochs=2,

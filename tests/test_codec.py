@@ -10,13 +10,16 @@ import pytest
 from conftest import icosphere
 
 from nmc.bitstream import read_header
-from nmc.codec import NeuralParams, Remesher, WaveletParams, decompress, encode_neural, info
-from nmc.codec import encode_wavelet as _encode_wavelet
+from nmc.codecs.neural import NeuralParams, encode_neural
+from nmc.codecs.wavelet import WaveletParams
+from nmc.codecs.wavelet import encode_wavelet as _encode_wavelet
+from nmc.decode import decompress, info
 from nmc.errors import BudgetError, ConfigError, CorruptFileError, NMCError
 from nmc.field import PRESETS
 from nmc.mesh.core import Mesh
 from nmc.metrics import evaluate
 from nmc.rate import CompressConfig, compress
+from nmc.remesh import Remesher
 from nmc.wavelet import WaveletConfig
 
 
@@ -272,12 +275,12 @@ def test_a_wavelet_file_without_the_scheme_entry_is_midpoint(remesher):
 
 
 def test_loop_beats_midpoint_at_the_same_budget(mesh, remesher):
-    from nmc.rate import _fit_wavelet_step
+    from nmc.rate import fit_wavelet_step
 
     err = {}
     for scheme in ("midpoint", "loop"):
         p = WaveletParams(80, 3, "draco", 10, WaveletConfig(scheme=scheme))
-        enc = _fit_wavelet_step(remesher, p, 2500)
+        enc = fit_wavelet_step(remesher, p, 2500)
         assert enc.n_bytes <= 2500
         m = evaluate(mesh, enc.mesh, samples=50_000)
         err[scheme] = (m.d_pm, m.d_norm_deg)

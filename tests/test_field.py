@@ -380,7 +380,7 @@ def test_target_normals_are_the_face_normals_of_the_nearest_point():
 
 
 def test_qat_beats_post_training_quantization_at_3_bits(data):
-    from nmc.codec import quantize_model
+    from nmc.codecs.neural import quantize_model
     from nmc.coding.quantize import dequantize
 
     cfg = replace(TINY_TRAIN, epochs=80, prune_density=1.0)

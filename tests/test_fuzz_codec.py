@@ -1,7 +1,7 @@
 """Fuzz test of the full decoder: >= 1,000 mutated real ``.nmc`` files raise only NMCError.
 
 Unlike tests/test_fuzz_container.py, which stops before the network runs, this decodes all the
-way with :func:`nmc.codec.decompress` (Draco, subdivision, the field or the inverse wavelet) on
+way with :func:`nmc.decode.decompress` (Draco, subdivision, the field or the inverse wavelet) on
 files the encoder really wrote, one per codec. Mutations reuse that file's generator. The child
 process runs with its address space limited to its start-up size plus 1 GiB.
 """
@@ -24,16 +24,12 @@ CHILD_TIMEOUT = 240
 def _base_files() -> list[bytes]:
     from conftest import icosphere
 
-    from nmc.codec import (
-        NeuralParams,
-        Remesher,
-        WaveletParams,
-        encode_draco,
-        encode_neural,
-        encode_wavelet,
-    )
+    from nmc.codecs.draco import encode_draco
+    from nmc.codecs.neural import NeuralParams, encode_neural
+    from nmc.codecs.wavelet import WaveletParams, encode_wavelet
     from nmc.field import PRESETS, TrainConfig
     from nmc.mesh.core import Mesh
+    from nmc.remesh import Remesher
     from nmc.wavelet import WaveletConfig
 
     v, f = icosphere(2)
@@ -55,7 +51,7 @@ def _base_files() -> list[bytes]:
 def run_cases(n_cases: int, seed: int) -> dict:
     from test_fuzz_container import _mutate
 
-    from nmc.codec import decompress
+    from nmc.decode import decompress
     from nmc.errors import NMCError
 
     rng = np.random.default_rng(seed)
@@ -88,7 +84,7 @@ def _child(n_cases: int, seed: int) -> None:
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     import torch  # noqa: F401  (start-up imports count toward the baseline)
 
-    import nmc.codec  # noqa: F401
+    import nmc.decode  # noqa: F401
 
     with open("/proc/self/statm") as f:
         vm = int(f.read().split()[0]) * resource.getpagesize()

@@ -1,7 +1,7 @@
 """Property tests of the decoder (docs/format.md): arbitrary bytes raise only NMCError.
 
 Hypothesis draws random byte strings (bare, or behind the valid magic and version), every strict
-prefix of a real wavelet file, and single-byte edits of it; :func:`nmc.codec.decompress` must
+prefix of a real wavelet file, and single-byte edits of it; :func:`nmc.decode.decompress` must
 decode or raise an :class:`~nmc.errors.NMCError`, never anything else. Prefixes are always
 rejected (the container records every section's length and checks the file ends there).
 """
@@ -14,9 +14,11 @@ from conftest import icosphere
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from nmc.codec import Remesher, WaveletParams, decompress, encode_wavelet
+from nmc.codecs.wavelet import WaveletParams, encode_wavelet
+from nmc.decode import decompress
 from nmc.errors import NMCError, TruncatedFileError
 from nmc.mesh.core import Mesh
+from nmc.remesh import Remesher
 from nmc.wavelet import WaveletConfig
 
 SETTINGS = settings(max_examples=150, deadline=None, derandomize=True,

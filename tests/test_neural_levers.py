@@ -1,4 +1,4 @@
-"""benchmarks/bm_neural_levers.py: the pieces that would move into nmc.field / nmc.codec.
+"""benchmarks/bm_neural_levers.py: the pieces that would move into nmc.field / nmc.codecs.neural.
 
 The training loop replicates nmc.field.fit bit for bit, the QAT forward sees exactly the weights
 the decoder reconstructs, latents interpolate like the subdivision operator and survive the file.
@@ -16,10 +16,12 @@ import pytest
 import torch
 from conftest import icosphere
 
-from nmc.codec import Remesher, _model_tensors, quantize_model
+from nmc.codecs.neural import model_tensors as _model_tensors
+from nmc.codecs.neural import quantize_model
 from nmc.coding.quantize import decode_tensors, dequantize, encode_tensors, quantize_tensor
 from nmc.field import PRESETS, FieldData, fit
 from nmc.mesh.core import Mesh
+from nmc.remesh import Remesher
 from nmc.subdivide import edge_lengths, one_ring, subdivide
 
 REPO = Path(__file__).resolve().parents[1]

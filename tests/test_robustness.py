@@ -1,7 +1,7 @@
 """Bad input meshes end in a valid ``.nmc`` file or a clear NMCError (paper §3.1, §5 limits).
 
 One test per class of defect. Each builds a small procedural mesh (or file), runs the real
-library (``load_mesh`` where a file is involved, ``nmc.rate.compress``, ``nmc.codec.decompress``)
+library (``load_mesh`` where a file is involved, ``nmc.rate.compress``, ``nmc.decode.decompress``)
 and accepts exactly one of two endings: a decoded result that is sane (finite, faces in range,
 about the input's extent and close to its surface), or an :class:`~nmc.errors.NMCError` whose
 message names the problem. Where the library currently ends otherwise, the test is marked
@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from conftest import icosphere
 
-from nmc.codec import decompress, info
+from nmc.decode import decompress, info
 from nmc.errors import (
     EmptyMeshError,
     InvalidCoordinatesError,

@@ -26,6 +26,11 @@ from nmc.errors import ConfigError, CorruptFileError, GeometryError
 
 METHODS = ("draco", "raw")
 
+
+class BaseMeshBitsError(GeometryError):
+    """The Draco grid is too coarse for this base mesh: vertices collide on it, or Draco changed
+    the mesh in a way that cannot be related to the coarse mesh. More base-mesh bits may help."""
+
 #: Draco compression level used for base meshes (10 = smallest).
 DRACO_LEVEL = 10
 
@@ -186,7 +191,7 @@ def code_base_mesh(vertices: np.ndarray, faces: np.ndarray, method: str = "draco
         # and every decoded face is an original face, which is all the SSP map needs.
         vmap = cKDTree(v).query(dv)[1].astype(np.int64)
     else:
-        raise GeometryError(
+        raise BaseMeshBitsError(
             f"Draco changed the base mesh size ({len(v)}->{len(dv)} vertices, "
             f"{len(f)}->{len(df)} faces) in a way nmc cannot relate to the coarse mesh; "
             "use more base-mesh bits"
@@ -265,7 +270,7 @@ def _match_faces(f: np.ndarray, df: np.ndarray, vmap: np.ndarray) -> tuple[np.nd
     pos = np.minimum(pos, len(order) - 1)
     ok = key_o[order][pos] == key_d
     if not ok.all():
-        raise GeometryError(
+        raise BaseMeshBitsError(
             f"{int((~ok).sum())} decoded base-mesh faces have no counterpart in the coarse mesh; "
             "use more base-mesh bits"
         )
@@ -289,7 +294,7 @@ def _match_vertices(v: np.ndarray, f: np.ndarray, dv: np.ndarray, df: np.ndarray
     if ambiguous.any():
         vmap = _resolve_by_faces(v, f, dv, df, vmap, ambiguous)
     if len(np.unique(vmap)) != len(v):
-        raise GeometryError(
+        raise BaseMeshBitsError(
             "could not relate the Draco-decoded base mesh to the coarse mesh (vertices collide on "
             "the quantization grid); use more base-mesh bits"
         )
@@ -325,7 +330,7 @@ def _resolve_by_faces(v, f, dv, df, vmap, ambiguous):  # noqa: ANN001 - rare pat
                         pending.discard(x)
                         progress = True
     if pending:
-        raise GeometryError(
+        raise BaseMeshBitsError(
             f"{len(pending)} base-mesh vertices collide on the Draco grid and cannot be told "
             "apart; use more base-mesh bits"
         )

@@ -165,7 +165,7 @@ def cmd_compress_batch(args: argparse.Namespace) -> int:
 
 
 def cmd_decompress(args: argparse.Namespace) -> int:
-    from nmc.codec import decompress
+    from nmc.decode import decompress
     from nmc.mesh.io import MeshFileNotFoundError, save_mesh
 
     src = Path(args.input)
@@ -179,7 +179,7 @@ def cmd_decompress(args: argparse.Namespace) -> int:
 
 
 def cmd_info(args: argparse.Namespace) -> int:
-    from nmc.codec import info
+    from nmc.decode import info
     from nmc.mesh.io import MeshFileNotFoundError
 
     src = Path(args.input)
@@ -210,19 +210,20 @@ def cmd_info(args: argparse.Namespace) -> int:
 def cmd_remesh(args: argparse.Namespace) -> int:
     from nmc.mesh.core import Mesh
     from nmc.mesh.io import load_mesh, save_mesh
-    from nmc.remesh import ssp_remesh
+    from nmc.remesh import Remesher
 
     out = _out_path(args.output, args.force, [args.mesh])
     coarse_out = _out_path(args.coarse_out, args.force, [args.mesh]) if args.coarse_out else None
-    mesh = load_mesh(args.mesh)
-    res = ssp_remesh(mesh, args.coarse_vertices, args.subdivisions, cost=args.cost,
-                     progress=True)
+    remesher = Remesher(load_mesh(args.mesh), progress=True, cost=args.cost)
+    res = remesher.remesh(args.coarse_vertices, args.subdivisions, base_coding=None)
     fine = res.level(args.subdivisions)
-    save_mesh(out, fine, overwrite=True)
+    frame = remesher.frame
+    save_mesh(out, Mesh(frame.invert(fine.vertices), fine.faces), overwrite=True)
     msg = f"wrote {out} ({fine.n_vertices} vertices, {fine.n_faces} faces; worst clamp " \
           f"{res.worst_clamp:.1e})"
     if coarse_out is not None:
-        save_mesh(coarse_out, Mesh(res.coarse.vertices, res.coarse.faces), overwrite=True)
+        save_mesh(coarse_out, Mesh(frame.invert(res.coarse.vertices), res.coarse.faces),
+                  overwrite=True)
         msg += f"; coarse mesh {coarse_out} ({res.coarse.n_vertices} vertices)"
     sys.stdout.write(msg + "\n")
     return 0

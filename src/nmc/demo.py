@@ -59,9 +59,11 @@ def format_table(rows: list[DemoRow]) -> str:
 def run_demo(quick: bool = False, output_dir: Path = Path("demo-output"), seed: int = 0,
              stream=sys.stdout) -> list[DemoRow]:
     """Run the demo and print its table to ``stream``; returns the rows."""
-    from nmc.codec import Remesher, decompress, qsdrc_search
+    from nmc.codecs.draco import qsdrc_search
+    from nmc.decode import decompress
     from nmc.metrics import ReferenceEvaluator
     from nmc.rate import CompressConfig, compress
+    from nmc.remesh import Remesher
     from nmc.render import render_side_by_side, save_png
 
     resolution, budgets, samples = DEMO_SETTINGS["quick" if quick else "full"]

@@ -20,7 +20,7 @@ searches, per mesh, for the configuration that fits a requested budget ``B``:
 Across all candidates the lowest product ``d_pm * d_norm`` wins: both errors count, each by its
 relative change (a candidate 10 % lower in d_pm and more than 10 % higher in d_norm loses).
 
-Every candidate's size and search error is returned in :attr:`nmc.codec.Encoded.candidates`.
+Every candidate's size and search error is returned in :attr:`nmc.codecs.Encoded.candidates`.
 """
 
 from __future__ import annotations
@@ -32,23 +32,30 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from nmc.codec import (
-    CODECS,
-    Encoded,
-    NeuralParams,
-    Remesher,
-    WaveletParams,
-    encode_draco,
-    encode_neural,
-    encode_wavelet,
-)
-from nmc.errors import BudgetError, ConfigError, GeometryError
+from nmc.basemesh import BaseMeshBitsError
+from nmc.codecs.base import Encoded
+from nmc.codecs.draco import DracoParams
+from nmc.codecs.neural import NeuralParams
+from nmc.codecs.registry import by_name, names
+from nmc.codecs.wavelet import WaveletParams
+from nmc.errors import BudgetError, ConfigError, GeometryError, NMCError
 from nmc.mesh.core import Mesh
+from nmc.remesh import Remesher
 from nmc.wavelet import WaveletConfig
 
 log = logging.getLogger(__name__)
 
-__all__ = ["CompressConfig", "compress", "field_parameters", "neural_params_for"]
+__all__ = [
+    "CODECS",
+    "CompressConfig",
+    "compress",
+    "field_parameters",
+    "fit_wavelet_step",
+    "neural_params_for",
+]
+
+#: Codec names accepted by ``nmc compress --codec``.
+CODECS = ("auto", *names())
 
 
 @dataclass(frozen=True)
@@ -77,6 +84,10 @@ class CompressConfig:
     """Include the neural field in ``auto`` (None: only when CUDA is available)."""
     base_coding: str = "draco"
     """Base-mesh coding, ``"draco"`` or ``"raw"`` (the paper's)."""
+    base_bits: int | None = None
+    """Draco position bits of the base mesh (None: the search's own, 10 for the wavelet search
+    with retries at 12 and 14 bits where vertices collide on the grid, 11 for the neural
+    field)."""
     weight_bits: int = 8
     """Neural weight bit width (4–8)."""
     threads: int | None = None
@@ -98,6 +109,8 @@ class CompressConfig:
             raise ConfigError(f"weight_bits must be in 4..8, got {self.weight_bits}")
         if self.threads is not None and self.threads < 1:
             raise ConfigError(f"threads must be >= 1 or None, got {self.threads}")
+        if self.base_bits is not None and not 1 <= self.base_bits <= 30:
+            raise ConfigError(f"base_bits must be in 1..30 or None, got {self.base_bits}")
         if self.base_coding not in ("draco", "raw"):
             raise ConfigError(f"base_coding must be 'draco' or 'raw', got {self.base_coding!r}")
 
@@ -124,13 +137,46 @@ def _row(enc: Encoded, score: tuple[float, float], **kw) -> dict:
             **{k: v for k, v in enc.params.items() if not isinstance(v, dict)}, **kw}
 
 
-def _pick(found: list[tuple[Encoded, tuple[float, float]]]) -> tuple[Encoded, tuple]:
+def _pick(found: list[tuple]) -> tuple:
     """The lowest ``d_pm * d_norm`` (ties: the lower d_pm, then the first found).
 
+    ``found`` holds ``(candidate, (d_pm, d_norm), ...)`` tuples; the whole tuple is returned.
     One error alone can hide the other: armadillo at 85 KB, the wavelet file is 11 % lower in
     d_pm than QS-DRC (1.04 against 1.17) but 35 % higher in d_norm (4.4° against 3.3°).
     """
     return min(found, key=lambda f: (f[1][0] * f[1][1], f[1][0]))
+
+
+class _Candidates:
+    """The candidate table of one ``compress`` call: a row per try, fitting files scored.
+
+    Every try adds one row: a file (its size, search error and configuration), or a failure
+    (``"error"``: why it did not give a file). ``found`` holds ``(Encoded, score, row index)``
+    of the files, so the chosen row is marked by identity, never by matching values.
+    """
+
+    def __init__(self, score: _Scorer | None) -> None:
+        self.score = score
+        self.rows: list[dict] = []
+        self.found: list[tuple[Encoded, tuple[float, float], int]] = []
+
+    def add(self, enc: Encoded) -> tuple[Encoded, tuple[float, float], int]:
+        e = self.score(enc) if self.score is not None else (float("nan"), float("nan"))
+        entry = (enc, e, len(self.rows))
+        self.rows.append(_row(enc, e))
+        self.found.append(entry)
+        return entry
+
+    def fail(self, codec: str, error: Exception | str, **desc) -> None:
+        self.rows.append({"codec": codec, **desc, "error": str(error)})
+
+    def choose(self) -> Encoded:
+        """The best file, with every row marked ``chosen`` (True for its row only)."""
+        enc, _, index = _pick(self.found)
+        for i, r in enumerate(self.rows):
+            r["chosen"] = i == index
+        enc.candidates = self.rows
+        return enc
 
 
 # --- wavelet ----------------------------------------------------------------------------------
@@ -176,8 +222,14 @@ def _wavelet_candidates(n_vertices: int, budget: int) -> list[tuple[int, int]]:
     return out
 
 
-def _fit_wavelet_step(remesher: Remesher, params: WaveletParams, budget: int) -> Encoded | None:
+#: Base-mesh bits a wavelet candidate is tried with again, in turn, when its base mesh's
+#: vertices collide on the Draco grid at fewer bits (:class:`nmc.basemesh.BaseMeshBitsError`).
+RETRY_BASE_BITS = (12, 14)
+
+
+def fit_wavelet_step(remesher: Remesher, params: WaveletParams, budget: int) -> Encoded | None:
     """Bisect the quantization step for the largest file within ``budget`` (None if none fits)."""
+    codec = by_name("wavelet")
     remesher.remesh(params.coarse_vertices, params.subdivisions, params.base_coding,
                     params.base_bits, params.targets,
                     params.wavelet.scheme)  # remeshing errors are real errors
@@ -185,7 +237,7 @@ def _fit_wavelet_step(remesher: Remesher, params: WaveletParams, budget: int) ->
     def size_at(step: float) -> int | None:
         try:
             p = replace(params, wavelet=replace(params.wavelet, step=step))
-            return encode_wavelet(remesher, p, decode=False).n_bytes
+            return codec.encode(remesher, p, decode=False).n_bytes
         except ConfigError:  # a step so fine that a coefficient overflows the coder
             return None
 
@@ -200,46 +252,51 @@ def _fit_wavelet_step(remesher: Remesher, params: WaveletParams, budget: int) ->
             hi = mid
         else:
             lo = mid
-    return encode_wavelet(remesher, replace(params, wavelet=replace(params.wavelet,
-                                                                     step=2.0**hi)))
+    return codec.encode(remesher, replace(params, wavelet=replace(params.wavelet,
+                                                                   step=2.0**hi)))
 
 
-def _search_wavelet(remesher: Remesher, budget: int, cfg: CompressConfig, score: _Scorer,
-                    rows: list) -> list[tuple[Encoded, tuple[float, float]]]:
-    """Every wavelet candidate that fits ``budget``, scored (rows of the candidate table added).
+def _search_wavelet(remesher: Remesher, budget: int, cfg: CompressConfig,
+                    table: _Candidates) -> list[GeometryError]:
+    """Add every wavelet candidate to ``table``; return the errors of those that failed.
 
     Each (V, s) of :func:`_wavelet_candidates` on the Loop subdivision, then the best of those
     once more on the midpoint subdivision: Loop wins on smooth and organic shapes, the midpoint
     rule on meshes of flat faces and sharp edges (fandisk at 8 KB: d_pm 2.45 against 11.59,
-    ``benchmarks/bm_subdivision.py``).
+    ``benchmarks/bm_subdivision.py``). A candidate whose base-mesh vertices collide on the Draco
+    grid is tried again with :data:`RETRY_BASE_BITS`.
     """
-    found = []
-    error: GeometryError | None = None
+    errors: list[GeometryError] = []
+    params_of: dict[int, WaveletParams] = {}
+    bits = cfg.base_bits if cfg.base_bits is not None else SEARCH_BASE_BITS
 
     def attempt(params: WaveletParams) -> None:
-        nonlocal error
-        try:
-            enc = _fit_wavelet_step(remesher, params, budget)
-        except GeometryError as e:  # this base mesh cannot be coded: try the others
-            rows.append({"codec": "wavelet", "coarse_vertices": params.coarse_vertices,
-                         "subdivisions": params.subdivisions, "base_bits": params.base_bits,
-                         "scheme": params.wavelet.scheme, "error": str(e)})
-            error = e
+        ladder = [params.base_bits, *(b for b in RETRY_BASE_BITS if b > params.base_bits)]
+        for b in ladder if params.base_coding == "draco" else ladder[:1]:
+            p = replace(params, base_bits=b)
+            desc = {"coarse_vertices": p.coarse_vertices, "subdivisions": p.subdivisions,
+                    "base_bits": b, "scheme": p.wavelet.scheme}
+            try:
+                enc = fit_wavelet_step(remesher, p, budget)
+            except GeometryError as e:  # this base mesh cannot be coded: try the others
+                table.fail("wavelet", e, **desc)
+                errors.append(e)
+                if isinstance(e, BaseMeshBitsError):
+                    continue
+                return
+            if enc is None:
+                table.fail("wavelet", f"no quantization step fits {budget} bytes", **desc)
+            else:
+                params_of[table.add(enc)[2]] = p
             return
-        if enc is not None:
-            e = score(enc)
-            rows.append(_row(enc, e))
-            found.append((enc, e))
 
     for v, s in _wavelet_candidates(remesher.mesh.n_vertices, budget):
-        attempt(WaveletParams(v, s, cfg.base_coding, SEARCH_BASE_BITS))
-    if found:
-        best = _pick(found)[0].params
-        attempt(WaveletParams(best["coarse_vertices"], best["subdivisions"], cfg.base_coding,
-                              SEARCH_BASE_BITS, WaveletConfig(scheme="midpoint")))
-    if not found and error is not None:
-        raise error
-    return found
+        attempt(WaveletParams(v, s, cfg.base_coding, bits))
+    wavelet = [f for f in table.found if f[2] in params_of]
+    if wavelet:
+        best = params_of[_pick(wavelet)[2]]
+        attempt(replace(best, wavelet=WaveletConfig(scheme="midpoint")))
+    return errors
 
 
 # --- neural -----------------------------------------------------------------------------------
@@ -287,24 +344,31 @@ def neural_params_for(budget: int, n_vertices: int, cfg: CompressConfig) -> Neur
     if cfg.epochs is not None:
         train = replace(train, epochs=cfg.epochs)
     return NeuralParams(coarse_vertices=v, subdivisions=s, base_coding=cfg.base_coding,
-                        base_bits=11, weight_bits=cfg.weight_bits,
+                        base_bits=_neural_base_bits(cfg), weight_bits=cfg.weight_bits,
                         field=FieldConfig(hidden_layers=l_, width=k, ring_layers=min(4, l_)),
                         train=train)
 
 
+#: Base-mesh bits of the neural field (the paper's table has no base-mesh coding).
+NEURAL_BASE_BITS = 11
+
+
+def _neural_base_bits(cfg: CompressConfig) -> int:
+    return cfg.base_bits if cfg.base_bits is not None else NEURAL_BASE_BITS
+
+
 def _fit_neural_budget(remesher: Remesher, params: NeuralParams, budget: int | None,
                        cfg: CompressConfig) -> Encoded:
-    enc = encode_neural(remesher, params, device=cfg.device, seed=cfg.seed,
-                        progress=cfg.progress)
+    codec = by_name("neural")
+    enc = codec.encode(remesher, params, device=cfg.device, seed=cfg.seed, progress=cfg.progress)
     if budget is None or enc.n_bytes <= budget:
         return enc
-    fitted = enc.fitted  # type: ignore[attr-defined]
     lo, hi = 0.0, 1.0  # extra density: lo fits (after search), hi does not
     best = None
     for _ in range(10):
         mid = 0.5 * (lo + hi)
-        e = encode_neural(remesher, replace(params, extra_density=mid), fitted=fitted,
-                          progress=False)
+        e = codec.encode(remesher, replace(params, extra_density=mid), fitted=enc.fitted,
+                         progress=False)
         if e.n_bytes <= budget:
             lo, best = mid, e
             if e.n_bytes >= 0.97 * budget:
@@ -316,7 +380,6 @@ def _fit_neural_budget(remesher: Remesher, params: NeuralParams, budget: int | N
             f"the neural field does not fit {budget} bytes even fully pruned (the base mesh "
             "alone may be too large); give a larger --size or use --codec wavelet"
         )
-    best.fitted = fitted  # type: ignore[attr-defined]
     return best
 
 
@@ -325,7 +388,8 @@ def _neural(remesher: Remesher, cfg: CompressConfig) -> Encoded:
 
     if cfg.preset is not None:
         p = get_preset(cfg.preset, **({"epochs": cfg.epochs} if cfg.epochs else {}))
-        params = NeuralParams(p.coarse_vertices, p.subdivisions, cfg.base_coding, 11,
+        params = NeuralParams(p.coarse_vertices, p.subdivisions, cfg.base_coding,
+                              _neural_base_bits(cfg),
                               cfg.weight_bits, p.field, p.train)
     else:
         params = neural_params_for(cfg.size, remesher.mesh.n_vertices, cfg)
@@ -350,64 +414,65 @@ def compress(mesh: Mesh, cfg: CompressConfig, *, remesher: Remesher | None = Non
              qsdrc=None) -> Encoded:
     """Compress ``mesh`` under ``cfg`` (see the module docstring).
 
-    ``remesher`` (a :class:`~nmc.codec.Remesher` of ``mesh``) and ``qsdrc`` (a
-    :func:`~nmc.codec.qsdrc_search` of it) carry decimations over from earlier calls, e.g. when
-    one mesh is compressed at several budgets.
+    ``remesher`` (a :class:`~nmc.remesh.Remesher` of ``mesh``) and ``qsdrc`` (a
+    :func:`~nmc.codecs.draco.qsdrc_search` of it) carry decimations over from earlier calls, e.g.
+    when one mesh is compressed at several budgets.
 
     Returns
     -------
     Encoded
-        The chosen file, its reconstruction and every candidate tried.
+        The chosen file, its reconstruction and every candidate tried (``candidates``: one row
+        per try; failed tries carry an ``error``, the chosen one ``chosen: True``).
 
     Raises
     ------
     BudgetError
         When no codec fits the budget.
+    GeometryError
+        When every candidate failed and one failed on the geometry (e.g. a base mesh that
+        cannot be coded).
     """
     t0 = time.perf_counter()
     remesher = remesher or Remesher(mesh, progress=cfg.progress)
-    rows: list[dict] = []
     if cfg.codec == "neural" or (cfg.codec == "auto" and cfg.preset is not None):
         enc = _neural(remesher, cfg)
         enc.candidates = [_row(enc, (float("nan"), float("nan")))]
         enc.seconds = time.perf_counter() - t0
         return enc
+    draco = by_name("draco")
+    draco_params = DracoParams(cfg.size, cfg.seed, cfg.search_samples)
     if cfg.codec == "draco":
-        enc = encode_draco(mesh, cfg.size, seed=cfg.seed, search_samples=cfg.search_samples,
-                           progress=cfg.progress, search=qsdrc)
+        enc = draco.encode(remesher, draco_params, progress=cfg.progress, search=qsdrc)
         enc.candidates = [_row(enc, (float("nan"), float("nan")))]
         enc.seconds = time.perf_counter() - t0
         return enc
-    score = _Scorer(mesh, cfg.search_samples, cfg.seed)
-    found = _search_wavelet(remesher, cfg.size, cfg, score, rows)
+    table = _Candidates(_Scorer(remesher.mesh, cfg.search_samples, cfg.seed))
+    errors: list[NMCError] = list(_search_wavelet(remesher, cfg.size, cfg, table))
     if cfg.codec == "auto":
         try:
-            d = encode_draco(mesh, cfg.size, seed=cfg.seed, search_samples=cfg.search_samples,
-                             search=qsdrc)
-            e = score(d)
-            rows.append(_row(d, e))
-            found.append((d, e))
-        except BudgetError:
-            pass
+            table.add(draco.encode(remesher, draco_params, search=qsdrc))
+        except BudgetError as e:
+            table.fail("draco", e, fits=False)
+        except NMCError as e:
+            table.fail("draco", e)
+            errors.append(e)
         use_neural = cfg.neural_in_auto if cfg.neural_in_auto is not None else _cuda()
         if use_neural:
-            n = _neural(remesher, cfg)
-            e = score(n)
-            rows.append(_row(n, e))
-            found.append((n, e))
-    if not found:
+            try:
+                table.add(_neural(remesher, cfg))
+            except BudgetError as e:
+                table.fail("neural", e, fits=False)
+            except GeometryError as e:
+                table.fail("neural", e)
+                errors.append(e)
+    remesher.clear_remeshes()  # a remesher shared across budgets keeps only its decimations
+    if not table.found:
+        if errors:
+            raise errors[-1]
         raise BudgetError(
             f"nothing fits {cfg.size} bytes: even the coarsest base mesh with the coarsest "
             "displacements is larger; give a larger --size"
         )
-    enc, _ = _pick(found)
-    remesher.clear_remeshes()  # a remesher shared across budgets keeps only its decimations
-    for r in rows:
-        r["chosen"] = False
-    for r in rows:
-        if r["codec"] == enc.codec and r.get("bytes") == enc.n_bytes:
-            r["chosen"] = True
-            break
-    enc.candidates = rows
+    enc = table.choose()
     enc.seconds = time.perf_counter() - t0
     return enc

@@ -1,69 +1,108 @@
-"""SSP ground-truth remesh and the training data of the displacement field.
+"""SSP remeshing: the one remesh front end of every encoder, and the field's training data.
 
 Implements §3.3 ("Generating Training Data") of *Mesh Compression with Quantized Neural
 Displacement Fields*: decimate the original with QSlim + successive self-parameterization
-(:mod:`nmc.decimate`), midpoint-subdivide the coarse mesh ``s`` times (:mod:`nmc.subdivide`), and
-map every subdivided vertex p through the bijection f_SSP onto the original surface. The targets
-are f(p); the displacements F(p) = f(p) - p are what the network learns::
+(:mod:`nmc.decimate`), subdivide the coarse mesh ``s`` times (:mod:`nmc.subdivide`), and map every
+subdivided vertex p through the bijection f_SSP onto the original surface. The targets are f(p);
+the displacements F(p) = f(p) - p are what the codecs code::
 
     original --SSP decimate--> coarse (QSlim positions)
+                                  |  optionally: code the base mesh (nmc.basemesh) and go on
+                                  |  from the *decoded* base mesh, as the decoder will
                                   |  subdivide s times: p = S @ coarse_vertices,
                                   |  each p = (coarse face g, barycentric beta)
                                   v
               f(p) = coarse->fine SSP map of (g, beta)   (exactly on the original surface)
 
-The decoder only knows the (possibly quantized) coarse positions, so :func:`training_data` can
-replace p by ``S @ decoded_coarse_vertices`` while keeping f(p) at the same (g, beta).
+:func:`remesh_from_decimation` is the one routine that subdivides and maps (with or without a
+coded base mesh). :class:`Remesher` is the front end: it takes the input through
+:func:`nmc.prepare.prepare_input` (validate, unit frame, manifold), caches decimations and
+remeshes by configuration, and is what ``nmc compress`` and ``nmc remesh`` use. :func:`ssp_remesh`
+runs the same routine on a mesh that is already manifold, in that mesh's own frame.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import time
+from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
+from nmc.basemesh import CodedBaseMesh, code_base_mesh
 from nmc.decimate.query import coarse_to_fine, fine_points
 from nmc.decimate.ssp import Decimation, SSPConfig, decimate
 from nmc.errors import ConfigError, GeometryError
-from nmc.mesh.core import Mesh
+from nmc.mesh.core import Frame, Mesh
+from nmc.prepare import Prepared, prepare_input
 from nmc.subdivide import Subdivision, edge_lengths, one_ring, subdivide
+
+__all__ = [
+    "Remesh",
+    "RemeshParams",
+    "RemeshResult",
+    "Remesher",
+    "TrainingData",
+    "remesh_from_decimation",
+    "ssp_remesh",
+    "training_data",
+]
 
 
 @dataclass(frozen=True)
-class RemeshResult:
-    """Result of :func:`ssp_remesh`.
+class Remesh:
+    """A subdivided base mesh and the SSP image of every subdivided vertex.
 
     Attributes
     ----------
     coarse : Mesh
-        The decimated mesh at its QSlim positions.
+        The mesh that was subdivided: the decoded base mesh when one was coded, else the
+        decimated mesh at its QSlim positions.
     subdivision : Subdivision
-        Midpoint subdivision of ``coarse``; ``subdivision.vertices`` are the points p.
+        Subdivision of ``coarse``; ``subdivision.vertices`` are the points p.
     targets : (N, 3) float64
-        f(p): the SSP image of every subdivided vertex, on the original surface.
-    displacements : (N, 3) float64
-        ``targets - subdivision.vertices``.
-    target_face : (N,) int64
-        Input face (index into the mesh passed to :func:`ssp_remesh`) holding each target.
-    target_barycentric : (N, 3) float64
-        Barycentric coordinates of each target in the input face's corner order.
+        f(p): the image of every subdivided vertex on the original surface (SSP, or along the
+        base normal for ``targets="normal"`` of :meth:`Remesher.remesh`).
+    target_face : (N,) int64 or None
+        Face (of the mesh that was decimated) holding each SSP target; None for normal targets.
+    target_barycentric : (N, 3) float64 or None
+        Barycentric coordinates of each SSP target in that face's corner order.
     decimation : Decimation
         The decimation record (coarse mesh, collapse records, maps to the cleaned input).
     worst_clamp : float
         Largest negative barycentric clamped by the map.
+    coded : CodedBaseMesh or None
+        The coded base mesh (``coded.data`` is the BASE_MESH payload), if one was coded.
+    coarse_vertices, subdivisions : int
+        The configuration (requested coarse size, s).
+    decimate_seconds : float
+        Time of the SSP decimation this remesh was built from (0 when not measured).
     """
 
     coarse: Mesh
     subdivision: Subdivision
     targets: np.ndarray
-    displacements: np.ndarray
-    target_face: np.ndarray
-    target_barycentric: np.ndarray
+    target_face: np.ndarray | None
+    target_barycentric: np.ndarray | None
     decimation: Decimation
     worst_clamp: float
+    coded: CodedBaseMesh | None = None
+    coarse_vertices: int = 0
+    subdivisions: int = 0
+    decimate_seconds: float = 0.0
+
+    @property
+    def positions(self) -> np.ndarray:
+        """(N, 3) subdivided positions p."""
+        return self.subdivision.vertices
+
+    @property
+    def displacements(self) -> np.ndarray:
+        """(N, 3) ``targets - positions``."""
+        return self.targets - self.subdivision.vertices
 
     def level(self, level: int, mapped: bool = True) -> Mesh:
-        """The level-``level`` mesh, at SSP images (``mapped``) or at subdivided positions."""
+        """The level-``level`` mesh, at the targets (``mapped``) or at subdivided positions."""
         sub = self.subdivision
         if not 0 <= level <= sub.levels:
             raise ConfigError(f"level must lie in 0..{sub.levels}, got {level}")
@@ -71,6 +110,22 @@ class RemeshResult:
         faces = subdivide(self.coarse.vertices, self.coarse.faces, level).faces
         pts = self.targets if mapped else sub.vertices
         return Mesh(pts[:n], faces)
+
+
+#: The former name of :class:`Remesh`.
+RemeshResult = Remesh
+
+
+@dataclass(frozen=True)
+class RemeshParams:
+    """The remesh part of a codec configuration (shared by the neural and wavelet codecs)."""
+
+    coarse_vertices: int = 1000
+    subdivisions: int = 3
+    base_coding: str = "draco"
+    """``"draco"`` or ``"raw"`` (the paper's float32 layout)."""
+    base_bits: int = 11
+    """Draco position bits of the base mesh."""
 
 
 @dataclass(frozen=True)
@@ -104,13 +159,16 @@ class TrainingData:
 
 
 def ssp_remesh(mesh: Mesh, coarse_vertices: int, subdivisions: int, *, cost: str = "qslim",
-               progress: bool = True, config: SSPConfig | None = None) -> RemeshResult:
-    """Decimate with SSP, subdivide, and map every subdivided vertex onto the original.
+               progress: bool = True, config: SSPConfig | None = None) -> Remesh:
+    """Decimate with SSP, subdivide, and map every subdivided vertex onto ``mesh``.
+
+    The mesh is used as it is, in its own frame: give a manifold, consistently oriented mesh
+    (holes and several components are fine), e.g. :attr:`nmc.prepare.Prepared.unit`; an input
+    straight from a file goes through :class:`Remesher` instead.
 
     Parameters
     ----------
     mesh : Mesh
-        The original (manifold, consistently oriented; holes and several components are fine).
     coarse_vertices : int
         Target vertex count of the coarse mesh.
     subdivisions : int
@@ -122,7 +180,7 @@ def ssp_remesh(mesh: Mesh, coarse_vertices: int, subdivisions: int, *, cost: str
 
     Returns
     -------
-    RemeshResult
+    Remesh
 
     Raises
     ------
@@ -136,44 +194,155 @@ def ssp_remesh(mesh: Mesh, coarse_vertices: int, subdivisions: int, *, cost: str
     return remesh_from_decimation(dec, subdivisions)
 
 
-def remesh_from_decimation(dec: Decimation, subdivisions: int) -> RemeshResult:
-    """Subdivide an existing SSP decimation ``s`` times and map every vertex onto the original.
+def remesh_from_decimation(dec: Decimation, subdivisions: int, coded: CodedBaseMesh | None = None,
+                           scheme: str = "midpoint") -> Remesh:
+    """Subdivide a decimation's coarse mesh (or its decoded base mesh) and map every vertex.
 
     The decimation is the expensive part of :func:`ssp_remesh`; this reuses one for several
-    subdivision levels (e.g. a sweep over ``s``).
+    subdivision levels and base-mesh codings.
 
     Parameters
     ----------
     dec : Decimation
         Result of :func:`nmc.decimate.decimate` on the original mesh.
     subdivisions : int
-        Number of midpoint subdivisions s.
+        Number of subdivisions s.
+    coded : CodedBaseMesh, optional
+        The coarse mesh after coding and decoding (:func:`nmc.basemesh.code_base_mesh`): the
+        decoded mesh is subdivided, and its points are related to the SSP parameterization
+        through the decoded-to-original face correspondence.
+    scheme : str
+        Subdivision position rule (:func:`nmc.subdivide.subdivide`); the SSP images are those of
+        the parametric positions under either rule.
 
     Returns
     -------
-    RemeshResult
+    Remesh
 
     Raises
     ------
     GeometryError
         If the SSP map fails its tolerance.
     """
-    coarse = Mesh(dec.vertices, dec.faces)
-    sub = subdivide(coarse.vertices, coarse.faces, subdivisions)
-    mapped = coarse_to_fine(dec, sub.coarse_face, sub.barycentric)
+    if coded is None:
+        coarse = Mesh(dec.vertices, dec.faces)
+        sub = subdivide(coarse.vertices, coarse.faces, subdivisions, scheme)
+        face, bary = sub.coarse_face, sub.barycentric
+    else:
+        coarse = Mesh(coded.vertices, coded.faces)
+        sub = subdivide(coded.vertices, coded.faces, subdivisions, scheme)
+        face, bary = coded.to_original_barycentric(sub.coarse_face, sub.barycentric)
+    mapped = coarse_to_fine(dec, face, bary)
     targets = fine_points(dec, mapped.face, mapped.barycentric)
-    input_face = dec.fine_face_ids[mapped.face]
     # Corner order of the cleaned face equals that of the input face (same rows, renumbered).
-    return RemeshResult(
-        coarse=coarse,
-        subdivision=sub,
-        targets=targets,
-        displacements=targets - sub.vertices,
-        target_face=input_face,
-        target_barycentric=mapped.barycentric,
-        decimation=dec,
-        worst_clamp=mapped.worst_clamp,
-    )
+    return Remesh(coarse=coarse, subdivision=sub, targets=targets,
+                  target_face=dec.fine_face_ids[mapped.face],
+                  target_barycentric=mapped.barycentric, decimation=dec,
+                  worst_clamp=mapped.worst_clamp, coded=coded,
+                  coarse_vertices=len(dec.vertices), subdivisions=subdivisions)
+
+
+class Remesher:
+    """SSP remeshes of one input (in its unit frame), cached by configuration.
+
+    The input goes through :func:`nmc.prepare.prepare_input` once. Decimation is the expensive
+    step; it is run once per coarse vertex count and shared by every subdivision level and
+    base-mesh quantization tried on it.
+
+    Parameters
+    ----------
+    mesh : Mesh or Prepared
+        The input mesh in its own units, or its :class:`~nmc.prepare.Prepared` form.
+    progress : bool
+        Show progress bars during decimation.
+    cost : {"qslim", "midpoint"}
+        Decimation cost (:func:`nmc.decimate.decimate`).
+    config : SSPConfig, optional
+    """
+
+    def __init__(self, mesh: Mesh | Prepared, progress: bool = False, *, cost: str = "qslim",
+                 config: SSPConfig | None = None) -> None:
+        self.prepared = prepare_input(mesh)
+        self.progress = progress
+        self.cost = cost
+        self.config = config
+        self._decimations: dict[int, tuple[Any, float]] = {}
+        self._remeshes: dict[tuple, Remesh] = {}
+
+    @property
+    def mesh(self) -> Mesh:
+        """The input, in its own units."""
+        return self.prepared.mesh
+
+    @property
+    def frame(self) -> Frame:
+        return self.prepared.frame
+
+    @property
+    def unit(self) -> Mesh:
+        """The manifold input in the unit frame (what is decimated)."""
+        return self.prepared.unit
+
+    @property
+    def split(self) -> bool:
+        """Whether non-manifold edges or vertices were split: the decoder then closes the seams."""
+        return self.prepared.split
+
+    @property
+    def manifold_info(self):
+        return self.prepared.manifold_info
+
+    def decimation(self, coarse_vertices: int):
+        """``(Decimation, seconds)``: the SSP decimation to ``coarse_vertices`` (cached)."""
+        if coarse_vertices not in self._decimations:
+            t0 = time.perf_counter()
+            dec = decimate(self.unit.vertices, self.unit.faces, target_vertices=coarse_vertices,
+                           cost=self.cost, config=self.config, progress=self.progress)
+            self._decimations[coarse_vertices] = (dec, time.perf_counter() - t0)
+        return self._decimations[coarse_vertices]
+
+    def clear_remeshes(self) -> None:
+        """Forget the cached remeshes (large: subdivisions and targets); decimations stay."""
+        self._remeshes.clear()
+
+    def remesh(self, coarse_vertices: int, subdivisions: int, base_coding: str | None = "draco",
+               base_bits: int = 11, targets: str = "ssp", scheme: str = "midpoint") -> Remesh:
+        """Decimate, code the base mesh, subdivide the decoded base and map every vertex.
+
+        ``base_coding=None`` codes no base mesh: the QSlim positions are subdivided (``nmc
+        remesh``). ``targets="ssp"`` keeps the SSP images (the paper's); ``"normal"`` moves each
+        one to where the vertex's normal line meets the original (:mod:`nmc.targets`). ``scheme``
+        is the subdivision's position rule (:func:`nmc.subdivide.subdivide`).
+        """
+        if targets not in ("ssp", "normal"):
+            raise ConfigError(f"targets must be 'ssp' or 'normal', got {targets!r}")
+        key = (coarse_vertices, subdivisions, base_coding, base_bits if base_coding == "draco"
+               else 0, targets, scheme)
+        if key in self._remeshes:
+            return self._remeshes[key]
+        if targets == "normal":
+            from nmc.targets import normal_targets
+
+            rm = self.remesh(coarse_vertices, subdivisions, base_coding, base_bits, "ssp",
+                             scheme)
+            pts, _ = normal_targets(rm.subdivision, rm.targets, self.unit)
+            rm = replace(rm, targets=pts, target_face=None, target_barycentric=None)
+            self._remeshes[key] = rm
+            return rm
+        if not 0 <= subdivisions <= 6:
+            raise ConfigError(f"subdivisions must be in 0..6, got {subdivisions}")
+        dec, seconds = self.decimation(coarse_vertices)
+        twin = next((r for k, r in self._remeshes.items() if k[:-1] == key[:-1]), None)
+        if twin is not None:  # the other scheme: same base mesh, same parametric SSP images
+            sub = subdivide(twin.coarse.vertices, twin.coarse.faces, subdivisions, scheme)
+            rm = replace(twin, subdivision=sub)
+        else:
+            coded = None if base_coding is None else code_base_mesh(dec.vertices, dec.faces,
+                                                                    base_coding, base_bits)
+            rm = remesh_from_decimation(dec, subdivisions, coded, scheme)
+        rm = replace(rm, coarse_vertices=coarse_vertices, decimate_seconds=seconds)
+        self._remeshes[key] = rm
+        return rm
 
 
 def training_data(result: RemeshResult, coarse_vertices: np.ndarray | None = None

@@ -9,7 +9,16 @@ from __future__ import annotations
 
 from enum import IntEnum
 
-__all__ = ["ActivationId", "BaseMeshCoding", "CodecKind", "CoderId", "SectionId", "ValueType"]
+__all__ = [
+    "ActivationId",
+    "BaseMeshCoding",
+    "CodecKind",
+    "CoderId",
+    "SectionId",
+    "ValueType",
+    "WaveletFrameId",
+    "WaveletSchemeId",
+]
 
 
 class SectionId(IntEnum):
@@ -84,3 +93,25 @@ class ValueType(IntEnum):
     """UTF-8 text: varint byte length, then the bytes."""
     BYTES = 3
     """Opaque bytes: varint length, then the bytes."""
+
+
+class WaveletFrameId(IntEnum):
+    """Frame of the wavelet coefficients (``w.frame`` entry of a WAVELET header). Values are frozen.
+    """
+
+    NORMAL = 0
+    """Normal and two tangents of the base surface."""
+    LOCAL = 1
+    """The local frame of the parent edge."""
+    XYZ = 2
+    """The unit frame's axes."""
+
+
+class WaveletSchemeId(IntEnum):
+    """Subdivision rule of a WAVELET file (``w.sub`` entry). Values are frozen.
+
+    Format 1.0 files have no ``w.sub`` entry: they are MIDPOINT.
+    """
+
+    MIDPOINT = 0
+    LOOP = 1

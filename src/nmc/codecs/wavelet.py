@@ -1,0 +1,144 @@
+"""The lifting-wavelet codec (CodecKind.WAVELET): explicit displacements, beyond the paper.
+
+Encoder::
+
+    remesh (decoded base mesh, Loop or midpoint subdivision, normal or SSP targets; nmc.remesh)
+      --lifting transform + dead-zone quantizer + range coder (nmc.wavelet)--> DISPLACEMENTS,
+      BASE_MESH
+
+Every parameter of :class:`nmc.wavelet.WaveletConfig` goes in the header (:class:`WaveletFields`);
+the decoder inverts the transform on the subdivided decoded base mesh.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from nmc.bitstream.container import Container, Header
+from nmc.bitstream.ids import CodecKind, SectionId, WaveletFrameId, WaveletSchemeId
+from nmc.codecs.base import Encoded, ExtraKey
+from nmc.codecs.surface import SEAMS, SurfaceCodec, SurfaceFields, base_header
+from nmc.errors import ConfigError, CorruptFileError
+from nmc.remesh import RemeshParams
+from nmc.subdivide import Subdivision
+from nmc.wavelet import WaveletConfig
+
+__all__ = ["WaveletCodec", "WaveletFields", "WaveletParams", "encode_wavelet"]
+
+
+@dataclass(frozen=True)
+class WaveletParams(RemeshParams):
+    """One explicit-coder configuration."""
+
+    wavelet: WaveletConfig = field(default_factory=WaveletConfig)
+    targets: str = "normal"
+    """``"normal"``: along the base normal (nmc.targets; measured better for the normal frame,
+    benchmarks/bm_wavelet_ablation.py) or ``"ssp"`` (the paper's targets)."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class WaveletFields(SurfaceFields):
+    """A :class:`~nmc.wavelet.WaveletConfig` in the header."""
+
+    step: float
+    level_factor: float
+    tangent_factor: float
+    frame: WaveletFrameId
+    predict: float
+    update: float
+    deadzone: float
+    scheme: WaveletSchemeId = WaveletSchemeId.MIDPOINT
+    KEYS = (SEAMS, ExtraKey("step", "w.step", float), ExtraKey("level_factor", "w.lf", float),
+            ExtraKey("tangent_factor", "w.tf", float),
+            ExtraKey("frame", "w.frame", WaveletFrameId, what="wavelet frame"),
+            ExtraKey("predict", "w.p", float), ExtraKey("update", "w.u", float),
+            ExtraKey("deadzone", "w.dz", float),
+            # format 1.1; a file without the entry is midpoint, as every 1.0 file
+            ExtraKey("scheme", "w.sub", WaveletSchemeId, default=WaveletSchemeId.MIDPOINT,
+                     what="wavelet subdivision scheme"))
+
+    @classmethod
+    def of(cls, w: WaveletConfig, seams: int = 0) -> WaveletFields:
+        return cls(seams=seams, step=w.step, level_factor=w.level_factor,
+                   tangent_factor=w.tangent_factor, frame=WaveletFrameId[w.frame.upper()],
+                   predict=w.predict, update=w.update, deadzone=w.deadzone,
+                   scheme=WaveletSchemeId[w.scheme.upper()])
+
+    def config(self) -> WaveletConfig:
+        """The coder configuration (CorruptFileError when the values are impossible)."""
+        try:
+            return WaveletConfig(step=self.step, level_factor=self.level_factor,
+                                 tangent_factor=self.tangent_factor,
+                                 frame=self.frame.name.lower(), predict=self.predict,
+                                 update=self.update, deadzone=self.deadzone,
+                                 scheme=self.scheme.name.lower())
+        except ConfigError as e:
+            raise CorruptFileError(
+                f"header holds an impossible wavelet configuration: {e}") from e
+
+
+class WaveletCodec(SurfaceCodec):
+    """Base mesh + subdivision + lifting-wavelet coded displacements."""
+
+    kind = CodecKind.WAVELET
+    name = "wavelet"
+    fields = WaveletFields
+
+    def encode(self, remesher: Any, params: WaveletParams, *, decode: bool = True) -> Encoded:
+        """Code the displacements of a remesh with the lifting-wavelet coder.
+
+        ``decode=False`` skips decoding the file (``Encoded.mesh`` is then empty): rate control
+        uses it to measure sizes.
+        """
+        from nmc.wavelet import encode_displacements
+
+        t0 = time.perf_counter()
+        w = params.wavelet
+        rm = remesher.remesh(params.coarse_vertices, params.subdivisions, params.base_coding,
+                             params.base_bits, params.targets, w.scheme)
+        stream, _ = encode_displacements(rm.displacements, rm.subdivision, w)
+        header = Header(**base_header(rm, remesher, self.kind),
+                        extra=WaveletFields.of(w, int(remesher.split)).to_extra())
+        sections = [(SectionId.BASE_MESH, rm.coded.data), (SectionId.DISPLACEMENTS, stream)]
+        desc = {
+            "codec": self.name,
+            "coarse_vertices": params.coarse_vertices,
+            "subdivisions": params.subdivisions,
+            "base_coding": params.base_coding,
+            "base_bits": rm.coded.bits,
+            "wavelet": asdict(w),
+            "targets": params.targets,
+            "decimate_seconds": rm.decimate_seconds,
+        }
+        return self.finish(header, sections, desc, t0, decode)
+
+    def header_fields(self, header: Header) -> WaveletFields:
+        fields = super().header_fields(header)
+        fields.config()  # impossible values are a corrupt header, before any payload is read
+        return fields
+
+    def scheme(self, fields: WaveletFields) -> str:
+        return fields.scheme.name.lower()
+
+    def displacements(self, container: Container, fields: WaveletFields, sub: Subdivision,
+                      n: int, activation_bits: int | None) -> np.ndarray:
+        from nmc.wavelet import decode_displacements
+
+        return decode_displacements(container.section(SectionId.DISPLACEMENTS), sub,
+                                    fields.config())[:n]
+
+    def info(self, header: Header) -> dict[str, Any]:
+        return {"wavelet": asdict(self.header_fields(header).config())}
+
+
+#: The codec instance (also in :mod:`nmc.codecs.registry`).
+CODEC = WaveletCodec()
+
+
+def encode_wavelet(remesher: Any, params: WaveletParams, decode: bool = True) -> Encoded:
+    """:meth:`WaveletCodec.encode` (see there)."""
+    return CODEC.encode(remesher, params, decode=decode)
