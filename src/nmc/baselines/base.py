@@ -9,14 +9,14 @@ from __future__ import annotations
 
 import time
 from abc import ABC, abstractmethod
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 from nmc.mesh.core import Mesh
 from nmc.metrics import Metrics, evaluate
 from nmc.units import format_size, parse_size
 
-__all__ = ["Codec", "CodecRun", "parse_size", "format_size"]
+__all__ = ["Codec", "CodecRun", "MeasuredMesh", "parse_size", "format_size"]
 
 
 @dataclass(frozen=True)
@@ -60,6 +60,65 @@ class CodecRun:
             "dec_s": self.decode_s,
             **self.metrics.to_json_dict(),
         }
+
+
+@dataclass(frozen=True)
+class MeasuredMesh:
+    """Bytes that would be sent and their decoded mesh, measured against the input.
+
+    The fields every baseline result shares (:class:`~nmc.baselines.QSDRCResult`,
+    :class:`~nmc.baselines.BaselineResult`).
+
+    Attributes
+    ----------
+    bytes : int
+        ``len(data)``.
+    faces, vertices : int
+        Of the coded mesh.
+    bits : int
+        Draco quantization bits.
+    budget_bytes : int or None
+        The budget that was asked for, if any.
+    d_pm_x1e4, d_norm_deg, hausdorff_x1e4 : float
+        Metric of the decoded mesh against the input (``metrics``, as
+        :meth:`nmc.metrics.Metrics.to_json_dict` gives them).
+    seconds : float
+        Wall-clock time of the run.
+    metrics : Metrics
+    data : bytes
+        The encoded bytes (plain Draco).
+    mesh : Mesh
+        The decoded mesh.
+    """
+
+    bytes: int
+    faces: int
+    vertices: int
+    bits: int
+    budget_bytes: int | None
+    d_pm_x1e4: float
+    d_norm_deg: float
+    hausdorff_x1e4: float
+    seconds: float
+    metrics: Metrics = field(repr=False)
+    data: bytes = field(repr=False)
+    mesh: Mesh = field(repr=False)
+
+    @staticmethod
+    def measured(data: bytes, mesh: Mesh, metrics: Metrics, **kw: Any) -> dict[str, Any]:
+        """Keywords of the shared fields from the bytes, the decoded mesh and its metric
+        (``kw``: ``faces``, ``vertices``, ``bits``, ``budget_bytes``, ``seconds``, ...)."""
+        return {"bytes": len(data), "faces": mesh.n_faces, "vertices": mesh.n_vertices,
+                **metrics.to_json_dict(), "metrics": metrics, "data": data, "mesh": mesh, **kw}
+
+    def shared(self) -> dict[str, Any]:
+        """The shared fields of this result, as keywords (to build another result kind)."""
+        return {f.name: getattr(self, f.name) for f in fields(MeasuredMesh)}
+
+    def to_json_dict(self) -> dict[str, Any]:
+        """The scalar shared fields: ``bytes``, ``faces``, ``vertices``, ``bits``,
+        ``budget_bytes``, the three metric numbers and ``seconds``."""
+        return {f.name: getattr(self, f.name) for f in fields(MeasuredMesh) if f.repr}
 
 
 class Codec(ABC):

@@ -42,7 +42,7 @@ from typing import Any
 import numpy as np
 from tqdm.auto import tqdm
 
-from nmc.baselines.base import Codec
+from nmc.baselines.base import Codec, MeasuredMesh
 from nmc.baselines.draco import draco_decode, draco_encode
 from nmc.errors import BudgetError, ConfigError, EmptyMeshError
 from nmc.mesh.core import Mesh
@@ -278,69 +278,33 @@ class GridPoint:
     d_norm_deg: float | None = None
 
 
-@dataclass(frozen=True)
-class QSDRCResult:
+@dataclass(frozen=True, kw_only=True)
+class QSDRCResult(MeasuredMesh):
     """The configuration QS-DRC picks for a budget, measured with the full metric.
+
+    The shared fields are those of :class:`~nmc.baselines.base.MeasuredMesh` (``bytes`` at most
+    ``budget_bytes``; the full metric with ``samples`` per direction; ``seconds`` of the search
+    call, work cached by earlier calls not included). Beyond them:
 
     Attributes
     ----------
-    bytes : int
-        Length of ``data``, at most ``budget_bytes``.
-    faces, vertices : int
-        Of the decimated mesh that was coded.
-    bits : int
-        Draco quantization bits.
     target_fraction : float
     decimator : str
-    d_pm_x1e4, d_norm_deg, hausdorff_x1e4 : float
-        Full metric (``samples`` per direction) of the decoded mesh against the input.
     search_d_pm_x1e4 : float
         The search metric that ranked this configuration.
-    budget_bytes : int
-    seconds : float
-        Wall-clock time of the search call (work cached by earlier calls not included).
-    metrics : Metrics
-    data : bytes
-        The Draco bytes.
-    mesh : Mesh
-        The decoded mesh.
     evaluated : tuple of GridPoint
         Every configuration that fitted the budget, with its search metric.
     """
 
-    bytes: int
-    faces: int
-    vertices: int
-    bits: int
     target_fraction: float
     decimator: str
-    d_pm_x1e4: float
-    d_norm_deg: float
-    hausdorff_x1e4: float
     search_d_pm_x1e4: float
-    budget_bytes: int
-    seconds: float
-    metrics: Metrics = field(repr=False)
-    data: bytes = field(repr=False)
-    mesh: Mesh = field(repr=False)
     evaluated: tuple[GridPoint, ...] = field(repr=False, default=())
 
     def to_json_dict(self) -> dict[str, Any]:
-        """``bytes``, ``faces``, ``bits``, ``d_pm_x1e4``, ``d_norm_deg`` and the other scalars."""
-        return {
-            "bytes": self.bytes,
-            "faces": self.faces,
-            "bits": self.bits,
-            "d_pm_x1e4": self.d_pm_x1e4,
-            "d_norm_deg": self.d_norm_deg,
-            "hausdorff_x1e4": self.hausdorff_x1e4,
-            "vertices": self.vertices,
-            "target_fraction": self.target_fraction,
-            "decimator": self.decimator,
-            "budget_bytes": self.budget_bytes,
-            "search_d_pm_x1e4": self.search_d_pm_x1e4,
-            "seconds": self.seconds,
-        }
+        """The shared scalars, ``target_fraction``, ``decimator`` and ``search_d_pm_x1e4``."""
+        return {**super().to_json_dict(), "target_fraction": self.target_fraction,
+                "decimator": self.decimator, "search_d_pm_x1e4": self.search_d_pm_x1e4}
 
 
 class QSDRCSearch:
@@ -502,21 +466,12 @@ class QSDRCSearch:
         recon = draco_decode(data)
         m = self.full_evaluator().evaluate(recon)
         return QSDRCResult(
-            bytes=len(data),
-            faces=best.faces,
-            vertices=best.vertices,
-            bits=best.bits,
+            **MeasuredMesh.measured(data, recon, m, faces=best.faces, vertices=best.vertices,
+                                    bits=best.bits, budget_bytes=budget,
+                                    seconds=time.perf_counter() - t0),
             target_fraction=best.fraction,
             decimator=best.decimator,
-            d_pm_x1e4=m.d_pm * 1e4,
-            d_norm_deg=m.d_norm_deg,
-            hausdorff_x1e4=m.hausdorff * 1e4,
             search_d_pm_x1e4=float(best.d_pm) * 1e4,
-            budget_bytes=budget,
-            seconds=time.perf_counter() - t0,
-            metrics=m,
-            data=data,
-            mesh=recon,
             evaluated=tuple(points),
         )
 

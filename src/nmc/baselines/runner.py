@@ -22,11 +22,13 @@ from typing import Any
 
 import numpy as np
 
+from nmc.baselines.base import MeasuredMesh
 from nmc.baselines.draco import draco_decode, draco_encode
 from nmc.baselines.qsdrc import QSDRCConfig, run_qsdrc
 from nmc.errors import BudgetError, ConfigError
 from nmc.mesh.core import Mesh
-from nmc.metrics import Metrics, evaluate
+from nmc.prepare import prepare_input
+from nmc.metrics import evaluate
 from nmc.units import format_size, parse_size
 
 __all__ = ["BASELINES", "DRACO_AUTO_BITS", "BaselineResult", "run_baseline"]
@@ -40,66 +42,27 @@ DRACO_AUTO_BITS: tuple[int, ...] = tuple(range(14, 7, -1))
 _ALIASES = {"qsdrc": "qsdrc", "qs-drc": "qsdrc", "qs_drc": "qsdrc", "draco": "draco"}
 
 
-@dataclass(frozen=True)
-class BaselineResult:
+@dataclass(frozen=True, kw_only=True)
+class BaselineResult(MeasuredMesh):
     """One baseline run: the bytes to send, and the decoded mesh measured against the input.
+
+    The shared fields are those of :class:`~nmc.baselines.base.MeasuredMesh` (faces and vertices
+    of the decoded mesh; ``seconds`` of the whole run: search, coding and metric). Beyond them:
 
     Attributes
     ----------
     codec : str
         ``"qsdrc"`` or ``"draco"``.
-    bytes : int
-        ``len(data)``.
-    faces, vertices : int
-        Of the decoded mesh.
-    bits : int
-        Draco quantization bits.
-    budget_bytes : int or None
-        The budget that was asked for, if any.
-    d_pm_x1e4, d_norm_deg, hausdorff_x1e4 : float
-        Metric of the decoded mesh against the input (``samples`` per direction).
-    seconds : float
-        Wall-clock time of the whole run (search, coding and metric).
-    metrics : Metrics
-    data : bytes
-        The encoded bytes (plain Draco for both codecs).
-    mesh : Mesh
-        The decoded mesh.
     details : dict
         Codec-specific scalars (for QS-DRC: target fraction, decimator, search metric, ...).
     """
 
     codec: str
-    bytes: int
-    faces: int
-    vertices: int
-    bits: int
-    budget_bytes: int | None
-    d_pm_x1e4: float
-    d_norm_deg: float
-    hausdorff_x1e4: float
-    seconds: float
-    metrics: Metrics = field(repr=False)
-    data: bytes = field(repr=False)
-    mesh: Mesh = field(repr=False)
     details: dict[str, Any] = field(default_factory=dict, repr=False)
 
     def to_json_dict(self) -> dict[str, Any]:
-        """``codec``, ``bytes``, ``faces``, ``vertices``, ``bits``, ``budget_bytes``, the three
-        metric numbers, ``seconds`` and the codec's ``details``."""
-        return {
-            "codec": self.codec,
-            "bytes": self.bytes,
-            "faces": self.faces,
-            "vertices": self.vertices,
-            "bits": self.bits,
-            "budget_bytes": self.budget_bytes,
-            "d_pm_x1e4": self.d_pm_x1e4,
-            "d_norm_deg": self.d_norm_deg,
-            "hausdorff_x1e4": self.hausdorff_x1e4,
-            "seconds": self.seconds,
-            **self.details,
-        }
+        """``codec``, the shared scalars and the codec's ``details``."""
+        return {"codec": self.codec, **super().to_json_dict(), **self.details}
 
 
 def _check_bits(bits: int | None) -> int | None:
@@ -192,6 +155,7 @@ def run_baseline(
     name = _ALIASES.get(str(codec).strip().lower())
     if name is None:
         raise ConfigError(f"unknown baseline {codec!r}: choose one of {', '.join(BASELINES)}")
+    mesh = prepare_input(mesh, manifold=False).mesh  # the baselines code the input as it is
     budget = None if budget_bytes is None else parse_size(budget_bytes)
     bits = _check_bits(bits)
     cfg = config or QSDRCConfig()
@@ -212,18 +176,16 @@ def run_baseline(
             "configurations_evaluated": len(r.evaluated),
         }
         return BaselineResult(
-            codec=name, bytes=r.bytes, faces=r.mesh.n_faces, vertices=r.mesh.n_vertices,
-            bits=r.bits, budget_bytes=budget, d_pm_x1e4=r.d_pm_x1e4, d_norm_deg=r.d_norm_deg,
-            hausdorff_x1e4=r.hausdorff_x1e4, seconds=time.perf_counter() - t0,
-            metrics=r.metrics, data=r.data, mesh=r.mesh, details=details,
+            **{**r.shared(), "faces": r.mesh.n_faces, "vertices": r.mesh.n_vertices,
+               "seconds": time.perf_counter() - t0},
+            codec=name, details=details,
         )
 
     data, used_bits = _draco(mesh, budget, bits, cfg.compression_level)
     out = draco_decode(data)
     m = evaluate(mesh, out, samples=samples, seed=seed, oriented=cfg.oriented)
     return BaselineResult(
-        codec=name, bytes=len(data), faces=out.n_faces, vertices=out.n_vertices, bits=used_bits,
-        budget_bytes=budget, d_pm_x1e4=m.d_pm * 1e4, d_norm_deg=m.d_norm_deg,
-        hausdorff_x1e4=m.hausdorff * 1e4, seconds=time.perf_counter() - t0, metrics=m,
-        data=data, mesh=out, details={"compression_level": cfg.compression_level},
+        **MeasuredMesh.measured(data, out, m, bits=used_bits, budget_bytes=budget,
+                                seconds=time.perf_counter() - t0),
+        codec=name, details={"compression_level": cfg.compression_level},
     )
