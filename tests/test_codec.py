@@ -1,13 +1,22 @@
-"""The codec end to end: compress -> .nmc -> decompress, info, levels, determinism, rate control."""
+"""The codecs end to end: compress -> .nmc -> decompress, info, levels, determinism, rate control.
+
+Reconstructions are checked against what the encoder was asked to reach (the targets it coded,
+the original's surface through the metric) after decoding the bytes alone in a fresh process
+(:func:`decode_fresh`), never against the encoder's own decode.
+"""
 
 from __future__ import annotations
 
 import json
+import os
+import subprocess
+import sys
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import icosphere
+from conftest import REPO, icosphere
 
 from nmc.bitstream import read_header
 from nmc.codecs.neural import NeuralParams, encode_neural
@@ -21,6 +30,41 @@ from nmc.metrics import evaluate
 from nmc.rate import CompressConfig, compress
 from nmc.remesh import Remesher
 from nmc.wavelet import WaveletConfig
+
+
+_CHILD = """
+import json, sys
+import numpy as np
+from nmc.decode import decompress
+out = {}
+for name in sys.argv[2:]:
+    m = decompress(open(f"{sys.argv[1]}/{name}.nmc", "rb").read())
+    np.save(f"{sys.argv[1]}/{name}.v.npy", m.vertices)
+    np.save(f"{sys.argv[1]}/{name}.f.npy", m.faces)
+    out[name] = sorted(k for k in sys.modules if k == "torch" or k.startswith("torch."))
+print(json.dumps(out))
+"""
+
+
+def decode_fresh(tmp_path: Path, files: dict[str, bytes]) -> tuple[dict[str, Mesh], dict]:
+    """Decode each file from its bytes alone in a new interpreter, in the given order.
+
+    Returns the meshes and, per file, the torch modules loaded once it was decoded.
+    """
+    for name, data in files.items():
+        (tmp_path / f"{name}.nmc").write_bytes(data)
+    env = {**os.environ, "PYTHONPATH": str(REPO / "src"), "OMP_NUM_THREADS": "1"}
+    proc = subprocess.run([sys.executable, "-c", _CHILD, str(tmp_path), *files], env=env,
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    mods = json.loads(proc.stdout.strip().splitlines()[-1])
+    meshes = {n: Mesh(np.load(tmp_path / f"{n}.v.npy"), np.load(tmp_path / f"{n}.f.npy"))
+              for n in files}
+    return meshes, mods
+
+
+def to_unit(remesher, m: Mesh) -> np.ndarray:
+    return remesher.frame.apply(m.vertices)
 
 
 def bumpy_sphere(level: int = 3, scale: float = 7.0) -> Mesh:
@@ -47,11 +91,19 @@ def neural_file(remesher):
                          progress=False)
 
 
-def test_wavelet_round_trip_in_input_frame(mesh, remesher):
+def _wavelet_bound(remesher, out: Mesh, scheme: str, step: float, s: int = 2) -> None:
+    """Each decoded vertex lies within two finest quantization steps of its coded target."""
+    rm = remesher.remesh(80, s, "draco", 11, "normal", scheme)
+    assert out.n_vertices == len(rm.targets) and out.n_faces == len(rm.subdivision.faces)
+    err = np.linalg.norm(to_unit(remesher, out) - rm.targets, axis=1)
+    base = np.linalg.norm(rm.displacements, axis=1)
+    assert err.max() <= 2 * step * WaveletConfig().level_factor ** s < 0.1 * base.max()
+
+
+def test_wavelet_round_trip_in_input_frame(mesh, remesher, tmp_path):
     enc = _encode_wavelet(remesher, WaveletParams(80, 2, wavelet=WaveletConfig(step=2e-4)))
-    out = decompress(enc.data)
-    assert np.array_equal(out.vertices, enc.mesh.vertices)
-    assert out.n_faces == remesher.remesh(80, 2).subdivision.faces.shape[0]
+    out = decode_fresh(tmp_path, {"w": enc.data})[0]["w"]
+    _wavelet_bound(remesher, out, "loop", 2e-4)
     m = evaluate(mesh, out, samples=20_000)
     # Much closer than the coarse base mesh alone, and in the input's units and position.
     base = Mesh(remesher.frame.invert(remesher.remesh(80, 2).coded.vertices),
@@ -73,13 +125,20 @@ def test_finer_step_means_more_bytes_less_error(mesh, remesher):
     assert errors[0] > errors[2]
 
 
-def test_neural_round_trip_and_bit_identical_decodes(mesh, neural_file):
+def _subdivided_base_d_pm(mesh, remesher) -> float:
+    sub = remesher.remesh(80, 2).subdivision
+    return evaluate(mesh, Mesh(remesher.frame.invert(sub.vertices), sub.faces),
+                    samples=10_000).d_pm
+
+
+def test_neural_round_trip_and_bit_identical_decodes(mesh, remesher, neural_file, tmp_path):
     a = decompress(neural_file.data)
-    b = decompress(neural_file.data)
+    b = decode_fresh(tmp_path, {"n": neural_file.data})[0]["n"]  # another process, bytes alone
     assert a.vertices.tobytes() == b.vertices.tobytes()
     assert np.array_equal(a.faces, b.faces)
-    assert np.array_equal(a.vertices, neural_file.mesh.vertices)
-    assert np.isfinite(evaluate(mesh, a, samples=10_000).d_pm)
+    assert a.n_faces == len(remesher.remesh(80, 2).subdivision.faces)
+    # the field moves the subdivided base mesh towards the original
+    assert evaluate(mesh, b, samples=10_000).d_pm < 0.98 * _subdivided_base_d_pm(mesh, remesher)
 
 
 def test_neural_pruned_weights_stay_zero(neural_file):
@@ -183,7 +242,8 @@ def test_draco_codec_in_container(mesh):
                                         progress=False))
     assert enc.n_bytes <= 6000
     out = decompress(enc.data)
-    assert out.n_faces == enc.params["faces"]
+    assert out.n_faces == enc.params["faces"] < mesh.n_faces
+    assert evaluate(mesh, out, samples=10_000).d_pm < 0.02  # of the bounding box
     with pytest.raises(ConfigError):
         decompress(enc.data, level=1)
 
@@ -240,7 +300,8 @@ def test_low_weight_bits_train_quantization_aware_with_the_plane_term(remesher):
     assert enc.params["train"]["plane_weight"] == 10.0
     assert read_header(enc.data).header.weight_bits == 5
     out = decompress(enc.data)
-    assert np.array_equal(out.vertices, enc.mesh.vertices)
+    assert out.n_faces == len(remesher.remesh(80, 2).subdivision.faces)
+    assert np.isfinite(out.vertices).all()
 
 
 def test_compress_passes_the_thread_count_to_training(mesh):
@@ -249,12 +310,17 @@ def test_compress_passes_the_thread_count_to_training(mesh):
     assert enc.params["train"]["num_threads"] == 1
 
 
-def test_wavelet_scheme_is_recorded_and_decoded(remesher):
+def test_wavelet_scheme_is_recorded_and_decoded(remesher, tmp_path):
+    files = {}
     for scheme in ("loop", "midpoint"):
         enc = _encode_wavelet(remesher, WaveletParams(80, 2, wavelet=WaveletConfig(
             step=2e-4, scheme=scheme)))
         assert info(enc.data)["wavelet"]["scheme"] == scheme
-        assert np.array_equal(decompress(enc.data).vertices, enc.mesh.vertices)
+        files[scheme] = enc.data
+    meshes, _ = decode_fresh(tmp_path, files)
+    for scheme, out in meshes.items():
+        _wavelet_bound(remesher, out, scheme, 2e-4)
+    assert not np.allclose(meshes["loop"].vertices, meshes["midpoint"].vertices)
     assert WaveletConfig().scheme == "loop"
 
 
@@ -268,7 +334,8 @@ def test_a_wavelet_file_without_the_scheme_entry_is_midpoint(remesher):
     secs = [(s.id, s.payload) for s in c.sections]
     extra = {k: v for k, v in c.header.extra.items() if k != "w.sub"}
     old = write_container(replace(c.header, extra=extra), secs)
-    assert np.array_equal(decompress(old).vertices, enc.mesh.vertices)
+    assert old != enc.data
+    assert np.array_equal(decompress(old).vertices, decompress(enc.data).vertices)
     bad = write_container(replace(c.header, extra={**extra, "w.sub": 7}), secs)
     with pytest.raises(CorruptFileError, match="subdivision scheme"):
         decompress(bad)

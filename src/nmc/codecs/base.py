@@ -24,7 +24,7 @@ import numpy as np
 
 from nmc.bitstream.container import Container, Header, read_container, write_container
 from nmc.bitstream.ids import CodecKind, SectionId
-from nmc.errors import CorruptFileError
+from nmc.errors import CorruptFileError, GeometryError, NMCError
 from nmc.mesh.core import Mesh
 
 __all__ = ["Codec", "Encoded", "ExtraKey", "HeaderFields", "NoFields"]
@@ -194,10 +194,22 @@ class Codec(ABC):
 
     def finish(self, header: Header, sections: list[tuple[SectionId, bytes]],
                params: dict[str, Any], t0: float, decode: bool = True) -> Encoded:
-        """Write the file, decode it once (``decode``) and wrap both in an :class:`Encoded`."""
+        """Write the file, decode it once (``decode``) and wrap both in an :class:`Encoded`.
+
+        A file whose decode fails with anything but an :class:`~nmc.errors.NMCError` raises
+        :class:`~nmc.errors.GeometryError`: this configuration is unusable (rate control moves on).
+        """
         data = write_container(header, sections)
-        mesh = (self.decode_bytes(data) if decode
-                else Mesh(np.zeros((0, 3)), np.zeros((0, 3), np.int64)))
+        mesh = Mesh(np.zeros((0, 3)), np.zeros((0, 3), np.int64))
+        if decode:
+            try:
+                mesh = self.decode_bytes(data)
+            except NMCError:
+                raise
+            except Exception as e:  # noqa: BLE001 - never hand out a file that does not decode
+                raise GeometryError(
+                    f"the {self.name} file of this configuration does not decode "
+                    f"({type(e).__name__}: {e}); try another configuration") from e
         return Encoded(data=data, codec=self.name, params=params, mesh=mesh,
                        seconds=time.perf_counter() - t0,
                        sections={SectionId(sid).name: len(p) for sid, p in sections})
