@@ -31,7 +31,6 @@ from nmc.rate import CompressConfig, compress
 from nmc.remesh import Remesher
 from nmc.wavelet import WaveletConfig
 
-
 _CHILD = """
 import json, sys
 import numpy as np

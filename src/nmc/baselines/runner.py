@@ -27,8 +27,8 @@ from nmc.baselines.draco import draco_decode, draco_encode
 from nmc.baselines.qsdrc import QSDRCConfig, run_qsdrc
 from nmc.errors import BudgetError, ConfigError
 from nmc.mesh.core import Mesh
-from nmc.prepare import prepare_input
 from nmc.metrics import evaluate
+from nmc.prepare import prepare_input
 from nmc.units import format_size, parse_size
 
 __all__ = ["BASELINES", "DRACO_AUTO_BITS", "BaselineResult", "run_baseline"]
