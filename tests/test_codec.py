@@ -360,3 +360,105 @@ def test_loop_wavelet_files_and_decodes_are_byte_identical_across_runs(mesh):
     b = _encode_wavelet(Remesher(mesh), p)
     assert a.data == b.data
     assert decompress(a.data).vertices.tobytes() == decompress(b.data).vertices.tobytes()
+
+
+# --- the candidate table of rate control -------------------------------------------------------
+
+
+def test_the_chosen_row_is_the_chosen_file_even_on_a_tie_of_codec_and_bytes():
+    from nmc.codecs.base import Encoded
+    from nmc.rate import _Candidates
+
+    empty = Mesh(np.zeros((0, 3)), np.zeros((0, 3), np.int64))
+    a = Encoded(b"a" * 100, "wavelet", {"coarse_vertices": 80}, empty)
+    b = Encoded(b"b" * 100, "wavelet", {"coarse_vertices": 90}, empty)
+    scores = {id(a): (2.0, 3.0), id(b): (1.0, 2.0)}  # same codec, same bytes; b is better
+    table = _Candidates(lambda e: scores[id(e)])
+    table.add(a)
+    table.fail("wavelet", "does not fit", coarse_vertices=70)
+    table.add(b)
+    enc = table.choose()
+    assert enc is b
+    assert [r["chosen"] for r in enc.candidates] == [False, False, True]
+    assert enc.candidates[2]["coarse_vertices"] == 90
+
+
+def test_failed_candidates_have_rows_and_auto_goes_on(mesh, monkeypatch):
+    import nmc.rate as rate
+    from nmc.basemesh import BaseMeshBitsError
+    from nmc.codecs import registry
+    from nmc.errors import GeometryError
+
+    budget = 2500
+    first = rate._wavelet_candidates(mesh.n_vertices, budget)[0]
+    real = rate.fit_wavelet_step
+
+    def flaky(remesher, params, budget):
+        if (params.coarse_vertices, params.subdivisions) == first and params.base_bits < 14:
+            raise BaseMeshBitsError("3 base-mesh vertices collide on the Draco grid")
+        if params.wavelet.scheme == "midpoint":
+            raise GeometryError("the SSP map fails its tolerance")
+        return real(remesher, params, budget)
+
+    def no_fit(*args, **kw):
+        raise BudgetError("no QS-DRC configuration fits 2500 bytes")
+
+    monkeypatch.setattr(rate, "fit_wavelet_step", flaky)
+    monkeypatch.setattr(registry.by_name("draco"), "encode", no_fit)
+    enc = compress(mesh, CompressConfig(codec="auto", size=budget, search_samples=10_000,
+                                        progress=False))
+    rows = enc.candidates
+    tries = [r for r in rows if (r.get("coarse_vertices"), r.get("subdivisions")) == first
+             and r.get("scheme") == "loop"]
+    # the colliding base mesh is tried again at 12, then 14 bits
+    assert [(r["base_bits"], "error" in r) for r in tries] == [(10, True), (12, True),
+                                                                (14, False)]
+    assert "collide" in tries[0]["error"] and tries[-1]["bytes"] <= budget
+    midpoint = [r for r in rows if r.get("scheme") == "midpoint"]
+    assert len(midpoint) == 1 and "SSP map" in midpoint[0]["error"]
+    assert [r for r in rows if r["codec"] == "draco"] == [
+        {"codec": "draco", "fits": False, "error": "no QS-DRC configuration fits 2500 bytes",
+         "chosen": False}]
+    chosen = [r for r in rows if r["chosen"]]
+    assert len(chosen) == 1 and "error" not in chosen[0] and chosen[0]["bytes"] == enc.n_bytes
+    assert enc.codec == "wavelet" and enc.n_bytes <= budget
+
+    # every wavelet candidate failing: --codec wavelet raises that error, auto takes the rest
+    def broken(remesher, params, budget):
+        raise GeometryError("the SSP map fails its tolerance")
+
+    monkeypatch.setattr(rate, "fit_wavelet_step", broken)
+    with pytest.raises(GeometryError, match="SSP map"):
+        compress(mesh, CompressConfig(codec="wavelet", size=budget, progress=False))
+    monkeypatch.undo()
+    monkeypatch.setattr(rate, "fit_wavelet_step", broken)
+    enc = compress(mesh, CompressConfig(codec="auto", size=4000, search_samples=10_000,
+                                        progress=False))
+    assert enc.codec == "draco" and sum(r["chosen"] for r in enc.candidates) == 1
+    assert all("error" in r for r in enc.candidates if r["codec"] == "wavelet")
+
+
+def test_base_bits_option(mesh):
+    with pytest.raises(ConfigError, match="base_bits"):
+        CompressConfig(size=1000, base_bits=0)
+    enc = compress(mesh, CompressConfig(codec="wavelet", size=2500, base_bits=12,
+                                        search_samples=10_000, progress=False))
+    assert read_header(enc.data).header.base_mesh_bits == 12
+    assert all(r["base_bits"] == 12 for r in enc.candidates)
+
+
+@pytest.mark.shared
+def test_beast_at_8kb_through_auto():
+    """Its base meshes collide on the 10-bit Draco grid: those candidates fail, others win."""
+    from conftest import shared_path
+
+    from nmc.mesh.io import load_mesh
+
+    mesh = load_mesh(shared_path("meshes", "beast.obj"))
+    enc = compress(mesh, CompressConfig(codec="auto", size=8000, search_samples=30_000,
+                                        progress=False))
+    rows = enc.candidates
+    assert enc.n_bytes <= 8000 and sum(r["chosen"] for r in rows) == 1
+    assert any("collide" in r.get("error", "") for r in rows)
+    out = decompress(enc.data)
+    assert evaluate(mesh, out, samples=50_000).d_pm < 1.0
