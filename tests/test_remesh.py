@@ -8,7 +8,7 @@ import pytest
 from conftest import icosphere, shared_path
 from test_decimate import grid, torus, two_spheres
 
-from nmc.errors import GeometryError, NonManifoldError
+from nmc.errors import ConfigError, GeometryError, NonManifoldError
 from nmc.mesh.core import Mesh
 from nmc.remesh import ssp_remesh, training_data
 
@@ -112,3 +112,73 @@ def test_one_decimation_serves_several_levels():
         assert res.subdivision.levels == s
         assert len(res.targets) == res.subdivision.level_sizes[-1]
     assert res.targets.tobytes() == direct.targets.tobytes()
+
+
+def test_remesher_is_the_one_front_end_and_makes_the_input_manifold():
+    """A non-manifold input that the plain routine refuses goes through the input path."""
+    from nmc.prepare import prepare_input
+    from nmc.remesh import Remesher
+
+    v, f = icosphere(2)
+    v2 = np.vstack([v * 5.0 + 3.0, [[3.0, 3.0, 20.0]]])
+    f2 = np.vstack([f, [[f[0, 0], f[0, 1], len(v)]]])  # a fin on one edge: non-manifold
+    with pytest.raises(NonManifoldError):
+        ssp_remesh(Mesh(v2, f2), 30, 1, progress=False)
+    r = Remesher(Mesh(v2, f2))
+    assert r.split and r.prepared.manifold_info.n_added_vertices > 0
+    assert np.ptp(r.unit.vertices, axis=0).max() == pytest.approx(1.0)  # the unit frame
+    res = r.remesh(30, 1, base_coding=None)
+    assert res.coded is None and res.subdivision.levels == 1
+    u = r.unit
+    sq, _, _ = igl.point_mesh_squared_distance(res.targets, u.vertices, u.faces)
+    assert np.sqrt(sq.max()) <= 1e-9
+    pts = np.einsum("ni,nij->nj", res.target_barycentric, u.vertices[u.faces[res.target_face]])
+    assert np.abs(pts - res.targets).max() <= 1e-12
+    assert prepare_input(r.prepared) is r.prepared
+
+
+def test_remesh_from_a_decoded_base_mesh():
+    """The same routine with a coded base: subdivide the decoded mesh, same SSP images."""
+    from nmc.basemesh import code_base_mesh
+    from nmc.decimate import decimate
+    from nmc.remesh import Remesher, remesh_from_decimation
+
+    v, f = torus()
+    mesh = Mesh(v, f)
+    r = Remesher(mesh)
+    coded_rm = r.remesh(40, 2, "draco", 12)
+    plain = r.remesh(40, 2, base_coding=None)
+    assert coded_rm.coded is not None and coded_rm.coded.bits == 12
+    assert np.array_equal(coded_rm.coarse.vertices, coded_rm.coded.vertices)
+    # positions follow the decoded (quantized) base, targets stay on the surface, near the
+    # unquantized remesh's
+    sq, _, _ = igl.point_mesh_squared_distance(coded_rm.targets, r.unit.vertices, r.unit.faces)
+    assert np.sqrt(sq.max()) <= 1e-9
+    assert not np.array_equal(coded_rm.positions, plain.positions[: len(coded_rm.positions)])
+    step = 1.0 / (2**12 - 1)
+    assert np.abs(np.sort(coded_rm.coarse.vertices, axis=0)
+                  - np.sort(plain.coarse.vertices, axis=0)).max() <= step
+    # the routine on a fresh decimation of the same unit mesh gives the same remesh
+    dec = decimate(r.unit.vertices, r.unit.faces, target_vertices=40)
+    again = remesh_from_decimation(dec, 2, code_base_mesh(dec.vertices, dec.faces, "draco", 12))
+    assert again.targets.tobytes() == coded_rm.targets.tobytes()
+    with pytest.raises(ConfigError, match="targets"):
+        r.remesh(40, 2, targets="sideways")
+
+
+def test_bad_input_is_refused_by_the_input_path():
+    from nmc.errors import EmptyMeshError, InvalidCoordinatesError, InvalidFaceIndexError
+    from nmc.prepare import prepare_input
+
+    v, f = icosphere(1)
+    with pytest.raises(EmptyMeshError, match="no faces"):
+        prepare_input(Mesh(v, np.zeros((0, 3), np.int64)))
+    bad = v.copy()
+    bad[f[0, 0]] = np.nan
+    with pytest.raises(InvalidCoordinatesError, match="NaN"):
+        prepare_input(Mesh(bad, f))
+    p = prepare_input(Mesh(v, f), manifold=False)
+    assert p.manifold_info is None and not p.split
+    assert p.frame.apply(v).tobytes() == p.unit.vertices.tobytes()
+    with pytest.raises(InvalidFaceIndexError, match="face indices"):
+        prepare_input(Mesh(v, f + 1))
