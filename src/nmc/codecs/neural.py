@@ -23,7 +23,13 @@ import numpy as np
 from nmc.bitstream.container import Container, Header
 from nmc.bitstream.ids import ActivationId, CodecKind, SectionId
 from nmc.codecs.base import Encoded, ExtraKey
-from nmc.codecs.surface import SEAMS, SurfaceCodec, SurfaceFields, base_header
+from nmc.codecs.surface import (
+    SEAMS,
+    SurfaceCodec,
+    SurfaceFields,
+    base_header,
+    remesh_params,
+)
 from nmc.errors import ConfigError, CorruptFileError
 from nmc.remesh import RemeshParams
 from nmc.subdivide import Subdivision, edge_lengths, one_ring
@@ -218,11 +224,7 @@ class NeuralCodec(SurfaceCodec):
         sections = [(SectionId.BASE_MESH, rm.coded.data), (SectionId.QUANT_PARAMS, qparams),
                     (SectionId.WEIGHTS, weights)]
         desc = {
-            "codec": self.name,
-            "coarse_vertices": params.coarse_vertices,
-            "subdivisions": params.subdivisions,
-            "base_coding": params.base_coding,
-            "base_bits": rm.coded.bits,
+            **remesh_params(self.name, params, rm),
             "weight_bits": params.weight_bits,
             "field": asdict(fcfg),
             "train": dict(asdict(tcfg)),

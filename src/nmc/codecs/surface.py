@@ -34,6 +34,7 @@ __all__ = [
     "SurfaceCodec",
     "SurfaceFields",
     "base_header",
+    "remesh_params",
     "close_seams",
     "decode_base",
     "subdivide_checked",
@@ -74,6 +75,13 @@ def base_header(rm: Any, remesher: Any, codec: CodecKind) -> dict[str, Any]:
         base_mesh_coding=_BASE_CODING[rm.coded.method],
         base_mesh_bits=rm.coded.bits,
     )
+
+
+def remesh_params(name: str, params: Any, rm: Any) -> dict[str, Any]:
+    """The leading entries of ``Encoded.params`` of a remesh codec (codec name, V, s, base)."""
+    return {"codec": name, "coarse_vertices": params.coarse_vertices,
+            "subdivisions": params.subdivisions, "base_coding": params.base_coding,
+            "base_bits": rm.coded.bits}
 
 
 def decode_base(container: Container, header: Header) -> tuple[np.ndarray, np.ndarray]:

@@ -21,7 +21,13 @@ import numpy as np
 from nmc.bitstream.container import Container, Header
 from nmc.bitstream.ids import CodecKind, SectionId, WaveletFrameId, WaveletSchemeId
 from nmc.codecs.base import Encoded, ExtraKey
-from nmc.codecs.surface import SEAMS, SurfaceCodec, SurfaceFields, base_header
+from nmc.codecs.surface import (
+    SEAMS,
+    SurfaceCodec,
+    SurfaceFields,
+    base_header,
+    remesh_params,
+)
 from nmc.errors import ConfigError, CorruptFileError
 from nmc.remesh import RemeshParams
 from nmc.subdivide import Subdivision
@@ -105,11 +111,7 @@ class WaveletCodec(SurfaceCodec):
                         extra=WaveletFields.of(w, int(remesher.split)).to_extra())
         sections = [(SectionId.BASE_MESH, rm.coded.data), (SectionId.DISPLACEMENTS, stream)]
         desc = {
-            "codec": self.name,
-            "coarse_vertices": params.coarse_vertices,
-            "subdivisions": params.subdivisions,
-            "base_coding": params.base_coding,
-            "base_bits": rm.coded.bits,
+            **remesh_params(self.name, params, rm),
             "wavelet": asdict(w),
             "targets": params.targets,
             "decimate_seconds": rm.decimate_seconds,
