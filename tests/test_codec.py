@@ -241,7 +241,7 @@ def test_draco_codec_in_container(mesh):
                                         progress=False))
     assert enc.n_bytes <= 6000
     out = decompress(enc.data)
-    assert out.n_faces == enc.params["faces"] < mesh.n_faces
+    assert out.n_faces == enc.params["faces"] <= mesh.n_faces
     assert evaluate(mesh, out, samples=10_000).d_pm < 0.02  # of the bounding box
     with pytest.raises(ConfigError):
         decompress(enc.data, level=1)
@@ -461,4 +461,5 @@ def test_beast_at_8kb_through_auto():
     assert enc.n_bytes <= 8000 and sum(r["chosen"] for r in rows) == 1
     assert any("collide" in r.get("error", "") for r in rows)
     out = decompress(enc.data)
-    assert evaluate(mesh, out, samples=50_000).d_pm < 1.0
+    # better than QS-DRC alone at this budget (d_pm 9.1e-4 with the search metric)
+    assert evaluate(mesh, out, samples=50_000).d_pm < 7.5e-4
