@@ -20,7 +20,15 @@ searches, per mesh, for the configuration that fits a requested budget ``B``:
 Across all candidates the lowest product ``d_pm * d_norm`` wins: both errors count, each by its
 relative change (a candidate 10 % lower in d_pm and more than 10 % higher in d_norm loses).
 
-Every candidate's size and search error is returned in :attr:`nmc.codecs.Encoded.candidates`.
+Every try is a row of :attr:`nmc.codecs.Encoded.candidates`: a file (size, search error, its
+configuration) or a failure (``error``: a budget that nothing fits, ``fits: False``; a base mesh
+whose vertices collide on the Draco grid, tried again with more bits, :data:`RETRY_BASE_BITS`; any
+other geometry failure). A failed candidate does not stop ``auto``. The chosen row is marked by
+its position in the table, never by matching values.
+
+Layering: this module drives the codecs through :mod:`nmc.codecs.registry` and their parameter
+dataclasses only; it reads no header and no bitstream. The codecs call the stages below them
+(:mod:`nmc.remesh`, :mod:`nmc.wavelet`, :mod:`nmc.field`, :mod:`nmc.basemesh`), never this module.
 """
 
 from __future__ import annotations

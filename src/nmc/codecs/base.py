@@ -16,7 +16,7 @@ from __future__ import annotations
 import math
 import time
 from abc import ABC, abstractmethod
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from enum import IntEnum
 from typing import Any, ClassVar
 
@@ -214,7 +214,3 @@ class Codec(ABC):
                        seconds=time.perf_counter() - t0,
                        sections={SectionId(sid).name: len(p) for sid, p in sections})
 
-
-def field_names(cls: type) -> tuple[str, ...]:
-    """Attribute names of a fields dataclass (for building one from a config)."""
-    return tuple(f.name for f in fields(cls))
