@@ -39,7 +39,6 @@ from nmc.subdivide import Subdivision, edge_lengths, one_ring, subdivide
 
 __all__ = [
     "Remesh",
-    "RemeshParams",
     "RemeshResult",
     "Remesher",
     "TrainingData",
@@ -114,18 +113,6 @@ class Remesh:
 
 #: The former name of :class:`Remesh`.
 RemeshResult = Remesh
-
-
-@dataclass(frozen=True)
-class RemeshParams:
-    """The remesh part of a codec configuration (shared by the neural and wavelet codecs)."""
-
-    coarse_vertices: int = 1000
-    subdivisions: int = 3
-    base_coding: str = "draco"
-    """``"draco"`` or ``"raw"`` (the paper's float32 layout)."""
-    base_bits: int = 11
-    """Draco position bits of the base mesh."""
 
 
 @dataclass(frozen=True)

@@ -25,13 +25,13 @@ from nmc.bitstream.ids import ActivationId, CodecKind, SectionId
 from nmc.codecs.base import Encoded, ExtraKey
 from nmc.codecs.surface import (
     SEAMS,
+    RemeshParams,
     SurfaceCodec,
     SurfaceFields,
     base_header,
     remesh_params,
 )
 from nmc.errors import ConfigError, CorruptFileError
-from nmc.remesh import RemeshParams
 from nmc.subdivide import Subdivision, edge_lengths, one_ring
 
 __all__ = [

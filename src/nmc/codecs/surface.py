@@ -29,6 +29,7 @@ from nmc.subdivide import Subdivision, subdivide
 __all__ = [
     "MAX_DECODED_VERTICES",
     "MAX_VERTICES_PER_BYTE",
+    "RemeshParams",
     "SEAMS",
     "SEAM_TOLERANCE",
     "SurfaceCodec",
@@ -54,6 +55,18 @@ SEAMS = ExtraKey("seams", "seams", int, default=0, omit_default=True)
 
 _BASE_CODING = {"draco": BaseMeshCoding.DRACO, "raw": BaseMeshCoding.RAW_F32}
 _BASE_METHOD = {v: k for k, v in _BASE_CODING.items()}
+
+
+@dataclass(frozen=True)
+class RemeshParams:
+    """The remesh part of a codec configuration (shared by the neural and wavelet codecs)."""
+
+    coarse_vertices: int = 1000
+    subdivisions: int = 3
+    base_coding: str = "draco"
+    """``"draco"`` or ``"raw"`` (the paper's float32 layout)."""
+    base_bits: int = 11
+    """Draco position bits of the base mesh."""
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -23,13 +23,13 @@ from nmc.bitstream.ids import CodecKind, SectionId, WaveletFrameId, WaveletSchem
 from nmc.codecs.base import Encoded, ExtraKey
 from nmc.codecs.surface import (
     SEAMS,
+    RemeshParams,
     SurfaceCodec,
     SurfaceFields,
     base_header,
     remesh_params,
 )
 from nmc.errors import ConfigError, CorruptFileError
-from nmc.remesh import RemeshParams
 from nmc.subdivide import Subdivision
 from nmc.wavelet import WaveletConfig
 
