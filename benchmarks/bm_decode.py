@@ -5,7 +5,7 @@ and the ``.drc`` file from ``python -m nmc baseline qsdrc MESH --size B -o X.drc
 once and kept under ``benchmarks/results/rd/meshes/`` (not versioned), so a rerun only measures.
 Then, in this process:
 
-* nmc: ``nmc.codec.decompress`` on the file's bytes, best of ``--repeats`` (after one warm-up
+* nmc: ``nmc.decode.decompress`` on the file's bytes, best of ``--repeats`` (after one warm-up
   call that loads the compiled kernels), output triangles and triangles per second;
 * DracoPy: ``DracoPy.decode`` on the ``.drc`` bytes, best of ``--repeats``, its triangles per
   second, and nmc's throughput over DracoPy's (``ratio`` >= 1: nmc decodes more triangles per
@@ -104,7 +104,7 @@ def measure(name: str, kb: int, repeats: int, cli_repeats: int) -> dict:
     import DracoPy
     import numpy as np
 
-    from nmc.codec import decompress
+    from nmc.decode import decompress
 
     nmc_file, drc_file = ensure_files(name, kb)
     data, drc = nmc_file.read_bytes(), drc_file.read_bytes()

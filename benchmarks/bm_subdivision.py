@@ -152,9 +152,10 @@ def _local_variant(remesher, V, s, budget, overhead, positions_fn, ev):
 
 
 def run_case(case: str, samples: int) -> list[Run]:
-    from nmc.codec import Remesher, WaveletParams
+    from nmc.codecs.wavelet import WaveletParams
     from nmc.metrics import ReferenceEvaluator
     from nmc.rate import fit_wavelet_step
+    from nmc.remesh import Remesher
     from nmc.wavelet import WaveletConfig
 
     name, V, s, kb = case.split(":")

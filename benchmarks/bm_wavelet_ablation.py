@@ -40,10 +40,11 @@ def main() -> None:
     ap.add_argument("--samples", type=int, default=1_000_000)
     args = ap.parse_args()
 
-    from nmc.codec import Remesher, WaveletParams
+    from nmc.codecs.wavelet import WaveletParams
     from nmc.mesh.io import load_mesh
     from nmc.metrics import ReferenceEvaluator
     from nmc.rate import fit_wavelet_step
+    from nmc.remesh import Remesher
     from nmc.wavelet import WaveletConfig
 
     path = next(p for p in SHARED.glob(f"{args.mesh}.*"))

@@ -18,10 +18,12 @@ import pytest
 import torch
 from conftest import icosphere
 
-from nmc.codec import Remesher, _model_tensors, quantize_model
+from nmc.codecs.neural import model_tensors as _model_tensors
+from nmc.codecs.neural import quantize_model
 from nmc.coding.quantize import decode_tensors, dequantize, encode_tensors, quantize_tensor
 from nmc.field import PRESETS, FieldData, fit
 from nmc.mesh.core import Mesh
+from nmc.remesh import Remesher
 from nmc.subdivide import edge_lengths, one_ring, subdivide
 
 REPO = Path(__file__).resolve().parents[1]

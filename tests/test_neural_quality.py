@@ -13,10 +13,12 @@ import numpy as np
 import pytest
 from conftest import icosphere
 
-from nmc.codec import NeuralParams, Remesher, decompress, encode_neural
+from nmc.codecs.neural import NeuralParams, encode_neural
+from nmc.decode import decompress
 from nmc.field import FieldConfig, TrainConfig
 from nmc.mesh.core import Mesh
 from nmc.metrics import evaluate
+from nmc.remesh import Remesher
 
 SAMPLES = 20_000
 
