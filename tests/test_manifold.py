@@ -453,3 +453,29 @@ def test_repair_zero_area_faces_optional():
     np.testing.assert_array_equal(out.vertices, v)
     with pytest.raises(CE):
         repair(m, RepairConfig(area_rel_tol=-1.0))
+
+
+def test_closest_point_on_degenerate_triangles_matches_brute_force():
+    """Triangles with coincident corners (seam faces of split meshes) must not divide by zero."""
+    from nmc.mesh.cracks import _closest_on_triangle
+
+    rng = np.random.default_rng(5)
+    u, v = np.meshgrid(np.linspace(0, 1, 201), np.linspace(0, 1, 201))
+    keep = (u + v) <= 1
+    u, v = u[keep], v[keep]
+    for case in range(60):
+        a, b, c = rng.normal(size=(3, 3))
+        if case % 3 == 0:
+            b = a.copy()
+        elif case % 3 == 1:
+            c = b.copy()
+        else:
+            b = a.copy()
+            c = a.copy()
+        p = rng.normal(size=3) * 2
+        x = _closest_on_triangle(p, a, b, c)
+        samples = a + u[:, None] * (b - a) + v[:, None] * (c - a)
+        brute = np.linalg.norm(samples - p, axis=1).min()
+        assert np.isfinite(x).all()
+        assert np.linalg.norm(x - p) <= brute + 1e-9
+        assert np.linalg.norm(x - p) >= brute - 0.02 * np.linalg.norm(c - a + b - a) - 1e-9

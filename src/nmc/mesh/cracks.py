@@ -114,7 +114,7 @@ def _closest_on_triangle(p, a, b, c):  # pragma: no cover - numba
     if d3 >= 0.0 and d4 <= d3:
         return b.copy()
     vc = d1 * d4 - d3 * d2
-    if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
+    if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0 and d1 - d3 > 0.0:  # (a zero-length ab skips)
         return a + (d1 / (d1 - d3)) * ab
     cp = p - c
     d5 = ab @ cp
@@ -122,10 +122,10 @@ def _closest_on_triangle(p, a, b, c):  # pragma: no cover - numba
     if d6 >= 0.0 and d5 <= d6:
         return c.copy()
     vb = d5 * d2 - d1 * d6
-    if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
+    if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0 and d2 - d6 > 0.0:
         return a + (d2 / (d2 - d6)) * ac
     va = d3 * d6 - d5 * d4
-    if va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:
+    if va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0 and (d4 - d3) + (d5 - d6) > 0.0:
         w = (d4 - d3) / ((d4 - d3) + (d5 - d6))
         return b + w * (c - b)
     den = va + vb + vc
