@@ -1,0 +1,167 @@
+"""Write the golden ``.nmc`` files of ``tests/golden/`` and their expectations.
+
+The golden files freeze what a decoder must produce from given bytes: ``tests/test_golden.py``
+decodes each one in a fresh process and compares with ``expected.json``. They are written once
+and committed; re-running this script makes *new* files (encoders may change), so only run it
+when a new format version adds a file kind, and then keep the old files of older versions.
+
+Files (all from one procedural bumpy torus, deterministic):
+
+* ``wavelet_loop_1_1.nmc``     WAVELET, Loop subdivision (``w.sub = 1``), Draco base mesh, 1.1
+* ``wavelet_midpoint_1_1.nmc`` WAVELET, midpoint subdivision (``w.sub = 0``), Draco base, 1.1
+* ``neural_1_1.nmc``           NEURAL_FIELD, tiny network, weights as the encoder chose (the
+  constriction range coder, CoderId.RANGE), 1.1
+* ``neural_huffman_1_1.nmc``   the same network with its weights re-coded by canonical Huffman
+  (CoderId.HUFFMAN), so both weight coders of 1.1 stay covered
+* ``draco_1_1.nmc``            DRACO (a plain Draco mesh), 1.1
+* ``wavelet_raw_1_0.nmc``      WAVELET, midpoint, raw float32 base mesh, as a 1.0 writer made it
+  (version byte 1.0, no ``w.sub`` entry)
+
+Usage::
+
+    PYTHONPATH=src python tests/golden/make_golden.py [--out tests/golden]
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import struct
+import sys
+import zlib
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+
+
+def bumpy_torus(nu: int = 48, nv: int = 32) -> tuple[np.ndarray, np.ndarray]:
+    """A closed torus (R = 1, r = 0.35) with a smooth bump pattern, (V, 3) float64, (F, 3) int64.
+
+    ``nu * nv`` vertices and ``2 nu nv`` faces; no randomness.
+    """
+    u = 2.0 * np.pi * np.arange(nu) / nu
+    v = 2.0 * np.pi * np.arange(nv) / nv
+    uu, vv = np.meshgrid(u, v, indexing="ij")
+    r = 0.35 + 0.04 * np.sin(5.0 * uu) * np.cos(3.0 * vv) + 0.02 * np.cos(11.0 * uu + 2.0 * vv)
+    x = (1.0 + r * np.cos(vv)) * np.cos(uu)
+    y = (1.0 + r * np.cos(vv)) * np.sin(uu)
+    z = r * np.sin(vv)
+    verts = np.stack([x, y, z], axis=-1).reshape(-1, 3)
+    i, j = np.meshgrid(np.arange(nu), np.arange(nv), indexing="ij")
+    a = i * nv + j
+    b = ((i + 1) % nu) * nv + j
+    c = ((i + 1) % nu) * nv + (j + 1) % nv
+    d = i * nv + (j + 1) % nv
+    faces = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3),
+                            np.stack([a, c, d], -1).reshape(-1, 3)])
+    return verts, faces.astype(np.int64)
+
+
+def _codec():
+    """The codec module (its contents may move into a package)."""
+    try:
+        from nmc import codec
+    except ImportError:  # pragma: no cover - after a move
+        from nmc import codecs as codec  # type: ignore[no-redef]
+    return codec
+
+
+def mesh_digest(vertices: np.ndarray, faces: np.ndarray) -> dict:
+    """What a decode is compared on: hashes, counts, and exact probes of the vertices."""
+    v = np.ascontiguousarray(vertices, dtype="<f8")
+    f = np.ascontiguousarray(faces, dtype="<i8")
+    probe = np.linspace(0, len(v) - 1, 64).round().astype(np.int64)
+    return {
+        "n_vertices": int(len(v)),
+        "n_faces": int(len(f)),
+        "vertices_sha256": hashlib.sha256(v.tobytes()).hexdigest(),
+        "faces_sha256": hashlib.sha256(f.tobytes()).hexdigest(),
+        "bbox_diagonal": float(np.linalg.norm(v.max(axis=0) - v.min(axis=0))),
+        "probe_index": probe.tolist(),
+        "probe_vertices": v[probe].tolist(),
+        "vertex_sum": v.sum(axis=0).tolist(),
+        "vertex_abs_sum": np.abs(v).sum(axis=0).tolist(),
+    }
+
+
+def with_version(data: bytes, minor: int) -> bytes:
+    """The same file with format minor ``minor`` in its preamble (header CRC recomputed)."""
+    b = bytearray(data)
+    b[5] = minor
+    (hsize,) = struct.unpack_from("<I", b, 8)
+    crc = zlib.crc32(bytes(b[18:18 + hsize]), zlib.crc32(bytes(b[:14]))) & 0xFFFFFFFF
+    struct.pack_into("<I", b, 14, crc)
+    return bytes(b)
+
+
+def build() -> dict[str, bytes]:
+    from nmc.bitstream.container import Header, read_container, write_container
+    from nmc.bitstream.ids import SectionId
+    from nmc.coding.entropy import decode_symbols, encode_symbols
+    from nmc.mesh.core import Mesh
+    from nmc.rate import CompressConfig, compress
+    from nmc.wavelet import WaveletConfig
+
+    codec = _codec()
+    v, f = bumpy_torus()
+    mesh = Mesh(v, f)
+    rem = codec.Remesher(mesh)
+    out: dict[str, bytes] = {}
+
+    def wavelet(scheme: str, base: str) -> bytes:
+        p = codec.WaveletParams(coarse_vertices=150, subdivisions=2, base_coding=base,
+                                base_bits=11, wavelet=WaveletConfig(step=2e-3, scheme=scheme))
+        return codec.encode_wavelet(rem, p, decode=False).data
+
+    out["wavelet_loop_1_1.nmc"] = wavelet("loop", "draco")
+    out["wavelet_midpoint_1_1.nmc"] = wavelet("midpoint", "draco")
+
+    cfg = CompressConfig(codec="neural", preset="smoke", epochs=6, device="cpu", seed=0,
+                         threads=1, progress=False, weight_bits=6)
+    neural = compress(mesh, cfg, remesher=rem).data
+    out["neural_1_1.nmc"] = neural
+    c = read_container(neural)
+    symbols = decode_symbols(c.section(SectionId.WEIGHTS))
+    secs = [(s.id, encode_symbols(symbols, "huffman") if s.id == SectionId.WEIGHTS else s.payload)
+            for s in c.sections]
+    out["neural_huffman_1_1.nmc"] = write_container(c.header, secs)
+
+    out["draco_1_1.nmc"] = codec.encode_draco(mesh, 6000, search_samples=5000).data
+
+    raw = read_container(wavelet("midpoint", "raw"))
+    h = raw.header
+    extra = {k: val for k, val in h.extra.items() if k != "w.sub"}
+    h10 = Header(**{**{k: getattr(h, k) for k in h.__dataclass_fields__}, "extra": extra})
+    out["wavelet_raw_1_0.nmc"] = with_version(
+        write_container(h10, [(s.id, s.payload) for s in raw.sections]), 0)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path, default=HERE)
+    args = ap.parse_args(argv)
+    from nmc.bitstream.container import read_header
+
+    codec = _codec()
+    expected = {}
+    for name, data in build().items():
+        (args.out / name).write_bytes(data)
+        m = codec.decompress(data)
+        info = read_header(data)
+        expected[name] = {
+            "file_sha256": hashlib.sha256(data).hexdigest(),
+            "file_bytes": len(data),
+            "format_version": list(info.version),
+            **mesh_digest(m.vertices, m.faces),
+        }
+        print(f"{name}: {len(data)} bytes, {len(m.vertices)} V, {len(m.faces)} F", file=sys.stderr)
+    (args.out / "expected.json").write_text(json.dumps(expected, indent=1, sort_keys=True) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
