@@ -765,7 +765,7 @@ def decompress(data: bytes, level: int | None = None, *,
     elif h.codec == CodecKind.WAVELET:
         from nmc.wavelet import decode_displacements
 
-        disp = decode_displacements(c.section(SectionId.DISPLACEMENTS), sub, w)[:n]
+        disp = decode_displacements(c.section(SectionId.DISPLACEMENTS), sub, w, c.version)[:n]
     else:  # pragma: no cover - CodecKind has three members
         raise CorruptFileError(f"unsupported codec {h.codec.name}")
     pts = sub.vertices[:n] + disp

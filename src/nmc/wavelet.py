@@ -14,15 +14,20 @@ Components are taken in a frame: ``"normal"`` codes only the component along the
 ``"local"`` codes (normal, tangent, bitangent) with coarser tangential steps, ``"xyz"`` codes the
 global axes. Frames are computed from the decoded base mesh only, so encoder and decoder agree.
 
-Coefficient stream (all little-endian), per context in the order level 0..s, component 0..C-1::
+Coefficient stream (docs/format.md §3.5; all little-endian), per context in the order level
+0..s, component 0..C-1::
 
-    u8   flags            bit 0: context is all zero (nothing else follows)
-    u16  p0               P(q = 0) * 65535
-    u16  ratio            geometric tail ratio r * 65535 for |q| >= 1
+    u8   flags            bit 0: context is all zero (nothing of it is coded)
+    u16  p0               P(q = 0) * 65536
+    u16  ratio            geometric tail ratio r * 65536 for |q| >= 1
     u16  max_magnitude    largest |q| in the context
 
-followed by one range-coder payload (u32 words, length-prefixed) holding, context by context, the
-magnitudes under that context's model and the signs of the non-zero coefficients at p = 1/2.
+followed (format 1.2) by one rANS stream of :mod:`nmc.coding.rangecoder` to the end of the
+payload holding, context by context, the magnitudes under the context's integer model
+(:func:`model_frequencies`, precision 16) and then the signs of its non-zero coefficients in
+vertex order (1 = negative) under the model (2^15, 2^15). Formats 1.0/1.1 have instead ``u32
+n_words`` and that many u32 words of constriction 0.5's queue range coder under the float model
+of :func:`_model_probs` (p0 and ratio then in units of 1/65535); they are still decoded.
 """
 
 from __future__ import annotations
@@ -31,7 +36,9 @@ import struct
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
+from nmc.coding.rangecoder import RansDecoder, RansEncoder, quantize_counts
 from nmc.errors import ConfigError, CorruptFileError
 from nmc.subdivide import SCHEMES, Subdivision
 
@@ -183,10 +190,13 @@ def quantize(x: np.ndarray, step: float | np.ndarray, deadzone: float) -> np.nda
 # --- entropy coding -------------------------------------------------------------------------------
 
 _CTX = struct.Struct("<BHHH")
+#: Precision P of the coefficient models of format 1.2 (frequencies sum to 2^16).
+COEFF_PRECISION = 16
+_SIGN_FREQ = np.array([1 << 15, 1 << 15], dtype=np.int64)
 
 
 def _model_probs(p0: int, ratio: int, max_mag: int) -> np.ndarray:
-    """Magnitude probabilities 0..max_mag from the quantized parameters (IEEE-exact arithmetic)."""
+    """Magnitude probabilities 0..max_mag of formats 1.0/1.1 (float model for constriction)."""
     pz = max(p0, 1) / 65536.0
     r = min(max(ratio, 1), 65534) / 65535.0
     tail = np.empty(max_mag, dtype=np.float64)
@@ -200,51 +210,139 @@ def _model_probs(p0: int, ratio: int, max_mag: int) -> np.ndarray:
     return np.concatenate([[pz], tail])
 
 
+@njit(cache=True)
+def _geometric_weights(ratio, n):  # pragma: no cover - numba
+    g = np.zeros(n, np.int64)
+    acc = np.int64(65536)
+    for m in range(n):
+        g[m] = acc
+        acc = (acc * ratio) >> 16
+    return g
+
+
+def model_frequencies(p0: int, ratio: int, max_mag: int) -> np.ndarray:
+    """Integer magnitude model of format 1.2: (max_mag + 1,) frequencies summing to 2^16.
+
+    ``f_0 = 1 + floor(p0 (M - K) / 65536)`` with ``M = 2^16``, ``K = max_mag + 1``; the tail
+    ``1..max_mag`` is :func:`nmc.coding.rangecoder.quantize_counts` of the integer geometric
+    weights ``g_1 = 65536``, ``g_{m+1} = floor(g_m * ratio / 65536)`` to the total ``M - f_0``.
+    """
+    m, k = 1 << COEFF_PRECISION, max_mag + 1
+    if not 1 <= max_mag <= MAX_MAGNITUDE:
+        raise ConfigError(f"max magnitude {max_mag} is outside 1..{MAX_MAGNITUDE}")
+    f0 = 1 + (p0 * (m - k)) // 65536
+    tail = quantize_counts(_geometric_weights(np.int64(ratio), max_mag), m - f0)
+    return np.concatenate([[f0], tail])
+
+
+def _context_params(x: np.ndarray, one: int) -> tuple[int, int, int, int]:
+    """(flags, p0, ratio, max_mag) of one context; ``one`` is the fixed-point unit of p0, ratio."""
+    mag = np.abs(x)
+    max_mag = int(mag.max()) if len(x) else 0
+    if max_mag > MAX_MAGNITUDE:
+        raise ConfigError(
+            f"a coefficient needs magnitude {max_mag} > {MAX_MAGNITUDE}; use a larger step"
+        )
+    if max_mag == 0:
+        return 1, 0, 0, 0
+    p0 = int(np.clip(round(np.mean(mag == 0) * one), 1, 65534))
+    mean_excess = float(np.mean(mag[mag > 0] - 1))
+    ratio = int(np.clip(round(mean_excess / (1.0 + mean_excess) * one), 1, 65534))
+    return 0, p0, ratio, max_mag
+
+
+def _contexts(q: np.ndarray, level_sizes: tuple[int, ...]):
+    """(level, component, coefficients) of every context, in stream order."""
+    bounds = (0, *level_sizes)
+    for lev in range(len(level_sizes)):
+        for c in range(q.shape[1]):
+            yield lev, c, q[bounds[lev]:bounds[lev + 1], c]
+
+
 def encode_coefficients(q: np.ndarray, level_sizes: tuple[int, ...]) -> bytes:
-    """Range-code quantized coefficients (N, C) int, context per (level, component)."""
+    """Range-code quantized coefficients (N, C) int, context per (level, component).
+
+    The format-1.2 stream of the module docstring (rANS of :mod:`nmc.coding.rangecoder`).
+    """
+    q = np.asarray(q, dtype=np.int64)
+    header = bytearray()
+    enc = RansEncoder()
+    for _, _, x in _contexts(q, level_sizes):
+        flags, p0, ratio, max_mag = _context_params(x, 65536)
+        header += _CTX.pack(flags, p0, ratio, max_mag)
+        if flags & 1:
+            continue
+        enc.encode(np.abs(x), model_frequencies(p0, ratio, max_mag), COEFF_PRECISION)
+        enc.encode((x[x != 0] < 0).astype(np.int64), _SIGN_FREQ, COEFF_PRECISION)
+    return bytes(header) + enc.finish()
+
+
+def encode_coefficients_constriction(q: np.ndarray, level_sizes: tuple[int, ...]) -> bytes:
+    """The coefficient stream of formats 1.0/1.1 (constriction 0.5's queue range coder).
+
+    Not written by the encoder any more; kept to measure against and to make old streams in tests.
+    """
     import constriction
 
     q = np.asarray(q, dtype=np.int64)
     header = bytearray()
     enc = constriction.stream.queue.RangeEncoder()
-    bounds = (0, *level_sizes)
-    for lev in range(len(level_sizes)):
-        for c in range(q.shape[1]):
-            x = q[bounds[lev]:bounds[lev + 1], c]
-            mag = np.abs(x)
-            max_mag = int(mag.max()) if len(x) else 0
-            if max_mag > MAX_MAGNITUDE:
-                raise ConfigError(
-                    f"a coefficient needs magnitude {max_mag} > {MAX_MAGNITUDE}; use a larger step"
-                )
-            if max_mag == 0:
-                header += _CTX.pack(1, 0, 0, 0)
-                continue
-            p0 = int(np.clip(round(np.mean(mag == 0) * 65535), 1, 65534))
-            nz = mag[mag > 0]
-            mean_excess = float(np.mean(nz - 1))
-            ratio = int(np.clip(round(mean_excess / (1.0 + mean_excess) * 65535), 1, 65534))
-            header += _CTX.pack(0, p0, ratio, max_mag)
-            model = constriction.stream.model.Categorical(_model_probs(p0, ratio, max_mag),
-                                                          perfect=False)
-            enc.encode(mag.astype(np.int32), model)
-            signs = (x[x != 0] < 0).astype(np.int32)
-            if len(signs):
-                enc.encode(signs, constriction.stream.model.Categorical(np.array([0.5, 0.5]),
-                                                                        perfect=False))
+    half = constriction.stream.model.Categorical(np.array([0.5, 0.5]), perfect=False)
+    for _, _, x in _contexts(q, level_sizes):
+        flags, p0, ratio, max_mag = _context_params(x, 65535)
+        header += _CTX.pack(flags, p0, ratio, max_mag)
+        if flags & 1:
+            continue
+        model = constriction.stream.model.Categorical(_model_probs(p0, ratio, max_mag),
+                                                      perfect=False)
+        enc.encode(np.abs(x).astype(np.int32), model)
+        signs = (x[x != 0] < 0).astype(np.int32)
+        if len(signs):
+            enc.encode(signs, half)
     words = enc.get_compressed()
     return bytes(header) + struct.pack("<I", len(words)) + words.astype("<u4").tobytes()
 
 
-def decode_coefficients(data: bytes, level_sizes: tuple[int, ...], components: int) -> np.ndarray:
-    """Inverse of :func:`encode_coefficients`; raises CorruptFileError on malformed data."""
-    import constriction
+def decode_coefficients(data: bytes, level_sizes: tuple[int, ...], components: int,
+                        version: tuple[int, int] = (1, 2)) -> np.ndarray:
+    """Inverse of :func:`encode_coefficients`; raises CorruptFileError on malformed data.
 
+    ``version`` is the file's format version: up to 1.1 the stream is constriction's.
+    """
     n_ctx = len(level_sizes) * components
     head = _CTX.size * n_ctx
-    if len(data) < head + 4:
+    if len(data) < head:
         raise CorruptFileError("the wavelet coefficient stream is shorter than its header")
     ctx = [_CTX.unpack_from(data, i * _CTX.size) for i in range(n_ctx)]
+    if tuple(version) <= (1, 1):
+        return _decode_coefficients_constriction(data, head, ctx, level_sizes, components)
+    dec = RansDecoder(memoryview(data)[head:], "the wavelet coefficient stream")
+    q = np.zeros((level_sizes[-1], components), dtype=np.int64)
+    bounds = (0, *level_sizes)
+    for lev in range(len(level_sizes)):
+        n = bounds[lev + 1] - bounds[lev]
+        for c in range(components):
+            flags, p0, ratio, max_mag = ctx[lev * components + c]
+            if flags & 1:
+                continue
+            if max_mag == 0:
+                raise CorruptFileError("a wavelet context claims data but has magnitude 0")
+            mag = dec.decode(n, model_frequencies(p0, ratio, max_mag), COEFF_PRECISION)
+            nz = np.flatnonzero(mag)
+            neg = dec.decode(len(nz), _SIGN_FREQ, COEFF_PRECISION).astype(bool)
+            val = mag.astype(np.int64)
+            val[nz[neg]] *= -1
+            q[bounds[lev]:bounds[lev + 1], c] = val
+    dec.finish()
+    return q
+
+
+def _decode_coefficients_constriction(data: bytes, head: int, ctx: list, level_sizes, components):
+    """Formats 1.0/1.1: ``u32 n_words`` and constriction range-coder words after the contexts."""
+    import constriction
+
+    if len(data) < head + 4:
+        raise CorruptFileError("the wavelet coefficient stream is shorter than its header")
     (n_words,) = struct.unpack_from("<I", data, head)
     if head + 4 + 4 * n_words != len(data):
         raise CorruptFileError("the wavelet coefficient stream's length field is inconsistent")
@@ -318,7 +416,11 @@ def reconstruct(q: np.ndarray, sub: Subdivision, cfg: WaveletConfig,
     return np.einsum("ncd,nc->nd", basis, comp)
 
 
-def decode_displacements(data: bytes, sub: Subdivision, cfg: WaveletConfig) -> np.ndarray:
-    """Displacements (N, 3) from a coefficient stream made by :func:`encode_displacements`."""
-    q = decode_coefficients(data, sub.level_sizes, cfg.components)
+def decode_displacements(data: bytes, sub: Subdivision, cfg: WaveletConfig,
+                         version: tuple[int, int] = (1, 2)) -> np.ndarray:
+    """Displacements (N, 3) from a coefficient stream made by :func:`encode_displacements`.
+
+    ``version``: the file's format version (the coefficient coder changed in 1.2).
+    """
+    q = decode_coefficients(data, sub.level_sizes, cfg.components, version)
     return reconstruct(q, sub, cfg)

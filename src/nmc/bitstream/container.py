@@ -66,7 +66,7 @@ __all__ = [
 MAGIC = b"NMC\x00"
 """The first four bytes of every ``.nmc`` file."""
 
-FORMAT_VERSION = (1, 1)
+FORMAT_VERSION = (1, 2)
 """(major, minor) of the format this module writes. Independent of ``nmc.__version__``.
 
 A decoder reads every file whose major equals its own, whatever the minor: minor versions only

@@ -70,7 +70,11 @@ class CoderId(IntEnum):
     HUFFMAN = 1
     """Canonical Huffman, code lengths at most 15 bits, MSB-first bit packing."""
     RANGE = 2
-    """constriction 0.5 queue range coder, categorical model from transmitted counts."""
+    """constriction 0.5 queue range coder, categorical model from transmitted counts. Written by
+    formats 1.0 and 1.1 only (its model approximation is the library's); still decoded."""
+    RANGE32 = 3
+    """32-bit rANS with an integer frequency table from transmitted counts (format 1.2,
+    docs/format.md §4.3–§4.5)."""
 
 
 class ValueType(IntEnum):

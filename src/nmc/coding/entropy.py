@@ -2,8 +2,10 @@
 
 Paper §3.5 entropy-codes the quantized weights with Huffman coding. This module implements that
 coder (canonical, code lengths limited to 15 bits, table-driven numba decoder) and, as an
-alternative, constriction's range coder with a categorical model whose probabilities are sent as
-quantized integer counts, so encoder and decoder build the identical model from the same integers.
+alternative, the exactly specified rANS range coder of :mod:`nmc.coding.rangecoder` (CoderId
+RANGE32) with a static model built by an integer rule from transmitted counts, so encoder and
+decoder build the identical model from the same integers. Streams of formats 1.0/1.1 may use
+constriction 0.5's range coder (CoderId RANGE); they are still decoded, never written.
 :func:`encode_symbols` returns one self-describing *entropy stream* (docs/format.md, "Entropy
 stream"): its first byte names the coder, and the alphabet and the model/table travel inside it and
 count in its size.
@@ -25,6 +27,7 @@ from numba import njit
 
 from nmc.bitstream.container import ByteReader, ByteWriter
 from nmc.bitstream.ids import CoderId
+from nmc.coding.rangecoder import RansDecoder, RansEncoder, quantize_counts
 from nmc.errors import ConfigError, CorruptFileError, MissingDependencyError
 
 __all__ = [
@@ -50,6 +53,9 @@ MAX_RANGE_COUNT = 1 << 24
 """Largest transmitted count of the range coder's categorical model."""
 SYMBOL_LIMIT = (1 << 31) - 1
 """Symbols must lie in [-SYMBOL_LIMIT, SYMBOL_LIMIT]."""
+
+_CODERS = (CoderId.HUFFMAN, CoderId.RANGE, CoderId.RANGE32)
+"""Coders a decoder reads (RANGE: formats 1.0 and 1.1 only; the encoder writes RANGE32)."""
 
 _ALPHA_DENSE = 0
 _ALPHA_LIST = 1
@@ -307,27 +313,6 @@ def _canonical_codes(lengths: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
-def _huff_pack(idx, codes, lengths, nbytes):  # pragma: no cover - numba
-    out = np.zeros(nbytes, np.uint8)
-    acc = 0
-    nacc = 0
-    pos = 0
-    for i in range(idx.size):
-        s = idx[i]
-        ln = lengths[s]
-        acc = (acc << ln) | codes[s]
-        nacc += ln
-        while nacc >= 8:
-            nacc -= 8
-            out[pos] = (acc >> nacc) & 0xFF
-            pos += 1
-        acc &= (1 << nacc) - 1
-    if nacc > 0:
-        out[pos] = (acc << (8 - nacc)) & 0xFF
-    return out
-
-
-@njit(cache=True)
 def _huff_unpack(data, n, table_sym, table_len, nbits_table):  # pragma: no cover - numba
     """Decode n symbols; returns (indices, bits used) or bits used < 0 on a corrupt stream."""
     out = np.zeros(n, np.int32)
@@ -387,7 +372,7 @@ def _encode_huffman(n: int, values: np.ndarray, idx: np.ndarray, counts: np.ndar
     _write_alphabet(w, values, lengths, nibbles=True)
     codes = _canonical_codes(lengths)
     total_bits = int((counts * lengths).sum())
-    w.raw(_huff_pack(idx, codes, lengths, (total_bits + 7) // 8).tobytes())
+    w.raw(_bits_pack(codes[idx], lengths[idx], (total_bits + 7) // 8).tobytes())
     return w.getvalue()
 
 
@@ -418,16 +403,7 @@ def _decode_huffman(r: ByteReader, n: int) -> np.ndarray:
     return values[idx]
 
 
-# --- range coder -------------------------------------------------------------------------------
-
-
-def _constriction():
-    try:
-        import constriction
-    except ImportError as e:  # pragma: no cover - a hard dependency
-        msg = "the range coder needs constriction: pip install constriction"
-        raise MissingDependencyError(msg) from e
-    return constriction
+# --- range coders ------------------------------------------------------------------------------
 
 
 def _quantize_counts(counts: np.ndarray, total: int) -> np.ndarray:
@@ -435,24 +411,79 @@ def _quantize_counts(counts: np.ndarray, total: int) -> np.ndarray:
     return np.maximum(1, np.rint(counts * (total / n))).astype(np.int64)
 
 
-def _best_range_counts(counts: np.ndarray) -> np.ndarray:
-    """Quantized counts that minimise (table bytes + estimated coded bytes).
+def range_precision(k: int) -> int:
+    """Model precision P of a RANGE32 stream with ``k`` alphabet values (docs/format.md §4.3)."""
+    return 16 if k <= 1 << 15 else 18
+
+
+def range_frequencies(counts: np.ndarray) -> tuple[np.ndarray, int]:
+    """(frequencies summing to 2^P, P) of a RANGE32 stream built from its transmitted counts."""
+    p = range_precision(len(counts))
+    return quantize_counts(counts, 1 << p), p
+
+
+def _best_range_counts(counts: np.ndarray, exact: bool) -> np.ndarray:
+    """Transmitted counts that minimise (table bytes + estimated coded bytes).
 
     Candidates are scalings to totals 2^4 … 2^20 and the exact counts; the estimate is the
-    cross-entropy of the data under the quantized model.
+    cross-entropy of the data under the model the decoder builds from them (``exact``: the
+    RANGE32 frequency table; otherwise the counts' own proportions).
     """
     n = int(counts.sum())
     cands = [counts] if counts.max() <= MAX_RANGE_COUNT else []
     cands += [_quantize_counts(counts, 1 << p) for p in range(4, 21)]
     best, best_cost = None, math.inf
     for c in cands:
-        p = c / c.sum()
-        bits = -np.sum(counts * np.log2(p))
+        f = range_frequencies(c)[0] if exact else c
+        bits = -np.sum(counts * np.log2(f / f.sum()))
         cost = (_exp_golomb_cost(c)[1] + bits) / 8.0
         if cost < best_cost - 1e-9:
             best, best_cost = c, cost
     assert best is not None and n > 0
     return best
+
+
+def _encode_range32(n: int, values: np.ndarray, idx: np.ndarray, counts: np.ndarray) -> bytes:
+    w = ByteWriter()
+    w.u8(CoderId.RANGE32)
+    w.varint(n)
+    if len(values) == 1:
+        _write_alphabet(w, values, np.ones(1, dtype=np.int64), nibbles=False)
+        return w.getvalue()
+    q = _best_range_counts(counts, exact=True)
+    _write_alphabet(w, values, q, nibbles=False)
+    enc = RansEncoder()
+    enc.encode(idx, *range_frequencies(q))
+    w.raw(enc.finish())
+    return w.getvalue()
+
+
+def _decode_range32(r: ByteReader, n: int) -> np.ndarray:
+    values, counts = _read_alphabet(r, nibbles=False, max_entry=MAX_RANGE_COUNT)
+    if len(values) == 1:
+        if counts[0] != 1 or r.remaining:
+            raise CorruptFileError("entropy stream: single-symbol range stream has a payload")
+        return np.full(n, values[0], dtype=np.int64)
+    freq, prec = range_frequencies(counts)
+    # Each symbol costs at least P - log2(max f) bits: bound n by the bits present first.
+    payload = r.rest()
+    if n * (prec - math.log2(float(freq.max()))) * 0.99 > 8 * len(payload) + 64:
+        raise CorruptFileError(
+            f"entropy stream: {n} symbols cannot be coded in {len(payload)} bytes under its model"
+        )
+    dec = RansDecoder(payload, "entropy stream")
+    idx = dec.decode(n, freq, prec)
+    dec.finish()
+    return values[idx]
+
+
+def _constriction():
+    try:
+        import constriction
+    except ImportError as e:  # pragma: no cover - a hard dependency
+        msg = "decoding a format-1.0/1.1 range stream needs constriction: pip install constriction"
+        raise MissingDependencyError(msg) from e
+    return constriction
 
 
 def _categorical(counts: np.ndarray):
@@ -461,14 +492,21 @@ def _categorical(counts: np.ndarray):
     return c.stream.model.Categorical(probs, perfect=False)
 
 
-def _encode_range(n: int, values: np.ndarray, idx: np.ndarray, counts: np.ndarray) -> bytes:
+def encode_range_constriction(symbols) -> bytes:
+    """An entropy stream with the coder of formats 1.0/1.1 (CoderId.RANGE, constriction 0.5).
+
+    Not written by the encoder any more; kept to measure against and to make old streams in tests.
+    """
+    n, values, idx, counts = _prepare(symbols)
     w = ByteWriter()
     w.u8(CoderId.RANGE)
     w.varint(n)
+    if n == 0:
+        return w.getvalue()
     if len(values) == 1:
         _write_alphabet(w, values, np.ones(1, dtype=np.int64), nibbles=False)
         return w.getvalue()
-    q = _best_range_counts(counts)
+    q = _best_range_counts(counts, exact=False)
     _write_alphabet(w, values, q, nibbles=False)
     enc = _constriction().stream.queue.RangeEncoder()
     enc.encode(idx, _categorical(q))
@@ -477,6 +515,7 @@ def _encode_range(n: int, values: np.ndarray, idx: np.ndarray, counts: np.ndarra
 
 
 def _decode_range(r: ByteReader, n: int) -> np.ndarray:
+    """CoderId.RANGE (formats 1.0 and 1.1): constriction's queue range coder."""
     values, counts = _read_alphabet(r, nibbles=False, max_entry=MAX_RANGE_COUNT)
     if len(values) == 1:
         if counts[0] != 1 or r.remaining:
@@ -553,7 +592,7 @@ def encode_symbols(symbols, method: Method = "auto") -> bytes:
     n, values, idx, counts = _prepare(symbols)
     if n == 0:
         w = ByteWriter()
-        w.u8(CoderId.HUFFMAN if method != "range" else CoderId.RANGE)
+        w.u8(CoderId.HUFFMAN if method != "range" else CoderId.RANGE32)
         w.varint(0)
         return w.getvalue()
     out = []
@@ -566,7 +605,7 @@ def encode_symbols(symbols, method: Method = "auto") -> bytes:
     if method in ("auto", "huffman") and huffman_ok:
         out.append(_encode_huffman(n, values, idx, counts))
     if method in ("auto", "range"):
-        out.append(_encode_range(n, values, idx, counts))
+        out.append(_encode_range32(n, values, idx, counts))
     return min(out, key=len)
 
 
@@ -584,7 +623,7 @@ def decode_symbols(data: bytes | memoryview) -> np.ndarray:
     """
     r = ByteReader(data, "entropy stream", CorruptFileError)
     coder = r.u8()
-    if coder not in (CoderId.HUFFMAN, CoderId.RANGE):
+    if coder not in _CODERS:
         raise CorruptFileError(f"entropy stream: unknown coder id {coder}")
     n = r.varint(max_value=MAX_SYMBOLS, name="symbol count")
     if n == 0:
@@ -593,6 +632,8 @@ def decode_symbols(data: bytes | memoryview) -> np.ndarray:
         return np.zeros(0, dtype=np.int64)
     if coder == CoderId.HUFFMAN:
         return _decode_huffman(r, n)
+    if coder == CoderId.RANGE32:
+        return _decode_range32(r, n)
     return _decode_range(r, n)
 
 
@@ -613,7 +654,7 @@ def stream_info(data: bytes | memoryview) -> StreamInfo:
     """Parse the head of an entropy stream (for byte accounting); CorruptFileError if invalid."""
     r = ByteReader(data, "entropy stream", CorruptFileError)
     coder = r.u8()
-    if coder not in (CoderId.HUFFMAN, CoderId.RANGE):
+    if coder not in _CODERS:
         raise CorruptFileError(f"entropy stream: unknown coder id {coder}")
     n = r.varint(max_value=MAX_SYMBOLS, name="symbol count")
     k = 0
