@@ -152,15 +152,15 @@ def test_ids_are_frozen():
         "NONE": 0, "RELU": 1, "SILU": 2, "GELU": 3, "SINE": 4, "TANH": 5, "LEAKY_RELU": 6}
     assert {m.name: int(m) for m in BaseMeshCoding} == {
         "NONE": 0, "DRACO": 1, "RAW_F32": 2, "RAW_F64": 3}
-    assert {m.name: int(m) for m in CoderId} == {"HUFFMAN": 1, "RANGE": 2}
+    assert {m.name: int(m) for m in CoderId} == {"HUFFMAN": 1, "RANGE": 2, "RANGE32": 3}
     assert {m.name: int(m) for m in ValueType} == {"INT": 0, "FLOAT": 1, "STR": 2, "BYTES": 3}
-    assert MAGIC == b"NMC\x00" and FORMAT_VERSION == (1, 1)
+    assert MAGIC == b"NMC\x00" and FORMAT_VERSION == (1, 2)
 
 
 # Checked field by field against docs/format.md: preamble | fixed header fields | 1 key/value
 # entry ("name" = STR "bop") | METADATA (empty) | WEIGHTS (b"+").
 GOLDEN_HEX = (
-    "4e4d4300" "0101" "0000" "38000000" "0200" "d010d5c2"
+    "4e4d4300" "0102" "0000" "38000000" "0200" "bbe19a98"
     "01020a140038000400" "0108"
     "000000000000c03f" "0000000000000000" "000000000000f03f" "000000000000d03f" "010c"
     "01" "046e616d65" "02" "03626f70"
@@ -170,7 +170,7 @@ GOLDEN_HEX = (
 
 
 def test_golden_bytes():
-    """Format 1.1 bytes of a fixed file; a change here is a format change (bump the version)."""
+    """Format 1.2 bytes of a fixed file; a change here is a format change (bump the version)."""
     h = Header(
         subdivisions=2, pe_frequencies=10, layers=20, width=56, ring_layers=4,
         activation=ActivationId.RELU, weight_bits=8, center=(0.125, 0.0, 1.0), scale=0.25,
@@ -349,11 +349,26 @@ def test_raw_mesh_errors():
     with pytest.raises(ConfigError, match="NaN"):
         pack_raw_mesh(np.full((3, 3), np.nan), [[0, 1, 2]], BaseMeshCoding.RAW_F32)
     p = bytearray(pack_raw_mesh(v, [[0, 1, 2]], BaseMeshCoding.RAW_F32))
-    p[-2:] = struct.pack("<H", 9)
+    p[-4:] = struct.pack("<I", 9)
     with pytest.raises(CorruptFileError, match="does not exist"):
         unpack_raw_mesh(bytes(p), BaseMeshCoding.RAW_F32)
-    with pytest.raises(CorruptFileError, match="vertex count"):
-        unpack_raw_mesh(b"\xff\xff\xff\xff\x7f\x00", BaseMeshCoding.RAW_F32)
+    with pytest.raises(CorruptFileError, match="exceed the limits"):
+        unpack_raw_mesh(b"\xff\xff\xff\xff\x7f\x00\x00\x00", BaseMeshCoding.RAW_F32)
+    with pytest.raises(CorruptFileError, match="need"):
+        unpack_raw_mesh(b"\x01\x00\x00\x00\x00\x00\x00\x00", BaseMeshCoding.RAW_F32)
+
+
+@pytest.mark.parametrize("coding", [BaseMeshCoding.RAW_F32, BaseMeshCoding.RAW_F64])
+def test_raw_mesh_layout_is_the_documented_one(coding):
+    """docs/format.md §3.1, written out by hand: u32 V, u32 F, positions, u32 indices."""
+    v = np.array([[0.5, -1.0, 2.0], [3.0, 4.25, -0.125], [1.0, 0.0, 1.0]])
+    f = np.array([[0, 1, 2], [2, 1, 0]])
+    fmt = "f" if coding == BaseMeshCoding.RAW_F32 else "d"
+    expect = struct.pack("<II", 3, 2) + struct.pack(f"<9{fmt}", *v.ravel()) + struct.pack(
+        "<6I", *f.ravel())
+    assert pack_raw_mesh(v, f, coding) == expect
+    v2, f2 = unpack_raw_mesh(expect, coding)
+    assert np.array_equal(v2, v) and np.array_equal(f2, f)
 
 
 def test_format_doc_lists_every_id():

@@ -16,12 +16,13 @@ Methods:
 
 from __future__ import annotations
 
-import struct
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import cKDTree
 
+from nmc.bitstream.container import pack_raw_mesh, unpack_raw_mesh
+from nmc.bitstream.ids import BaseMeshCoding
 from nmc.errors import ConfigError, CorruptFileError, GeometryError
 
 METHODS = ("draco", "raw")
@@ -90,26 +91,13 @@ class CodedBaseMesh:
 
 
 def encode_raw(vertices: np.ndarray, faces: np.ndarray) -> bytes:
-    """Raw layout: ``uint32 V, uint32 F, float32[V*3], uint32[F*3]`` (little-endian)."""
-    v = np.ascontiguousarray(vertices, dtype="<f4")
-    f = np.ascontiguousarray(faces, dtype="<u4")
-    return struct.pack("<II", len(v), len(f)) + v.tobytes() + f.tobytes()
+    """Raw layout: ``uint32 V, uint32 F, float32[V*3], uint32[F*3]`` (docs/format.md §3.1)."""
+    return pack_raw_mesh(vertices, faces, BaseMeshCoding.RAW_F32)
 
 
 def decode_raw(data: bytes) -> tuple[np.ndarray, np.ndarray]:
     """Inverse of :func:`encode_raw`; raises CorruptFileError on inconsistent lengths."""
-    if len(data) < 8:
-        raise CorruptFileError("raw base mesh section is shorter than its 8-byte header")
-    nv, nf = struct.unpack_from("<II", data)
-    if 8 + 12 * nv + 12 * nf != len(data):
-        raise CorruptFileError(
-            f"raw base mesh announces {nv} vertices and {nf} faces but holds {len(data)} bytes"
-        )
-    v = np.frombuffer(data, dtype="<f4", count=3 * nv, offset=8).reshape(nv, 3)
-    f = np.frombuffer(data, dtype="<u4", count=3 * nf, offset=8 + 12 * nv).reshape(nf, 3)
-    if nf and f.max() >= nv:
-        raise CorruptFileError("raw base mesh has a face index beyond its vertex count")
-    return v.astype(np.float64), f.astype(np.int64)
+    return unpack_raw_mesh(data, BaseMeshCoding.RAW_F32)
 
 
 def encode_draco(vertices: np.ndarray, faces: np.ndarray, bits: int) -> bytes:

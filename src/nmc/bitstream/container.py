@@ -728,14 +728,16 @@ def metadata_from_bytes(payload: bytes) -> dict[str, Any]:
 
 
 def pack_raw_mesh(vertices: np.ndarray, faces: np.ndarray, coding: BaseMeshCoding) -> bytes:
-    """BASE_MESH payload in the raw layout (docs/format.md, "Raw base mesh").
+    """BASE_MESH payload in the raw layout (docs/format.md §3.1).
+
+    ``u32 V, u32 F, positions[3V], u32 faces[3F]``, little-endian, positions as float32
+    (RAW_F32) or float64 (RAW_F64); vertex and face order are kept exactly.
 
     Parameters
     ----------
     vertices : (V, 3) float
-        Positions, written as float32 (RAW_F32) or float64 (RAW_F64).
     faces : (F, 3) int
-        Vertex indices, written as u16 when V <= 65536, else u32.
+        Vertex indices in ``[0, V)``.
     coding : BaseMeshCoding
         RAW_F32 or RAW_F64.
     """
@@ -749,16 +751,14 @@ def pack_raw_mesh(vertices: np.ndarray, faces: np.ndarray, coding: BaseMeshCodin
         raise ConfigError("base mesh faces refer to vertices that do not exist")
     if not np.isfinite(v).all():
         raise ConfigError("base mesh vertices contain NaN or infinity")
-    w = ByteWriter()
-    w.varint(len(v))
-    w.varint(len(f))
-    w.raw(v.astype("<f4" if coding == BaseMeshCoding.RAW_F32 else "<f8").tobytes())
-    w.raw(f.astype("<u2" if len(v) <= 65536 else "<u4").tobytes())
-    return w.getvalue()
+    pos = v.astype("<f4" if coding == BaseMeshCoding.RAW_F32 else "<f8")
+    if not np.isfinite(pos).all():
+        raise ConfigError("base mesh vertices overflow float32; use RAW_F64")
+    return struct.pack("<II", len(v), len(f)) + pos.tobytes() + f.astype("<u4").tobytes()
 
 
 def unpack_raw_mesh(payload: bytes, coding: BaseMeshCoding) -> tuple[np.ndarray, np.ndarray]:
-    """Inverse of :func:`pack_raw_mesh`.
+    """Inverse of :func:`pack_raw_mesh`; CorruptFileError on any inconsistency.
 
     Returns
     -------
@@ -768,17 +768,17 @@ def unpack_raw_mesh(payload: bytes, coding: BaseMeshCoding) -> tuple[np.ndarray,
     if coding not in (BaseMeshCoding.RAW_F32, BaseMeshCoding.RAW_F64):
         raise CorruptFileError(f"base mesh coding {coding!r} is not a raw layout")
     r = ByteReader(payload, "raw base mesh", CorruptFileError)
-    nv = r.varint(MAX_RAW_VERTICES, "vertex count")
-    nf = r.varint(MAX_RAW_FACES, "face count")
+    nv, nf = r.u32(), r.u32()
+    if nv > MAX_RAW_VERTICES or nf > MAX_RAW_FACES:
+        raise CorruptFileError(f"raw base mesh: {nv} vertices / {nf} faces exceed the limits")
     vsz = 4 if coding == BaseMeshCoding.RAW_F32 else 8
-    isz = 2 if nv <= 65536 else 4
-    if r.remaining != nv * 3 * vsz + nf * 3 * isz:
+    if r.remaining != nv * 3 * vsz + nf * 12:
         raise CorruptFileError(
-            f"raw base mesh: {nv} vertices and {nf} faces need {nv * 3 * vsz + nf * 3 * isz} "
-            f"bytes, the section has {r.remaining}"
+            f"raw base mesh: {nv} vertices and {nf} faces need {8 + nv * 3 * vsz + nf * 12} "
+            f"bytes, the section has {8 + r.remaining}"
         )
     v = np.frombuffer(r.view(nv * 3 * vsz), dtype="<f4" if vsz == 4 else "<f8")
-    f = np.frombuffer(r.view(nf * 3 * isz), dtype="<u2" if isz == 2 else "<u4")
+    f = np.frombuffer(r.view(nf * 12), dtype="<u4")
     v = v.astype(np.float64).reshape(-1, 3)
     f = f.astype(np.int64).reshape(-1, 3)
     if not np.isfinite(v).all():
