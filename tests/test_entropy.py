@@ -4,6 +4,7 @@ the entropy bound, and robustness of the decoder to corrupt streams."""
 from __future__ import annotations
 
 import heapq
+import struct
 
 import numpy as np
 import pytest
@@ -46,7 +47,7 @@ def test_round_trip_arbitrary(symbols, method):
     y = decode_symbols(data)
     assert y.dtype == np.int64 and np.array_equal(x, y)
     if method != "auto":
-        assert data[0] == (CoderId.HUFFMAN if method == "huffman" else CoderId.RANGE)
+        assert data[0] == (CoderId.HUFFMAN if method == "huffman" else CoderId.RANGE32)
 
 
 @pytest.mark.parametrize("method", METHODS)
@@ -107,7 +108,7 @@ def test_huffman_alphabet_limit():
     with pytest.raises(ConfigError, match="Huffman"):
         encode_symbols(y, "huffman")
     d = encode_symbols(y, "auto")
-    assert d[0] == CoderId.RANGE and np.array_equal(decode_symbols(d), y)
+    assert d[0] == CoderId.RANGE32 and np.array_equal(decode_symbols(d), y)
 
 
 @pytest.mark.parametrize(
@@ -155,17 +156,27 @@ def test_symbol_limit(monkeypatch):
 # --- corrupt streams ---------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("method", ["huffman", "range"])
+def _encoded(x: np.ndarray, method: str) -> bytes:
+    """Stream of ``x`` by ``method``; "constriction" is the coder of formats 1.0/1.1."""
+    if method == "constriction":
+        return entropy.encode_range_constriction(x)
+    return encode_symbols(x, method)
+
+
+CODERS = ["huffman", "range", "constriction"]
+
+
+@pytest.mark.parametrize("method", CODERS)
 def test_every_truncation_raises(method):
-    data = encode_symbols(pruned_laplace(300), method)
+    data = _encoded(pruned_laplace(300), method)
     for cut in range(len(data)):
         with pytest.raises(CorruptFileError):
             decode_symbols(data[:cut])
 
 
-@pytest.mark.parametrize("method", ["huffman", "range"])
+@pytest.mark.parametrize("method", CODERS)
 def test_trailing_bytes_raise(method):
-    data = encode_symbols(pruned_laplace(300), method)
+    data = _encoded(pruned_laplace(300), method)
     with pytest.raises(CorruptFileError):
         decode_symbols(data + b"\x00\x00\x00\x00")
 
@@ -194,8 +205,8 @@ def test_header_field_errors():
 
 def test_inflated_count_is_rejected_before_decoding():
     """A symbol count far beyond what the payload can hold is refused up front (bounded work)."""
-    for method in ("huffman", "range"):
-        data = encode_symbols(pruned_laplace(1000), method)
+    for method in CODERS:
+        data = _encoded(pruned_laplace(1000), method)
         n_len = len(_varint(1000))
         forged = data[:1] + _varint(MAX_SYMBOLS) + data[1 + n_len :]
         with pytest.raises(CorruptFileError, match="cannot"):
@@ -218,11 +229,7 @@ def test_oversubscribed_huffman_lengths():
 
 def test_random_streams_only_raise_corrupt():
     rng = np.random.default_rng(0)
-    good = [
-        encode_symbols(pruned_laplace(500, seed=s), m)
-        for s in range(3)
-        for m in ("huffman", "range")
-    ]
+    good = [_encoded(pruned_laplace(500, seed=s), m) for s in range(3) for m in CODERS]
     for i in range(600):
         base = bytearray(good[i % len(good)])
         kind = i % 3
@@ -236,9 +243,228 @@ def test_random_streams_only_raise_corrupt():
         else:
             base = bytearray(rng.integers(0, 256, rng.integers(0, 64), dtype=np.uint8).tobytes())
             if base:
-                base[0] = 1 + (i % 2)
+                base[0] = 1 + (i % 3)
         try:
             out = decode_symbols(bytes(base))
         except CorruptFileError:
             continue
         assert out.dtype == np.int64 and out.size <= MAX_SYMBOLS
+
+
+# --- the RANGE32 coder against a second, pure-Python implementation of docs/format.md §4.4-4.5 ---
+
+from nmc.coding.rangecoder import RANS_L, RansDecoder, RansEncoder, quantize_counts  # noqa: E402
+
+
+def _ref_frequencies(counts: list[int], total: int) -> list[int]:
+    """§4.4 written out with Python integers and sorted()."""
+    k = len(counts)
+    s = sum(counts)
+    if s == 0:
+        counts, s = [1] * k, k
+    f = [1 + c * (total - k) // s for c in counts]
+    d = total - sum(f)
+    assert 0 <= d < k
+    by_remainder = sorted(range(k), key=lambda i: (-(counts[i] * (total - k) % s), i))
+    for i in by_remainder[:d]:
+        f[i] += 1
+    return f
+
+
+def _ref_encode(chunks: list[tuple[list[int], list[int], int]]) -> bytes:
+    """Encoder of §4.5: chunks of (symbols, frequencies, P), coded back to front."""
+    x, out = RANS_L, []
+    for syms, freq, p in reversed(chunks):
+        starts = [sum(freq[:i]) for i in range(len(freq))]
+        for s in reversed(syms):
+            f = freq[s]
+            while x >= (1 << (31 - p)) * f:
+                out.append(x & 255)
+                x >>= 8
+            x = ((x // f) << p) + x % f + starts[s]
+    out += [(x >> 24) & 255, (x >> 16) & 255, (x >> 8) & 255, x & 255]
+    return bytes(reversed(out))
+
+
+def _ref_decode(data: bytes, chunks: list[tuple[int, list[int], int]]) -> list[list[int]]:
+    """Decoder of §4.5 for chunks of (count, frequencies, P); asserts the end conditions."""
+    x = int.from_bytes(data[:4], "little")
+    pos, res = 4, []
+    for n, freq, p in chunks:
+        starts = [sum(freq[:i]) for i in range(len(freq))]
+        syms = []
+        for _ in range(n):
+            slot = x % (1 << p)
+            s = max(i for i in range(len(freq)) if starts[i] <= slot)
+            syms.append(s)
+            x = freq[s] * (x >> p) + slot - starts[s]
+            while x < RANS_L:
+                x = x * 256 + data[pos]
+                pos += 1
+        res.append(syms)
+    assert x == RANS_L and pos == len(data)
+    return res
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.lists(st.integers(0, 5000), min_size=1, max_size=40), st.integers(6, 18))
+def test_frequency_rule_matches_reference(counts, p):
+    total = 1 << p
+    if len(counts) > total:
+        return
+    f = quantize_counts(np.array(counts), total)
+    assert f.tolist() == _ref_frequencies(counts, total)
+    assert f.min() >= 1 and f.sum() == total
+
+
+def test_frequency_rule_fixed_values():
+    """Hand-computed: counts (3, 1, 0) to 8: spare 5, f = 1 + (15//4, 5//4, 0) = (4, 2, 1),
+    d = 1 goes to the largest remainder (15 % 4 = 3, symbol 0)."""
+    assert quantize_counts(np.array([3, 1, 0]), 8).tolist() == [5, 2, 1]
+    assert quantize_counts(np.array([0, 0]), 4).tolist() == [2, 2]
+    assert quantize_counts(np.array([1, 1, 1]), 4).tolist() == [2, 1, 1]  # tie: lower index
+
+
+def _random_chunks(rng, n_chunks: int) -> list[tuple[list[int], list[int], int]]:
+    chunks = []
+    for _ in range(n_chunks):
+        p = int(rng.integers(1, 19))
+        k = int(rng.integers(1, min(1 << p, 12) + 1))
+        counts = (rng.geometric(0.3, k) ** 3).tolist()
+        freq = _ref_frequencies(counts, 1 << p)
+        probs = np.array(freq) / (1 << p)
+        syms = rng.choice(k, size=int(rng.integers(0, 300)), p=probs).tolist()
+        chunks.append((syms, freq, p))
+    return chunks
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_rans_matches_reference(seed):
+    rng = np.random.default_rng(seed)
+    chunks = _random_chunks(rng, int(rng.integers(1, 5)))
+    enc = RansEncoder()
+    for syms, freq, p in chunks:
+        enc.encode(np.array(syms, dtype=np.int64), np.array(freq), p)
+    data = enc.finish()
+    assert data == _ref_encode(chunks)
+    ref = _ref_decode(data, [(len(s), f, p) for s, f, p in chunks])
+    dec = RansDecoder(data)
+    for (syms, freq, p), r in zip(chunks, ref, strict=True):
+        got = dec.decode(len(syms), np.array(freq), p)
+        assert got.tolist() == syms == r
+    dec.finish()
+    # Size bound: the information content, 1 % of rounding loss (rANS divides a state of at
+    # least 2^23 by frequencies of at most 2^18) and the 4-byte final state plus byte padding.
+    info = sum(np.log2((1 << p) / np.array(f)[s]).sum() for s, f, p in chunks if s)
+    assert info <= 8 * len(data) <= 1.01 * info + 48
+
+
+def test_rans_fixed_bytes():
+    """Two symbols of (1, 3)/4, then one of (1, 1)/2, by hand with §4.5: from x = 2^23 back to
+    front: symbol 1 of (1,1)/2: x = 2^24 + 1; symbol 0 of (1,3)/4: x = 2^26 + 4; symbol 1:
+    x = ((2^26 + 4) // 3) * 4 + (2^26 + 4) % 3 + 1 (no renormalization: x < 2^29 * 3)."""
+    enc = RansEncoder()
+    enc.encode(np.array([1, 0]), np.array([1, 3]), 2)
+    enc.encode(np.array([1]), np.array([1, 1]), 1)
+    x = ((2**26 + 4) // 3) * 4 + (2**26 + 4) % 3 + 1
+    assert enc.finish() == x.to_bytes(4, "little")
+
+
+def test_rans_corrupt_streams_raise():
+    rng = np.random.default_rng(5)
+    freq = np.array(_ref_frequencies([50, 20, 5, 1], 1 << 16))
+    syms = rng.choice(4, size=2000, p=freq / freq.sum())
+    enc = RansEncoder()
+    enc.encode(syms, freq, 16)
+    data = enc.finish()
+    for cut in range(0, len(data), 7):
+        with pytest.raises(CorruptFileError):
+            d = RansDecoder(data[:cut])
+            d.decode(len(syms), freq, 16)
+            d.finish()
+    flips = 0
+    for i in range(300):
+        bad = bytearray(data)
+        bad[int(rng.integers(len(bad)))] ^= 1 << int(rng.integers(8))
+        try:
+            d = RansDecoder(bytes(bad))
+            out = d.decode(len(syms), freq, 16)
+            d.finish()
+        except CorruptFileError:
+            flips += 1
+            continue
+        assert not np.array_equal(out, syms)  # a valid stream of other symbols
+    assert flips > 250
+    with pytest.raises(CorruptFileError, match="impossible model"):
+        RansDecoder(data).decode(3, np.array([1, 2]), 16)
+
+
+def test_old_range_streams_still_decode():
+    x = pruned_laplace(3000, seed=3)
+    old = entropy.encode_range_constriction(x)
+    assert old[0] == CoderId.RANGE and np.array_equal(decode_symbols(old), x)
+    new = encode_symbols(x, "range")
+    assert len(new) <= len(old) * 1.01  # the exact coder costs under 1 % more
+
+
+# --- the wavelet coefficient stream (docs/format.md §3.5) --------------------------------------
+
+
+def _ref_model(p0: int, ratio: int, max_mag: int) -> list[int]:
+    m, k = 1 << 16, max_mag + 1
+    f0 = 1 + p0 * (m - k) // 65536
+    g = [65536]
+    for _ in range(max_mag - 1):
+        g.append(g[-1] * ratio // 65536)
+    return [f0, *_ref_frequencies(g, m - f0)]
+
+
+@pytest.mark.parametrize(("p0", "ratio", "max_mag"),
+                         [(1, 1, 1), (60000, 30000, 7), (65535, 65535, 300), (0, 0, 65535),
+                          (40000, 65000, 2000)])
+def test_wavelet_model_matches_reference(p0, ratio, max_mag):
+    from nmc.wavelet import model_frequencies
+
+    f = model_frequencies(p0, ratio, max_mag)
+    assert f.tolist() == _ref_model(p0, ratio, max_mag) and f.sum() == 1 << 16
+
+
+def _coefficients(seed: int = 0) -> tuple[np.ndarray, tuple[int, ...]]:
+    rng = np.random.default_rng(seed)
+    sizes = (40, 150, 600)
+    q = np.rint(rng.laplace(0, 1.5, (600, 3)) * (rng.random((600, 3)) < 0.4)).astype(np.int64)
+    q[:, 2] = 0  # an all-zero component
+    return q, sizes
+
+
+def test_wavelet_stream_matches_reference_and_old_streams_decode():
+    from nmc.wavelet import (
+        decode_coefficients,
+        encode_coefficients,
+        encode_coefficients_constriction,
+    )
+
+    q, sizes = _coefficients()
+    data = encode_coefficients(q, sizes)
+    head = 7 * len(sizes) * 3
+    chunks = []
+    bounds = (0, *sizes)
+    for i in range(len(sizes) * 3):
+        flags, p0, ratio, mx = struct.unpack_from("<BHHH", data, 7 * i)
+        lev, c = divmod(i, 3)
+        x = q[bounds[lev]:bounds[lev + 1], c]
+        if flags & 1:
+            assert not x.any()
+            continue
+        chunks.append((np.abs(x).tolist(), _ref_model(p0, ratio, mx), 16))
+        chunks.append(((x[x != 0] < 0).astype(int).tolist(), [1 << 15, 1 << 15], 16))
+    assert data[head:] == _ref_encode(chunks)
+    assert np.array_equal(decode_coefficients(data, sizes, 3), q)
+    old = encode_coefficients_constriction(q, sizes)
+    assert np.array_equal(decode_coefficients(old, sizes, 3, version=(1, 1)), q)
+    assert len(data) <= len(old) * 1.01 + 8
+    for cut in range(head, len(data), 5):
+        with pytest.raises(CorruptFileError):
+            decode_coefficients(data[:cut], sizes, 3)
+    with pytest.raises(CorruptFileError):
+        decode_coefficients(data + b"\x00", sizes, 3)
