@@ -9,7 +9,18 @@ comparison with the numbers measured there.
 Sizes are complete entropy streams (coder id, count, alphabet, table/model, data); "bound" is the
 order-0 empirical entropy N*H/8. Times are the best of --repeat runs.
 
+``--real MESH`` instead compares the exactly specified rANS coder of format 1.2 (CoderId.RANGE32,
+nmc.coding.rangecoder) with constriction 0.5's range coder of formats 1.0/1.1 on real data:
+
+* the weight symbols of a neural field trained on MESH (the ``fast`` preset's network and
+  remeshing, ``--epochs`` epochs of its schedule shape, seed 0, CPU): WEIGHTS streams of both coders;
+* the quantized wavelet coefficients of MESH's remeshes (V_coarse 1000, s = 3, Loop and midpoint,
+  normal frame, steps 2.5e-4 … 2e-3): DISPLACEMENTS streams of both coders.
+
+The symbol arrays are computed once and cached in ``--cache`` (npz), so a rerun only codes them.
+
 Usage: .venv/bin/python benchmarks/bm_entropy.py [--sizes 60000 200000] [--repeat 3] [--json OUT]
+       .venv/bin/python benchmarks/bm_entropy.py --real ../shared/meshes/armadillo.obj [--json OUT]
 """
 
 from __future__ import annotations
@@ -17,11 +28,18 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-from nmc.coding.entropy import decode_symbols, empirical_entropy_bits, encode_symbols, stream_info
+from nmc.coding.entropy import (
+    decode_symbols,
+    empirical_entropy_bits,
+    encode_range_constriction,
+    encode_symbols,
+    stream_info,
+)
 from nmc.coding.quantize import quantize_tensor, tensor_symbols
 
 
@@ -69,13 +87,91 @@ def measure(name: str, x: np.ndarray, repeat: int) -> dict:
     return row
 
 
+# --- real data: RANGE32 vs constriction ---------------------------------------------------------
+
+WAVELET_CASES = [("loop", 2.5e-4), ("loop", 5e-4), ("loop", 1e-3), ("loop", 2e-3),
+                 ("midpoint", 5e-4), ("midpoint", 1e-3), ("midpoint", 2e-3)]
+
+
+def real_symbols(path: Path, epochs: int, cache: Path) -> dict[str, np.ndarray]:
+    """Weight symbols and wavelet coefficients of ``path`` (computed once, cached as npz)."""
+    if cache.exists():
+        with np.load(cache) as z:
+            return dict(z)
+    from nmc.bitstream.container import read_container
+    from nmc.bitstream.ids import SectionId
+    from nmc.codec import NeuralParams, Remesher, encode_neural
+    from nmc.field import get_preset
+    from nmc.mesh.io import load_mesh
+    from nmc.wavelet import WaveletConfig, frame_basis, lifting_forward, quantize, steps
+
+    rem = Remesher(load_mesh(path))
+    out: dict[str, np.ndarray] = {}
+    for scheme, step in WAVELET_CASES:
+        rm = rem.remesh(1000, 3, "draco", 11, "normal", scheme)
+        cfg = WaveletConfig(step=step, scheme=scheme)
+        sub = rm.subdivision
+        comp = np.einsum("ncd,nd->nc", frame_basis(sub, cfg.frame), rm.displacements)
+        coeffs = lifting_forward(comp, sub, cfg.predict, cfg.update)
+        st = np.repeat(steps(cfg, sub.levels), np.diff((0, *sub.level_sizes)), axis=0)
+        out[f"wavelet-{scheme}-{step:g}"] = quantize(coeffs, st, cfg.deadzone)
+        out[f"sizes-{scheme}-{step:g}"] = np.asarray(sub.level_sizes)
+    p = get_preset("fast", epochs=epochs)
+    params = NeuralParams(p.coarse_vertices, p.subdivisions, "draco", 11, 8, p.field,
+                          replace(p.train, num_threads=1))
+    enc = encode_neural(rem, params, device="cpu", seed=0, progress=False)
+    out["weights-8bit"] = decode_symbols(read_container(enc.data).section(SectionId.WEIGHTS))
+    cache.parent.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(cache, **out)
+    return out
+
+
+def compare_real(sym: dict[str, np.ndarray]) -> list[dict]:
+    from nmc.wavelet import (
+        decode_coefficients,
+        encode_coefficients,
+        encode_coefficients_constriction,
+    )
+
+    rows = []
+    for key, x in sym.items():
+        if key.startswith("weights"):
+            new, old = encode_symbols(x, "range"), encode_range_constriction(x)
+            assert np.array_equal(decode_symbols(new), x)
+            rows.append({"data": key, "n": int(x.size), "huffman": len(encode_symbols(x, "huffman")),
+                         "constriction": len(old), "range32": len(new)})
+        elif key.startswith("wavelet"):
+            sizes = tuple(int(v) for v in sym["sizes" + key[len("wavelet"):]])
+            new = encode_coefficients(x, sizes)
+            old = encode_coefficients_constriction(x, sizes)
+            assert np.array_equal(decode_coefficients(new, sizes, x.shape[1]), x)
+            rows.append({"data": key, "n": int(x.size), "constriction": len(old),
+                         "range32": len(new)})
+    for r in rows:
+        r["delta_pct"] = 100.0 * (r["range32"] / r["constriction"] - 1.0)
+    return rows
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--sizes", type=int, nargs="+", default=[60_000, 200_000])
     ap.add_argument("--bits", type=int, nargs="+", default=[8, 6, 5, 4])
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--json", type=Path, default=None, help="also write the rows as JSON here")
+    ap.add_argument("--real", type=Path, default=None, help="mesh for the RANGE32 comparison")
+    ap.add_argument("--epochs", type=int, default=30, help="training epochs for --real")
+    ap.add_argument("--cache", type=Path, default=Path("/tmp/nmc_bm_entropy_symbols.npz"))
     args = ap.parse_args()
+
+    if args.real is not None:
+        rows = compare_real(real_symbols(args.real, args.epochs, args.cache))
+        print(f"{'data':<26}{'n':>9}{'constriction B':>16}{'range32 B':>11}{'delta %':>9}")
+        for r in rows:
+            print(f"{r['data']:<26}{r['n']:>9}{r['constriction']:>16}{r['range32']:>11}"
+                  f"{r['delta_pct']:>+9.3f}")
+        if args.json:
+            args.json.write_text(json.dumps(rows, indent=1) + "\n")
+        return
 
     # Compile / load the numba kernels outside the timings.
     decode_symbols(encode_symbols(np.arange(100) % 7, "huffman"))

@@ -51,11 +51,15 @@ def _decode_in_child(path: Path) -> dict:
 
 
 def test_golden_set_covers_every_version_and_codec():
+    from nmc.bitstream.container import FORMAT_VERSION
+
     versions = {tuple(e["format_version"]) for e in EXPECTED.values()}
-    assert {(1, 0), (1, 1)} <= versions
-    names = " ".join(EXPECTED)
-    for kind in ("wavelet_loop", "wavelet_midpoint", "neural", "draco", "raw_1_0"):
-        assert kind in names
+    assert {(1, 0), (1, 1), FORMAT_VERSION} <= versions
+    tag = "_%d_%d.nmc" % FORMAT_VERSION
+    for kind in ("wavelet_loop", "wavelet_midpoint", "wavelet_raw", "neural", "neural_huffman",
+                 "draco"):
+        assert kind + tag in EXPECTED, kind + tag
+    assert "wavelet_raw_1_0.nmc" in EXPECTED
     for name in EXPECTED:
         assert (GOLDEN / name).stat().st_size < 30_000
 

@@ -1,21 +1,23 @@
 """Write the golden ``.nmc`` files of ``tests/golden/`` and their expectations.
 
 The golden files freeze what a decoder must produce from given bytes: ``tests/test_golden.py``
-decodes each one in a fresh process and compares with ``expected.json``. They are written once
-and committed; re-running this script makes *new* files (encoders may change), so only run it
-when a new format version adds a file kind, and then keep the old files of older versions.
+decodes each one in a fresh process and compares with ``expected.json``. Files are named after the
+format version that wrote them, ``<kind>_<major>_<minor>.nmc``. This script writes the files of
+the *current* version (``nmc.bitstream.FORMAT_VERSION``) and never touches existing ones: an
+entry already in ``expected.json`` is kept as it is, so files of older versions stay frozen.
 
-Files (all from one procedural bumpy torus, deterministic):
+Kinds (all from one procedural bumpy torus, deterministic):
 
-* ``wavelet_loop_1_1.nmc``     WAVELET, Loop subdivision (``w.sub = 1``), Draco base mesh, 1.1
-* ``wavelet_midpoint_1_1.nmc`` WAVELET, midpoint subdivision (``w.sub = 0``), Draco base, 1.1
-* ``neural_1_1.nmc``           NEURAL_FIELD, tiny network, weights as the encoder chose (the
-  constriction range coder, CoderId.RANGE), 1.1
-* ``neural_huffman_1_1.nmc``   the same network with its weights re-coded by canonical Huffman
-  (CoderId.HUFFMAN), so both weight coders of 1.1 stay covered
-* ``draco_1_1.nmc``            DRACO (a plain Draco mesh), 1.1
-* ``wavelet_raw_1_0.nmc``      WAVELET, midpoint, raw float32 base mesh, as a 1.0 writer made it
-  (version byte 1.0, no ``w.sub`` entry)
+* ``wavelet_loop``      WAVELET, Loop subdivision (``w.sub = 1``), Draco base mesh
+* ``wavelet_midpoint``  WAVELET, midpoint subdivision (``w.sub = 0``), Draco base mesh
+* ``wavelet_raw``       WAVELET, midpoint, raw float32 base mesh
+* ``neural``            NEURAL_FIELD, tiny network, weights coded as the encoder chose
+* ``neural_huffman``    the same network with its weights re-coded by canonical Huffman, so every
+  weight coder of a version stays covered
+* ``draco``             DRACO (a plain Draco mesh)
+
+With format 1.1 current, the 1.0 file ``wavelet_raw_1_0.nmc`` was made as a 1.0 writer made it:
+the 1.1 raw-base wavelet file without the ``w.sub`` entry and with version byte 1.0.
 
 Usage::
 
@@ -98,7 +100,7 @@ def with_version(data: bytes, minor: int) -> bytes:
 
 
 def build() -> dict[str, bytes]:
-    from nmc.bitstream.container import Header, read_container, write_container
+    from nmc.bitstream.container import FORMAT_VERSION, Header, read_container, write_container
     from nmc.bitstream.ids import SectionId
     from nmc.coding.entropy import decode_symbols, encode_symbols
     from nmc.mesh.core import Mesh
@@ -116,22 +118,27 @@ def build() -> dict[str, bytes]:
                                 base_bits=11, wavelet=WaveletConfig(step=2e-3, scheme=scheme))
         return codec.encode_wavelet(rem, p, decode=False).data
 
-    out["wavelet_loop_1_1.nmc"] = wavelet("loop", "draco")
-    out["wavelet_midpoint_1_1.nmc"] = wavelet("midpoint", "draco")
+    tag = "_%d_%d.nmc" % FORMAT_VERSION
+    out["wavelet_loop" + tag] = wavelet("loop", "draco")
+    out["wavelet_midpoint" + tag] = wavelet("midpoint", "draco")
 
     cfg = CompressConfig(codec="neural", preset="smoke", epochs=6, device="cpu", seed=0,
                          threads=1, progress=False, weight_bits=6)
     neural = compress(mesh, cfg, remesher=rem).data
-    out["neural_1_1.nmc"] = neural
+    out["neural" + tag] = neural
     c = read_container(neural)
     symbols = decode_symbols(c.section(SectionId.WEIGHTS))
     secs = [(s.id, encode_symbols(symbols, "huffman") if s.id == SectionId.WEIGHTS else s.payload)
             for s in c.sections]
-    out["neural_huffman_1_1.nmc"] = write_container(c.header, secs)
+    out["neural_huffman" + tag] = write_container(c.header, secs)
 
-    out["draco_1_1.nmc"] = codec.encode_draco(mesh, 6000, search_samples=5000).data
+    out["draco" + tag] = codec.encode_draco(mesh, 6000, search_samples=5000).data
 
-    raw = read_container(wavelet("midpoint", "raw"))
+    raw_data = wavelet("midpoint", "raw")
+    if FORMAT_VERSION != (1, 1):
+        out["wavelet_raw" + tag] = raw_data
+        return out
+    raw = read_container(raw_data)
     h = raw.header
     extra = {k: val for k, val in h.extra.items() if k != "w.sub"}
     h10 = Header(**{**{k: getattr(h, k) for k in h.__dataclass_fields__}, "extra": extra})
@@ -147,8 +154,12 @@ def main(argv: list[str] | None = None) -> int:
     from nmc.bitstream.container import read_header
 
     codec = _codec()
-    expected = {}
+    path = args.out / "expected.json"
+    expected = json.loads(path.read_text()) if path.exists() else {}
     for name, data in build().items():
+        if name in expected:
+            print(f"{name}: kept (already frozen)", file=sys.stderr)
+            continue
         (args.out / name).write_bytes(data)
         m = codec.decompress(data)
         info = read_header(data)
@@ -159,7 +170,7 @@ def main(argv: list[str] | None = None) -> int:
             **mesh_digest(m.vertices, m.faces),
         }
         print(f"{name}: {len(data)} bytes, {len(m.vertices)} V, {len(m.faces)} F", file=sys.stderr)
-    (args.out / "expected.json").write_text(json.dumps(expected, indent=1, sort_keys=True) + "\n")
+    path.write_text(json.dumps(expected, indent=1, sort_keys=True) + "\n")
     return 0
 
 
