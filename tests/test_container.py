@@ -29,7 +29,13 @@ from nmc.bitstream import (
     unpack_raw_mesh,
     write_container,
 )
-from nmc.bitstream.container import PREAMBLE_SIZE, ByteReader, ByteWriter
+from nmc.bitstream.container import (
+    PREAMBLE_SIZE,
+    ByteReader,
+    ByteWriter,
+    decode_varints,
+    encode_varints,
+)
 from nmc.errors import (
     BitstreamError,
     ChecksumError,
@@ -381,3 +387,25 @@ def test_format_doc_lists_every_id():
     for enum in (CodecKind, ActivationId, BaseMeshCoding, CoderId, ValueType):
         for m in enum:
             assert f"{int(m)} = {m.name}" in doc, m
+
+
+def test_array_varints_match_the_scalar_ones():
+    rng = np.random.default_rng(1)
+    vals = np.concatenate([[0, 1, 127, 128, 16383, 16384, (1 << 63) - 1],
+                           rng.integers(0, 1 << 40, 200), rng.integers(0, 300, 200)])
+    w = ByteWriter()
+    for v in vals.tolist():
+        w.varint(v)
+    assert encode_varints(vals) == w.getvalue()
+    got, used = decode_varints(w.getvalue())
+    assert np.array_equal(got, vals) and used == len(w.getvalue())
+    r = ByteReader(w.getvalue() + b"\x05", "test")
+    assert np.array_equal(r.varints(len(vals), 1 << 63), vals) and r.u8() == 5
+    with pytest.raises(CorruptFileError, match="ends inside"):
+        decode_varints(b"\x05\x80")
+    with pytest.raises(CorruptFileError, match="longer than 9"):
+        decode_varints(b"\xff" * 9 + b"\x01")
+    with pytest.raises(CorruptFileError, match="needs 3"):
+        decode_varints(b"\x01\x02", 3)
+    with pytest.raises(CorruptFileError, match="limit"):
+        ByteReader(b"\x01\x7f", "test").varints(2, 100)

@@ -45,6 +45,8 @@ from nmc.errors import (
 
 __all__ = [
     "FORMAT_VERSION",
+    "decode_varints",
+    "encode_varints",
     "MAGIC",
     "ByteReader",
     "ByteWriter",
@@ -91,6 +93,71 @@ _U64_MAX = (1 << 64) - 1
 
 # --- byte-level primitives ---------------------------------------------------------------------
 
+MAX_ARRAY_VARINT_BYTES = 9
+"""Longest varint of :func:`decode_varints` (63-bit values, so they fit int64)."""
+
+
+def encode_varints(values: np.ndarray) -> bytes:
+    """Unsigned LEB128 of each value of a (N,) non-negative integer array, concatenated.
+
+    The same bytes as N calls of :meth:`ByteWriter.varint`, without a Python loop.
+    """
+    v = np.asarray(values).reshape(-1)
+    if v.size and (v.min() < 0):
+        raise ConfigError("varint values must be non-negative")
+    v = v.astype(np.uint64)
+    if len(v) == 0:
+        return b""
+    nbits = np.zeros(len(v), dtype=np.int64)
+    x = v.copy()
+    while np.any(x):
+        nz = x > 0
+        nbits[nz] += 1
+        x >>= np.uint64(1)
+    nbytes = np.maximum(1, (nbits + 6) // 7)
+    owner = np.repeat(np.arange(len(v)), nbytes)
+    pos = np.arange(int(nbytes.sum())) - np.repeat(np.cumsum(nbytes) - nbytes, nbytes)
+    byte = (v[owner] >> (np.uint64(7) * pos.astype(np.uint64))) & np.uint64(0x7F)
+    more = pos < nbytes[owner] - 1
+    return (byte.astype(np.uint8) | (more.astype(np.uint8) << 7)).tobytes()
+
+
+def decode_varints(data: bytes | memoryview, count: int | None = None,
+                   what: str = "varint array") -> tuple[np.ndarray, int]:
+    """Decode ``count`` varints (all of ``data`` when None) of at most 9 bytes each.
+
+    Returns
+    -------
+    values : (count,) int64
+    used : int
+        Bytes consumed.
+
+    Raises
+    ------
+    CorruptFileError
+        When the data ends inside a varint, holds fewer than ``count`` varints, or a varint is
+        longer than 9 bytes.
+    """
+    b = np.frombuffer(bytes(data), dtype=np.uint8)
+    ends = np.flatnonzero(b < 0x80)
+    if count is None:
+        if len(b) and (len(ends) == 0 or ends[-1] != len(b) - 1):
+            raise CorruptFileError(f"{what}: the data ends inside a varint; the file is corrupt")
+        count = len(ends)
+    if count == 0:
+        return np.zeros(0, dtype=np.int64), 0
+    if len(ends) < count:
+        raise CorruptFileError(f"{what}: needs {count} varints, the data holds {len(ends)}")
+    ends = ends[:count]
+    starts = np.concatenate([[0], ends[:-1] + 1])
+    lens = ends - starts + 1
+    if lens.max() > MAX_ARRAY_VARINT_BYTES:
+        raise CorruptFileError(f"{what}: a varint is longer than 9 bytes; the file is corrupt")
+    used = int(ends[-1]) + 1
+    pos = np.arange(used) - np.repeat(starts, lens)
+    part = (b[:used] & 0x7F).astype(np.uint64) << (np.uint64(7) * pos.astype(np.uint64))
+    return np.add.reduceat(part, starts).astype(np.int64), used
+
 
 class ByteWriter:
     """Append-only little-endian writer with LEB128 varints (docs/format.md, Conventions)."""
@@ -136,6 +203,10 @@ class ByteWriter:
 
     def raw(self, b: bytes | bytearray | memoryview) -> None:
         self._buf += b
+
+    def varints(self, values: np.ndarray) -> None:
+        """Many varints at once (:func:`encode_varints`)."""
+        self._buf += encode_varints(values)
 
     def blob(self, b: bytes) -> None:
         """A varint length followed by the bytes."""
@@ -221,6 +292,16 @@ class ByteReader:
         v = (z >> 1) if not z & 1 else -((z + 1) >> 1)
         if abs(v) > limit:
             raise CorruptFileError(f"{self.what}: {name} = {v} is outside +-{limit}")
+        return v
+
+    def varints(self, count: int, max_value: int, name: str = "values") -> np.ndarray:
+        """``count`` varints at once, each <= max_value (:func:`decode_varints`), int64."""
+        if count > self.remaining:  # every varint has at least one byte
+            raise self.error(f"{self.what}: {count} {name} cannot fit in {self.remaining} bytes")
+        v, used = decode_varints(self._mv[self.pos:], count, f"{self.what}: {name}")
+        if v.size and v.max() > max_value:
+            raise CorruptFileError(f"{self.what}: one of the {name} exceeds its limit {max_value}")
+        self.pos += used
         return v
 
     def raw(self, n: int) -> bytes:

@@ -90,8 +90,7 @@ def _write_alphabet(w: ByteWriter, values: np.ndarray, entries: np.ndarray, nibb
     list_w.u8(_ALPHA_LIST)
     list_w.varint(len(values))
     list_w.svarint(lo)
-    for g in np.diff(values).tolist():
-        list_w.varint(g - 1)
+    list_w.varints(np.diff(values) - 1)
     list_w.raw(table(entries))
     best = list_w.getvalue()
     if span <= MAX_ALPHABET:
@@ -125,8 +124,8 @@ def _read_alphabet(r: ByteReader, nibbles: bool, max_entry: int) -> tuple[np.nda
         if k < 1:
             raise CorruptFileError("entropy stream: the alphabet is empty")
         lo = r.svarint(limit=SYMBOL_LIMIT, name="alphabet start")
-        gaps = [r.varint(max_value=2 * SYMBOL_LIMIT, name="alphabet gap") + 1 for _ in range(k - 1)]
-        values = lo + np.concatenate([[0], np.cumsum(np.asarray(gaps, dtype=np.int64))])
+        gaps = r.varints(k - 1, max_value=2 * SYMBOL_LIMIT, name="alphabet gaps") + 1
+        values = lo + np.concatenate([[0], np.cumsum(gaps)])
         if values[-1] > SYMBOL_LIMIT:
             raise CorruptFileError("entropy stream: alphabet value out of range")
         entries = _read_table(r, k, nibbles, max_entry)

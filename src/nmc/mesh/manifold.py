@@ -87,6 +87,7 @@ from numba import njit
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
+from nmc.bitstream.container import decode_varints, encode_varints
 from nmc.errors import ConfigError, CorruptFileError, InvalidFaceIndexError, NonManifoldError
 from nmc.mesh.core import Mesh
 
@@ -1011,38 +1012,12 @@ def restrict_groups(groups: WeldGroups, labels: np.ndarray) -> WeldGroups:
 
 def _varint_encode(values: np.ndarray) -> bytes:
     """Unsigned LEB128 of each value of a (N,) non-negative int64 array, concatenated."""
-    v = np.asarray(values, dtype=np.uint64)
-    if len(v) == 0:
-        return b""
-    nbits = np.zeros(len(v), dtype=np.int64)
-    x = v.copy()
-    while np.any(x):
-        nz = x > 0
-        nbits[nz] += 1
-        x >>= np.uint64(1)
-    nbytes = np.maximum(1, (nbits + 6) // 7)
-    owner = np.repeat(np.arange(len(v)), nbytes)
-    pos = np.arange(int(nbytes.sum())) - np.repeat(np.cumsum(nbytes) - nbytes, nbytes)
-    byte = (v[owner] >> (np.uint64(7) * pos.astype(np.uint64))) & np.uint64(0x7F)
-    more = pos < nbytes[owner] - 1
-    return (byte.astype(np.uint8) | (more.astype(np.uint8) << 7)).tobytes()
+    return encode_varints(values)
 
 
 def _varint_decode(data: bytes) -> np.ndarray:
     """Inverse of :func:`_varint_encode`; every varint at most 9 bytes (63 bits)."""
-    b = np.frombuffer(bytes(data), dtype=np.uint8)
-    if len(b) == 0:
-        return np.zeros(0, dtype=np.int64)
-    ends = np.flatnonzero(b < 0x80)
-    if len(ends) == 0 or ends[-1] != len(b) - 1:
-        raise CorruptFileError("weld groups: the data ends inside a varint; the file is corrupt")
-    starts = np.concatenate([[0], ends[:-1] + 1])
-    lens = ends - starts + 1
-    if lens.max() > 9:
-        raise CorruptFileError("weld groups: a varint is longer than 9 bytes; the file is corrupt")
-    pos = np.arange(len(b)) - np.repeat(starts, lens)
-    part = (b & 0x7F).astype(np.uint64) << (np.uint64(7) * pos.astype(np.uint64))
-    return np.add.reduceat(part, starts).astype(np.int64)
+    return decode_varints(data, what="weld groups")[0]
 
 
 def encode_weld_groups(groups: WeldGroups | SplitMap) -> bytes:
