@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import heapq
 import struct
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -253,57 +255,22 @@ def test_random_streams_only_raise_corrupt():
 
 # --- the RANGE32 coder against a second, pure-Python implementation of docs/format.md §4.4-4.5 ---
 
-from nmc.coding.rangecoder import RANS_L, RansDecoder, RansEncoder, quantize_counts  # noqa: E402
+from nmc.coding.rangecoder import RansDecoder, RansEncoder, quantize_counts  # noqa: E402
 
+sys.path.insert(0, str(Path(__file__).resolve().parent / "golden"))
+import spec_decoder as spec  # noqa: E402  (the decoder written from docs/format.md alone)
 
-def _ref_frequencies(counts: list[int], total: int) -> list[int]:
-    """§4.4 written out with Python integers and sorted()."""
-    k = len(counts)
-    s = sum(counts)
-    if s == 0:
-        counts, s = [1] * k, k
-    f = [1 + c * (total - k) // s for c in counts]
-    d = total - sum(f)
-    assert 0 <= d < k
-    by_remainder = sorted(range(k), key=lambda i: (-(counts[i] * (total - k) % s), i))
-    for i in by_remainder[:d]:
-        f[i] += 1
-    return f
-
-
-def _ref_encode(chunks: list[tuple[list[int], list[int], int]]) -> bytes:
-    """Encoder of §4.5: chunks of (symbols, frequencies, P), coded back to front."""
-    x, out = RANS_L, []
-    for syms, freq, p in reversed(chunks):
-        starts = [sum(freq[:i]) for i in range(len(freq))]
-        for s in reversed(syms):
-            f = freq[s]
-            while x >= (1 << (31 - p)) * f:
-                out.append(x & 255)
-                x >>= 8
-            x = ((x // f) << p) + x % f + starts[s]
-    out += [(x >> 24) & 255, (x >> 16) & 255, (x >> 8) & 255, x & 255]
-    return bytes(reversed(out))
+_ref_frequencies = spec.frequencies
+_ref_encode = spec.encode
+_ref_model = spec.magnitude_model
 
 
 def _ref_decode(data: bytes, chunks: list[tuple[int, list[int], int]]) -> list[list[int]]:
     """Decoder of §4.5 for chunks of (count, frequencies, P); asserts the end conditions."""
-    x = int.from_bytes(data[:4], "little")
-    pos, res = 4, []
-    for n, freq, p in chunks:
-        starts = [sum(freq[:i]) for i in range(len(freq))]
-        syms = []
-        for _ in range(n):
-            slot = x % (1 << p)
-            s = max(i for i in range(len(freq)) if starts[i] <= slot)
-            syms.append(s)
-            x = freq[s] * (x >> p) + slot - starts[s]
-            while x < RANS_L:
-                x = x * 256 + data[pos]
-                pos += 1
-        res.append(syms)
-    assert x == RANS_L and pos == len(data)
-    return res
+    dec = spec.RansDecoder(data)
+    out = [dec.decode(n, freq, p) for n, freq, p in chunks]
+    dec.finish()
+    return out
 
 
 @settings(max_examples=80, deadline=None)
@@ -408,15 +375,6 @@ def test_old_range_streams_still_decode():
 
 
 # --- the wavelet coefficient stream (docs/format.md §3.5) --------------------------------------
-
-
-def _ref_model(p0: int, ratio: int, max_mag: int) -> list[int]:
-    m, k = 1 << 16, max_mag + 1
-    f0 = 1 + p0 * (m - k) // 65536
-    g = [65536]
-    for _ in range(max_mag - 1):
-        g.append(g[-1] * ratio // 65536)
-    return [f0, *_ref_frequencies(g, m - f0)]
 
 
 @pytest.mark.parametrize(("p0", "ratio", "max_mag"),

@@ -83,3 +83,26 @@ def test_golden_file_decodes_to_frozen_mesh(name):
     for key in ("vertex_sum", "vertex_abs_sum"):
         d = np.abs(np.array(got[key]) - np.array(exp[key])).max()
         assert d <= tol * n, f"{name}: {key} differs by {d:.3e}"
+
+
+def _spec_decoder():
+    sys.path.insert(0, str(GOLDEN))
+    import spec_decoder
+
+    return spec_decoder
+
+
+@pytest.mark.parametrize("name", sorted(n for n in EXPECTED if n.endswith("_1_2.nmc")))
+def test_decoder_written_from_the_spec_agrees(name):
+    """tests/golden/spec_decoder.py follows docs/format.md only; it must reproduce the mesh.
+
+    (On the platform the files were made on its wavelet and Draco results are bit-identical to
+    the reference decoder's; the check uses the tolerances of the module docstring.)"""
+    exp = EXPECTED[name]
+    v, f = _spec_decoder().decode((GOLDEN / name).read_bytes())
+    assert hashlib.sha256(np.ascontiguousarray(f, "<i8").tobytes()).hexdigest() == \
+        exp["faces_sha256"]
+    assert len(v) == exp["n_vertices"]
+    tol = (1e-6 if name.startswith("neural") else 1e-9) * exp["bbox_diagonal"]
+    err = np.abs(v[exp["probe_index"]] - np.array(exp["probe_vertices"])).max()
+    assert err <= tol
