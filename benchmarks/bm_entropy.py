@@ -13,7 +13,8 @@ order-0 empirical entropy N*H/8. Times are the best of --repeat runs.
 nmc.coding.rangecoder) with constriction 0.5's range coder of formats 1.0/1.1 on real data:
 
 * the weight symbols of a neural field trained on MESH (the ``fast`` preset's network and
-  remeshing, ``--epochs`` epochs of its schedule shape, seed 0, CPU): WEIGHTS streams of both coders;
+  remeshing, ``--epochs`` epochs of its schedule shape, seed 0, CPU): WEIGHTS streams of both
+  coders;
 * the quantized wavelet coefficients of MESH's remeshes (V_coarse 1000, s = 3, Loop and midpoint,
   normal frame, steps 2.5e-4 … 2e-3): DISPLACEMENTS streams of both coders.
 
@@ -138,7 +139,8 @@ def compare_real(sym: dict[str, np.ndarray]) -> list[dict]:
         if key.startswith("weights"):
             new, old = encode_symbols(x, "range"), encode_range_constriction(x)
             assert np.array_equal(decode_symbols(new), x)
-            rows.append({"data": key, "n": int(x.size), "huffman": len(encode_symbols(x, "huffman")),
+            rows.append({"data": key, "n": int(x.size),
+                         "huffman": len(encode_symbols(x, "huffman")),
                          "constriction": len(old), "range32": len(new)})
         elif key.startswith("wavelet"):
             sizes = tuple(int(v) for v in sym["sizes" + key[len("wavelet"):]])

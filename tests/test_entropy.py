@@ -350,7 +350,7 @@ def test_rans_corrupt_streams_raise():
             d.decode(len(syms), freq, 16)
             d.finish()
     flips = 0
-    for i in range(300):
+    for _ in range(300):
         bad = bytearray(data)
         bad[int(rng.integers(len(bad)))] ^= 1 << int(rng.integers(8))
         try:

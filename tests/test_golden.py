@@ -55,7 +55,7 @@ def test_golden_set_covers_every_version_and_codec():
 
     versions = {tuple(e["format_version"]) for e in EXPECTED.values()}
     assert {(1, 0), (1, 1), FORMAT_VERSION} <= versions
-    tag = "_%d_%d.nmc" % FORMAT_VERSION
+    tag = "_{}_{}.nmc".format(*FORMAT_VERSION)
     for kind in ("wavelet_loop", "wavelet_midpoint", "wavelet_raw", "neural", "neural_huffman",
                  "draco"):
         assert kind + tag in EXPECTED, kind + tag

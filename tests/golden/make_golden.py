@@ -118,7 +118,7 @@ def build() -> dict[str, bytes]:
                                 base_bits=11, wavelet=WaveletConfig(step=2e-3, scheme=scheme))
         return codec.encode_wavelet(rem, p, decode=False).data
 
-    tag = "_%d_%d.nmc" % FORMAT_VERSION
+    tag = "_{}_{}.nmc".format(*FORMAT_VERSION)
     out["wavelet_loop" + tag] = wavelet("loop", "draco")
     out["wavelet_midpoint" + tag] = wavelet("midpoint", "draco")
 

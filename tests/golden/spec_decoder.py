@@ -1,4 +1,4 @@
-"""A second decoder of ``.nmc`` files, written from docs/format.md alone (it imports nothing of nmc).
+"""A second decoder of ``.nmc`` files, written from docs/format.md alone (no import of nmc).
 
 It checks that the specification is complete: ``tests/test_golden.py`` decodes the golden files
 with it and compares with the reference decoder's frozen output. Plain Python integers for the

@@ -87,7 +87,7 @@ from numba import njit
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from nmc.bitstream.container import decode_varints, encode_varints
+from nmc.bitstream.primitives import decode_varints, encode_varints
 from nmc.errors import ConfigError, CorruptFileError, InvalidFaceIndexError, NonManifoldError
 from nmc.mesh.core import Mesh
 
