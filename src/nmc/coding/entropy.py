@@ -442,27 +442,46 @@ def _best_range_counts(counts: np.ndarray, exact: bool) -> np.ndarray:
     return best
 
 
-def _encode_range32(n: int, values: np.ndarray, idx: np.ndarray, counts: np.ndarray) -> bytes:
+def _range_head(coder: CoderId, n: int, values: np.ndarray, counts: np.ndarray,
+                exact: bool) -> tuple[ByteWriter, np.ndarray | None]:
+    """Coder id, count, alphabet and count table of a range stream; (writer, sent counts), the
+    counts None when a single value needs no data."""
     w = ByteWriter()
-    w.u8(CoderId.RANGE32)
+    w.u8(coder)
     w.varint(n)
+    if n == 0:
+        return w, None
     if len(values) == 1:
         _write_alphabet(w, values, np.ones(1, dtype=np.int64), nibbles=False)
-        return w.getvalue()
-    q = _best_range_counts(counts, exact=True)
+        return w, None
+    q = _best_range_counts(counts, exact=exact)
     _write_alphabet(w, values, q, nibbles=False)
-    enc = RansEncoder()
-    enc.encode(idx, *range_frequencies(q))
-    w.raw(enc.finish())
-    return w.getvalue()
+    return w, q
 
 
-def _decode_range32(r: ByteReader, n: int) -> np.ndarray:
+def _read_range_head(r: ByteReader, n: int) -> tuple[np.ndarray, np.ndarray | None]:
+    """(values, counts) of a range stream; counts None when its single value is returned."""
     values, counts = _read_alphabet(r, nibbles=False, max_entry=MAX_RANGE_COUNT)
     if len(values) == 1:
         if counts[0] != 1 or r.remaining:
             raise CorruptFileError("entropy stream: single-symbol range stream has a payload")
-        return np.full(n, values[0], dtype=np.int64)
+        return np.full(n, values[0], dtype=np.int64), None
+    return values, counts
+
+
+def _encode_range32(n: int, values: np.ndarray, idx: np.ndarray, counts: np.ndarray) -> bytes:
+    w, q = _range_head(CoderId.RANGE32, n, values, counts, exact=True)
+    if q is not None:
+        enc = RansEncoder()
+        enc.encode(idx, *range_frequencies(q))
+        w.raw(enc.finish())
+    return w.getvalue()
+
+
+def _decode_range32(r: ByteReader, n: int) -> np.ndarray:
+    values, counts = _read_range_head(r, n)
+    if counts is None:
+        return values
     freq, prec = range_frequencies(counts)
     # Each symbol costs at least P - log2(max f) bits: bound n by the bits present first.
     payload = r.rest()
@@ -497,29 +516,19 @@ def encode_range_constriction(symbols) -> bytes:
     Not written by the encoder any more; kept to measure against and to make old streams in tests.
     """
     n, values, idx, counts = _prepare(symbols)
-    w = ByteWriter()
-    w.u8(CoderId.RANGE)
-    w.varint(n)
-    if n == 0:
-        return w.getvalue()
-    if len(values) == 1:
-        _write_alphabet(w, values, np.ones(1, dtype=np.int64), nibbles=False)
-        return w.getvalue()
-    q = _best_range_counts(counts, exact=False)
-    _write_alphabet(w, values, q, nibbles=False)
-    enc = _constriction().stream.queue.RangeEncoder()
-    enc.encode(idx, _categorical(q))
-    w.raw(np.asarray(enc.get_compressed(), dtype="<u4").tobytes())
+    w, q = _range_head(CoderId.RANGE, n, values, counts, exact=False)
+    if q is not None:
+        enc = _constriction().stream.queue.RangeEncoder()
+        enc.encode(idx, _categorical(q))
+        w.raw(np.asarray(enc.get_compressed(), dtype="<u4").tobytes())
     return w.getvalue()
 
 
 def _decode_range(r: ByteReader, n: int) -> np.ndarray:
     """CoderId.RANGE (formats 1.0 and 1.1): constriction's queue range coder."""
-    values, counts = _read_alphabet(r, nibbles=False, max_entry=MAX_RANGE_COUNT)
-    if len(values) == 1:
-        if counts[0] != 1 or r.remaining:
-            raise CorruptFileError("entropy stream: single-symbol range stream has a payload")
-        return np.full(n, values[0], dtype=np.int64)
+    values, counts = _read_range_head(r, n)
+    if counts is None:
+        return values
     payload = r.rest()
     if len(payload) % 4:
         raise CorruptFileError("entropy stream: range-coded data is not a whole number of words")
