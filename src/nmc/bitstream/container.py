@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from nmc.bitstream.ids import ActivationId, BaseMeshCoding, CodecKind, SectionId, ValueType
+from nmc.bitstream.primitives import ByteReader, ByteWriter, decode_varints, encode_varints
 from nmc.errors import (
     ChecksumError,
     ConfigError,
@@ -45,6 +46,8 @@ from nmc.errors import (
 
 __all__ = [
     "FORMAT_VERSION",
+    "decode_varints",
+    "encode_varints",
     "MAGIC",
     "ByteReader",
     "ByteWriter",
@@ -66,7 +69,7 @@ __all__ = [
 MAGIC = b"NMC\x00"
 """The first four bytes of every ``.nmc`` file."""
 
-FORMAT_VERSION = (1, 1)
+FORMAT_VERSION = (1, 2)
 """(major, minor) of the format this module writes. Independent of ``nmc.__version__``.
 
 A decoder reads every file whose major equals its own, whatever the minor: minor versions only
@@ -86,155 +89,6 @@ MAX_RAW_FACES = 1 << 27
 _PREAMBLE = struct.Struct("<4sBBHIHI")
 _FRAMING = struct.Struct("<HII")
 _FIXED = struct.Struct("<BBBHHHBB3ddBB")
-_U64_MAX = (1 << 64) - 1
-
-
-# --- byte-level primitives ---------------------------------------------------------------------
-
-
-class ByteWriter:
-    """Append-only little-endian writer with LEB128 varints (docs/format.md, Conventions)."""
-
-    def __init__(self) -> None:
-        self._buf = bytearray()
-
-    def u8(self, v: int) -> None:
-        self._buf += struct.pack("<B", v)
-
-    def u16(self, v: int) -> None:
-        self._buf += struct.pack("<H", v)
-
-    def u32(self, v: int) -> None:
-        self._buf += struct.pack("<I", v)
-
-    def f32(self, v: float) -> None:
-        self._buf += struct.pack("<f", v)
-
-    def f64(self, v: float) -> None:
-        self._buf += struct.pack("<d", v)
-
-    def varint(self, v: int) -> None:
-        """Unsigned LEB128: 7 bits per byte, low bits first, high bit = "more bytes follow"."""
-        v = int(v)
-        if v < 0 or v > _U64_MAX:
-            raise ConfigError(f"varint value {v} is outside [0, 2^64)")
-        while True:
-            b = v & 0x7F
-            v >>= 7
-            if v:
-                self._buf.append(b | 0x80)
-            else:
-                self._buf.append(b)
-                return
-
-    def svarint(self, v: int) -> None:
-        """Signed integer as a zigzag-mapped varint (0, -1, 1, -2, ... -> 0, 1, 2, 3, ...)."""
-        v = int(v)
-        if not -(1 << 63) <= v < (1 << 63):
-            raise ConfigError(f"signed varint value {v} is outside the int64 range")
-        self.varint((v << 1) if v >= 0 else ((-v) << 1) - 1)
-
-    def raw(self, b: bytes | bytearray | memoryview) -> None:
-        self._buf += b
-
-    def blob(self, b: bytes) -> None:
-        """A varint length followed by the bytes."""
-        self.varint(len(b))
-        self._buf += b
-
-    def getvalue(self) -> bytes:
-        return bytes(self._buf)
-
-    def __len__(self) -> int:
-        return len(self._buf)
-
-
-class ByteReader:
-    """Bounds-checked reader over a bytes-like object.
-
-    Parameters
-    ----------
-    data : bytes-like
-        The bytes to read.
-    what : str
-        Name of the structure being read, used in error messages.
-    error : type
-        The :class:`nmc.errors.BitstreamError` subclass raised when the data ends early.
-    """
-
-    def __init__(
-        self, data: bytes | memoryview, what: str, error: type[Exception] = CorruptFileError
-    ) -> None:
-        self._mv = memoryview(data).cast("B")
-        self.pos = 0
-        self.what = what
-        self.error = error
-
-    @property
-    def remaining(self) -> int:
-        return len(self._mv) - self.pos
-
-    def _take(self, n: int) -> memoryview:
-        if n < 0 or n > self.remaining:
-            raise self.error(
-                f"{self.what} ends early: needs {n} more bytes at offset {self.pos}, "
-                f"{self.remaining} left; the file is truncated or corrupt, re-create it"
-            )
-        out = self._mv[self.pos : self.pos + n]
-        self.pos += n
-        return out
-
-    def u8(self) -> int:
-        return self._take(1)[0]
-
-    def u16(self) -> int:
-        return struct.unpack("<H", self._take(2))[0]
-
-    def u32(self) -> int:
-        return struct.unpack("<I", self._take(4))[0]
-
-    def f32(self) -> float:
-        return struct.unpack("<f", self._take(4))[0]
-
-    def f64(self) -> float:
-        return struct.unpack("<d", self._take(8))[0]
-
-    def varint(self, max_value: int = _U64_MAX, name: str = "value") -> int:
-        """Read an unsigned LEB128 varint of at most 10 bytes, and check it is <= max_value."""
-        v = 0
-        for i in range(10):
-            b = self.u8()
-            v |= (b & 0x7F) << (7 * i)
-            if not b & 0x80:
-                break
-        else:
-            raise CorruptFileError(f"{self.what}: varint {name} is longer than 10 bytes")
-        if v > max_value:
-            raise CorruptFileError(
-                f"{self.what}: {name} = {v} exceeds its limit {max_value}; the file is corrupt"
-            )
-        return v
-
-    def svarint(self, limit: int = 1 << 63, name: str = "value") -> int:
-        """Read a zigzag varint and check that |value| <= limit."""
-        z = self.varint(name=name)
-        v = (z >> 1) if not z & 1 else -((z + 1) >> 1)
-        if abs(v) > limit:
-            raise CorruptFileError(f"{self.what}: {name} = {v} is outside +-{limit}")
-        return v
-
-    def raw(self, n: int) -> bytes:
-        return bytes(self._take(n))
-
-    def view(self, n: int) -> memoryview:
-        return self._take(n)
-
-    def blob(self, max_size: int, name: str = "blob") -> bytes:
-        n = self.varint(max_value=max_size, name=f"length of {name}")
-        return self.raw(n)
-
-    def rest(self) -> memoryview:
-        return self._take(self.remaining)
 
 
 # --- header ------------------------------------------------------------------------------------
@@ -728,14 +582,16 @@ def metadata_from_bytes(payload: bytes) -> dict[str, Any]:
 
 
 def pack_raw_mesh(vertices: np.ndarray, faces: np.ndarray, coding: BaseMeshCoding) -> bytes:
-    """BASE_MESH payload in the raw layout (docs/format.md, "Raw base mesh").
+    """BASE_MESH payload in the raw layout (docs/format.md §3.1).
+
+    ``u32 V, u32 F, positions[3V], u32 faces[3F]``, little-endian, positions as float32
+    (RAW_F32) or float64 (RAW_F64); vertex and face order are kept exactly.
 
     Parameters
     ----------
     vertices : (V, 3) float
-        Positions, written as float32 (RAW_F32) or float64 (RAW_F64).
     faces : (F, 3) int
-        Vertex indices, written as u16 when V <= 65536, else u32.
+        Vertex indices in ``[0, V)``.
     coding : BaseMeshCoding
         RAW_F32 or RAW_F64.
     """
@@ -749,16 +605,14 @@ def pack_raw_mesh(vertices: np.ndarray, faces: np.ndarray, coding: BaseMeshCodin
         raise ConfigError("base mesh faces refer to vertices that do not exist")
     if not np.isfinite(v).all():
         raise ConfigError("base mesh vertices contain NaN or infinity")
-    w = ByteWriter()
-    w.varint(len(v))
-    w.varint(len(f))
-    w.raw(v.astype("<f4" if coding == BaseMeshCoding.RAW_F32 else "<f8").tobytes())
-    w.raw(f.astype("<u2" if len(v) <= 65536 else "<u4").tobytes())
-    return w.getvalue()
+    pos = v.astype("<f4" if coding == BaseMeshCoding.RAW_F32 else "<f8")
+    if not np.isfinite(pos).all():
+        raise ConfigError("base mesh vertices overflow float32; use RAW_F64")
+    return struct.pack("<II", len(v), len(f)) + pos.tobytes() + f.astype("<u4").tobytes()
 
 
 def unpack_raw_mesh(payload: bytes, coding: BaseMeshCoding) -> tuple[np.ndarray, np.ndarray]:
-    """Inverse of :func:`pack_raw_mesh`.
+    """Inverse of :func:`pack_raw_mesh`; CorruptFileError on any inconsistency.
 
     Returns
     -------
@@ -768,17 +622,17 @@ def unpack_raw_mesh(payload: bytes, coding: BaseMeshCoding) -> tuple[np.ndarray,
     if coding not in (BaseMeshCoding.RAW_F32, BaseMeshCoding.RAW_F64):
         raise CorruptFileError(f"base mesh coding {coding!r} is not a raw layout")
     r = ByteReader(payload, "raw base mesh", CorruptFileError)
-    nv = r.varint(MAX_RAW_VERTICES, "vertex count")
-    nf = r.varint(MAX_RAW_FACES, "face count")
+    nv, nf = r.u32(), r.u32()
+    if nv > MAX_RAW_VERTICES or nf > MAX_RAW_FACES:
+        raise CorruptFileError(f"raw base mesh: {nv} vertices / {nf} faces exceed the limits")
     vsz = 4 if coding == BaseMeshCoding.RAW_F32 else 8
-    isz = 2 if nv <= 65536 else 4
-    if r.remaining != nv * 3 * vsz + nf * 3 * isz:
+    if r.remaining != nv * 3 * vsz + nf * 12:
         raise CorruptFileError(
-            f"raw base mesh: {nv} vertices and {nf} faces need {nv * 3 * vsz + nf * 3 * isz} "
-            f"bytes, the section has {r.remaining}"
+            f"raw base mesh: {nv} vertices and {nf} faces need {8 + nv * 3 * vsz + nf * 12} "
+            f"bytes, the section has {8 + r.remaining}"
         )
     v = np.frombuffer(r.view(nv * 3 * vsz), dtype="<f4" if vsz == 4 else "<f8")
-    f = np.frombuffer(r.view(nf * 3 * isz), dtype="<u2" if isz == 2 else "<u4")
+    f = np.frombuffer(r.view(nf * 12), dtype="<u4")
     v = v.astype(np.float64).reshape(-1, 3)
     f = f.astype(np.int64).reshape(-1, 3)
     if not np.isfinite(v).all():

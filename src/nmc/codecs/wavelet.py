@@ -131,7 +131,7 @@ class WaveletCodec(SurfaceCodec):
         from nmc.wavelet import decode_displacements
 
         return decode_displacements(container.section(SectionId.DISPLACEMENTS), sub,
-                                    fields.config())[:n]
+                                    fields.config(), container.version)[:n]
 
     def info(self, header: Header) -> dict[str, Any]:
         return {"wavelet": asdict(self.header_fields(header).config())}
