@@ -40,7 +40,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from tqdm.auto import tqdm
+from nmc.progress import progress_bar as tqdm
 
 from nmc.baselines.base import Codec
 from nmc.baselines.draco import draco_decode, draco_encode

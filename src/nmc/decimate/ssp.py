@@ -1409,7 +1409,7 @@ def _decimate_arrays(x, closed, nf, nv, edges, emap, ef, ei, q, mode, tf, tv, cf
     chunk = 4096
     bar = None
     if progress:
-        from tqdm.auto import tqdm
+        from nmc.progress import progress_bar as tqdm
 
         bar = tqdm(total=expected, desc="SSP decimation", unit="collapse", leave=False)
     t_setup = time.perf_counter() - t0

@@ -328,7 +328,7 @@ def fit(
     -------
     FitResult
     """
-    from tqdm.auto import tqdm
+    from nmc.progress import progress_bar as tqdm
 
     d = FieldData.from_any(data)
     dev = resolve_device(device)
