@@ -5,10 +5,16 @@ Each input goes through the same path as ``nmc compress`` — :func:`nmc.mesh.io
 
 * takes a folder (every mesh file in it, sorted by name), a glob pattern, or a list of paths;
 * refuses two inputs with the same stem (they would write the same output);
-* is resumable: an input whose output exists and has a valid ``.nmc`` preamble, header and
-  section table (:func:`nmc.bitstream.read_header`) is skipped; a corrupt or truncated output
-  is redone. Outputs are written to a temporary file in the output folder and renamed, so an
-  interrupted batch never leaves a partial ``.nmc`` under the final name;
+* records in ``<output_dir>/nmc-batch.json`` (:data:`MANIFEST`), for every file it wrote, the
+  settings it was made with (:func:`batch_settings`), the SHA-256 of its input and of the file;
+* is resumable: an input whose output is recorded with the same settings and input, is unchanged
+  and has a valid ``.nmc`` preamble, header and section table (:func:`nmc.bitstream.read_header`)
+  is skipped; a recorded output made with other settings or from another input, or corrupt, is
+  redone. An existing output that the manifest does not record is only replaced with
+  ``force=True``. Outputs are written to a temporary file in the output folder and then named:
+  a new output exclusively (if another process created it meanwhile, the file fails and the
+  other file stays), a redone one by a rename, so an interrupted batch never leaves a partial
+  ``.nmc`` under the final name;
 * runs the files in-process (``workers=1``), in a :class:`~concurrent.futures.ProcessPoolExecutor`
   (``workers > 1``) or through ``dask.delayed`` with the multiprocessing scheduler
   (``executor="dask"``, optional dependency);
@@ -26,31 +32,47 @@ Because of ``spawn``, a script that calls :func:`compress_batch` with ``workers 
 from __future__ import annotations
 
 import glob
+import hashlib
+import json
 import multiprocessing
 import os
 import sys
 import tempfile
 import time
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TextIO
 
-from nmc.errors import ConfigError, MissingDependencyError, NMCError
+from nmc.errors import (
+    ConfigError,
+    MissingDependencyError,
+    NMCError,
+    OutputError,
+    OutputExistsError,
+)
 
 if TYPE_CHECKING:  # the heavy modules are imported in the workers, after the thread limits
     from nmc.rate import CompressConfig
 
 __all__ = [
     "EXECUTORS",
+    "MANIFEST",
     "MESH_SUFFIXES",
     "BatchResult",
+    "batch_settings",
     "collect_inputs",
     "compress_batch",
     "format_summary",
     "output_is_valid",
     "plan_outputs",
+    "read_manifest",
 ]
+
+#: The file in the output folder that records how each output was made.
+MANIFEST = "nmc-batch.json"
+#: CompressConfig fields that do not change the file (left out of :func:`batch_settings`).
+_NOT_SETTINGS = ("progress", "threads")
 
 #: Executors accepted by :func:`compress_batch`.
 EXECUTORS = ("local", "dask")
@@ -74,8 +96,8 @@ class BatchResult:
     output : Path
         ``<output_dir>/<stem>.nmc``.
     status : str
-        ``"ok"`` (compressed now), ``"skipped"`` (a valid output already existed) or
-        ``"failed"``.
+        ``"ok"`` (compressed now), ``"skipped"`` (a valid output made with the same settings
+        from the same input already existed) or ``"failed"``.
     n_bytes : int or None
         Size of the output file (``ok`` and ``skipped``).
     codec : str or None
@@ -85,6 +107,9 @@ class BatchResult:
     error : str or None
         The failure message (``failed``): an :class:`~nmc.errors.NMCError` message, or
         ``"internal error: <type>: <message>"`` for any other exception.
+    redone : str or None
+        Why an existing output was compressed again (``ok`` only), e.g. ``"settings changed:
+        size 8000 -> 16000"``.
     """
 
     input: Path
@@ -94,6 +119,7 @@ class BatchResult:
     codec: str | None = None
     seconds: float = 0.0
     error: str | None = None
+    redone: str | None = None
 
     @property
     def ok(self) -> bool:
@@ -205,24 +231,69 @@ def output_is_valid(path: Path) -> tuple[int, str] | None:
     return len(data), names.get(ci.header.codec, str(ci.header.codec))
 
 
-def _write_atomic(path: Path, data: bytes) -> None:
+def batch_settings(cfg: CompressConfig) -> dict[str, Any]:
+    """The settings recorded for an output: every CompressConfig field that changes the file."""
+    return {f.name: getattr(cfg, f.name) for f in fields(cfg) if f.name not in _NOT_SETTINGS}
+
+
+def _sha256(path: Path) -> str | None:
+    try:
+        with path.open("rb") as fh:
+            return hashlib.file_digest(fh, "sha256").hexdigest()
+    except OSError:
+        return None
+
+
+def read_manifest(output_dir: str | os.PathLike) -> dict[str, dict[str, Any]]:
+    """The manifest's records, by output file name (empty if there is none or it is unreadable).
+
+    Each record holds ``input``, ``input_sha256``, ``settings`` (:func:`batch_settings`),
+    ``output_sha256``, ``bytes`` and ``codec``.
+    """
+    try:
+        d = json.loads((Path(output_dir) / MANIFEST).read_text())
+        files = dict(d["files"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return {}
+    return {k: v for k, v in files.items() if isinstance(v, dict)}
+
+
+def _write_manifest(out_dir: Path, records: dict[str, dict[str, Any]]) -> None:
+    body = json.dumps({"format": 1, "files": dict(sorted(records.items()))}, indent=1)
+    _write_atomic(out_dir / MANIFEST, body.encode() + b"\n", replace_existing=True)
+
+
+def _settings_change(old: dict[str, Any], new: dict[str, Any]) -> str | None:
+    """``"size 8000 -> 16000, codec draco -> wavelet"``, or None if they are the same."""
+    diff = [f"{k} {old.get(k)} -> {new[k]}" for k in new if old.get(k, None) != new[k]]
+    return ", ".join(diff) or None
+
+
+def _write_atomic(path: Path, data: bytes, replace_existing: bool) -> None:
+    """Write through a temporary file; a new name exclusively (FileExistsError if taken)."""
+    from nmc.cli_files import link_exclusive, new_file_mode
+
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
             fh.flush()
             os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
+        os.chmod(tmp, new_file_mode())
+        if replace_existing:
+            os.replace(tmp, path)
+        else:
+            link_exclusive(Path(tmp), path)
+    finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
-        raise
 
 
 # --- one file ---------------------------------------------------------------------------------
 
 
-def _compress_one(src: Path, out: Path, cfg: CompressConfig) -> BatchResult:
+def _compress_one(src: Path, out: Path, cfg: CompressConfig,
+                  replace_existing: bool = False) -> BatchResult:
     """Load, compress and write one file; never raises for a per-file problem."""
     t0 = time.perf_counter()
     try:
@@ -231,7 +302,13 @@ def _compress_one(src: Path, out: Path, cfg: CompressConfig) -> BatchResult:
 
         mesh = load_mesh(src)
         enc = compress(mesh, cfg)
-        _write_atomic(out, enc.data)
+        try:
+            _write_atomic(out, enc.data, replace_existing)
+        except FileExistsError:
+            raise OutputExistsError(f"{out} was created by another process while this batch "
+                                    "ran; it was left as it is") from None
+        except OSError as e:
+            raise OutputError(f"cannot write {out}: {e.strerror or e}") from None
         return BatchResult(src, out, "ok", enc.n_bytes, enc.codec, time.perf_counter() - t0)
     except NMCError as e:
         return BatchResult(src, out, "failed", seconds=time.perf_counter() - t0,
@@ -262,17 +339,17 @@ def _pool(workers: int):
 # --- executors --------------------------------------------------------------------------------
 
 
-def _run_local(jobs: list[tuple[int, Path, Path]], cfg, workers: int,
+def _run_local(jobs: list[tuple[int, Path, Path, bool]], cfg, workers: int,
                done: Callable[[int, BatchResult], None]) -> None:
     if workers == 1:
-        for i, src, out in jobs:
-            done(i, _compress_one(src, out, cfg))
+        for i, src, out, rep in jobs:
+            done(i, _compress_one(src, out, cfg, rep))
         return
     from concurrent.futures import as_completed
 
     with _pool(workers) as pool:
-        futures = {pool.submit(_compress_one, src, out, cfg): (i, src, out)
-                   for i, src, out in jobs}
+        futures = {pool.submit(_compress_one, src, out, cfg, rep): (i, src, out)
+                   for i, src, out, rep in jobs}
         for fut in as_completed(futures):
             i, src, out = futures[fut]
             try:
@@ -294,12 +371,12 @@ def _import_dask():
     return dask, Callback
 
 
-def _run_dask(jobs: list[tuple[int, Path, Path]], cfg, workers: int,
+def _run_dask(jobs: list[tuple[int, Path, Path, bool]], cfg, workers: int,
               done: Callable[[int, BatchResult], None]) -> None:
     dask, Callback = _import_dask()
-    keys = {f"nmc-batch-{i}": (i, src, out) for i, src, out in jobs}
-    tasks = [dask.delayed(_compress_one, pure=False)(src, out, cfg, dask_key_name=k)
-             for k, (_, src, out) in keys.items()]
+    keys = {f"nmc-batch-{i}": (i, src, out, rep) for i, src, out, rep in jobs}
+    tasks = [dask.delayed(_compress_one, pure=False)(src, out, cfg, rep, dask_key_name=k)
+             for k, (_, src, out, rep) in keys.items()]
     reported: set[int] = set()
 
     def posttask(key, result, dsk, state, worker_id):  # noqa: ARG001 - dask's signature
@@ -313,7 +390,7 @@ def _run_dask(jobs: list[tuple[int, Path, Path]], cfg, workers: int,
             dask.compute(*tasks, scheduler="processes", pool=pool, chunksize=1,
                          optimize_graph=False)
     except Exception as e:  # noqa: BLE001 - scheduler failure: record what did not finish
-        for i, src, out in jobs:
+        for i, src, out, _ in jobs:
             if i not in reported:
                 done(i, BatchResult(src, out, "failed",
                                     error=f"internal error: {type(e).__name__}: {e}"))
@@ -331,9 +408,12 @@ def _fmt_bytes(n: int | None) -> str:
 def _progress_line(k: int, n: int, r: BatchResult) -> str:
     head = f"[{k}/{n}] {r.input.name}"
     if r.status == "ok":
-        return f"{head}: {_fmt_bytes(r.n_bytes)} ({r.n_bytes} bytes), {r.codec}, {r.seconds:.1f} s"
+        again = f" (redone: {r.redone})" if r.redone else ""
+        return (f"{head}: {_fmt_bytes(r.n_bytes)} ({r.n_bytes} bytes), {r.codec}, "
+                f"{r.seconds:.1f} s{again}")
     if r.status == "skipped":
-        return f"{head}: skipped, {r.output.name} exists ({r.n_bytes} bytes, {r.codec})"
+        return (f"{head}: skipped, {r.output.name} was made with the same settings "
+                f"({r.n_bytes} bytes, {r.codec})")
     return f"{head}: FAILED: {r.error}"
 
 
@@ -372,9 +452,34 @@ def format_summary(results: Sequence[BatchResult], wall_seconds: float | None = 
 # --- entry point ------------------------------------------------------------------------------
 
 
+def _plan(src: Path, out: Path, record: dict[str, Any] | None, settings: dict[str, Any],
+          input_sha: str | None, resume: bool, force: bool) -> tuple[str, str | None]:
+    """What to do with one input: ``("new" | "redo" | "skip" | "refuse", reason)``."""
+    if not out.exists() and not out.is_symlink():
+        return "new", None
+    if not out.is_file():
+        return "refuse", f"{out} exists and is not a regular file; move it away"
+    if record is None:
+        if force:
+            return "redo", "replaced (--force)"
+        return "refuse", (f"{out} exists and {out.parent / MANIFEST} does not record it (not "
+                          "made by nmc compress-batch here); pass --force to replace it or "
+                          "choose another output folder")
+    if not resume:
+        return "redo", "--no-resume"
+    change = _settings_change(record.get("settings") or {}, settings)
+    if change:
+        return "redo", f"settings changed: {change}"
+    if input_sha is None or record.get("input_sha256") != input_sha:
+        return "redo", f"input {src.name} changed"
+    if output_is_valid(out) is None or _sha256(out) != record.get("output_sha256"):
+        return "redo", f"{out.name} is damaged"
+    return "skip", None
+
+
 def compress_batch(inputs: str | os.PathLike | Iterable[str | os.PathLike],
                    output_dir: str | os.PathLike, cfg: CompressConfig, *, workers: int = 1,
-                   executor: str = "local", resume: bool = True,
+                   executor: str = "local", resume: bool = True, force: bool = False,
                    stream: TextIO | None = sys.stdout) -> list[BatchResult]:
     """Compress every input mesh to ``<output_dir>/<stem>.nmc``.
 
@@ -393,8 +498,11 @@ def compress_batch(inputs: str | os.PathLike | Iterable[str | os.PathLike],
         ``"dask"`` builds one ``dask.delayed`` task per file and computes them with the
         multiprocessing scheduler on ``workers`` processes (needs ``pip install 'nmc[cluster]'``).
     resume : bool
-        Skip inputs whose output exists and reads as a valid ``.nmc`` file (see
-        :func:`output_is_valid`); False recompresses and replaces every output.
+        Skip inputs whose output the manifest records with the same settings and input and that
+        is unchanged and valid (see :func:`output_is_valid`); False recompresses every output.
+    force : bool
+        Also replace existing outputs that the manifest does not record (otherwise such a file
+        fails and is left as it is).
     stream : text stream or None
         Where progress lines and the summary go (None: silent).
 
@@ -423,15 +531,26 @@ def compress_batch(inputs: str | os.PathLike | Iterable[str | os.PathLike],
         raise ConfigError(f"{out_dir}: exists and is not a folder; give an output folder")
     out_dir.mkdir(parents=True, exist_ok=True)
     cfg = replace(cfg, progress=False)
+    settings = json.loads(json.dumps(batch_settings(cfg)))
+    records = read_manifest(out_dir)
 
     t0 = time.perf_counter()
     n = len(files)
     results: list[BatchResult | None] = [None] * n
     finished = 0
+    shas: dict[int, str | None] = {}
+    why: dict[int, str | None] = {}
 
     def done(i: int, res: BatchResult) -> None:
         nonlocal finished
         finished += 1
+        if res.status == "ok":
+            res.redone = why.get(i)
+            records[res.output.name] = {
+                "input": str(res.input), "input_sha256": shas.get(i), "settings": settings,
+                "output_sha256": _sha256(res.output), "bytes": res.n_bytes, "codec": res.codec,
+            }
+            _write_manifest(out_dir, records)
         results[i] = res
         if stream is not None:
             stream.write(_progress_line(finished, n, res) + "\n")
@@ -439,11 +558,16 @@ def compress_batch(inputs: str | os.PathLike | Iterable[str | os.PathLike],
 
     jobs = []
     for i, (src, out) in enumerate(zip(files, outputs, strict=True)):
-        valid = output_is_valid(out) if resume and out.is_file() else None
-        if valid is not None:
+        shas[i] = _sha256(src)
+        action, why[i] = _plan(src, out, records.get(out.name), settings, shas[i], resume,
+                               force)
+        if action == "skip":
+            valid = output_is_valid(out)
             done(i, BatchResult(src, out, "skipped", n_bytes=valid[0], codec=valid[1]))
+        elif action == "refuse":
+            done(i, BatchResult(src, out, "failed", error=why[i]))
         else:
-            jobs.append((i, src, out))
+            jobs.append((i, src, out, action == "redo"))
     if jobs:
         run = _run_dask if executor == "dask" else _run_local
         run(jobs, cfg, min(workers, len(jobs)), done)

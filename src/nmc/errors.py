@@ -49,6 +49,10 @@ class OutputExistsError(NMCError):
     """Refusing to overwrite an existing file (or the input) without --force."""
 
 
+class OutputError(NMCError):
+    """An output cannot be written where it was asked for (a folder, no permission, ...)."""
+
+
 class MissingDependencyError(NMCError):
     """An optional dependency that this feature needs is not installed."""
 

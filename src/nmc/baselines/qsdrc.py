@@ -40,13 +40,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from nmc.progress import progress_bar as tqdm
 
 from nmc.baselines.base import Codec
 from nmc.baselines.draco import draco_decode, draco_encode
 from nmc.errors import BudgetError, ConfigError, EmptyMeshError
 from nmc.mesh.core import Mesh
 from nmc.metrics import Metrics, ReferenceEvaluator
+from nmc.progress import progress_bar as tqdm
 from nmc.units import format_size, parse_size
 
 __all__ = [
