@@ -3,14 +3,16 @@
 from __future__ import annotations
 
 import io
+import json
 import sys
+from dataclasses import replace
 
 import numpy as np
 import pytest
 from conftest import icosphere
 
 import nmc.rate
-from nmc.batch import collect_inputs, compress_batch, format_summary, output_is_valid
+from nmc.batch import MANIFEST, collect_inputs, compress_batch, format_summary, output_is_valid
 from nmc.codec import decompress
 from nmc.errors import ConfigError, MissingDependencyError
 from nmc.mesh.core import Mesh
@@ -52,7 +54,7 @@ def test_batch_of_three(meshes, tmp_path):
         data = r.output.read_bytes()
         assert len(data) == r.n_bytes <= CFG.size and r.codec == "wavelet"
         assert decompress(data).n_faces > 0
-    assert sorted(p.name for p in out.iterdir()) == ["a.nmc", "b.nmc", "c.nmc"]  # no temp files
+    assert sorted(p.name for p in out.iterdir()) == ["a.nmc", "b.nmc", "c.nmc", MANIFEST]  # no temp
     lines = text.splitlines()
     assert sum(line.startswith("[") for line in lines) == 3
     assert "3 files: 3 compressed, 0 skipped, 0 failed" in text
@@ -204,3 +206,35 @@ def test_neural_with_fixed_threads_is_bit_identical():
         assert _decoded_bytes(files[0]) == _decoded_bytes(files[0])
     finally:
         torch.set_num_threads(old)
+
+
+def test_rerun_with_other_settings_or_input_redoes_files(meshes, tmp_path):
+    out = tmp_path / "out"
+    _run(meshes, out)
+    manifest = json.loads((out / MANIFEST).read_text())["files"]
+    assert sorted(manifest) == ["a.nmc", "b.nmc", "c.nmc"]
+    assert manifest["a.nmc"]["settings"]["size"] == 2000
+    assert manifest["a.nmc"]["settings"]["codec"] == "wavelet"
+    bigger = replace(CFG, size=3000)
+    res, text = _run(meshes, out, cfg=bigger)
+    assert [r.status for r in res] == ["ok"] * 3
+    assert all(r.redone == "settings changed: size 2000 -> 3000" for r in res)
+    assert all(2000 < r.n_bytes <= 3000 for r in res)
+    assert "settings changed" in text
+    save_mesh(meshes / "b.obj", _mesh(7), overwrite=True)
+    res, _ = _run(meshes, out, cfg=bigger)
+    assert [r.status for r in res] == ["skipped", "ok", "skipped"]
+    assert res[1].redone == "input b.obj changed"
+
+
+def test_unrecorded_output_is_replaced_only_with_force(meshes, tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "a.nmc").write_bytes(b"someone else's file")
+    res, text = _run([meshes / "a.ply"], out)
+    assert res[0].status == "failed" and "--force" in res[0].error
+    assert (out / "a.nmc").read_bytes() == b"someone else's file"
+    res, _ = _run([meshes / "a.ply"], out, force=True)
+    assert res[0].status == "ok"
+    assert decompress((out / "a.nmc").read_bytes()).n_faces > 0
+    assert sorted(p.name for p in out.iterdir()) == ["a.nmc", MANIFEST]

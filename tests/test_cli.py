@@ -121,5 +121,5 @@ def test_bad_thread_count_is_a_clear_error(capsys, tmp_path, mesh_file):
     code, _, err = run(capsys, "compress", mesh_file, "-o", tmp_path / "t.nmc", "--size", "2KB",
                        "--codec", "neural", "--threads", "0")
     assert code == 2
-    assert "threads must be >= 1" in err
+    assert "--threads must be at least 1" in err
     assert not (tmp_path / "t.nmc").exists()

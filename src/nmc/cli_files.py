@@ -91,15 +91,19 @@ class Outputs:
         self._stdin: bytes | None = None
         self.stdout_used = False
 
-    def make_dirs(self, folder: Path, option: str) -> None:
-        """Create ``folder`` and missing parents (remembered for removal on failure)."""
+    def make_dirs(self, folder: Path, option: str, target: Path | None = None) -> None:
+        """Create ``folder`` and missing parents (remembered for removal on failure).
+
+        ``target`` (default ``folder``) is the path named in messages, after ``option``.
+        """
         missing = []
         anc = folder
         while not anc.exists() and not anc.is_symlink() and anc != anc.parent:
             missing.append(anc)
             anc = anc.parent
         if anc.exists() and not anc.is_dir():
-            raise OutputError(f"{anc} is a file, not a folder; give {option} a path in a folder")
+            raise OutputError(f"{option} {target or folder}: {anc} is a file, not a folder; "
+                              "choose a path inside a folder")
         for d in reversed(missing):
             try:
                 d.mkdir()
@@ -149,7 +153,7 @@ class Outputs:
                               f"{out.suffix or '(no extension)'!r}; use one of "
                               f"{', '.join(WRITE_EXT.values())}")
         parent = out.parent
-        self.make_dirs(parent, option)
+        self.make_dirs(parent, option, out)
         try:
             fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=f".tmp{out.suffix}",
                                        dir=parent)
@@ -225,7 +229,7 @@ def read_input(path: str, outs: Outputs) -> tuple[str, bytes]:
         return "<stdin>", outs.stdin()
     src = Path(path)
     if not src.exists():
-        raise MeshFileNotFoundError(f"{src}: no such file; check the path")
+        raise MeshFileNotFoundError(f"{src} does not exist; check the path")
     if not src.is_file():
         raise ConfigError(f"{src} is not a file")
     try:
