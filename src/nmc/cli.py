@@ -238,6 +238,14 @@ def cmd_decompress(args: argparse.Namespace) -> int:
     out = args.outs.claim(args.output, force=args.force, inputs=[args.input], mesh=True,
                           stdout_format=args.format)
     name, data = read_input(args.input, args.outs)
+    if args.level is not None:
+        from nmc.codec import info
+
+        d = decode_named(name, data, info)
+        top = 0 if d["codec"] == "draco" else d["subdivisions"]
+        if args.level > top:
+            raise ConfigError(f"--level must be between 0 and {top} for {name} ({d['codec']}, "
+                              f"{d['subdivisions']} subdivisions), got {args.level}")
     mesh = decode_named(name, data, decompress, level=args.level,
                    activation_bits=args.activation_bits)
     where = args.outs.write_mesh(out, mesh, args.format)
@@ -294,9 +302,6 @@ def cmd_remesh(args: argparse.Namespace) -> int:
                                   option="--coarse-out", mesh=True, stdout_format=args.format)
                   if args.coarse_out else None)
     mesh = load_input(args.mesh, args.outs, args.input_format)
-    if args.coarse_vertices >= mesh.n_vertices:
-        raise ConfigError(f"--coarse-vertices {args.coarse_vertices} must be below the mesh's "
-                          f"{mesh.n_vertices} vertices")
     res = ssp_remesh(mesh, args.coarse_vertices, args.subdivisions, cost=args.cost,
                      progress=True)
     log.debug("SSP map: largest barycentric coordinate clamped to the triangle: %.1e",
@@ -520,7 +525,7 @@ def build_parser() -> argparse.ArgumentParser:
              "-o gt.ply")
     sp.add_argument("mesh", help="input mesh (- reads standard input, with --input-format)")
     sp.add_argument("--coarse-vertices", type=int, required=True,
-                    help="coarse vertex count, at least 4 and below the mesh's")
+                    help="coarse vertex count, at least 4")
     sp.add_argument("--subdivisions", type=int, required=True,
                     help="midpoint subdivisions s, at least 0")
     sp.add_argument("-o", "--output", required=True, help="output remesh (.ply .obj ...)")

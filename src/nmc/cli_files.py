@@ -251,8 +251,6 @@ def decode_named(name: str, data: bytes, fn: Callable, *a, **kw):
     """``fn(data, ...)`` of the ``.nmc`` decoder, its errors naming the file."""
     try:
         return fn(data, *a, **kw)
-    except ConfigError:
-        raise
     except (Exception, MemoryError) as e:  # noqa: BLE001 - untrusted bytes: one clear line
         raise _named(name, e) from None
 
