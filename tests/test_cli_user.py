@@ -266,6 +266,7 @@ def test_arguments_are_checked_before_reading_the_mesh(tmp_path):
         (["compress", "empty.obj", "-o", "x.nmc", "--size", "4KB", "--epochs", "0", "--codec",
           "neural"], "--epochs"),
         (["decompress", "empty.obj", "-o", "x.abc"], "-o"),
+        (["compress", "empty.obj", "-o", "x.ply", "--size", "4KB"], "x.nmc"),
         (["render", "empty.obj", "-o", "r.png", "--labels", "a,b"], "--labels"),
     ]
     t0 = time.perf_counter()

@@ -198,6 +198,9 @@ def cmd_compress(args: argparse.Namespace) -> int:
     if args.output == STDIO and args.json:
         raise ConfigError("-o - and --json both write to standard output; choose one")
     out = args.outs.claim(args.output, force=args.force, inputs=[args.mesh])
+    if Path(args.output).suffix.lower() in (*READ_EXT.values(), ".gltf"):
+        raise ConfigError(f"-o {args.output}: compress writes an .nmc file, not a mesh; give a "
+                          f"name ending in .nmc, e.g. {Path(args.output).with_suffix('.nmc')}")
     mesh = load_input(args.mesh, args.outs, args.input_format)
     enc = compress(mesh, cfg)
     name = args.outs.write_bytes(out, enc.data)
