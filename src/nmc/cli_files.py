@@ -124,7 +124,7 @@ class Outputs:
             if self.stdout_used:
                 raise ConfigError("only one output can be - (standard output)")
             self.stdout_used = True
-            suffix = ""
+            suffix = ext
             if mesh:
                 if stdout_format is None:
                     raise ConfigError(f"{option} - writes a mesh to standard output: give its "
