@@ -123,3 +123,39 @@ def test_bad_thread_count_is_a_clear_error(capsys, tmp_path, mesh_file):
     assert code == 2
     assert "--threads must be at least 1" in err
     assert not (tmp_path / "t.nmc").exists()
+
+
+def test_internal_errors_are_one_line_unless_verbose(capsys, tmp_path, mesh_file, monkeypatch):
+    import nmc.rate
+
+    def boom(mesh, cfg):
+        raise ValueError("synthetic")
+
+    monkeypatch.setattr(nmc.rate, "compress", boom)
+    out = tmp_path / "new" / "x.nmc"
+    code, _, err = run(capsys, "compress", mesh_file, "-o", out, "--size", "2KB")
+    assert code == 1 and err == ("nmc: internal error: ValueError: synthetic (rerun with -v "
+                                 "for the traceback)\n")
+    assert not (tmp_path / "new").exists()  # the folder it made is gone
+    code, _, err = run(capsys, "-v", "compress", mesh_file, "-o", out, "--size", "2KB")
+    assert code == 1 and "Traceback" in err and "boom" in err
+
+
+def test_exclusive_name_without_hard_links(tmp_path, monkeypatch):
+    import errno
+    import os
+
+    from nmc.cli_files import link_exclusive
+
+    def no_links(src, dst):
+        raise OSError(errno.EPERM, "Operation not permitted")
+
+    monkeypatch.setattr(os, "link", no_links)
+    a, b = tmp_path / "a", tmp_path / "b"
+    a.write_bytes(b"first")
+    link_exclusive(a, b)
+    assert b.read_bytes() == b"first" and not a.exists()
+    a.write_bytes(b"second")
+    with pytest.raises(FileExistsError):
+        link_exclusive(a, b)
+    assert b.read_bytes() == b"first"
