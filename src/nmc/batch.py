@@ -237,11 +237,14 @@ def batch_settings(cfg: CompressConfig) -> dict[str, Any]:
 
 
 def _sha256(path: Path) -> str | None:
+    h = hashlib.sha256()
     try:
         with path.open("rb") as fh:
-            return hashlib.file_digest(fh, "sha256").hexdigest()
+            for chunk in iter(lambda: fh.read(1 << 20), b""):
+                h.update(chunk)
     except OSError:
         return None
+    return h.hexdigest()
 
 
 def read_manifest(output_dir: str | os.PathLike) -> dict[str, dict[str, Any]]:
