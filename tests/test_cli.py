@@ -159,3 +159,23 @@ def test_exclusive_name_without_hard_links(tmp_path, monkeypatch):
     with pytest.raises(FileExistsError):
         link_exclusive(a, b)
     assert b.read_bytes() == b"first"
+
+
+def test_library_warnings_do_not_reach_stderr(capsys, tmp_path, monkeypatch):
+    import warnings
+
+    import nmc.codec
+    from nmc.errors import CorruptFileError
+
+    def noisy(data, *a, **kw):
+        warnings.warn("overflow encountered in cast", RuntimeWarning, stacklevel=1)
+        raise CorruptFileError("the decoded vertices are not finite")
+
+    monkeypatch.setattr(nmc.codec, "decompress", noisy)
+    src = tmp_path / "x.nmc"
+    src.write_bytes(b"NMC\x00")
+    code, _, err = run(capsys, "decompress", src, "-o", tmp_path / "x.ply")
+    assert code == 2 and err == f"nmc: error: {src}: the decoded vertices are not finite\n"
+    code, _, err = run(capsys, "-v", "decompress", src, "-o", tmp_path / "x.ply")
+    lines = err.splitlines()
+    assert len(lines) == 2 and "RuntimeWarning: overflow" in lines[0]

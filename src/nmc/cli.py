@@ -40,7 +40,7 @@ PRESET_NAMES = ("paper-85KB", "paper-130KB", "paper-187KB", "paper-260KB", "fast
 MAX_PIXELS = 8192
 MAX_REMESH_FACES = 200_000_000
 
-log = logging.getLogger("nmc")
+log = logging.getLogger("nmc.cli")
 
 
 # --- argument checks --------------------------------------------------------------------------
@@ -577,6 +577,12 @@ def _setup_logging(quiet: bool, verbose: bool) -> logging.Handler:
     return handler
 
 
+def _log_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """Python warnings (numpy, torch) as one debug line instead of raw text on stderr."""
+    text = str(message).strip().splitlines()
+    log.debug("%s: %s (%s:%d)", category.__name__, text[0] if text else "", filename, lineno)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     from nmc.progress import set_quiet
 
@@ -591,6 +597,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     code = EXIT_INTERNAL
     try:
         with warnings.catch_warnings():
+            warnings.showwarning = _log_warning
             if args.quiet:
                 warnings.simplefilter("ignore")
             code = int(args.func(args) or 0)
