@@ -220,9 +220,9 @@ def cmd_compress_batch(args: argparse.Namespace) -> int:
 
     cfg = _compress_config(args, progress=False)
     _check(args.workers, "--workers", 1)
-    args.outs.make_dirs(Path(args.output), "-o")
     if Path(args.output).exists() and not Path(args.output).is_dir():
         raise OutputError(f"-o {args.output} is a file; give an output folder")
+    args.outs.make_dirs(Path(args.output), "-o")
     inputs = args.inputs[0] if len(args.inputs) == 1 else args.inputs
     quiet = args.json or args.quiet
     results = compress_batch(inputs, args.output, cfg, workers=args.workers,
