@@ -99,12 +99,12 @@ def real_symbols(path: Path, epochs: int, cache: Path) -> dict[str, np.ndarray]:
     if cache.exists():
         with np.load(cache) as z:
             return dict(z)
-    from nmc.codec import NeuralParams, Remesher, encode_neural
-
     from nmc.bitstream.container import read_container
     from nmc.bitstream.ids import SectionId
+    from nmc.codecs.neural import NeuralParams, encode_neural
     from nmc.field import get_preset
     from nmc.mesh.io import load_mesh
+    from nmc.remesh import Remesher
     from nmc.wavelet import WaveletConfig, frame_basis, lifting_forward, quantize, steps
 
     rem = Remesher(load_mesh(path))

@@ -63,12 +63,10 @@ def bumpy_torus(nu: int = 48, nv: int = 32) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _codec():
-    """The codec module (its contents may move into a package)."""
-    try:
-        from nmc import codec
-    except ImportError:  # pragma: no cover - after a move
-        from nmc import codecs as codec  # type: ignore[no-redef]
-    return codec
+    """The decode module (``decompress``)."""
+    from nmc import decode
+
+    return decode
 
 
 def mesh_digest(vertices: np.ndarray, faces: np.ndarray) -> dict:

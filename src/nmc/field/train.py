@@ -453,7 +453,7 @@ class Trainer:
         -------
         self
         """
-        from tqdm.auto import tqdm
+        from nmc.progress import progress_bar as tqdm
 
         cfg = self.train_cfg
         to_epoch = cfg.epochs if to_epoch is None else int(to_epoch)
