@@ -412,46 +412,53 @@ def _before(c1, e1, c2, e2):
     return c1 < c2 or (c1 == c2 and e1 < e2)
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _put(hc, he, pos, i, cost, edge):
+    """Write the entry (cost, edge) into slot ``i``."""
+    hc[i] = cost
+    he[i] = edge
+    pos[edge] = i
+
+
 @njit(cache=True, error_model="numpy")
 def _sift_up(hc, he, pos, i):
+    """Move the entry in slot ``i`` towards the root until its parent comes before it."""
     c = hc[i]
     e = he[i]
     while i > 0:
         p = (i - 1) >> 1
-        if _before(c, e, hc[p], he[p]):
-            hc[i] = hc[p]
-            he[i] = he[p]
-            pos[he[i]] = i
-            i = p
-        else:
+        if not _before(c, e, hc[p], he[p]):
             break
-    hc[i] = c
-    he[i] = e
-    pos[e] = i
+        _put(hc, he, pos, i, hc[p], he[p])
+        i = p
+    _put(hc, he, pos, i, c, e)
 
 
 @njit(cache=True, error_model="numpy")
 def _sift_down(hc, he, pos, n, i):
+    """Move the entry in slot ``i`` towards the leaves until no child of it comes before it."""
     c = hc[i]
     e = he[i]
     while True:
-        lc = 2 * i + 1
-        if lc >= n:
+        m = 2 * i + 1
+        if m >= n:
             break
-        m = lc
-        rc = lc + 1
-        if rc < n and _before(hc[rc], he[rc], hc[lc], he[lc]):
-            m = rc
-        if _before(hc[m], he[m], c, e):
-            hc[i] = hc[m]
-            he[i] = he[m]
-            pos[he[i]] = i
-            i = m
-        else:
+        if m + 1 < n and _before(hc[m + 1], he[m + 1], hc[m], he[m]):
+            m += 1
+        if not _before(hc[m], he[m], c, e):
             break
-    hc[i] = c
-    he[i] = e
-    pos[e] = i
+        _put(hc, he, pos, i, hc[m], he[m])
+        i = m
+    _put(hc, he, pos, i, c, e)
+
+
+@njit(cache=True, error_model="numpy")
+def _restore(hc, he, pos, n, i):
+    """Re-establish the heap order after the entry in slot ``i`` changed."""
+    if i > 0 and _before(hc[i], he[i], hc[(i - 1) >> 1], he[(i - 1) >> 1]):
+        _sift_up(hc, he, pos, i)
+    else:
+        _sift_down(hc, he, pos, n, i)
 
 
 @njit(cache=True, error_model="numpy")
@@ -468,16 +475,11 @@ def heap_set(hc, he, pos, n, edge, cost):
     """Insert ``edge`` with ``cost`` or change its cost; returns the new size."""
     i = pos[edge]
     if i < 0:
-        hc[n] = cost
-        he[n] = edge
+        _put(hc, he, pos, n, cost, edge)
         _sift_up(hc, he, pos, n)
         return n + 1
-    old = hc[i]
     hc[i] = cost
-    if cost < old:
-        _sift_up(hc, he, pos, i)
-    else:
-        _sift_down(hc, he, pos, n, i)
+    _restore(hc, he, pos, n, i)
     return n
 
 
@@ -491,13 +493,8 @@ def heap_remove(hc, he, pos, n, edge):
     n -= 1
     if i == n:
         return n
-    hc[i] = hc[n]
-    he[i] = he[n]
-    pos[he[i]] = i
-    if i > 0 and _before(hc[i], he[i], hc[(i - 1) >> 1], he[(i - 1) >> 1]):
-        _sift_up(hc, he, pos, i)
-    else:
-        _sift_down(hc, he, pos, n, i)
+    _put(hc, he, pos, i, hc[n], he[n])
+    _restore(hc, he, pos, n, i)
     return n
 
 
