@@ -8,10 +8,21 @@ converted to the record's UV, located among the faces of the other side by the l
 barycentric, clamped and renormalised. The worst clamped negative barycentric is tracked; anything
 beyond :data:`CLAMP_TOLERANCE` raises :class:`nmc.errors.GeometryError`, since it would mean a
 location failure rather than round-off.
+
+Both directions run the same walk (:func:`_walk`); they differ only in which side of a record the
+point starts on::
+
+    direction      records visited                point UV         located among
+    fine->coarse   ascending, after the last one  pre              post faces
+    coarse->fine   descending, before the last    post             pre faces
+
+The post side of record r is its pre side with rows b0 and b1 (merged into b0) at ``new_uv[r]``
+and without the two faces that held both.
 """
 
 from __future__ import annotations
 
+from collections import namedtuple
 from dataclasses import dataclass
 
 import numpy as np
@@ -47,6 +58,24 @@ class MappedPoints:
     steps: np.ndarray
 
 
+#: The collapse records and the face -> record index of a :class:`Decimation` (module docstring of
+#: :mod:`nmc.decimate.ssp`), as the walk kernel reads them.
+Records = namedtuple("Records", "label_off labels uv new_uv b face_off face_ids face_local "
+                                "face_rec_off face_rec")
+
+#: Points of a walk: ``face`` (N,) int64 face ids, ``labels`` (N, 3) int64 the face's vertex
+#: labels in corner order, ``bary`` (N, 3) float64 coordinates in that order.
+Points = namedtuple("Points", "face labels bary")
+
+#: Per-query results of a walk besides its end :class:`Points`: ``steps`` (N,) int64 records
+#: passed, ``status`` (N,) int8 (0 ok, 1 point location failed, 2 label missing from a record)
+#: and ``worst`` (N,) float64 largest clamped negative barycentric.
+WalkStats = namedtuple("WalkStats", "steps status worst")
+
+#: Status codes of :data:`WalkStats`.
+WALK_OK, WALK_NOT_LOCATED, WALK_LABEL_MISSING = 0, 1, 2
+
+
 @njit(cache=True, error_model="numpy", inline="always")
 def _lookup(labels, o, k, v):
     """Position of label ``v`` in the record's ascending label list (linear scan, k ~ 9)."""
@@ -62,266 +91,176 @@ def _min3(a, b, c):
     return m if m < c else c
 
 
-@njit(cache=True, error_model="numpy", parallel=True)
-def _coarse_to_fine(start_face, start_labels, bary, label_off, labels, uv, new_uv, b, face_off,
-                    face_ids, face_local, face_rec_off, face_rec, out_face, out_bary, out_steps,
-                    status, worst):
-    """Backward walk of every query (parallel over queries); per-query status and clamp."""
-    n = start_face.shape[0]
-    nrec = label_off.shape[0] - 1
-    for qi in prange(n):
-        f = start_face[qi]
-        l0 = start_labels[qi, 0]
-        l1 = start_labels[qi, 1]
-        l2 = start_labels[qi, 2]
-        w0 = bary[qi, 0]
-        w1 = bary[qi, 1]
-        w2 = bary[qi, 2]
-        last = nrec
-        steps = 0
-        bad = 0
-        wq = 0.0
-        while True:
-            # Largest record of face f below `last`.
-            lo = face_rec_off[f]
-            a = lo
-            z = face_rec_off[f + 1]
-            while a < z:
-                mid = (a + z) >> 1
-                if face_rec[mid] < last:
-                    a = mid + 1
-                else:
-                    z = mid
-            if a == lo:
-                break
-            r = face_rec[a - 1]
-            last = r
-            steps += 1
-            o = label_off[r]
-            k = label_off[r + 1] - o
-            b0 = b[r, 0]
-            i0 = _lookup(labels, o, k, l0)
-            i1 = _lookup(labels, o, k, l1)
-            i2 = _lookup(labels, o, k, l2)
-            if i0 < 0 or i1 < 0 or i2 < 0:
-                bad = 2
-                break
-            # Point in the record's post UV (row b0 is the merged vertex).
-            px = 0.0
-            py = 0.0
-            if i0 == b0:
-                px += w0 * new_uv[r, 0]
-                py += w0 * new_uv[r, 1]
-            else:
-                px += w0 * uv[o + i0, 0]
-                py += w0 * uv[o + i0, 1]
-            if i1 == b0:
-                px += w1 * new_uv[r, 0]
-                py += w1 * new_uv[r, 1]
-            else:
-                px += w1 * uv[o + i1, 0]
-                py += w1 * uv[o + i1, 1]
-            if i2 == b0:
-                px += w2 * new_uv[r, 0]
-                py += w2 * new_uv[r, 1]
-            else:
-                px += w2 * uv[o + i2, 0]
-                py += w2 * uv[o + i2, 1]
-            # Locate it among the pre faces: largest minimum barycentric.
-            fo = face_off[r]
-            nf = face_off[r + 1] - fo
-            bestmin = -np.inf
-            bestt = -1
-            c0 = 0.0
-            c1 = 0.0
-            c2 = 0.0
-            for t in range(nf):
-                j0 = o + face_local[fo + t, 0]
-                j1 = o + face_local[fo + t, 1]
-                j2 = o + face_local[fo + t, 2]
-                ax = uv[j0, 0]
-                ay = uv[j0, 1]
-                bx = uv[j1, 0]
-                by = uv[j1, 1]
-                cx = uv[j2, 0]
-                cy = uv[j2, 1]
-                den = (bx - ax) * (cy - ay) - (cx - ax) * (by - ay)
-                e0 = ((bx - px) * (cy - py) - (cx - px) * (by - py)) / den
-                e1 = ((cx - px) * (ay - py) - (ax - px) * (cy - py)) / den
-                e2 = ((ax - px) * (by - py) - (bx - px) * (ay - py)) / den
-                mn = _min3(e0, e1, e2)
-                if mn > bestmin:
-                    bestmin = mn
-                    bestt = t
-                    c0 = e0
-                    c1 = e1
-                    c2 = e2
-            if bestt < 0 or not (bestmin > -1.0):
-                bad = 1
-                break
-            if bestmin < 0.0:
-                if -bestmin > wq:
-                    wq = -bestmin
-                c0 = max(c0, 0.0)
-                c1 = max(c1, 0.0)
-                c2 = max(c2, 0.0)
-            ssum = c0 + c1 + c2
-            w0 = c0 / ssum
-            w1 = c1 / ssum
-            w2 = c2 / ssum
-            l0 = labels[o + face_local[fo + bestt, 0]]
-            l1 = labels[o + face_local[fo + bestt, 1]]
-            l2 = labels[o + face_local[fo + bestt, 2]]
-            f = face_ids[fo + bestt]
-        status[qi] = bad
-        worst[qi] = wq
-        out_face[qi] = f
-        out_bary[qi, 0] = w0
-        out_bary[qi, 1] = w1
-        out_bary[qi, 2] = w2
-        out_steps[qi] = steps
+@njit(cache=True, error_model="numpy")
+def _next_record(rec, f, last, forward):
+    """The record of face ``f`` after ``last`` (forward) or before it (backward); -1 if none."""
+    lo = rec.face_rec_off[f]
+    hi = rec.face_rec_off[f + 1]
+    # First slot holding a record >= t (records of a face are ascending).
+    t = last + 1 if forward else last
+    a = lo
+    z = hi
+    while a < z:
+        mid = (a + z) >> 1
+        if rec.face_rec[mid] < t:
+            a = mid + 1
+        else:
+            z = mid
+    if forward:
+        return rec.face_rec[a] if a < hi else -1
+    return rec.face_rec[a - 1] if a > lo else -1
+
+
+@njit(cache=True, error_model="numpy")
+def _uv_row(rec, r, o, i, m0, m1):
+    """UV of local vertex ``i`` of record ``r``; rows ``m0`` and ``m1`` sit at the merged vertex."""
+    if i == m0 or i == m1:
+        return rec.new_uv[r, 0], rec.new_uv[r, 1]
+    return rec.uv[o + i, 0], rec.uv[o + i, 1]
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
-def _fine_to_coarse(start_face, start_labels, bary, label_off, labels, uv, new_uv, b, face_off,
-                    face_ids, face_local, face_rec_off, face_rec, out_face, out_labels, out_bary,
-                    out_steps, status, worst):
-    """Forward walk of every query (parallel over queries); per-query status and clamp."""
-    n = start_face.shape[0]
-    for qi in prange(n):
-        f = start_face[qi]
-        l0 = start_labels[qi, 0]
-        l1 = start_labels[qi, 1]
-        l2 = start_labels[qi, 2]
-        w0 = bary[qi, 0]
-        w1 = bary[qi, 1]
-        w2 = bary[qi, 2]
-        last = -1
-        steps = 0
-        bad = 0
-        wq = 0.0
-        while True:
-            a = face_rec_off[f]
-            hi = face_rec_off[f + 1]
-            z = hi
-            while a < z:
-                mid = (a + z) >> 1
-                if face_rec[mid] <= last:
-                    a = mid + 1
-                else:
-                    z = mid
-            if a == hi:
-                break
-            r = face_rec[a]
-            last = r
-            steps += 1
-            o = label_off[r]
-            k = label_off[r + 1] - o
-            b0 = b[r, 0]
-            b1 = b[r, 1]
-            i0 = _lookup(labels, o, k, l0)
-            i1 = _lookup(labels, o, k, l1)
-            i2 = _lookup(labels, o, k, l2)
-            if i0 < 0 or i1 < 0 or i2 < 0:
-                bad = 2
-                break
-            px = w0 * uv[o + i0, 0] + w1 * uv[o + i1, 0] + w2 * uv[o + i2, 0]
-            py = w0 * uv[o + i0, 1] + w1 * uv[o + i1, 1] + w2 * uv[o + i2, 1]
-            nx = new_uv[r, 0]
-            ny = new_uv[r, 1]
-            fo = face_off[r]
-            nf = face_off[r + 1] - fo
-            bestmin = -np.inf
-            bestt = -1
-            c0 = 0.0
-            c1 = 0.0
-            c2 = 0.0
-            for t in range(nf):
-                v0 = face_local[fo + t, 0]
-                v1 = face_local[fo + t, 1]
-                v2 = face_local[fo + t, 2]
-                h0 = v0 == b0 or v1 == b0 or v2 == b0
-                h1 = v0 == b1 or v1 == b1 or v2 == b1
-                if h0 and h1:
-                    continue  # collapsed with the edge: not a post face
-                # Post corners: b1 becomes b0, which sits at the merged vertex's UV.
-                if v0 == b0 or v0 == b1:
-                    ax = nx
-                    ay = ny
-                else:
-                    ax = uv[o + v0, 0]
-                    ay = uv[o + v0, 1]
-                if v1 == b0 or v1 == b1:
-                    bx = nx
-                    by = ny
-                else:
-                    bx = uv[o + v1, 0]
-                    by = uv[o + v1, 1]
-                if v2 == b0 or v2 == b1:
-                    cx = nx
-                    cy = ny
-                else:
-                    cx = uv[o + v2, 0]
-                    cy = uv[o + v2, 1]
-                den = (bx - ax) * (cy - ay) - (cx - ax) * (by - ay)
-                e0 = ((bx - px) * (cy - py) - (cx - px) * (by - py)) / den
-                e1 = ((cx - px) * (ay - py) - (ax - px) * (cy - py)) / den
-                e2 = ((ax - px) * (by - py) - (bx - px) * (ay - py)) / den
-                mn = _min3(e0, e1, e2)
-                if mn > bestmin:
-                    bestmin = mn
-                    bestt = t
-                    c0 = e0
-                    c1 = e1
-                    c2 = e2
-            if bestt < 0 or not (bestmin > -1.0):
-                bad = 1
-                break
-            if bestmin < 0.0:
-                if -bestmin > wq:
-                    wq = -bestmin
-                c0 = max(c0, 0.0)
-                c1 = max(c1, 0.0)
-                c2 = max(c2, 0.0)
-            ssum = c0 + c1 + c2
-            w0 = c0 / ssum
-            w1 = c1 / ssum
-            w2 = c2 / ssum
-            v0 = face_local[fo + bestt, 0]
-            v1 = face_local[fo + bestt, 1]
-            v2 = face_local[fo + bestt, 2]
-            l0 = labels[o + (b0 if v0 == b1 else v0)]
-            l1 = labels[o + (b0 if v1 == b1 else v1)]
-            l2 = labels[o + (b0 if v2 == b1 else v2)]
-            f = face_ids[fo + bestt]
-        status[qi] = bad
-        worst[qi] = wq
-        out_face[qi] = f
-        out_labels[qi, 0] = l0
-        out_labels[qi, 1] = l1
-        out_labels[qi, 2] = l2
-        out_bary[qi, 0] = w0
-        out_bary[qi, 1] = w1
-        out_bary[qi, 2] = w2
-        out_steps[qi] = steps
+def _walk(rec, start, forward, end, stats):
+    """Walk every query through the records of its face (parallel over queries).
+
+    Parameters
+    ----------
+    rec : Records
+    start : Points
+        Start face, its labels and the barycentrics, (N,), (N, 3), (N, 3).
+    forward : bool
+        Fine -> coarse (records ascending, pre -> post) or coarse -> fine (descending,
+        post -> pre).
+    end : Points
+        Receives the end face, labels and barycentrics.
+    stats : WalkStats
+        Receives steps, status and the worst clamp of every query.
+    """
+    for qi in prange(start.face.shape[0]):
+        _walk_one(rec, start, forward, end, stats, qi)
 
 
-def _status(status: np.ndarray, worst: np.ndarray) -> tuple[int, int, float]:
+@njit(cache=True, error_model="numpy")
+def _walk_one(rec, start, forward, end, stats, qi):
+    """Walk query ``qi`` (see :func:`_walk`)."""
+    # The point's sum starts from -0.0 forward and +0.0 backward (the sign of an all-zero sum).
+    zero = -0.0 if forward else 0.0
+    f = start.face[qi]
+    l0 = start.labels[qi, 0]
+    l1 = start.labels[qi, 1]
+    l2 = start.labels[qi, 2]
+    w0 = start.bary[qi, 0]
+    w1 = start.bary[qi, 1]
+    w2 = start.bary[qi, 2]
+    last = -1 if forward else rec.label_off.shape[0] - 1
+    nsteps = 0
+    bad = WALK_OK
+    wq = 0.0
+    while True:
+        r = _next_record(rec, f, last, forward)
+        if r < 0:
+            break
+        last = r
+        nsteps += 1
+        o = rec.label_off[r]
+        k = rec.label_off[r + 1] - o
+        b0 = rec.b[r, 0]
+        b1 = rec.b[r, 1]
+        i0 = _lookup(rec.labels, o, k, l0)
+        i1 = _lookup(rec.labels, o, k, l1)
+        i2 = _lookup(rec.labels, o, k, l2)
+        if i0 < 0 or i1 < 0 or i2 < 0:
+            bad = WALK_LABEL_MISSING
+            break
+        # Rows at the merged vertex on the point's side (p0, p1) and on the target side
+        # (t0, t1); -1 for none. Post labels never hold b1.
+        p0 = -1 if forward else b0
+        p1 = -1
+        t0 = b0 if forward else -1
+        t1 = b1 if forward else -1
+        ax, ay = _uv_row(rec, r, o, i0, p0, p1)
+        bx, by = _uv_row(rec, r, o, i1, p0, p1)
+        cx, cy = _uv_row(rec, r, o, i2, p0, p1)
+        px = zero + w0 * ax + w1 * bx + w2 * cx
+        py = zero + w0 * ay + w1 * by + w2 * cy
+        # Locate it among the target side's faces: largest minimum barycentric.
+        fo = rec.face_off[r]
+        nf = rec.face_off[r + 1] - fo
+        bestmin = -np.inf
+        bestt = -1
+        c0 = 0.0
+        c1 = 0.0
+        c2 = 0.0
+        for t in range(nf):
+            v0 = rec.face_local[fo + t, 0]
+            v1 = rec.face_local[fo + t, 1]
+            v2 = rec.face_local[fo + t, 2]
+            if forward and ((v0 == b0 or v1 == b0 or v2 == b0)
+                            and (v0 == b1 or v1 == b1 or v2 == b1)):
+                continue  # collapsed with the edge: not a post face
+            ax, ay = _uv_row(rec, r, o, v0, t0, t1)
+            bx, by = _uv_row(rec, r, o, v1, t0, t1)
+            cx, cy = _uv_row(rec, r, o, v2, t0, t1)
+            den = (bx - ax) * (cy - ay) - (cx - ax) * (by - ay)
+            e0 = ((bx - px) * (cy - py) - (cx - px) * (by - py)) / den
+            e1 = ((cx - px) * (ay - py) - (ax - px) * (cy - py)) / den
+            e2 = ((ax - px) * (by - py) - (bx - px) * (ay - py)) / den
+            mn = _min3(e0, e1, e2)
+            if mn > bestmin:
+                bestmin = mn
+                bestt = t
+                c0 = e0
+                c1 = e1
+                c2 = e2
+        if bestt < 0 or not (bestmin > -1.0):
+            bad = WALK_NOT_LOCATED
+            break
+        if bestmin < 0.0:
+            if -bestmin > wq:
+                wq = -bestmin
+            c0 = max(c0, 0.0)
+            c1 = max(c1, 0.0)
+            c2 = max(c2, 0.0)
+        ssum = c0 + c1 + c2
+        w0 = c0 / ssum
+        w1 = c1 / ssum
+        w2 = c2 / ssum
+        # Labels of the face found; on the post side b1 is relabelled to b0.
+        v0 = rec.face_local[fo + bestt, 0]
+        v1 = rec.face_local[fo + bestt, 1]
+        v2 = rec.face_local[fo + bestt, 2]
+        l0 = rec.labels[o + (b0 if v0 == t1 else v0)]
+        l1 = rec.labels[o + (b0 if v1 == t1 else v1)]
+        l2 = rec.labels[o + (b0 if v2 == t1 else v2)]
+        f = rec.face_ids[fo + bestt]
+    stats.status[qi] = bad
+    stats.worst[qi] = wq
+    stats.steps[qi] = nsteps
+    end.face[qi] = f
+    end.labels[qi, 0] = l0
+    end.labels[qi, 1] = l1
+    end.labels[qi, 2] = l2
+    end.bary[qi, 0] = w0
+    end.bary[qi, 1] = w1
+    end.bary[qi, 2] = w2
+
+
+def _status(stats: WalkStats) -> tuple[int, int, float]:
     """First failing query (code, index) and the worst clamp over all queries."""
-    badq = np.flatnonzero(status)
-    w = float(worst.max()) if len(worst) else 0.0
+    badq = np.flatnonzero(stats.status)
+    w = float(stats.worst.max()) if len(stats.worst) else 0.0
     if len(badq):
-        return int(status[badq[0]]), int(badq[0]), w
-    return 0, 0, w
+        return int(stats.status[badq[0]]), int(badq[0]), w
+    return WALK_OK, 0, w
 
 
 def _raise(code: int, qi: int, worst: float, direction: str) -> None:
-    if code == 1:
+    if code == WALK_NOT_LOCATED:
         raise GeometryError(
             f"{direction} point location failed for query {qi}: no face of a collapse record "
             "contains the point (the records are inconsistent with this mesh)"
         )
-    if code == 2:
+    if code == WALK_LABEL_MISSING:
         raise GeometryError(
             f"{direction} query {qi}: a face label is missing from a collapse record (the query "
             "face and the records do not belong together)"
@@ -333,9 +272,9 @@ def _raise(code: int, qi: int, worst: float, direction: str) -> None:
         )
 
 
-def _records(dec: Decimation):
-    return (dec.label_off, dec.labels, dec.uv, dec.new_uv, dec.b, dec.face_off, dec.face_ids,
-            dec.face_local, dec.face_rec_off, dec.face_rec)
+def _records(dec: Decimation) -> Records:
+    return Records(dec.label_off, dec.labels, dec.uv, dec.new_uv, dec.b, dec.face_off,
+                   dec.face_ids, dec.face_local, dec.face_rec_off, dec.face_rec)
 
 
 def _check_bary(face: np.ndarray, bary: np.ndarray, n_faces: int) -> tuple[np.ndarray, np.ndarray]:
@@ -368,6 +307,35 @@ def _unpermute(order: np.ndarray, *arrays: np.ndarray) -> tuple[np.ndarray, ...]
     return tuple(out)
 
 
+def _map(dec: Decimation, face: np.ndarray, bary: np.ndarray, forward: bool
+         ) -> tuple[Points, WalkStats, float]:
+    """Walk checked queries in face-locality order; results in the caller's order.
+
+    ``face`` (N,) holds fine face ids (forward) or coarse face indices (backward). Returns the
+    end points (fine face ids and labels), the per-query stats and the worst clamp.
+    """
+    direction = "fine->coarse" if forward else "coarse->fine"
+    order = _locality_order(face)
+    if order is not None:
+        face, bary = face[order], bary[order]
+    if forward:
+        start = Points(face, dec.fine_faces[face], bary)
+    else:
+        start = Points(dec.face_birth[face], dec.vertex_labels[dec.faces[face]], bary)
+    n = len(face)
+    end = Points(np.empty(n, dtype=np.int64), np.empty((n, 3), dtype=np.int64),
+                 np.empty((n, 3)))
+    stats = WalkStats(np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int8), np.empty(n))
+    _walk(_records(dec), start, forward, end, stats)
+    code, qi, w = _status(stats)
+    if order is not None:
+        qi = int(order[qi])
+        end = Points(*_unpermute(order, *end))
+        stats = stats._replace(steps=_unpermute(order, stats.steps)[0])
+    _raise(code, qi, w, direction)
+    return end, stats, w
+
+
 def coarse_to_fine(dec: Decimation, coarse_face: np.ndarray, barycentric: np.ndarray
                    ) -> MappedPoints:
     """Map points of the coarse surface to the original (cleaned) surface.
@@ -392,25 +360,8 @@ def coarse_to_fine(dec: Decimation, coarse_face: np.ndarray, barycentric: np.nda
         If a point cannot be located, or a clamp exceeds :data:`CLAMP_TOLERANCE`.
     """
     g, bary = _check_bary(coarse_face, barycentric, len(dec.faces))
-    order = _locality_order(g)
-    gs = g if order is None else g[order]
-    bs = bary if order is None else bary[order]
-    start_face = dec.face_birth[gs]
-    start_labels = dec.vertex_labels[dec.faces[gs]]
-    n = len(g)
-    out_face = np.empty(n, dtype=np.int64)
-    out_bary = np.empty((n, 3))
-    steps = np.empty(n, dtype=np.int64)
-    status = np.empty(n, dtype=np.int8)
-    worst = np.empty(n)
-    _coarse_to_fine(start_face, start_labels, bs, *_records(dec), out_face, out_bary, steps,
-                    status, worst)
-    code, qi, w = _status(status, worst)
-    if order is not None:
-        qi = int(order[qi])
-        out_face, out_bary, steps = _unpermute(order, out_face, out_bary, steps)
-    _raise(code, qi, w, "coarse->fine")
-    return MappedPoints(out_face, out_bary, w, steps)
+    end, stats, w = _map(dec, g, bary, forward=False)
+    return MappedPoints(end.face, end.bary, w, stats.steps)
 
 
 def fine_to_coarse(dec: Decimation, fine_face: np.ndarray, barycentric: np.ndarray
@@ -436,33 +387,15 @@ def fine_to_coarse(dec: Decimation, fine_face: np.ndarray, barycentric: np.ndarr
         If a point cannot be located, or a clamp exceeds :data:`CLAMP_TOLERANCE`.
     """
     f, bary = _check_bary(fine_face, barycentric, len(dec.fine_faces))
-    order = _locality_order(f)
-    if order is not None:
-        f, bary = f[order], bary[order]
-    start_labels = dec.fine_faces[f]
-    n = len(f)
-    out_face = np.empty(n, dtype=np.int64)
-    out_labels = np.empty((n, 3), dtype=np.int64)
-    out_bary = np.empty((n, 3))
-    steps = np.empty(n, dtype=np.int64)
-    status = np.empty(n, dtype=np.int8)
-    worst = np.empty(n)
-    _fine_to_coarse(f, start_labels, bary, *_records(dec), out_face, out_labels, out_bary, steps,
-                    status, worst)
-    code, qi, w = _status(status, worst)
-    if order is not None:
-        qi = int(order[qi])
-        out_face, out_bary, steps, out_labels = _unpermute(order, out_face, out_bary, steps,
-                                                           out_labels)
-    _raise(code, qi, w, "fine->coarse")
-    coarse = dec.face_to_coarse[out_face]
+    end, stats, w = _map(dec, f, bary, forward=True)
+    coarse = dec.face_to_coarse[end.face]
     if np.any(coarse < 0):
         raise GeometryError("fine->coarse ended on a collapsed face: the records are inconsistent")
     # The walk's labels are the coarse face's row in the same corner order.
     expect = dec.vertex_labels[dec.faces[coarse]]
-    if not np.array_equal(expect, out_labels):
+    if not np.array_equal(expect, end.labels):
         raise GeometryError("fine->coarse labels do not match the coarse faces")
-    return MappedPoints(coarse, out_bary, w, steps)
+    return MappedPoints(coarse, end.bary, w, stats.steps)
 
 
 def fine_points(dec: Decimation, face: np.ndarray, barycentric: np.ndarray) -> np.ndarray:
