@@ -16,6 +16,7 @@ from nmc.decimate import (
     fine_to_coarse,
     vertex_queries,
 )
+from nmc.decimate import flatten as FL
 from nmc.decimate import ssp as S
 from nmc.decimate.query import _raise
 from nmc.errors import GeometryError
@@ -25,13 +26,11 @@ def _flatten(V, F, s, d, p, s_bnd=False, d_bnd=False, edge_bnd=False):
     """Run the joint flattening on a hand-made patch whose local labels are 0..k-1."""
     k = len(V)
     post = np.array([[s if x == d else x for x in t] for t in F if not (s in t and d in t)])
-    nmax = 2 * (k + 1)
-    bufs = (np.empty((nmax, nmax)), np.empty((nmax, nmax)), np.empty(nmax),
-            np.empty(nmax, np.int64), np.empty(nmax), np.empty(nmax), np.empty(4, np.int64))
-    params = np.array([0.3, 1e-10, 1e-10, 0.01])
-    code, slot = S._flatten(k, F, len(F), post, len(post), V, np.asarray(p, float), s, d, s_bnd,
-                            d_bnd, edge_bnd, params, *bufs)
-    return code, slot, bufs[5]
+    patch = FL.Patch(k, F, len(F), post, len(post), V, np.asarray(p, float), s, d, s_bnd, d_bnd,
+                     edge_bnd)
+    ws = FL.new_workspace(k)
+    res = FL.flatten(patch, FL.Limits(0.3, 1e-10, 1e-10, 0.01), ws)
+    return res.code, res.new_slot, ws.phi_best
 
 
 def _planar_patch(seed=1):
@@ -258,4 +257,4 @@ def test_boundary_loop_that_folds_onto_itself_is_detected(last_angle, simple):
     rad = np.array([1.0, 1.0, 1.0, 1.0, 2.0])
     uv = np.vstack([[0.0, 0.0], np.c_[rad * np.cos(ang), rad * np.sin(ang)]])
     lf = np.array([[0, 1, 2], [0, 2, 3], [0, 3, 4], [0, 4, 5]], dtype=np.int64)
-    assert S._boundary_simple(lf, len(lf), uv.ravel().copy()) == simple
+    assert FL._boundary_simple(lf, len(lf), uv.ravel().copy()) == simple

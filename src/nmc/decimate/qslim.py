@@ -453,15 +453,6 @@ def _sift_down(hc, he, pos, n, i):
 
 
 @njit(cache=True, error_model="numpy")
-def _restore(hc, he, pos, n, i):
-    """Re-establish the heap order after the entry in slot ``i`` changed."""
-    if i > 0 and _before(hc[i], he[i], hc[(i - 1) >> 1], he[(i - 1) >> 1]):
-        _sift_up(hc, he, pos, i)
-    else:
-        _sift_down(hc, he, pos, n, i)
-
-
-@njit(cache=True, error_model="numpy")
 def heap_build(hc, he, pos, n):
     """Heapify the first ``n`` entries in place and fill ``pos``."""
     for i in range(n):
@@ -475,11 +466,16 @@ def heap_set(hc, he, pos, n, edge, cost):
     """Insert ``edge`` with ``cost`` or change its cost; returns the new size."""
     i = pos[edge]
     if i < 0:
-        _put(hc, he, pos, n, cost, edge)
+        hc[n] = cost
+        he[n] = edge
         _sift_up(hc, he, pos, n)
         return n + 1
+    old = hc[i]
     hc[i] = cost
-    _restore(hc, he, pos, n, i)
+    if cost < old:
+        _sift_up(hc, he, pos, i)
+    else:
+        _sift_down(hc, he, pos, n, i)
     return n
 
 
@@ -494,7 +490,11 @@ def heap_remove(hc, he, pos, n, edge):
     if i == n:
         return n
     _put(hc, he, pos, i, hc[n], he[n])
-    _restore(hc, he, pos, n, i)
+    # The last entry moved into slot i may belong above or below it.
+    if i > 0 and _before(hc[i], he[i], hc[(i - 1) >> 1], he[(i - 1) >> 1]):
+        _sift_up(hc, he, pos, i)
+    else:
+        _sift_down(hc, he, pos, n, i)
     return n
 
 

@@ -26,7 +26,7 @@ from collections import namedtuple
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit, prange
+from numba import literally, njit, prange
 
 from nmc.decimate.ssp import Decimation
 from nmc.errors import GeometryError
@@ -91,37 +91,41 @@ def _min3(a, b, c):
     return m if m < c else c
 
 
-@njit(cache=True, error_model="numpy")
-def _next_record(rec, f, last, forward):
+@njit(cache=True, error_model="numpy", inline="always")
+def _next_record(face_rec_off, face_rec, f, last, forward):
     """The record of face ``f`` after ``last`` (forward) or before it (backward); -1 if none."""
-    lo = rec.face_rec_off[f]
-    hi = rec.face_rec_off[f + 1]
+    lo = face_rec_off[f]
+    hi = face_rec_off[f + 1]
     # First slot holding a record >= t (records of a face are ascending).
     t = last + 1 if forward else last
     a = lo
     z = hi
     while a < z:
         mid = (a + z) >> 1
-        if rec.face_rec[mid] < t:
+        if face_rec[mid] < t:
             a = mid + 1
         else:
             z = mid
     if forward:
-        return rec.face_rec[a] if a < hi else -1
-    return rec.face_rec[a - 1] if a > lo else -1
+        return face_rec[a] if a < hi else -1
+    return face_rec[a - 1] if a > lo else -1
 
 
-@njit(cache=True, error_model="numpy")
-def _uv_row(rec, r, o, i, m0, m1):
-    """UV of local vertex ``i`` of record ``r``; rows ``m0`` and ``m1`` sit at the merged vertex."""
-    if i == m0 or i == m1:
-        return rec.new_uv[r, 0], rec.new_uv[r, 1]
-    return rec.uv[o + i, 0], rec.uv[o + i, 1]
+@njit(cache=True, error_model="numpy", inline="always")
+def _uv_row(uv, new_uv, r, o, i, merged):
+    """UV of local vertex ``i`` of record ``r``; row ``merged`` sits at the merged vertex."""
+    if i == merged:
+        return new_uv[r, 0], new_uv[r, 1]
+    return uv[o + i, 0], uv[o + i, 1]
+
+
+#: Queries per task of the parallel loop.
+_BATCH = 256
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
 def _walk(rec, start, forward, end, stats):
-    """Walk every query through the records of its face (parallel over queries).
+    """Walk every query through the records of its face (parallel over batches of queries).
 
     Parameters
     ----------
@@ -136,113 +140,144 @@ def _walk(rec, start, forward, end, stats):
     stats : WalkStats
         Receives steps, status and the worst clamp of every query.
     """
-    for qi in prange(start.face.shape[0]):
-        _walk_one(rec, start, forward, end, stats, qi)
+    n = start.face.shape[0]
+    nb = (n + _BATCH - 1) // _BATCH
+    # A constant direction per call: each direction compiles to its own loop.
+    if forward:
+        for j in prange(nb):
+            _walk_batch(rec, start, True, end, stats, j * _BATCH, min(n, (j + 1) * _BATCH))
+    else:
+        for j in prange(nb):
+            _walk_batch(rec, start, False, end, stats, j * _BATCH, min(n, (j + 1) * _BATCH))
 
 
 @njit(cache=True, error_model="numpy")
-def _walk_one(rec, start, forward, end, stats, qi):
-    """Walk query ``qi`` (see :func:`_walk`)."""
+def _walk_batch(rec, start, forward, end, stats, q0, q1):
+    """Walk queries ``q0 .. q1-1`` (see :func:`_walk`); compiled once per direction."""
+    literally(forward)
+    label_off = rec.label_off
+    labels = rec.labels
+    uv = rec.uv
+    new_uv = rec.new_uv
+    b = rec.b
+    face_off = rec.face_off
+    face_ids = rec.face_ids
+    face_local = rec.face_local
+    face_rec_off = rec.face_rec_off
+    face_rec = rec.face_rec
     # The point's sum starts from -0.0 forward and +0.0 backward (the sign of an all-zero sum).
     zero = -0.0 if forward else 0.0
-    f = start.face[qi]
-    l0 = start.labels[qi, 0]
-    l1 = start.labels[qi, 1]
-    l2 = start.labels[qi, 2]
-    w0 = start.bary[qi, 0]
-    w1 = start.bary[qi, 1]
-    w2 = start.bary[qi, 2]
-    last = -1 if forward else rec.label_off.shape[0] - 1
-    nsteps = 0
-    bad = WALK_OK
-    wq = 0.0
-    while True:
-        r = _next_record(rec, f, last, forward)
-        if r < 0:
-            break
-        last = r
-        nsteps += 1
-        o = rec.label_off[r]
-        k = rec.label_off[r + 1] - o
-        b0 = rec.b[r, 0]
-        b1 = rec.b[r, 1]
-        i0 = _lookup(rec.labels, o, k, l0)
-        i1 = _lookup(rec.labels, o, k, l1)
-        i2 = _lookup(rec.labels, o, k, l2)
-        if i0 < 0 or i1 < 0 or i2 < 0:
-            bad = WALK_LABEL_MISSING
-            break
-        # Rows at the merged vertex on the point's side (p0, p1) and on the target side
-        # (t0, t1); -1 for none. Post labels never hold b1.
-        p0 = -1 if forward else b0
-        p1 = -1
-        t0 = b0 if forward else -1
-        t1 = b1 if forward else -1
-        ax, ay = _uv_row(rec, r, o, i0, p0, p1)
-        bx, by = _uv_row(rec, r, o, i1, p0, p1)
-        cx, cy = _uv_row(rec, r, o, i2, p0, p1)
-        px = zero + w0 * ax + w1 * bx + w2 * cx
-        py = zero + w0 * ay + w1 * by + w2 * cy
-        # Locate it among the target side's faces: largest minimum barycentric.
-        fo = rec.face_off[r]
-        nf = rec.face_off[r + 1] - fo
-        bestmin = -np.inf
-        bestt = -1
-        c0 = 0.0
-        c1 = 0.0
-        c2 = 0.0
-        for t in range(nf):
-            v0 = rec.face_local[fo + t, 0]
-            v1 = rec.face_local[fo + t, 1]
-            v2 = rec.face_local[fo + t, 2]
-            if forward and ((v0 == b0 or v1 == b0 or v2 == b0)
+    for qi in range(q0, q1):
+        f = start.face[qi]
+        l0 = start.labels[qi, 0]
+        l1 = start.labels[qi, 1]
+        l2 = start.labels[qi, 2]
+        w0 = start.bary[qi, 0]
+        w1 = start.bary[qi, 1]
+        w2 = start.bary[qi, 2]
+        last = -1 if forward else label_off.shape[0] - 1
+        nsteps = 0
+        bad = WALK_OK
+        wq = 0.0
+        while True:
+            r = _next_record(face_rec_off, face_rec, f, last, forward)
+            if r < 0:
+                break
+            last = r
+            nsteps += 1
+            o = label_off[r]
+            k = label_off[r + 1] - o
+            b0 = b[r, 0]
+            b1 = b[r, 1]
+            i0 = _lookup(labels, o, k, l0)
+            i1 = _lookup(labels, o, k, l1)
+            i2 = _lookup(labels, o, k, l2)
+            if i0 < 0 or i1 < 0 or i2 < 0:
+                bad = WALK_LABEL_MISSING
+                break
+            # The point's UV: pre side forward; post side backward, where row b0 is the merged
+            # vertex (post labels never hold b1).
+            m0 = -1 if forward else b0
+            ax, ay = _uv_row(uv, new_uv, r, o, i0, m0)
+            bx, by = _uv_row(uv, new_uv, r, o, i1, m0)
+            cx, cy = _uv_row(uv, new_uv, r, o, i2, m0)
+            px = zero + w0 * ax + w1 * bx + w2 * cx
+            py = zero + w0 * ay + w1 * by + w2 * cy
+            # Locate it among the target side's faces: largest minimum barycentric.
+            fo = face_off[r]
+            nf = face_off[r + 1] - fo
+            bestmin = -np.inf
+            bestt = -1
+            c0 = 0.0
+            c1 = 0.0
+            c2 = 0.0
+            for t in range(nf):
+                v0 = face_local[fo + t, 0]
+                v1 = face_local[fo + t, 1]
+                v2 = face_local[fo + t, 2]
+                ax = uv[o + v0, 0]
+                ay = uv[o + v0, 1]
+                bx = uv[o + v1, 0]
+                by = uv[o + v1, 1]
+                cx = uv[o + v2, 0]
+                cy = uv[o + v2, 1]
+                if forward:
+                    if ((v0 == b0 or v1 == b0 or v2 == b0)
                             and (v0 == b1 or v1 == b1 or v2 == b1)):
-                continue  # collapsed with the edge: not a post face
-            ax, ay = _uv_row(rec, r, o, v0, t0, t1)
-            bx, by = _uv_row(rec, r, o, v1, t0, t1)
-            cx, cy = _uv_row(rec, r, o, v2, t0, t1)
-            den = (bx - ax) * (cy - ay) - (cx - ax) * (by - ay)
-            e0 = ((bx - px) * (cy - py) - (cx - px) * (by - py)) / den
-            e1 = ((cx - px) * (ay - py) - (ax - px) * (cy - py)) / den
-            e2 = ((ax - px) * (by - py) - (bx - px) * (ay - py)) / den
-            mn = _min3(e0, e1, e2)
-            if mn > bestmin:
-                bestmin = mn
-                bestt = t
-                c0 = e0
-                c1 = e1
-                c2 = e2
-        if bestt < 0 or not (bestmin > -1.0):
-            bad = WALK_NOT_LOCATED
-            break
-        if bestmin < 0.0:
-            if -bestmin > wq:
-                wq = -bestmin
-            c0 = max(c0, 0.0)
-            c1 = max(c1, 0.0)
-            c2 = max(c2, 0.0)
-        ssum = c0 + c1 + c2
-        w0 = c0 / ssum
-        w1 = c1 / ssum
-        w2 = c2 / ssum
-        # Labels of the face found; on the post side b1 is relabelled to b0.
-        v0 = rec.face_local[fo + bestt, 0]
-        v1 = rec.face_local[fo + bestt, 1]
-        v2 = rec.face_local[fo + bestt, 2]
-        l0 = rec.labels[o + (b0 if v0 == t1 else v0)]
-        l1 = rec.labels[o + (b0 if v1 == t1 else v1)]
-        l2 = rec.labels[o + (b0 if v2 == t1 else v2)]
-        f = rec.face_ids[fo + bestt]
-    stats.status[qi] = bad
-    stats.worst[qi] = wq
-    stats.steps[qi] = nsteps
-    end.face[qi] = f
-    end.labels[qi, 0] = l0
-    end.labels[qi, 1] = l1
-    end.labels[qi, 2] = l2
-    end.bary[qi, 0] = w0
-    end.bary[qi, 1] = w1
-    end.bary[qi, 2] = w2
+                        continue  # collapsed with the edge: not a post face
+                    # Post corners: b1 becomes b0, which sits at the merged vertex's UV.
+                    if v0 == b0 or v0 == b1:
+                        ax, ay = new_uv[r, 0], new_uv[r, 1]
+                    if v1 == b0 or v1 == b1:
+                        bx, by = new_uv[r, 0], new_uv[r, 1]
+                    if v2 == b0 or v2 == b1:
+                        cx, cy = new_uv[r, 0], new_uv[r, 1]
+                den = (bx - ax) * (cy - ay) - (cx - ax) * (by - ay)
+                e0 = ((bx - px) * (cy - py) - (cx - px) * (by - py)) / den
+                e1 = ((cx - px) * (ay - py) - (ax - px) * (cy - py)) / den
+                e2 = ((ax - px) * (by - py) - (bx - px) * (ay - py)) / den
+                mn = _min3(e0, e1, e2)
+                if mn > bestmin:
+                    bestmin = mn
+                    bestt = t
+                    c0 = e0
+                    c1 = e1
+                    c2 = e2
+            if bestt < 0 or not (bestmin > -1.0):
+                bad = WALK_NOT_LOCATED
+                break
+            if bestmin < 0.0:
+                if -bestmin > wq:
+                    wq = -bestmin
+                c0 = max(c0, 0.0)
+                c1 = max(c1, 0.0)
+                c2 = max(c2, 0.0)
+            ssum = c0 + c1 + c2
+            w0 = c0 / ssum
+            w1 = c1 / ssum
+            w2 = c2 / ssum
+            # Labels of the face found; on the post side b1 is relabelled to b0.
+            v0 = face_local[fo + bestt, 0]
+            v1 = face_local[fo + bestt, 1]
+            v2 = face_local[fo + bestt, 2]
+            if forward:
+                v0 = b0 if v0 == b1 else v0
+                v1 = b0 if v1 == b1 else v1
+                v2 = b0 if v2 == b1 else v2
+            l0 = labels[o + v0]
+            l1 = labels[o + v1]
+            l2 = labels[o + v2]
+            f = face_ids[fo + bestt]
+        stats.status[qi] = bad
+        stats.worst[qi] = wq
+        stats.steps[qi] = nsteps
+        end.face[qi] = f
+        end.labels[qi, 0] = l0
+        end.labels[qi, 1] = l1
+        end.labels[qi, 2] = l2
+        end.bary[qi, 0] = w0
+        end.bary[qi, 1] = w1
+        end.bary[qi, 2] = w2
 
 
 def _status(stats: WalkStats) -> tuple[int, int, float]:
