@@ -353,13 +353,6 @@ def _boundary_simple(lf, npre, phi):
     return True
 
 
-@njit(cache=True, error_model="numpy", inline="always")
-def _post_point(post, pos, p_new, b0, t, c):
-    """3D position of corner ``c`` of post face ``t`` (local b0 is the merged vertex)."""
-    v = post[t, c]
-    return p_new if v == b0 else pos[v]
-
-
 @njit(cache=True, error_model="numpy")
 def _check_uv(patch, new_slot, phi, limits):
     """Acceptance tests of a solution ``phi``; returns 0 or a rejection code."""
@@ -405,9 +398,9 @@ def _check_uv(patch, new_slot, phi, limits):
         for c in range(3):
             sl[c] = new_slot if post[t, c] == b0 else post[t, c]
         i, j, h = sl[0], sl[1], sl[2]
-        pa = _post_point(post, lpos, pnew, b0, t, 0)
-        pb = _post_point(post, lpos, pnew, b0, t, 1)
-        pc = _post_point(post, lpos, pnew, b0, t, 2)
+        pa = pnew if post[t, 0] == b0 else lpos[post[t, 0]]
+        pb = pnew if post[t, 1] == b0 else lpos[post[t, 1]]
+        pc = pnew if post[t, 2] == b0 else lpos[post[t, 2]]
         mq = 0.0 if _degenerate3(pa, pb, pc) else min_q
         code = _uv_face_ok(phi[2 * i], phi[2 * i + 1], phi[2 * j], phi[2 * j + 1],
                            phi[2 * h], phi[2 * h + 1], min_area, mq)
@@ -458,14 +451,17 @@ def _score(patch, new_slot, phi):
                         phi[2 * h + 1], lpos[i], lpos[j], lpos[h])
         e_pre += r * r
     e_post = 0.0
+    sl = np.empty(3, dtype=np.int64)
+    q = np.empty((3, 3))
     for t in range(patch.n_post):
-        i = new_slot if post[t, 0] == b0 else post[t, 0]
-        j = new_slot if post[t, 1] == b0 else post[t, 1]
-        h = new_slot if post[t, 2] == b0 else post[t, 2]
+        for c in range(3):
+            v = post[t, c]
+            sl[c] = new_slot if v == b0 else v
+            for d in range(3):
+                q[c, d] = pnew[d] if v == b0 else lpos[v, d]
+        i, j, h = sl[0], sl[1], sl[2]
         r = _distortion(phi[2 * i], phi[2 * i + 1], phi[2 * j], phi[2 * j + 1], phi[2 * h],
-                        phi[2 * h + 1], _post_point(post, lpos, pnew, b0, t, 0),
-                        _post_point(post, lpos, pnew, b0, t, 1),
-                        _post_point(post, lpos, pnew, b0, t, 2))
+                        phi[2 * h + 1], q[0], q[1], q[2])
         e_post += r * r
     s = np.sqrt(e_pre) + np.sqrt(e_post)
     if np.isnan(s):
@@ -521,10 +517,12 @@ def flatten(patch, limits, ws):
     if nb >= 1:
         # 3D quality of the post faces, with the merged vertex at its placement.
         post = patch.post
+        lpos = patch.pos
+        pnew = patch.p_new
         for t in range(patch.n_post):
-            pa = _post_point(post, patch.pos, patch.p_new, b0, t, 0)
-            pb = _post_point(post, patch.pos, patch.p_new, b0, t, 1)
-            pc = _post_point(post, patch.pos, patch.p_new, b0, t, 2)
+            pa = pnew if post[t, 0] == b0 else lpos[post[t, 0]]
+            pb = pnew if post[t, 1] == b0 else lpos[post[t, 1]]
+            pc = pnew if post[t, 2] == b0 else lpos[post[t, 2]]
             qq = _quality3(pa[0], pa[1], pa[2], pb[0], pb[1], pb[2], pc[0], pc[1], pc[2])
             if not (qq >= limits.boundary_quality):
                 return Flattening(R_BQ, 0)
