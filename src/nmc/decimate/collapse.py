@@ -163,11 +163,11 @@ def _link_condition(ns, nns, nd, nnd):
 
 
 @njit(cache=True, error_model="numpy")
-def _pre_faces(sc, n_fan_s, n_fan_d, n_real_faces):
-    """Real faces around s or d, unique and ascending, into ``sc.pre``; returns their count."""
-    fs = sc.fs
-    fd = sc.fd
-    pre = sc.pre
+def _pre_faces(fs, n_fan_s, fd, n_fan_d, n_real_faces, pre):
+    """Real faces of ``fs[:n_fan_s]`` and ``fd[:n_fan_d]``, unique and ascending, into ``pre``.
+
+    Returns their count.
+    """
     npre = 0
     for t in range(n_fan_s):
         if fs[t] < n_real_faces:
@@ -182,10 +182,8 @@ def _pre_faces(sc, n_fan_s, n_fan_d, n_real_faces):
 
 
 @njit(cache=True, error_model="numpy")
-def _local_vertices(faces, sc, npre):
-    """Vertices of the pre faces, unique and ascending, into ``sc.loc``; returns their count."""
-    loc = sc.loc
-    pre = sc.pre
+def _local_vertices(faces, pre, npre, loc):
+    """Vertices of the faces ``pre[:npre]``, unique and ascending, into ``loc``; their count."""
     nl = 0
     for t in range(npre):
         for c in range(3):
@@ -196,19 +194,12 @@ def _local_vertices(faces, sc, npre):
 
 
 @njit(cache=True, error_model="numpy")
-def _local_patch(mesh, sc, npre, k, s, d):
-    """Number the pre patch locally (``sc.loc[:k]``); returns (b0, b1, n_post).
+def _local_patch(x, faces, pre, npre, loc, k, s, d, lf, post, lpos):
+    """Number the pre faces ``pre[:npre]`` by their vertices ``loc[:k]``; returns (b0, b1, n_post).
 
-    Fills ``sc.lpos`` with the local positions, ``sc.lf`` with the pre faces and ``sc.post`` with
-    the post faces (pre faces without both b0 and b1, b1 relabelled to b0).
+    Fills ``lpos`` with the local positions, ``lf`` with the pre faces and ``post`` with the post
+    faces (pre faces without both b0 and b1, b1 relabelled to b0).
     """
-    loc = sc.loc
-    pre = sc.pre
-    lf = sc.lf
-    post = sc.post
-    lpos = sc.lpos
-    x = mesh.x
-    faces = mesh.faces
     b0 = _find(loc, k, s)
     b1 = _find(loc, k, d)
     for t in range(k):
@@ -233,12 +224,12 @@ def _local_patch(mesh, sc, npre, k, s, d):
 
 
 @njit(cache=True, error_model="numpy")
-def _write_record(patch, new_slot, sc, state, rec):
-    """Append the collapse record of ``patch`` (solution in ``sc.ws.phi_best``)."""
+def _write_record(patch, new_slot, phi, loc, pre, state, rec):
+    """Append the collapse record of ``patch`` with the solution ``phi``.
+
+    ``loc[:k]`` are the global labels of the local vertices, ``pre[:n_pre]`` the pre face ids.
+    """
     st = state[0]
-    phi = sc.ws.phi_best
-    loc = sc.loc
-    pre = sc.pre
     lf = patch.faces
     labels = rec.labels
     uv = rec.uv
@@ -275,25 +266,36 @@ def _attempt(e, mesh, queue, state, rec, cfg, sc):
     """
     inf_v = mesh.inf_v
     nrf = mesh.n_real_faces
-    s = min(mesh.edges[e, 0], mesh.edges[e, 1])
-    d = max(mesh.edges[e, 0], mesh.edges[e, 1])
+    faces = mesh.faces
+    edges = mesh.edges
+    ef = mesh.ef
+    # Scratch arrays read out of the tuple once per attempt.
+    fs = sc.fs
+    fd = sc.fd
+    ns = sc.ns
+    nd = sc.nd
+    pre = sc.pre
+    loc = sc.loc
+    pnew = sc.pnew
+    s = min(edges[e, 0], edges[e, 1])
+    d = max(edges[e, 0], edges[e, 1])
     if d == inf_v or s == d or s < 0:
         return Attempt(R_TOPO, 0, 0)
-    f1 = mesh.ef[e, 0]
-    f2 = mesh.ef[e, 1]
-    nfs = fan(s, f1, mesh.faces, mesh.emap, mesh.ef, sc.fs)
-    nfd = fan(d, f1, mesh.faces, mesh.emap, mesh.ef, sc.fd)
+    f1 = ef[e, 0]
+    f2 = ef[e, 1]
+    nfs = fan(s, f1, faces, mesh.emap, ef, fs)
+    nfd = fan(d, f1, faces, mesh.emap, ef, fd)
     if nfs < 0 or nfd < 0:
         return Attempt(R_LARGE, 0, 0)
     # Neighbour sets and the link condition.
-    nns = _ring(s, sc.fs, nfs, mesh.faces, sc.ns)
-    nnd = _ring(d, sc.fd, nfd, mesh.faces, sc.nd)
-    if not _link_condition(sc.ns, nns, sc.nd, nnd):
+    nns = _ring(s, fs, nfs, faces, ns)
+    nnd = _ring(d, fd, nfd, faces, nd)
+    if not _link_condition(ns, nns, nd, nnd):
         return Attempt(R_LINK, 0, 0)
-    s_bnd = sc.ns[nns - 1] == inf_v
-    d_bnd = sc.nd[nnd - 1] == inf_v
+    s_bnd = ns[nns - 1] == inf_v
+    d_bnd = nd[nnd - 1] == inf_v
     edge_bnd = f1 >= nrf or f2 >= nrf
-    npre = _pre_faces(sc, nfs, nfd, nrf)
+    npre = _pre_faces(fs, nfs, fd, nfd, nrf, pre)
     if npre <= 2:
         return Attempt(R_SMALL, 0, 0)
     if npre > cfg.max_patch:
@@ -301,21 +303,24 @@ def _attempt(e, mesh, queue, state, rec, cfg, sc):
     p0 = queue.place[e, 0]
     p1 = queue.place[e, 1]
     p2 = queue.place[e, 2]
-    sc.pnew[0] = p0
-    sc.pnew[1] = p1
-    sc.pnew[2] = p2
+    pnew[0] = p0
+    pnew[1] = p1
+    pnew[2] = p2
     if cfg.do_ssp:
-        k = _local_vertices(mesh.faces, sc, npre)
+        k = _local_vertices(faces, pre, npre, loc)
         if k > cfg.max_patch:
             return Attempt(R_LARGE, 0, 0)
-        b0, b1, npost = _local_patch(mesh, sc, npre, k, s, d)
-        patch = Patch(k, sc.lf, npre, sc.post, npost, sc.lpos, sc.pnew, b0, b1, s_bnd, d_bnd,
-                      edge_bnd)
-        res = flatten(patch, cfg.limits, sc.ws)
+        lf = sc.lf
+        post = sc.post
+        lpos = sc.lpos
+        b0, b1, npost = _local_patch(mesh.x, faces, pre, npre, loc, k, s, d, lf, post, lpos)
+        patch = Patch(k, lf, npre, post, npost, lpos, pnew, b0, b1, s_bnd, d_bnd, edge_bnd)
+        ws = sc.ws
+        res = flatten(patch, cfg.limits, ws)
         if res.code != 0:
             return Attempt(res.code, 0, 0)
-        _write_record(patch, res.new_slot, sc, state, rec)
-    _collapse(e, s, d, mesh, queue.stamp, sc.fd, nfd, sc.killed)
+        _write_record(patch, res.new_slot, ws.phi_best, loc, pre, state, rec)
+    _collapse(e, s, d, mesh, queue.stamp, fd, nfd, sc.killed)
     x = mesh.x
     q = mesh.q
     x[s, 0] = p0

@@ -145,27 +145,25 @@ def _add_face_energy(m, s0, s1, s2, p):
 
 
 @njit(cache=True, error_model="numpy")
-def _assemble(patch, new_slot, m):
+def _assemble(dims, lf, post, lpos, pnew, new_slot, m):
     """Conformal energy of the pre and the post faces as one (2(k+1), 2(k+1)) matrix ``m``.
 
-    The merged vertex (local b0 in the post faces) uses unknown ``new_slot``.
+    ``dims`` is (k, n_pre, n_post, b0, b1) and ``lf``, ``post``, ``lpos``, ``pnew`` are the
+    :class:`Patch` arrays. The merged vertex (local b0 in the post faces) uses unknown
+    ``new_slot``.
     """
-    lf = patch.faces
-    post = patch.post
-    lpos = patch.pos
-    pnew = patch.p_new
-    b0 = patch.b0
-    n = 2 * (patch.k + 1)
+    k, npre, npost, b0, _b1 = dims
+    n = 2 * (k + 1)
     for i in range(n):
         for j in range(n):
             m[i, j] = 0.0
     p = np.empty((3, 3))
-    for t in range(patch.n_pre):
+    for t in range(npre):
         for c in range(3):
             for q in range(3):
                 p[c, q] = lpos[lf[t, c], q]
         _add_face_energy(m, lf[t, 0], lf[t, 1], lf[t, 2], p)
-    for t in range(patch.n_post):
+    for t in range(npost):
         for c in range(3):
             v = post[t, c]
             for q in range(3):
@@ -209,22 +207,15 @@ def _cholesky_solve(r, rhs, nu):
 
 
 @njit(cache=True, error_model="numpy")
-def _solve_candidate(patch, new_slot, n_fixed, ws, phi):
-    """Joint LSCM of pre and post patches for one set of constraints; fills ``phi`` (2(k+1)).
+def _solve_pinned(dims, new_slot, n_fixed, m, r, rhs, free, xfix, phi):
+    """Minimize the assembled energy ``m`` under the pins; fills ``phi`` (2(k+1)).
 
-    Post faces hold local indices with b0 standing for the merged vertex, which uses unknown
-    ``new_slot``. Pins: b0 = (0, 0), b1 = (0, 1); slots ``ws.xfix[:n_fixed]`` get first
-    coordinate 0. Returns 0, or a rejection code.
+    Pins: b0 = (0, 0), b1 = (0, 1), the merged vertex's own unknown k when it uses another
+    slot (``new_slot != k``), and first coordinate 0 for the slots ``xfix[:n_fixed]``. ``r``,
+    ``rhs``, ``free`` are work arrays (:class:`Workspace`). Returns 0, or a rejection code.
     """
-    k = patch.k
-    b0 = patch.b0
-    b1 = patch.b1
-    m = ws.m
-    r = ws.r
-    rhs = ws.rhs
-    free = ws.free
+    k, _npre, _npost, b0, b1 = dims
     n = 2 * (k + 1)
-    _assemble(patch, new_slot, m)
     # Known values.
     fixed = np.zeros(n, dtype=np.bool_)
     for i in range(n):
@@ -238,7 +229,7 @@ def _solve_candidate(patch, new_slot, n_fixed, ws, phi):
         fixed[2 * k] = True
         fixed[2 * k + 1] = True
     for t in range(n_fixed):
-        fixed[2 * ws.xfix[t]] = True
+        fixed[2 * xfix[t]] = True
     nu = 0
     for i in range(n):
         if not fixed[i]:
@@ -354,15 +345,10 @@ def _boundary_simple(lf, npre, phi):
 
 
 @njit(cache=True, error_model="numpy")
-def _check_uv(patch, new_slot, phi, limits):
-    """Acceptance tests of a solution ``phi``; returns 0 or a rejection code."""
-    lf = patch.faces
-    post = patch.post
-    lpos = patch.pos
-    pnew = patch.p_new
-    b0 = patch.b0
-    b1 = patch.b1
-    for i in range(2 * (patch.k + 1)):
+def _check_uv(dims, lf, post, lpos, pnew, new_slot, phi, limits):
+    """Acceptance tests of a solution ``phi`` (arguments as :func:`_assemble`); 0 or a code."""
+    k, npre, npost, b0, b1 = dims
+    for i in range(2 * (k + 1)):
         if np.isnan(phi[i]):
             return R_NAN
     min_area = limits.uv_min_area
@@ -370,7 +356,7 @@ def _check_uv(patch, new_slot, phi, limits):
     min_q = limits.uv_min_quality
     sa0 = 0.0
     sa1 = 0.0
-    for t in range(patch.n_pre):
+    for t in range(npre):
         i, j, h = lf[t, 0], lf[t, 1], lf[t, 2]
         mq = 0.0 if _degenerate3(lpos[i], lpos[j], lpos[h]) else min_q
         code = _uv_face_ok(phi[2 * i], phi[2 * i + 1], phi[2 * j], phi[2 * j + 1],
@@ -390,11 +376,11 @@ def _check_uv(patch, new_slot, phi, limits):
                     sa1 += ang
     if sa0 > max_angle or sa1 > max_angle:
         return R_ANGLE
-    if not _boundary_simple(lf, patch.n_pre, phi):
+    if not _boundary_simple(lf, npre, phi):
         return R_BPOLY
     sn = 0.0
     sl = np.empty(3, dtype=np.int64)
-    for t in range(patch.n_post):
+    for t in range(npost):
         for c in range(3):
             sl[c] = new_slot if post[t, c] == b0 else post[t, c]
         i, j, h = sl[0], sl[1], sl[2]
@@ -437,15 +423,11 @@ def _distortion(ax, ay, bx, by, cx, cy, q1, q2, q3):
 
 
 @njit(cache=True, error_model="numpy")
-def _score(patch, new_slot, phi):
-    """Sum over pre and post of the root of the summed squared distortion (case 2 selection)."""
-    lf = patch.faces
-    post = patch.post
-    lpos = patch.pos
-    pnew = patch.p_new
-    b0 = patch.b0
+def _score(dims, lf, post, lpos, pnew, new_slot, phi):
+    """Root summed squared distortion of pre plus that of post (case 2 selection)."""
+    _k, npre, npost, b0, _b1 = dims
     e_pre = 0.0
-    for t in range(patch.n_pre):
+    for t in range(npre):
         i, j, h = lf[t, 0], lf[t, 1], lf[t, 2]
         r = _distortion(phi[2 * i], phi[2 * i + 1], phi[2 * j], phi[2 * j + 1], phi[2 * h],
                         phi[2 * h + 1], lpos[i], lpos[j], lpos[h])
@@ -453,7 +435,7 @@ def _score(patch, new_slot, phi):
     e_post = 0.0
     sl = np.empty(3, dtype=np.int64)
     q = np.empty((3, 3))
-    for t in range(patch.n_post):
+    for t in range(npost):
         for c in range(3):
             v = post[t, c]
             sl[c] = new_slot if v == b0 else v
@@ -510,15 +492,25 @@ def flatten(patch, limits, ws):
     Flattening
         ``code`` 0 or a rejection code, and the merged vertex's unknown ``new_slot``.
     """
+    # The arrays are read out of the tuples once here: the helpers take them as arguments.
     k = patch.k
     b0 = patch.b0
     b1 = patch.b1
+    dims = (k, patch.n_pre, patch.n_post, b0, b1)
+    lf = patch.faces
+    post = patch.post
+    lpos = patch.pos
+    pnew = patch.p_new
+    m = ws.m
+    r = ws.r
+    rhs = ws.rhs
+    free = ws.free
+    phi = ws.phi
+    phi_best = ws.phi_best
+    xfix = ws.xfix
     nb = int(patch.s_bnd) + int(patch.d_bnd)
     if nb >= 1:
         # 3D quality of the post faces, with the merged vertex at its placement.
-        post = patch.post
-        lpos = patch.pos
-        pnew = patch.p_new
         for t in range(patch.n_post):
             pa = pnew if post[t, 0] == b0 else lpos[post[t, 0]]
             pb = pnew if post[t, 1] == b0 else lpos[post[t, 1]]
@@ -530,18 +522,18 @@ def flatten(patch, limits, ws):
         # Case 0: the merged vertex gets its own unknown; case 1: it takes the boundary
         # endpoint's.
         w = k if nb == 0 else (b0 if patch.s_bnd else b1)
-        code = _solve_candidate(patch, w, 0, ws, ws.phi_best)
+        _assemble(dims, lf, post, lpos, pnew, w, m)
+        code = _solve_pinned(dims, w, 0, m, r, rhs, free, xfix, phi_best)
         if code != 0:
             return Flattening(code, 0)
-        return Flattening(_check_uv(patch, w, ws.phi_best, limits), w)
+        return Flattening(_check_uv(dims, lf, post, lpos, pnew, w, phi_best, limits), w)
     if not patch.edge_bnd:
         return Flattening(R_LINK, 0)
     # Case 2: the collapsed edge is on the boundary; three candidate solves.
-    a_ = _loop_neighbour(patch.faces, patch.n_pre, b0, b1)
-    c_ = _loop_neighbour(patch.faces, patch.n_pre, b1, b0)
+    a_ = _loop_neighbour(lf, patch.n_pre, b0, b1)
+    c_ = _loop_neighbour(lf, patch.n_pre, b1, b0)
     if a_ < 0 or c_ < 0 or a_ == c_:
         return Flattening(R_TOPO, 0)
-    xfix = ws.xfix
     best = np.inf
     best_slot = -1
     best_code = R_SOLVE
@@ -561,16 +553,18 @@ def flatten(patch, limits, ws):
             xfix[1] = c_
             xfix[2] = k
             nx = 3
-        code = _solve_candidate(patch, slot, nx, ws, ws.phi)
+        _assemble(dims, lf, post, lpos, pnew, slot, m)
+        code = _solve_pinned(dims, slot, nx, m, r, rhs, free, xfix, phi)
         if code != 0:
             continue
-        sc = _score(patch, slot, ws.phi)
+        sc = _score(dims, lf, post, lpos, pnew, slot, phi)
         if best_slot < 0 or sc < best:
             best = sc
             best_slot = slot
             best_code = 0
             for i in range(n):
-                ws.phi_best[i] = ws.phi[i]
+                phi_best[i] = phi[i]
     if best_slot < 0:
         return Flattening(best_code, 0)
-    return Flattening(_check_uv(patch, best_slot, ws.phi_best, limits), best_slot)
+    return Flattening(_check_uv(dims, lf, post, lpos, pnew, best_slot, phi_best, limits),
+                      best_slot)
