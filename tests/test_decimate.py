@@ -162,6 +162,24 @@ def test_heap_pops_in_lexicographic_order():
     assert np.all(pos == -1)
 
 
+def test_heap_build_then_pop_in_lexicographic_order():
+    rng = np.random.default_rng(1)
+    n = 257
+    hc = rng.integers(0, 30, n).astype(float)  # many ties in cost
+    hc[::17] = np.inf
+    he = rng.permutation(n).astype(np.int64)
+    ref = sorted(zip(hc.tolist(), he.tolist()))
+    pos = np.full(n, -1, np.int64)
+    Q.heap_build(hc, he, pos, n)
+    assert all(pos[he[i]] == i for i in range(n))
+    got = []
+    size = n
+    while size:
+        got.append((hc[0], int(he[0])))
+        size = Q.heap_pop(hc, he, pos, size)
+    assert got == ref
+
+
 # --- decimation -------------------------------------------------------------------------------
 
 
