@@ -264,3 +264,24 @@ def test_closest_does_not_depend_on_query_order(pair):
     dp, npm = idx.closest(pts[perm], chunk=1000)
     np.testing.assert_array_equal(dp, d[perm])
     np.testing.assert_array_equal(npm, n[perm])
+
+
+@pytest.mark.parametrize("bits", [1, 4, 10, 21])
+def test_morton_order_matches_a_per_point_bit_interleave(bits):
+    """The shared Morton order against codes built one point and one bit at a time."""
+    from nmc.mesh.morton import morton_order as order_bits
+
+    rng = np.random.default_rng(bits)
+    pts = np.round(rng.normal(size=(400, 3)) * [3.0, 1.0, 0.2], 2) + 7.0
+    lo = pts.min(axis=0)
+    side = float((pts.max(axis=0) - lo).max())
+    top = 2**bits - 1
+    codes = []
+    for p in pts:
+        cell = [min(int((p[a] - lo[a]) / side * top), top) for a in range(3)]
+        codes.append(sum(((cell[a] >> b) & 1) << (3 * b + a) for b in range(bits)
+                         for a in range(3)))
+    want = sorted(range(len(pts)), key=lambda i: (codes[i], i))
+    assert order_bits(pts, bits).tolist() == want
+    with pytest.raises(ConfigError, match="bits"):
+        order_bits(pts, 22)

@@ -51,6 +51,7 @@ from nmc.errors import (
     InvalidFaceIndexError,
 )
 from nmc.mesh.core import Frame, Mesh, bbox_frame
+from nmc.mesh.morton import morton_order
 
 __all__ = [
     "DEGENERATE_REL",
@@ -74,43 +75,6 @@ DEFAULT_CHUNK = 250_000
 
 MORTON_BITS = 10
 """Bits per axis of the Morton code that orders closest-point queries (a 1024^3 grid)."""
-
-
-def _spread_bits(q: np.ndarray) -> np.ndarray:
-    """Insert two zero bits between each of the low 10 bits of ``q`` (uint32 in, uint32 out)."""
-    q = (q | (q << np.uint32(16))) & np.uint32(0x030000FF)
-    q = (q | (q << np.uint32(8))) & np.uint32(0x0300F00F)
-    q = (q | (q << np.uint32(4))) & np.uint32(0x030C30C3)
-    return (q | (q << np.uint32(2))) & np.uint32(0x09249249)
-
-
-def morton_order(points: np.ndarray) -> np.ndarray:
-    """Permutation that sorts points along a Z-order curve over their bounding cube.
-
-    Parameters
-    ----------
-    points : (N, 3) float64
-
-    Returns
-    -------
-    order : (N,) int64
-        ``points[order]`` is in Morton order on a grid of ``2**MORTON_BITS`` cells per axis
-        (points in one cell keep their input order).
-    """
-    p = np.asarray(points, dtype=np.float64)
-    if len(p) == 0:
-        return np.zeros(0, dtype=np.int64)
-    top = 2**MORTON_BITS - 1
-    lo = p.min(axis=0)
-    side = float(np.ptp(p, axis=0).max())
-    scale = top / side if side > 0 else 0.0
-    q = np.clip((p - lo) * scale, 0, top).astype(np.uint32)
-    code = (
-        _spread_bits(q[:, 0])
-        | (_spread_bits(q[:, 1]) << np.uint32(1))
-        | (_spread_bits(q[:, 2]) << np.uint32(2))
-    )
-    return np.argsort(code, kind="stable").astype(np.int64, copy=False)
 
 
 @dataclass(frozen=True)
@@ -267,7 +231,7 @@ class SurfaceIndex:
         """
         points = np.asarray(points, dtype=np.float64)
         n = len(points)
-        order = morton_order(points)
+        order = morton_order(points, MORTON_BITS)
         dist = np.empty(n, dtype=np.float64)
         fidx = np.empty(n, dtype=np.int64)
         for s in range(0, n, chunk):

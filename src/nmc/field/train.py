@@ -43,6 +43,7 @@ from nmc.errors import ConfigError, GeometryError, InvalidCoordinatesError
 from nmc.field.config import FieldConfig, TrainConfig
 from nmc.field.model import DisplacementField, Normalization
 from nmc.field.prune import Pruner
+from nmc.mesh.morton import morton_order
 
 __all__ = [
     "FieldData",
@@ -50,7 +51,6 @@ __all__ = [
     "TrainCallback",
     "Trainer",
     "fit",
-    "morton_order",
     "predict",
     "resolve_device",
     "target_normals",
@@ -235,20 +235,6 @@ def resolve_device(device: str) -> torch.device:
             )
         return torch.device(device)
     raise ConfigError(f"device must be 'auto', 'cpu' or 'cuda', got {device!r}")
-
-
-def morton_order(positions: np.ndarray, bits: int = 10) -> np.ndarray:
-    """Vertex ids (N,) sorted along a 3D Morton (Z-order) curve of the bounding box, ties by id."""
-    p = np.asarray(positions, dtype=np.float64)
-    lo = p.min(axis=0)
-    side = float((p.max(axis=0) - lo).max()) or 1.0
-    m = (1 << bits) - 1
-    q = np.minimum(((p - lo) / side * m).astype(np.int64), m)
-    code = np.zeros(len(p), dtype=np.int64)
-    for b in range(bits):
-        for ax in range(3):
-            code |= ((q[:, ax] >> b) & 1) << (3 * b + ax)
-    return np.argsort(code, kind="stable")
 
 
 def _epoch_batches(
