@@ -137,49 +137,21 @@ def _closest_on_triangle(p, a, b, c):  # pragma: no cover - numba
 
 
 @njit(cache=True)
-def _closest_nonlocal(points, owners, cand_ptr, cand_face, faces, verts, local_ptr, local_v,
-                      n_vertices, moving):  # pragma: no cover - numba
-    """For each query point: closest point on a candidate face sharing no vertex with its locals.
-
-    owners : (Q, 2) vertex ids whose local sets are excluded (-1 = none).
-    Returns (Q, 3) closest points, (Q,) distances (inf if none), (Q,) bool target-face-moves.
-    """
-    q = len(points)
-    best = np.empty((q, 3))
-    dist = np.full(q, np.inf)
-    tmov = np.zeros(q, dtype=np.bool_)
-    mark = np.zeros(n_vertices, dtype=np.bool_)
-    for i in range(q):
-        for t in range(2):
-            o = owners[i, t]
-            if o >= 0:
-                for j in range(local_ptr[o], local_ptr[o + 1]):
-                    mark[local_v[j]] = True
-        p = points[i]
-        for j in range(cand_ptr[i], cand_ptr[i + 1]):
-            f = cand_face[j]
-            a = faces[f, 0]
-            b = faces[f, 1]
-            c = faces[f, 2]
-            if mark[a] or mark[b] or mark[c]:
-                continue
-            x = _closest_on_triangle(p, verts[a], verts[b], verts[c])
-            dd = np.sqrt(((x - p) ** 2).sum())
-            if dd < dist[i]:
-                dist[i] = dd
-                best[i] = x
-                tmov[i] = moving[a] or moving[b] or moving[c]
-        for t in range(2):
-            o = owners[i, t]
-            if o >= 0:
-                for j in range(local_ptr[o], local_ptr[o + 1]):
-                    mark[local_v[j]] = False
-    return best, dist, tmov
+def _mark_locals(owners, local_ptr, local_v, mark, value):  # pragma: no cover - numba
+    """Set ``mark`` to ``value`` on the local sets of the vertices ``owners`` (-1 = none)."""
+    for o in owners:
+        if o >= 0:
+            for j in range(local_ptr[o], local_ptr[o + 1]):
+                mark[local_v[j]] = value
 
 
 @njit(cache=True)
 def _nearest_face(p, lo, hi, cand_face, faces, verts, mark):  # pragma: no cover - numba
-    """Closest unmarked candidate face to p: (face or -1, closest point, distance)."""
+    """Closest candidate face ``cand_face[lo:hi]`` to p with no marked vertex.
+
+    Returns (face or -1, closest point (p itself if none), distance (inf if none)); the first
+    face wins a tie.
+    """
     bf = -1
     bd = np.inf
     bx = p.copy()
@@ -200,6 +172,31 @@ def _nearest_face(p, lo, hi, cand_face, faces, verts, mark):  # pragma: no cover
 
 
 @njit(cache=True)
+def _closest_nonlocal(points, owners, cand_ptr, cand_face, faces, verts, local_ptr, local_v,
+                      n_vertices, moving):  # pragma: no cover - numba
+    """For each query point: closest point on a candidate face sharing no vertex with its locals.
+
+    owners : (Q, 2) vertex ids whose local sets are excluded (-1 = none).
+    Returns (Q, 3) closest points, (Q,) distances (inf if none), (Q,) bool target-face-moves.
+    """
+    q = len(points)
+    best = np.empty((q, 3))
+    dist = np.full(q, np.inf)
+    tmov = np.zeros(q, dtype=np.bool_)
+    mark = np.zeros(n_vertices, dtype=np.bool_)
+    for i in range(q):
+        _mark_locals(owners[i], local_ptr, local_v, mark, True)
+        f, x, d = _nearest_face(points[i], cand_ptr[i], cand_ptr[i + 1], cand_face, faces, verts,
+                                mark)
+        best[i] = x
+        dist[i] = d
+        if f >= 0:
+            tmov[i] = moving[faces[f, 0]] or moving[faces[f, 1]] or moving[faces[f, 2]]
+        _mark_locals(owners[i], local_ptr, local_v, mark, False)
+    return best, dist, tmov
+
+
+@njit(cache=True)
 def _stitch_points(ends, owners, cand_ptr, cand_face, faces, verts, local_ptr, local_v,
                    n_vertices, tol, n_samples):  # pragma: no cover - numba
     """Points where each edge's projection onto foreign faces passes from one face to the next.
@@ -216,10 +213,7 @@ def _stitch_points(ends, owners, cand_ptr, cand_face, faces, verts, local_ptr, l
     mark = np.zeros(n_vertices, dtype=np.bool_)
     k = 0
     for e in range(ne):
-        for t in range(2):
-            o = owners[e, t]
-            for j in range(local_ptr[o], local_ptr[o + 1]):
-                mark[local_v[j]] = True
+        _mark_locals(owners[e], local_ptr, local_v, mark, True)
         p0 = ends[e, 0]
         d = ends[e, 1] - p0
         lo = cand_ptr[e]
@@ -257,10 +251,7 @@ def _stitch_points(ends, owners, cand_ptr, cand_face, faces, verts, local_ptr, l
             dprev = dc
             tprev = tc
         ptr[e + 1] = k
-        for t in range(2):
-            o = owners[e, t]
-            for j in range(local_ptr[o], local_ptr[o + 1]):
-                mark[local_v[j]] = False
+        _mark_locals(owners[e], local_ptr, local_v, mark, False)
     return ptr, pts[:k]
 
 

@@ -47,6 +47,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
+from nmc.mesh._edges import edge_groups
 from nmc.mesh.core import Mesh
 
 __all__ = [
@@ -241,26 +242,21 @@ def inspect_mesh(mesh: Mesh, *, area_rel_tol: float = DEGENERATE_AREA_REL_TOL) -
     good = np.flatnonzero(~rep)
     Fg = F[good]
     ng = len(Fg)
-    u = Fg.ravel()  # half-edge h = 3 * g + k goes from corner k to corner k + 1
-    w = Fg[:, [1, 2, 0]].ravel()
-    lo, hi = np.minimum(u, w), np.maximum(u, w)
-    key = lo * max(nv, 1) + hi
-    order = np.argsort(key, kind="stable")
-    ks = key[order]
-    start = np.ones(len(ks), dtype=bool)
-    start[1:] = ks[1:] != ks[:-1]
-    starts = np.flatnonzero(start)
-    cnt = np.diff(np.append(starts, len(ks)))
+    # half-edge h = 3 * g + k goes from corner k to corner k + 1
+    order, starts, cnt, _, u, w = edge_groups(Fg, nv)
+    start = np.zeros(len(order), dtype=bool)
+    start[starts] = True
     n_edges = len(starts)
     n_boundary = int(np.count_nonzero(cnt == 1))
     nm = cnt > 2
     n_nm_edges = int(np.count_nonzero(nm))
-    nm_keys = ks[starts[nm][:SAMPLE_SIZE]]
-    nm_sample = [(int(k // max(nv, 1)), int(k % max(nv, 1))) for k in nm_keys]
+    h_nm = order[starts[nm][:SAMPLE_SIZE]]
+    nm_sample = [(int(a), int(b)) for a, b in zip(np.minimum(u[h_nm], w[h_nm]),
+                                                   np.maximum(u[h_nm], w[h_nm]))]
 
     # winding: on 2-face edges the two half-edges must run in opposite directions
     sign = np.where(u < w, 1, -1)[order]
-    if len(ks):
+    if len(order):
         ssum = np.add.reduceat(sign, starts)
         n_incons = int(np.count_nonzero((cnt == 2) & (np.abs(ssum) == 2)))
     else:

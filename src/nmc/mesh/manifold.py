@@ -209,6 +209,16 @@ def _orient_bfs(n, indptr, nbr, parity, link_id, n_links):  # pragma: no cover -
 
 
 @njit(cache=True)
+def _add_pair(out, npairs, hh, alive, j, jn):  # pragma: no cover - numba
+    """Write half-edges ``hh[j], hh[jn]`` as pair ``npairs`` of ``out``, retire both; npairs + 1."""
+    out[npairs, 0] = hh[j]
+    out[npairs, 1] = hh[jn]
+    alive[j] = False
+    alive[jn] = False
+    return npairs + 1
+
+
+@njit(cache=True)
 def _pair_fans(starts, counts, he_sorted, faces, verts, lo_of_edge, hi_of_edge):  # pragma: no cover
     """Pair the faces around each non-manifold edge by angle (see the module docstring, step 3).
 
@@ -279,11 +289,7 @@ def _pair_fans(starts, counts, he_sorted, faces, verts, lo_of_edge, hi_of_edge):
             if jn == j:
                 break
             if alive[j] and alive[jn] and sg[j] == -1 and sg[jn] == 1:
-                out[npairs, 0] = hh[j]
-                out[npairs, 1] = hh[jn]
-                npairs += 1
-                alive[j] = False
-                alive[jn] = False
+                npairs = _add_pair(out, npairs, hh, alive, j, jn)
         # Pass 2: neighbours among the rest, opposite directions, until nothing changes.
         changed = True
         while changed:
@@ -297,11 +303,7 @@ def _pair_fans(starts, counts, he_sorted, faces, verts, lo_of_edge, hi_of_edge):
                 if jn == j:
                     break
                 if sg[j] != sg[jn]:
-                    out[npairs, 0] = hh[j]
-                    out[npairs, 1] = hh[jn]
-                    npairs += 1
-                    alive[j] = False
-                    alive[jn] = False
+                    npairs = _add_pair(out, npairs, hh, alive, j, jn)
                     changed = True
     return out[:npairs]
 
