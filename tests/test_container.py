@@ -29,13 +29,8 @@ from nmc.bitstream import (
     unpack_raw_mesh,
     write_container,
 )
-from nmc.bitstream.container import (
-    PREAMBLE_SIZE,
-    ByteReader,
-    ByteWriter,
-    decode_varints,
-    encode_varints,
-)
+from nmc.bitstream.container import PREAMBLE_SIZE
+from nmc.bitstream.primitives import ByteReader, ByteWriter, decode_varints, encode_varints
 from nmc.errors import (
     BitstreamError,
     ChecksumError,

@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from nmc.bitstream.ids import ActivationId, BaseMeshCoding, CodecKind, SectionId, ValueType
-from nmc.bitstream.primitives import ByteReader, ByteWriter, decode_varints, encode_varints
+from nmc.bitstream.primitives import ByteReader, ByteWriter
 from nmc.errors import (
     ChecksumError,
     ConfigError,
@@ -46,11 +46,7 @@ from nmc.errors import (
 
 __all__ = [
     "FORMAT_VERSION",
-    "decode_varints",
-    "encode_varints",
     "MAGIC",
-    "ByteReader",
-    "ByteWriter",
     "Container",
     "ContainerInfo",
     "Header",
@@ -311,16 +307,10 @@ def _section_name(sid: SectionId | int) -> str:
 
 
 @dataclass(frozen=True)
-class SectionInfo:
-    """Where a section sits in the file (payload not read)."""
+class _Identified:
+    """The section id (unknown ids stay plain ints) and its name, ``SECTION_<id>`` if unknown."""
 
     id: SectionId | int
-    offset: int
-    """Byte offset of the payload's first byte."""
-    size: int
-    """Payload size in bytes."""
-    crc32: int
-    """Stored CRC32 of the id, size and payload."""
 
     @property
     def name(self) -> str:
@@ -328,15 +318,22 @@ class SectionInfo:
 
 
 @dataclass(frozen=True)
-class Section:
+class SectionInfo(_Identified):
+    """Where a section sits in the file (payload not read)."""
+
+    offset: int
+    """Byte offset of the payload's first byte."""
+    size: int
+    """Payload size in bytes."""
+    crc32: int
+    """Stored CRC32 of the id, size and payload."""
+
+
+@dataclass(frozen=True)
+class Section(_Identified):
     """A section with its verified payload."""
 
-    id: SectionId | int
     payload: bytes
-
-    @property
-    def name(self) -> str:
-        return _section_name(self.id)
 
 
 @dataclass(frozen=True)

@@ -25,8 +25,8 @@ from typing import Literal
 import numpy as np
 from numba import njit
 
-from nmc.bitstream.container import ByteReader, ByteWriter
 from nmc.bitstream.ids import CoderId
+from nmc.bitstream.primitives import ByteReader, ByteWriter
 from nmc.coding.rangecoder import RansDecoder, RansEncoder, quantize_counts
 from nmc.errors import ConfigError, CorruptFileError, MissingDependencyError
 

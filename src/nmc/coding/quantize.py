@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from nmc.bitstream.container import ByteReader, ByteWriter
+from nmc.bitstream.primitives import ByteReader, ByteWriter
 from nmc.coding.entropy import MAX_SYMBOLS, Method, decode_symbols, encode_symbols
 from nmc.errors import ConfigError, CorruptFileError
 
