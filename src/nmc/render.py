@@ -49,6 +49,13 @@ def _rasterize(px, py, depth, normals, faces, width, height):  # pragma: no cove
 
 
 def _vertex_normals(v: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """Area-weighted unit vertex normals (V, 3); a vertex whose face normals sum to zero gets 0.
+
+    Not :func:`nmc.wavelet.vertex_normals`: that one (bit-identical elsewhere) gives such a vertex
+    +z, a normal the decoder needs defined, which would tint the pixels of its faces; here it
+    drops out of the interpolation instead (measured: 62 pixels differ by up to 123 levels on a
+    bunny with a tenth of its faces doubled back to back).
+    """
     fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
     vn = np.zeros_like(v)
     for k in range(3):
