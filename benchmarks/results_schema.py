@@ -42,6 +42,9 @@ NOT_RUN_FILES = {
     "ssp_golden_bunny.json": "SSP remesh checks (benchmarks/bm_golden_bunny.py)",
     "ssp_quality.json": "SSP remesh quality and times (benchmarks/bm_ssp_quality.py)",
     "ssp_speed.json": "SSP remesh times (benchmarks/bm_ssp_speed.py)",
+    "decode.json": "decode throughput against DracoPy (benchmarks/bm_decode.py)",
+    "fuzz_cli.json": "CLI fuzzing counts (benchmarks/bm_fuzz_cli.py)",
+    "entropy_real_armadillo.json": "entropy coder sizes on real symbols (benchmarks/bm_entropy.py)",
 }
 
 
