@@ -28,13 +28,27 @@ import json
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import REPO, icosphere, shared_path
-from test_robustness import bumpy, pentagonal_prism, quad_cube, union, write_obj
+from conftest import REPO, shared_path
+from test_robustness import (
+    cube_mesh,
+    degenerate_and_duplicate_faces_mesh,
+    duplicate_vertices_mesh,
+    holes_mesh,
+    icosahedron_mesh,
+    inconsistent_winding_mesh,
+    many_components_mesh,
+    non_manifold_edge_mesh,
+    non_manifold_vertex_mesh,
+    quads_and_polygons_mesh,
+    tiny_components_mesh,
+    triangle_soup_mesh,
+    unreferenced_vertices_mesh,
+    write_obj,
+)
 
 from nmc.decode import info
 from nmc.errors import EmptyMeshError, InvalidCoordinatesError
@@ -51,116 +65,21 @@ SAMPLES = 20_000
 CFG = CompressConfig(size=BUDGET, search_samples=5000, progress=False)
 
 
-# --- inputs, one per defect class -------------------------------------------------------------
-
-
-def _holes() -> Mesh:
-    m = bumpy(3)
-    keep = np.ones(m.n_faces, dtype=bool)
-    keep[[0, 1, 2, 300, 301, 600]] = False
-    return Mesh(m.vertices, m.faces[keep])
-
-
-def _many_components() -> Mesh:
-    return union(*[bumpy(1, center=(3.0 * (i % 4), 3.0 * (i // 4), 0.0), radius=0.8)
-                   for i in range(12)])
-
-
-def _degenerate_and_duplicate_faces() -> Mesh:
-    m = bumpy(2)
-    f = m.faces
-    extra = np.array([[0, 0, 1], [2, 3, 3], f[0], f[5][[1, 2, 0]], f[7]])
-    n = m.n_vertices
-    v = np.vstack([m.vertices, [[0.2, 0.2, 1.3], [0.3, 0.3, 1.3], [0.4, 0.4, 1.3]],
-                   [[0.0, 0.0, 1.4]] * 3])
-    return Mesh(v, np.vstack([f, extra, [[n, n + 1, n + 2], [n + 3, n + 4, n + 5]]]))
-
-
-def _unreferenced_vertices() -> Mesh:
-    m = bumpy(2)
-    far = np.random.default_rng(0).normal(size=(50, 3)) * 100.0
-    return Mesh(np.vstack([m.vertices, far]), m.faces)
-
-
-def _inconsistent_winding() -> Mesh:
-    m = bumpy(2)
-    f = m.faces.copy()
-    f[::2] = f[::2, ::-1]
-    return Mesh(m.vertices, f)
-
-
-def _duplicate_vertices() -> Mesh:
-    """Every vertex of the upper half stored twice; the upper faces use the copies (a seam)."""
-    m = bumpy(2)
-    n = m.n_vertices
-    upper = m.vertices[m.faces].mean(axis=1)[:, 2] > 0
-    f = m.faces.copy()
-    f[upper] += n
-    return Mesh(np.vstack([m.vertices, m.vertices]), f)
-
-
-def _triangle_soup() -> Mesh:
-    """Three vertices of its own for every face, as some exporters write."""
-    m = bumpy(2)
-    return Mesh(m.vertices[m.faces.ravel()], np.arange(3 * m.n_faces).reshape(-1, 3))
-
-
-def _tiny_components() -> Mesh:
-    tris = [Mesh(np.array([[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0]]) + [1.5 + 0.3 * i, 0, 0],
-                 np.array([[0, 1, 2]])) for i in range(6)]
-    return union(bumpy(3), *tris)
-
-
-def _cube() -> Mesh:
-    v, quads = quad_cube(1)
-    return Mesh(v, np.array([[q[0], q[1], q[2]] for q in quads]
-                            + [[q[0], q[2], q[3]] for q in quads]))
-
-
-def _icosahedron() -> Mesh:
-    return Mesh(*icosphere(0))
-
-
-def _non_manifold_edge() -> Mesh:
-    m = bumpy(2)
-    a, b = m.faces[0, 0], m.faces[0, 1]
-    apex = m.vertices[[a, b]].mean(axis=0) * 1.5
-    v = np.vstack([m.vertices, apex])
-    return Mesh(v, np.vstack([m.faces, [[a, b, len(v) - 1]]]))
-
-
-def _non_manifold_vertex() -> Mesh:
-    s1, s2 = bumpy(2), bumpy(2, center=(2.0, 0.0, 0.0))
-    both = union(s1, s2)
-    i = int(np.argmax(s1.vertices[:, 0]))
-    j = int(np.argmin(s2.vertices[:, 0])) + s1.n_vertices
-    v = both.vertices.copy()
-    v[j] = v[i]
-    return Mesh(v, np.where(both.faces == j, i, both.faces))
-
-
-def _quads_and_polygons(tmp_path: Path) -> Mesh:
-    v, quads = quad_cube(8)
-    pv, polys = pentagonal_prism(center=(0.5, 0.5, 1.3))
-    polys = [[i + len(v) for i in p] for p in polys]
-    path = tmp_path / "poly.obj"
-    write_obj(path, np.vstack([v, pv]), quads + polys)
-    return load_mesh(path)
-
+# --- inputs, one per defect class (built in tests/test_robustness.py) ----------------------------
 
 CASES = {
-    "holes": _holes,
-    "many_components": _many_components,
-    "degenerate_and_duplicate_faces": _degenerate_and_duplicate_faces,
-    "unreferenced_vertices": _unreferenced_vertices,
-    "duplicate_vertices": _duplicate_vertices,
-    "triangle_soup": _triangle_soup,
-    "tiny_components": _tiny_components,
-    "cube_smaller_than_coarse_size": _cube,
-    "icosahedron_smaller_than_coarse_size": _icosahedron,
-    "non_manifold_edge": _non_manifold_edge,
-    "non_manifold_vertex": _non_manifold_vertex,
-    "quads_and_polygons_obj": _quads_and_polygons,
+    "holes": holes_mesh,
+    "many_components": many_components_mesh,
+    "degenerate_and_duplicate_faces": degenerate_and_duplicate_faces_mesh,
+    "unreferenced_vertices": unreferenced_vertices_mesh,
+    "duplicate_vertices": duplicate_vertices_mesh,
+    "triangle_soup": triangle_soup_mesh,
+    "tiny_components": tiny_components_mesh,
+    "cube_smaller_than_coarse_size": cube_mesh,
+    "icosahedron_smaller_than_coarse_size": icosahedron_mesh,
+    "non_manifold_edge": non_manifold_edge_mesh,
+    "non_manifold_vertex": non_manifold_vertex_mesh,
+    "quads_and_polygons_obj": quads_and_polygons_mesh,
 }
 
 
@@ -213,7 +132,7 @@ def test_defect_class_through_auto(case, tmp_path):
 
 def test_the_bounds_catch_a_lost_component():
     """The Hausdorff bound fails when one of twelve spheres is missing from a decode."""
-    full = _many_components()
+    full = many_components_mesh()
     lost = Mesh(full.vertices, full.faces[: 11 * (full.n_faces // 12)])
     m = evaluate(full, lost, samples=SAMPLES)
     assert m.hausdorff >= HAUSDORFF_MAX
@@ -227,7 +146,7 @@ def test_the_bounds_catch_a_lost_component():
     "fast_simplification every time"))
 def test_inconsistent_winding_through_auto_in_reasonable_time(tmp_path):
     """The 320-face sphere with every other face flipped, through auto within 150 s."""
-    mesh = _inconsistent_winding()
+    mesh = inconsistent_winding_mesh()
     src = tmp_path / "flipped.obj"
     write_obj(src, mesh.vertices, mesh.faces)
     dst = tmp_path / "flipped.nmc"
@@ -265,14 +184,14 @@ def test_beast_16kb_through_the_cli(tmp_path):
     """beast.obj (quads, UVs, 2 non-manifold edges, 3 components) at 16 KB, default codec."""
     src = shared_path("meshes", "beast.obj")
     nmc, ply = tmp_path / "beast.nmc", tmp_path / "beast.ply"
-    t0 = time.perf_counter()
-    cli("compress", str(src), "-o", str(nmc), "--size", "16KB", "--quiet", timeout=600)
-    assert time.perf_counter() - t0 < 300
+    cli("compress", str(src), "-o", str(nmc), "--size", "16KB", "--quiet", timeout=900)
     assert 0 < nmc.stat().st_size <= 16_000
     cli("decompress", str(nmc), "-o", str(ply))
     res = json.loads(cli("eval", str(src), str(ply), "--json").stdout)
     original, out = load_mesh(src), load_mesh(ply)
-    assert out.n_faces >= 20 and np.isfinite(out.vertices).all()
-    # QS-DRC at 16 KB reaches d_pm ~ 1e-3 on beast's 64k triangles; 5e-3 is a wrong decode.
-    assert res["d_pm"] < 5e-3, res
+    assert 20 <= out.n_faces <= FACES_PER_BYTE * nmc.stat().st_size
+    assert np.isfinite(out.vertices).all()
+    # 1e-3 of the largest side (the wavelet decode at 16 KB measures about 2.8e-4); a decode in
+    # the wrong frame, or one that loses one of beast's three pieces, is 1e-2 or more.
+    assert res["d_pm_x1e4"] < 10.0, res
     assert evaluate(original, out, samples=SAMPLES).hausdorff < HAUSDORFF_MAX

@@ -10,6 +10,8 @@ message names the problem. Where the library currently ends otherwise, the test 
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from conftest import icosphere
@@ -94,6 +96,106 @@ def pentagonal_prism(center, radius=0.2, height=0.3):
     return v, polys
 
 
+# --- one mesh per defect class (also used by tests/test_new_user.py) -------------------------
+
+
+def holes_mesh() -> Mesh:
+    m = bumpy(3)
+    keep = np.ones(m.n_faces, dtype=bool)
+    keep[[0, 1, 2, 300, 301, 600]] = False  # a few separate holes
+    return Mesh(m.vertices, m.faces[keep])
+
+
+def many_components_mesh() -> Mesh:
+    return union(*[bumpy(1, center=(3.0 * (i % 4), 3.0 * (i // 4), 0.0), radius=0.8)
+                   for i in range(12)])
+
+
+def degenerate_and_duplicate_faces_mesh() -> Mesh:
+    m = bumpy(2)
+    f = m.faces
+    # repeated indices, then the same vertex sets as faces 0, 5 (rotated) and 7
+    extra = np.array([[0, 0, 1], [2, 3, 3], f[0], f[5][[1, 2, 0]], f[7]])
+    # zero-area faces: three collinear points, three coincident points
+    n = m.n_vertices
+    v = np.vstack([m.vertices, [[0.2, 0.2, 1.3], [0.3, 0.3, 1.3], [0.4, 0.4, 1.3]],
+                   [[0.0, 0.0, 1.4]] * 3])
+    return Mesh(v, np.vstack([f, extra, [[n, n + 1, n + 2], [n + 3, n + 4, n + 5]]]))
+
+
+def unreferenced_vertices_mesh() -> Mesh:
+    m = bumpy(2)
+    far = np.random.default_rng(0).normal(size=(50, 3)) * 100.0
+    return Mesh(np.vstack([m.vertices, far]), m.faces)
+
+
+def inconsistent_winding_mesh() -> Mesh:
+    m = bumpy(2)
+    f = m.faces.copy()
+    f[::2] = f[::2, ::-1]
+    return Mesh(m.vertices, f)
+
+
+def duplicate_vertices_mesh() -> Mesh:
+    """Every vertex of the upper half stored twice; the upper faces use the copies (a seam)."""
+    m = bumpy(2)
+    n = m.n_vertices
+    upper = m.vertices[m.faces].mean(axis=1)[:, 2] > 0
+    f = m.faces.copy()
+    f[upper] += n
+    return Mesh(np.vstack([m.vertices, m.vertices]), f)
+
+
+def triangle_soup_mesh() -> Mesh:
+    """Three vertices of its own for every face, as some exporters write."""
+    m = bumpy(2)
+    return Mesh(m.vertices[m.faces.ravel()], np.arange(3 * m.n_faces).reshape(-1, 3))
+
+
+def tiny_components_mesh() -> Mesh:
+    tris = [Mesh(np.array([[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0]]) + [1.5 + 0.3 * i, 0, 0],
+                 np.array([[0, 1, 2]])) for i in range(6)]
+    return union(bumpy(3), *tris)
+
+
+def cube_mesh() -> Mesh:
+    v, quads = quad_cube(1)
+    return Mesh(v, np.array([[q[0], q[1], q[2]] for q in quads]
+                            + [[q[0], q[2], q[3]] for q in quads]))
+
+
+def icosahedron_mesh() -> Mesh:
+    return Mesh(*icosphere(0))
+
+
+def non_manifold_edge_mesh() -> Mesh:
+    m = bumpy(2)
+    a, b = m.faces[0, 0], m.faces[0, 1]
+    apex = m.vertices[[a, b]].mean(axis=0) * 1.5  # a fin on an existing edge
+    v = np.vstack([m.vertices, apex])
+    return Mesh(v, np.vstack([m.faces, [[a, b, len(v) - 1]]]))
+
+
+def non_manifold_vertex_mesh() -> Mesh:
+    s1, s2 = bumpy(2), bumpy(2, center=(2.0, 0.0, 0.0))
+    both = union(s1, s2)
+    # weld the +x pole of s1 to the -x pole of s2: two closed pieces touching at one vertex
+    i = int(np.argmax(s1.vertices[:, 0]))
+    j = int(np.argmin(s2.vertices[:, 0])) + s1.n_vertices
+    v = both.vertices.copy()
+    v[j] = v[i]
+    return Mesh(v, np.where(both.faces == j, i, both.faces))
+
+
+def quads_and_polygons_mesh(tmp_path: Path) -> Mesh:
+    v, quads = quad_cube(8)
+    pv, polys = pentagonal_prism(center=(0.5, 0.5, 1.3))
+    polys = [[i + len(v) for i in p] for p in polys]
+    path = tmp_path / "poly.obj"
+    write_obj(path, np.vstack([v, pv]), quads + polys)
+    return load_mesh(path)
+
+
 # --- checks -----------------------------------------------------------------------------------
 
 
@@ -136,16 +238,11 @@ def assert_clear(exc_type, words, fn, *args):
 
 
 def test_open_mesh_with_holes():
-    m = bumpy(3)
-    keep = np.ones(m.n_faces, dtype=bool)
-    keep[[0, 1, 2, 300, 301, 600]] = False  # a few separate holes
-    assert_sane(Mesh(m.vertices, m.faces[keep]))
+    assert_sane(holes_mesh())
 
 
 def test_many_components():
-    spheres = [bumpy(1, center=(3.0 * (i % 4), 3.0 * (i // 4), 0.0), radius=0.8)
-               for i in range(12)]
-    assert_sane(union(*spheres))
+    assert_sane(many_components_mesh())
 
 
 def test_degenerate_and_duplicate_faces():
@@ -177,45 +274,27 @@ def test_zero_area_face_on_coincident_vertices_after_clean_mesh():
 
 
 def test_unreferenced_vertices():
-    m = bumpy(2)
-    far = np.random.default_rng(0).normal(size=(50, 3)) * 100.0
-    assert_sane(Mesh(np.vstack([m.vertices, far]), m.faces))
+    assert_sane(unreferenced_vertices_mesh())
 
 
 def test_inconsistent_winding():
-    m = bumpy(2)
-    f = m.faces.copy()
-    f[::2] = f[::2, ::-1]
-    assert_sane_or_clear(Mesh(m.vertices, f), NonManifoldError, ("orient",))
+    assert_sane_or_clear(inconsistent_winding_mesh(), NonManifoldError, ("orient",))
 
 
 def test_quads_and_polygons_from_obj(tmp_path):
-    v, quads = quad_cube(8)
-    pv, polys = pentagonal_prism(center=(0.5, 0.5, 1.3))
-    polys = [[i + len(v) for i in p] for p in polys]
-    path = tmp_path / "poly.obj"
-    write_obj(path, np.vstack([v, pv]), quads + polys)
-    m = load_mesh(path)
+    m = quads_and_polygons_mesh(tmp_path)
     # quads -> 2 triangles, pentagons -> 3
-    assert m.n_faces == 2 * len(quads) + 2 * 3 + 5 * 2
+    assert m.n_faces == 2 * 6 * 8 * 8 + 2 * 3 + 5 * 2
     assert_sane(m)
 
 
 @pytest.mark.parametrize("which", ["cube", "icosahedron"])
 def test_mesh_smaller_than_the_coarse_size(which):
-    if which == "icosahedron":
-        v, f = icosphere(0)
-    else:
-        v, quads = quad_cube(1)
-        f = np.array([[q[0], q[1], q[2]] for q in quads] + [[q[0], q[2], q[3]] for q in quads])
-    assert_sane(Mesh(v, f))
+    assert_sane(icosahedron_mesh() if which == "icosahedron" else cube_mesh())
 
 
 def test_tiny_components_decimation_cannot_reduce():
-    m = bumpy(3)
-    tris = [Mesh(np.array([[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0]]) + [1.5 + 0.3 * i, 0, 0],
-                 np.array([[0, 1, 2]])) for i in range(6)]
-    assert_sane(union(m, *tris))
+    assert_sane(tiny_components_mesh())
 
 
 def test_nan_and_inf_in_file(tmp_path):
@@ -249,23 +328,9 @@ def test_no_faces_in_arrays():
 
 def test_non_manifold_edge():
     """NonManifoldError, or a valid output once the codec splits such edges (nmc.mesh.manifold)."""
-    m = bumpy(2)
-    a, b = m.faces[0, 0], m.faces[0, 1]
-    apex = m.vertices[[a, b]].mean(axis=0) * 1.5  # a fin on an existing edge
-    v = np.vstack([m.vertices, apex])
-    f = np.vstack([m.faces, [[a, b, len(v) - 1]]])
-    assert_sane_or_clear(Mesh(v, f), NonManifoldError, ("non-manifold",))
+    assert_sane_or_clear(non_manifold_edge_mesh(), NonManifoldError, ("non-manifold",))
 
 
 def test_non_manifold_vertex():
-    s1 = bumpy(2)
-    s2 = bumpy(2, center=(2.0, 0.0, 0.0))
-    both = union(s1, s2)
-    # weld the +x pole of s1 to the -x pole of s2: two closed pieces touching at one vertex
-    i = int(np.argmax(s1.vertices[:, 0]))
-    j = int(np.argmin(s2.vertices[:, 0])) + s1.n_vertices
-    v = both.vertices.copy()
-    v[j] = v[i]
-    f = np.where(both.faces == j, i, both.faces)
-    assert_sane_or_clear(Mesh(v, f), NonManifoldError, ("non-manifold", "fan"))
+    assert_sane_or_clear(non_manifold_vertex_mesh(), NonManifoldError, ("non-manifold", "fan"))
 
