@@ -50,7 +50,7 @@ from test_robustness import (
     write_obj,
 )
 
-from nmc.decode import info
+from nmc.decode import decompress, info
 from nmc.errors import EmptyMeshError, InvalidCoordinatesError
 from nmc.mesh.core import Mesh
 from nmc.mesh.io import load_mesh
@@ -156,6 +156,23 @@ def test_inconsistent_winding_through_auto_in_reasonable_time(tmp_path):
     except subprocess.TimeoutExpired:
         pytest.fail("compressing a 320-face mesh took longer than 150 s")
     assert_close(mesh, decode_elsewhere(dst.read_bytes(), tmp_path), dst.stat().st_size)
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "the draco candidate (nmc.codecs.draco.DracoCodec.encode runs QS-DRC on remesher.mesh, the "
+    "input with its unreferenced vertices), which appears to quantize over the box of all "
+    "vertices: 50 stray vertices 100 units away give d_pm about 1e-3 in 584 "
+    "bytes of a 6000-byte budget instead of about 5e-6"))
+def test_unreferenced_vertices_do_not_coarsen_the_draco_candidate():
+    """auto on a sphere plus far unreferenced vertices is as close as on the sphere alone.
+
+    The chosen QS-DRC file of the 320-face sphere keeps 16 bits over the unit box: a grid step
+    of 1/65535, so d_pm (two mean distances) stays well under 1e-4 when the stray vertices play
+    no part (the sphere alone decodes at about 5e-6).
+    """
+    mesh = unreferenced_vertices_mesh()
+    enc = compress(mesh, CFG)
+    assert evaluate(mesh, decompress(enc.data), samples=SAMPLES).d_pm < 1e-4
 
 
 @pytest.mark.parametrize(("text", "exc", "words"), [
