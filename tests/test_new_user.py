@@ -197,6 +197,7 @@ def test_unusable_file_is_a_clear_cli_error(tmp_path, text, exc, words):
 
 @pytest.mark.shared
 @pytest.mark.slow
+@pytest.mark.filterwarnings("ignore:.*UVs are not compressed")
 def test_beast_16kb_through_the_cli(tmp_path):
     """beast.obj (quads, UVs, 2 non-manifold edges, 3 components) at 16 KB, default codec."""
     src = shared_path("meshes", "beast.obj")
@@ -205,7 +206,7 @@ def test_beast_16kb_through_the_cli(tmp_path):
     assert 0 < nmc.stat().st_size <= 16_000
     cli("decompress", str(nmc), "-o", str(ply))
     res = json.loads(cli("eval", str(src), str(ply), "--json").stdout)
-    original, out = load_mesh(src), load_mesh(ply)
+    original, out = load_mesh(src), load_mesh(ply)  # beast's UVs are dropped, with a warning
     assert 20 <= out.n_faces <= FACES_PER_BYTE * nmc.stat().st_size
     assert np.isfinite(out.vertices).all()
     # 1e-3 of the largest side (the wavelet decode at 16 KB measures about 2.8e-4); a decode in
