@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import REPO, shared_path
+from conftest import REPO, icosphere, shared_path
 from test_robustness import (
     cube_mesh,
     degenerate_and_duplicate_faces_mesh,
@@ -138,12 +138,6 @@ def test_the_bounds_catch_a_lost_component():
     assert m.hausdorff >= HAUSDORFF_MAX
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "QS-DRC (nmc.baselines.qsdrc.decimate, the draco candidate of auto) calls igl.qslim in a "
-    "child process for each of its 12 decimation targets; on a mesh whose faces are not "
-    "consistently wound igl.qslim grows until the child's 8 GiB cap (std::bad_alloc), tens of "
-    "seconds each, so a 320-face input takes about 9 minutes before falling back to "
-    "fast_simplification every time"))
 def test_inconsistent_winding_through_auto_in_reasonable_time(tmp_path):
     """The 320-face sphere with every other face flipped, through auto within 150 s."""
     mesh = inconsistent_winding_mesh()
@@ -158,11 +152,6 @@ def test_inconsistent_winding_through_auto_in_reasonable_time(tmp_path):
     assert_close(mesh, decode_elsewhere(dst.read_bytes(), tmp_path), dst.stat().st_size)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "the draco candidate (nmc.codecs.draco.DracoCodec.encode runs QS-DRC on remesher.mesh, the "
-    "input with its unreferenced vertices), which appears to quantize over the box of all "
-    "vertices: 50 stray vertices 100 units away give d_pm about 1e-3 in 584 "
-    "bytes of a 6000-byte budget instead of about 5e-6"))
 def test_unreferenced_vertices_do_not_coarsen_the_draco_candidate():
     """auto on a sphere plus far unreferenced vertices is as close as on the sphere alone.
 
@@ -213,3 +202,13 @@ def test_beast_16kb_through_the_cli(tmp_path):
     # the wrong frame, or one that loses one of beast's three pieces, is 1e-2 or more.
     assert res["d_pm_x1e4"] < 10.0, res
     assert evaluate(original, out, samples=SAMPLES).hausdorff < HAUSDORFF_MAX
+
+
+def test_qslim_obstacle_names_inconsistent_winding_and_passes_clean_meshes():
+    """The check that sends a mesh straight to the fallback, against counted half-edges."""
+    from nmc.baselines.qsdrc import qslim_obstacle
+
+    mesh = inconsistent_winding_mesh()
+    assert "directed edges" in qslim_obstacle(mesh)
+    v, f = icosphere(2)
+    assert qslim_obstacle(Mesh(v, f)) == ""

@@ -163,6 +163,23 @@ class Decimation:
     note: str = ""
 
 
+def qslim_obstacle(mesh: Mesh) -> str:
+    """Why igl.qslim cannot take ``mesh``, or ``""``.
+
+    igl.qslim needs every directed edge used by one face at most (consistent winding, no edge in
+    more than two faces); otherwise it grows until its memory cap or returns no faces, for every
+    target, so such meshes go straight to the fallback.
+    """
+    f = np.asarray(mesh.faces, dtype=np.int64)
+    key = np.concatenate([f[:, 0] * mesh.n_vertices + f[:, 1], f[:, 1] * mesh.n_vertices + f[:, 2],
+                          f[:, 2] * mesh.n_vertices + f[:, 0]])
+    repeated = len(key) - len(np.unique(key))
+    if repeated:
+        return (f"{repeated} directed edges are used by more than one face (inconsistent winding "
+                "or edges in more than two faces), which igl.qslim cannot decimate")
+    return ""
+
+
 def _qslim_child(
     mesh: Mesh, target_faces: int, memory_limit_bytes: int, timeout_s: float
 ) -> tuple[Mesh | None, str]:
@@ -223,10 +240,14 @@ def decimate(
         return Decimation(mesh.n_faces, mesh, "none", 0.0)
     if target_faces < 1:
         raise ConfigError(f"target_faces must be >= 1, got {target_faces}")
-    out, why = _qslim_child(mesh, target_faces, memory_limit_bytes, timeout_s)
-    if out is not None:
-        return Decimation(target_faces, out, "qslim", time.perf_counter() - t0)
-    log.warning("%s; falling back to fast_simplification for %d faces", why, target_faces)
+    why = qslim_obstacle(mesh)
+    if why:
+        log.info("%s; fast_simplification decimates to %d faces", why, target_faces)
+    else:
+        out, why = _qslim_child(mesh, target_faces, memory_limit_bytes, timeout_s)
+        if out is not None:
+            return Decimation(target_faces, out, "qslim", time.perf_counter() - t0)
+        log.warning("%s; falling back to fast_simplification for %d faces", why, target_faces)
     import fast_simplification
 
     # a low aggressiveness can stop short of the target: raise it until the target is reached
@@ -324,6 +345,11 @@ class QSDRCSearch:
     ) -> None:
         if mesh.n_faces == 0 or mesh.n_vertices == 0:
             raise EmptyMeshError("QS-DRC needs a mesh with faces")
+        used = np.unique(mesh.faces)
+        if len(used) < mesh.n_vertices:  # Draco would quantize over their box as well
+            remap = np.full(mesh.n_vertices, -1, dtype=np.int64)
+            remap[used] = np.arange(len(used))
+            mesh = Mesh(mesh.vertices[used], remap[mesh.faces])
         self.mesh = mesh
         self.config = config or QSDRCConfig()
         self.progress = progress
