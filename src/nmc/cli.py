@@ -76,6 +76,23 @@ def _size(text: str | None, option: str = "--size", minimum: int = 1) -> int | N
     return n
 
 
+def _max_faces(text: str | None, option: str = "--max-faces", none_ok: bool = True) -> int | None:
+    """Faces of a ``--max-faces`` value: a count >= 1, or ``0``/``none`` (no cap) when allowed."""
+    if text is None:
+        return None
+    t = text.strip().lower().replace("_", "").replace(",", "")
+    if none_ok and t in ("none", "0"):
+        return 0
+    try:
+        n = int(t)
+    except ValueError:
+        n = -1
+    if n < 1:
+        raise ConfigError(f"{option} must be a face count of at least 1"
+                          + (" or 0/none for no cap" if none_ok else "") + f", got {text!r}")
+    return n
+
+
 def _check_cuda(device: str) -> None:
     if device != "cuda":
         return
@@ -113,7 +130,8 @@ def _compress_config(args: argparse.Namespace, progress: bool):
                           device=args.device, seed=args.seed,
                           neural_in_auto=True if args.with_neural else None,
                           base_coding=args.base_coding, weight_bits=args.weight_bits,
-                          threads=args.threads, progress=progress)
+                          threads=args.threads, max_faces=_max_faces(args.max_faces),
+                          progress=progress)
 
 
 def _print_json(obj) -> None:
@@ -206,12 +224,13 @@ def cmd_compress(args: argparse.Namespace) -> int:
     name = args.outs.write_bytes(out, enc.data)
     if args.json:
         _print_json({"output": name, "bytes": enc.n_bytes, "codec": enc.codec,
-                     "seconds": enc.seconds, "sections": enc.sections, "params": enc.params,
+                     "decoded_faces": enc.mesh.n_faces, "seconds": enc.seconds, "sections": enc.sections, "params": enc.params,
                      "candidates": enc.candidates})
     else:
         sections = ", ".join(f"{k} {v}" for k, v in enc.sections.items())
         _say(args, f"wrote {name}: {format_size(enc.n_bytes)} ({enc.n_bytes} bytes; "
-             f"{sections}), codec {enc.codec}, {enc.seconds:.1f} s", out.path is None)
+             f"{sections}), codec {enc.codec}, decodes to {enc.mesh.n_faces} faces, "
+             f"{enc.seconds:.1f} s", out.path is None)
     return 0
 
 
@@ -238,6 +257,9 @@ def cmd_decompress(args: argparse.Namespace) -> int:
 
     _check(args.level, "--level", 0)
     _check(args.activation_bits, "--activation-bits", 2, 16)
+    max_faces = _max_faces(args.max_faces, none_ok=False)
+    if max_faces is not None and args.level is not None:
+        raise ConfigError("--level and --max-faces both choose the level; give one of them")
     out = args.outs.claim(args.output, force=args.force, inputs=[args.input], mesh=True,
                           stdout_format=args.format)
     name, data = read_input(args.input, args.outs)
@@ -249,8 +271,8 @@ def cmd_decompress(args: argparse.Namespace) -> int:
         if args.level > top:
             raise ConfigError(f"--level must be between 0 and {top} for {name} ({d['codec']}, "
                               f"{d['subdivisions']} subdivisions), got {args.level}")
-    mesh = decode_named(name, data, decompress, level=args.level,
-                   activation_bits=args.activation_bits)
+    mesh = decode_named(name, data, decompress, level=args.level, max_faces=max_faces,
+                        activation_bits=args.activation_bits)
     where = args.outs.write_mesh(out, mesh, args.format)
     _say(args, f"wrote {where} ({mesh.n_vertices} vertices, {mesh.n_faces} faces)",
          out.path is None)
@@ -405,6 +427,9 @@ def _add_compress_options(sp: argparse.ArgumentParser, per_file: str = "") -> No
     sp.add_argument("--threads", type=int, default=None,
                     help="neural training CPU threads, at least 1 (default: all cores; 1 is "
                          "faster on a busy machine)")
+    sp.add_argument("--max-faces", default=None, metavar="N",
+                    help="most faces the file may decode to; 0 or none: no cap (default: twice "
+                         "the input's faces; a --preset is held to an explicit cap only)")
     sp.add_argument("--seed", type=int, default=0, help="seed (default: 0)")
 
 
@@ -511,6 +536,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "with --format)")
     sp.add_argument("--level", type=int, default=None,
                     help="subdivision level to decode, 0..s (default: s, the finest)")
+    sp.add_argument("--max-faces", default=None, metavar="N",
+                    help="decode the finest level of at most N faces (instead of --level)")
     sp.add_argument("--activation-bits", type=int, default=None,
                     help="neural: quantize activations to this many bits (2-16) at decode "
                          "(default: off, float32 activations)")

@@ -17,6 +17,11 @@ searches, per mesh, for the configuration that fits a requested budget ``B``:
   project's CPUs a training run costs minutes), scored with one shared
   :class:`~nmc.metrics.ReferenceEvaluator`; its codec is recorded in the file.
 
+Every searched candidate decodes to at most ``max_faces`` faces (default twice the input's,
+:data:`MAX_FACES_RATIO`): the face count of a remesh is the base mesh's faces times ``4**s``, so
+the candidate lists pick ``s`` within the cap and a decimated base mesh that would exceed it is not
+coded. Without the cap the finer remeshes decode to 3-8 times the input's faces.
+
 Across all candidates the lowest product ``d_pm * d_norm`` wins: both errors count, each by its
 relative change (a candidate 10 % lower in d_pm and more than 10 % higher in d_norm loses).
 
@@ -100,6 +105,10 @@ class CompressConfig:
     """Neural weight bit width (4–8)."""
     threads: int | None = None
     """torch CPU threads for training (None: all cores; one is faster on a busy machine)."""
+    max_faces: int | None = None
+    """Most faces the file may decode to (None: :data:`MAX_FACES_RATIO` times the input's face
+    count; 0: no cap). The search tries no configuration that decodes to more; a ``preset``
+    (its own V and s) is held to an explicit cap only."""
     progress: bool = True
 
     def __post_init__(self) -> None:
@@ -121,6 +130,19 @@ class CompressConfig:
             raise ConfigError(f"base_bits must be in 1..30 or None, got {self.base_bits}")
         if self.base_coding not in ("draco", "raw"):
             raise ConfigError(f"base_coding must be 'draco' or 'raw', got {self.base_coding!r}")
+        if self.max_faces is not None and self.max_faces < 0:
+            raise ConfigError(f"max_faces must be >= 1, 0 (no cap) or None (twice the input's "
+                              f"faces), got {self.max_faces}")
+
+    def face_cap(self, n_faces: int) -> int | None:
+        """The decoded-face cap for an input of ``n_faces`` faces (None: no cap)."""
+        if self.max_faces is None:
+            return max(1, int(MAX_FACES_RATIO * n_faces))
+        return self.max_faces or None
+
+
+#: Default decoded-face cap, relative to the input's face count (``CompressConfig.max_faces``).
+MAX_FACES_RATIO = 2.0
 
 
 # --- search metric ----------------------------------------------------------------------------
@@ -141,7 +163,7 @@ class _Scorer:
 def _row(enc: Encoded, score: tuple[float, float], **kw) -> dict:
     extra = {"scheme": enc.params["wavelet"]["scheme"]} if "wavelet" in enc.params else {}
     return {"codec": enc.codec, "bytes": enc.n_bytes, "search_d_pm_x1e4": score[0],
-            "search_d_norm_deg": score[1], **extra,
+            "search_d_norm_deg": score[1], "decoded_faces": enc.mesh.n_faces, **extra,
             **{k: v for k, v in enc.params.items() if not isinstance(v, dict)}, **kw}
 
 
@@ -206,7 +228,8 @@ MAX_REMESH_VERTICES = 2**20
 SEARCH_BASE_BITS = 10
 
 
-def _wavelet_candidates(n_vertices: int, budget: int) -> list[tuple[int, int]]:
+def _wavelet_candidates(n_vertices: int, budget: int, n_faces: int | None = None,
+                        max_faces: int | None = None) -> list[tuple[int, int]]:
     """(V_coarse, s) pairs the wavelet search tries for a budget of ``budget`` bytes.
 
     Five coarse sizes (the base mesh taking about a quarter, 40, 55, 70 and 85 % of the budget,
@@ -215,19 +238,45 @@ def _wavelet_candidates(n_vertices: int, budget: int) -> list[tuple[int, int]]:
     nearest to 1.5 times the input's vertex count and ``s0 + 1`` when that remesh stays within
     :data:`MAX_REMESH_RATIO` times the input (a finer remesh costs few bytes: its finest wavelet
     level is mostly quantized to zero, and it often wins at 32 KB; ``benchmarks/bm_ablation.py``).
+
+    With a cap of ``max_faces`` decoded faces, a pair whose expected face count
+    :func:`expected_faces` (``n_faces`` the input's) exceeds it is not listed: ``s`` is lowered
+    to the deepest level within the cap, and ``V`` to the cap itself where even ``s = 0`` is
+    above it.
     """
+    ratio = (n_faces / n_vertices) if n_faces else 2.0
     out = []
     for frac in BASE_FRACTIONS:
         v = int(frac * budget / BASE_BYTES_PER_VERTEX)
         v = max(min(64, n_vertices), min(v, max(4, n_vertices // 4)))
+        s_cap = 4
+        if max_faces is not None:
+            v = max(4, min(v, int(max_faces / ratio)))
+            s_cap = 0
+            while s_cap < 4 and expected_faces(v, s_cap + 1, ratio) <= max_faces:
+                s_cap += 1
         s0 = int(np.clip(round(math.log(max(1.0, 1.5 * n_vertices / v), 4)), 1, 4))
-        for s in (s0, s0 + 1):
-            if s > 4 or (s > s0 and v * 4.0**s > min(MAX_REMESH_RATIO * n_vertices,
-                                                       MAX_REMESH_VERTICES)):
+        for s in dict.fromkeys((min(s0, s_cap), s0 + 1)):
+            if s > s_cap or (s > s0 and v * 4.0**s > min(MAX_REMESH_RATIO * n_vertices,
+                                                          MAX_REMESH_VERTICES)):
                 continue
             if (v, s) not in out:
                 out.append((v, s))
     return out
+
+
+def expected_faces(coarse_vertices: int, subdivisions: int, faces_per_vertex: float = 2.0) -> int:
+    """Faces of a remesh before decimation: ``4**s`` times the base mesh's expected faces.
+
+    The base mesh keeps the input's faces per vertex (2 for a closed mesh of genus 0); the
+    search checks the decimated base mesh's real count (:func:`decoded_faces`) before coding.
+    """
+    return int(round(coarse_vertices * faces_per_vertex)) * 4**subdivisions
+
+
+def decoded_faces(base_faces: int, subdivisions: int) -> int:
+    """Faces of a base mesh of ``base_faces`` faces subdivided ``subdivisions`` times."""
+    return int(base_faces) * 4**int(subdivisions)
 
 
 #: Base-mesh bits a wavelet candidate is tried with again, in turn, when its base mesh's
@@ -265,14 +314,16 @@ def fit_wavelet_step(remesher: Remesher, params: WaveletParams, budget: int) -> 
 
 
 def _search_wavelet(remesher: Remesher, budget: int, cfg: CompressConfig,
-                    table: _Candidates) -> list[GeometryError]:
+                    table: _Candidates, cap: int | None = None) -> list[GeometryError]:
     """Add every wavelet candidate to ``table``; return the errors of those that failed.
 
     Each (V, s) of :func:`_wavelet_candidates` on the Loop subdivision, then the best of those
     once more on the midpoint subdivision: Loop wins on smooth and organic shapes, the midpoint
     rule on meshes of flat faces and sharp edges (fandisk at 8 KB: d_pm 2.45 against 11.59,
     ``benchmarks/bm_subdivision.py``). A candidate whose base-mesh vertices collide on the Draco
-    grid is tried again with :data:`RETRY_BASE_BITS`.
+    grid is tried again with :data:`RETRY_BASE_BITS`. With a face cap ``cap``, a candidate
+    whose decimated base mesh subdivided ``s`` times has more faces is not coded (a row with
+    its ``decoded_faces`` and the reason).
     """
     errors: list[GeometryError] = []
     params_of: dict[int, WaveletParams] = {}
@@ -285,6 +336,8 @@ def _search_wavelet(remesher: Remesher, budget: int, cfg: CompressConfig,
             desc = {"coarse_vertices": p.coarse_vertices, "subdivisions": p.subdivisions,
                     "base_bits": b, "scheme": p.wavelet.scheme}
             try:
+                if _over_cap(remesher, p, cap, table, desc):
+                    return
                 enc = fit_wavelet_step(remesher, p, budget)
             except GeometryError as e:  # this base mesh cannot be coded: try the others
                 table.fail("wavelet", e, **desc)
@@ -294,17 +347,42 @@ def _search_wavelet(remesher: Remesher, budget: int, cfg: CompressConfig,
                 return
             if enc is None:
                 table.fail("wavelet", f"no quantization step fits {budget} bytes", **desc)
+            elif cap is not None and enc.mesh.n_faces > cap:
+                table.fail("wavelet", _cap_message(enc.mesh.n_faces, cap), **desc,
+                           decoded_faces=enc.mesh.n_faces)
             else:
                 params_of[table.add(enc)[2]] = p
             return
 
-    for v, s in _wavelet_candidates(remesher.mesh.n_vertices, budget):
+    m = remesher.mesh
+    for v, s in _wavelet_candidates(m.n_vertices, budget, m.n_faces, cap):
         attempt(WaveletParams(v, s, cfg.base_coding, bits))
     wavelet = [f for f in table.found if f[2] in params_of]
     if wavelet:
         best = params_of[_pick(wavelet)[2]]
         attempt(replace(best, wavelet=WaveletConfig(scheme="midpoint")))
     return errors
+
+
+def _cap_message(faces: int, cap: int) -> str:
+    return f"decodes to {faces} faces, more than max_faces {cap}"
+
+
+def _over_cap(remesher: Remesher, params, cap: int | None, table: _Candidates,
+              desc: dict) -> bool:
+    """Whether ``params`` decodes to more than ``cap`` faces (then a failed row is added).
+
+    The count is the decimated base mesh's faces times ``4**s``, known before any coding.
+    """
+    if cap is None:
+        return False
+    dec, _ = remesher.decimation(params.coarse_vertices)
+    faces = decoded_faces(len(dec.faces), params.subdivisions)
+    if faces <= cap:
+        return False
+    table.fail(desc.get("codec", "wavelet"), _cap_message(faces, cap),
+               **{k: v for k, v in desc.items() if k != "codec"}, decoded_faces=faces)
+    return True
 
 
 # --- neural -----------------------------------------------------------------------------------
@@ -327,18 +405,25 @@ def bits_per_parameter(weight_bits: int) -> float:
     return 5.2 - 0.55 * (8 - weight_bits)
 
 
-def neural_params_for(budget: int, n_vertices: int, cfg: CompressConfig) -> NeuralParams:
+def neural_params_for(budget: int, n_vertices: int, cfg: CompressConfig,
+                      n_faces: int | None = None, max_faces: int | None = None) -> NeuralParams:
     """A neural configuration whose expected file size is slightly above ``budget``.
 
     The coarse size follows the paper's table (2000 vertices at 85 KB), scaled with the budget;
     the network keeps the paper's depth/width ratio (l = 20, k = 56 at 85 KB) and is sized so the
-    coded weights fill what the base mesh leaves (then trimmed after training).
+    coded weights fill what the base mesh leaves (then trimmed after training). With a cap of
+    ``max_faces`` decoded faces (``n_faces``: the input's), ``s`` is lowered until
+    :func:`expected_faces` is within it.
     """
     from nmc.field import FieldConfig, get_preset
 
     v = int(np.clip(2000 * (budget / 85_000) ** 0.5, 100, max(100, n_vertices // 4)))
     v = min(v, n_vertices)
     s = int(np.clip(round(math.log(max(1.0, n_vertices / v), 4)), 1, 3))
+    if max_faces is not None:
+        ratio = n_faces / n_vertices if n_faces else 2.0
+        while s > 0 and expected_faces(v, s, ratio) > max_faces:
+            s -= 1
     base = v * BASE_BYTES_PER_VERTEX
     weight_bytes = max(1000.0, budget - base - 200) * 1.05
     best = (1, 8)
@@ -391,22 +476,43 @@ def _fit_neural_budget(remesher: Remesher, params: NeuralParams, budget: int | N
     return best
 
 
-def _neural(remesher: Remesher, cfg: CompressConfig) -> Encoded:
+def _neural(remesher: Remesher, cfg: CompressConfig, cap: int | None = None) -> Encoded:
+    """The neural file of ``cfg``; BudgetError when it decodes to more than ``cap`` faces."""
     from nmc.field import get_preset
 
+    m = remesher.mesh
     if cfg.preset is not None:
         p = get_preset(cfg.preset, **({"epochs": cfg.epochs} if cfg.epochs else {}))
         params = NeuralParams(p.coarse_vertices, p.subdivisions, cfg.base_coding,
                               _neural_base_bits(cfg),
                               cfg.weight_bits, p.field, p.train)
+        cap = cfg.max_faces or None  # a preset is held to an explicit cap only
     else:
-        params = neural_params_for(cfg.size, remesher.mesh.n_vertices, cfg)
+        params = neural_params_for(cfg.size, m.n_vertices, cfg, m.n_faces, cap)
     if cfg.threads is not None:
         params = replace(params, train=replace(params.train, num_threads=cfg.threads))
+    if cap is not None:
+        dec, _ = remesher.decimation(params.coarse_vertices)
+        faces = decoded_faces(len(dec.faces), params.subdivisions)
+        if faces > cap:
+            raise BudgetError(f"the neural field ({params.coarse_vertices} coarse vertices, "
+                              f"{params.subdivisions} subdivisions) {_cap_message(faces, cap)}; "
+                              "give a larger max_faces (--max-faces) or 0 for no cap")
     return _fit_neural_budget(remesher, params, cfg.size, cfg)
 
 
 # --- entry point ------------------------------------------------------------------------------
+
+
+def _draco_within(enc: Encoded, cap: int | None) -> Encoded:
+    """``enc`` (a QS-DRC file), or BudgetError when it decodes to more than ``cap`` faces.
+
+    QS-DRC only decimates, so this happens only with a cap below the input's face count.
+    """
+    if cap is not None and enc.mesh.n_faces > cap:
+        raise BudgetError(f"the QS-DRC file {_cap_message(enc.mesh.n_faces, cap)}; give a "
+                          "larger max_faces (--max-faces) or 0 for no cap")
+    return enc
 
 
 def _cuda() -> bool:
@@ -442,23 +548,25 @@ def compress(mesh: Mesh, cfg: CompressConfig, *, remesher: Remesher | None = Non
     """
     t0 = time.perf_counter()
     remesher = remesher or Remesher(mesh, progress=cfg.progress)
+    cap = cfg.face_cap(remesher.mesh.n_faces)
     if cfg.codec == "neural" or (cfg.codec == "auto" and cfg.preset is not None):
-        enc = _neural(remesher, cfg)
+        enc = _neural(remesher, cfg, cap)
         enc.candidates = [_row(enc, (float("nan"), float("nan")))]
         enc.seconds = time.perf_counter() - t0
         return enc
     draco = by_name("draco")
     draco_params = DracoParams(cfg.size, cfg.seed, cfg.search_samples)
     if cfg.codec == "draco":
-        enc = draco.encode(remesher, draco_params, progress=cfg.progress, search=qsdrc)
+        enc = _draco_within(draco.encode(remesher, draco_params, progress=cfg.progress,
+                                         search=qsdrc), cap)
         enc.candidates = [_row(enc, (float("nan"), float("nan")))]
         enc.seconds = time.perf_counter() - t0
         return enc
     table = _Candidates(_Scorer(remesher.mesh, cfg.search_samples, cfg.seed))
-    errors: list[NMCError] = list(_search_wavelet(remesher, cfg.size, cfg, table))
+    errors: list[NMCError] = list(_search_wavelet(remesher, cfg.size, cfg, table, cap))
     if cfg.codec == "auto":
         try:
-            table.add(draco.encode(remesher, draco_params, search=qsdrc))
+            table.add(_draco_within(draco.encode(remesher, draco_params, search=qsdrc), cap))
         except BudgetError as e:
             table.fail("draco", e, fits=False)
         except NMCError as e:
@@ -467,7 +575,7 @@ def compress(mesh: Mesh, cfg: CompressConfig, *, remesher: Remesher | None = Non
         use_neural = cfg.neural_in_auto if cfg.neural_in_auto is not None else _cuda()
         if use_neural:
             try:
-                table.add(_neural(remesher, cfg))
+                table.add(_neural(remesher, cfg, cap))
             except BudgetError as e:
                 table.fail("neural", e, fits=False)
             except GeometryError as e:
