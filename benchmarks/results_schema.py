@@ -35,6 +35,9 @@ TIMING_KEYS = ("encode_s", "decode_s", "eval_s", "eval_seconds", "seconds", "tra
 #: Result files (relative to ``benchmarks/results``) that are not codec runs, with what they hold.
 NOT_RUN_FILES = {
     "bm_manifold.json": "mesh repair counts and times (benchmarks/bm_manifold.py)",
+    "decode.json": "decode throughput against DracoPy (benchmarks/bm_decode.py)",
+    "entropy_real_armadillo.json": "entropy coder sizes on real symbols (benchmarks/bm_entropy.py)",
+    "fuzz_cli.json": "command-line fuzzing counts (benchmarks/bm_fuzz_cli.py)",
     "field_speed.json": "training throughput in steps/s (benchmarks/bm_field_speed.py)",
     "fuzz_decoder.json": "decoder fuzzing counts (benchmarks/bm_fuzz_decoder.py)",
     "metrics_armadillo.json": "metric evaluation times (benchmarks/bm_metrics.py)",

@@ -463,3 +463,20 @@ def test_beast_at_8kb_through_auto():
     out = decompress(enc.data)
     # better than QS-DRC alone at this budget (d_pm 9.1e-4 with the search metric)
     assert evaluate(mesh, out, samples=50_000).d_pm < 7.5e-4
+
+
+@pytest.mark.parametrize("key, value", [("f.e", 1e300), ("f.e", 1e40), ("f.s", 1e305)])
+def test_a_neural_normalization_that_overflows_float32_is_corrupt(neural_file, key, value):
+    """A stored edge or position scale far out of range is refused before any float32 cast."""
+    import warnings
+
+    from nmc.bitstream import read_container, write_container
+
+    c = read_container(neural_file.data)
+    assert key in c.header.extra
+    bad = write_container(replace(c.header, extra={**c.header.extra, key: value}),
+                          [(s.id, s.payload) for s in c.sections])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no RuntimeWarning on the way to the error
+        with pytest.raises(CorruptFileError, match="overflow float32"):
+            decompress(bad)

@@ -61,7 +61,12 @@ import numpy as np
 import torch
 from torch import nn
 
-from nmc.errors import ConfigError, GeometryError, InvalidCoordinatesError
+from nmc.errors import (
+    ConfigError,
+    CorruptFileError,
+    GeometryError,
+    InvalidCoordinatesError,
+)
 from nmc.field.config import FieldConfig
 
 __all__ = ["Normalization", "RingGraph", "DisplacementField", "positional_encoding", "ring_sum"]
@@ -194,6 +199,20 @@ class RingGraph:
         return mat, union
 
 
+_FLOAT32_MAX = float(np.finfo(np.float32).max)
+
+
+def _check_float32(x: np.ndarray, what: str, factor: float) -> None:
+    """CorruptFileError unless every value of ``x`` is finite in float32 (checked before a cast).
+
+    Only a stored normalization (``scale``, ``edge_scale`` read from a file) can be this far off:
+    the encoder's keep the unit box and the mean ring weight at 1.
+    """
+    if x.size and not (np.isfinite(x).all() and float(np.abs(x).max()) <= _FLOAT32_MAX):
+        raise CorruptFileError(f"the field's {what} (factor {factor:g}) overflow float32; the "
+                               "stored normalization is corrupt")
+
+
 def _csr(crow, col, val, size) -> torch.Tensor:
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message=".*[Ss]parse CSR tensor support is in beta.*")
@@ -273,12 +292,16 @@ class DisplacementField(nn.Module):
             raise GeometryError(f"positions must have shape (N, 3), got {p.shape}")
         if not np.isfinite(p).all():
             raise InvalidCoordinatesError("positions contain NaN or infinity; clean the mesh first")
-        unit = (p - self.center.cpu().numpy()) * float(self.scale)
+        with np.errstate(over="ignore", invalid="ignore"):
+            unit = (p - self.center.cpu().numpy()) * float(self.scale)
+        _check_float32(unit, "unit positions (p - center) * scale", float(self.scale))
         return torch.from_numpy(positional_encoding(unit, self.cfg.frequencies))
 
     def graph(self, indptr, indices, edge_lengths, device="cpu") -> RingGraph:
         """The :class:`RingGraph` with this model's edge weights ``e_ij * edge_scale``."""
-        w = np.asarray(edge_lengths, dtype=np.float64) * float(self.edge_scale)
+        with np.errstate(over="ignore", invalid="ignore"):
+            w = np.asarray(edge_lengths, dtype=np.float64) * float(self.edge_scale)
+        _check_float32(w, "ring weights e_ij * edge_scale", float(self.edge_scale))
         return RingGraph(indptr, indices, w, device=device)
 
     # --- evaluation -----------------------------------------------------------------------
