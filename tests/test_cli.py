@@ -179,3 +179,56 @@ def test_library_warnings_do_not_reach_stderr(capsys, tmp_path, monkeypatch):
     code, _, err = run(capsys, "-v", "decompress", src, "-o", tmp_path / "x.ply")
     lines = err.splitlines()
     assert len(lines) == 2 and "RuntimeWarning: overflow" in lines[0]
+
+
+_IMPORTS = """
+import runpy, sys
+sys.argv = ["nmc", *sys.argv[1:]]
+try:
+    runpy.run_module("nmc", run_name="__main__")
+except SystemExit as e:
+    assert not e.code, e.code
+print(" ".join(sorted(sys.modules)))
+"""
+
+
+def test_wavelet_decompress_and_info_load_only_what_they_use(tmp_path, mesh_file):
+    """A wavelet decode to PLY imports no torch, no scipy.spatial or .sparse, no progress bars,
+    no other mesh format (numba itself imports scipy.linalg to look for a BLAS)."""
+    import os
+    import subprocess
+    import sys
+
+    from conftest import REPO
+
+    from nmc.codecs.wavelet import WaveletParams, encode_wavelet
+    from nmc.remesh import Remesher
+    from nmc.wavelet import WaveletConfig
+
+    f = tmp_path / "w.nmc"
+    f.write_bytes(encode_wavelet(Remesher(load_mesh(mesh_file)), WaveletParams(
+        60, 2, wavelet=WaveletConfig(step=1e-3, scheme="loop"))).data)
+    env = {**os.environ, "PYTHONPATH": str(REPO / "src"), "OMP_NUM_THREADS": "1"}
+    banned = ("torch", "scipy.spatial", "scipy.sparse", "tqdm", "trimesh", "nmc.progress",
+              "nmc.mesh.io.obj", "nmc.mesh.io.gltf", "nmc.mesh.io.stl", "nmc.rate")
+    for argv in (["decompress", f, "-o", tmp_path / "w.ply"], ["info", f]):
+        proc = subprocess.run([sys.executable, "-c", _IMPORTS, *map(str, argv)], env=env,
+                              capture_output=True, text=True, timeout=300)
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        mods = proc.stdout.strip().splitlines()[-1].split()
+        loaded = sorted(m for m in mods if m in banned
+                        or any(m.startswith(b + ".") for b in banned))
+        assert loaded == [], (argv[0], loaded)
+        if argv[0] == "info":  # nothing decoded: no compiled kernels
+            assert "numba" not in mods
+    from nmc.decode import decompress
+
+    assert load_mesh(tmp_path / "w.ply").n_faces == decompress(f.read_bytes()).n_faces
+
+
+def test_format_table_matches_the_registered_formats():
+    from nmc.mesh.io import BUILTIN_FORMATS, READ_FORMATS
+    from nmc.mesh.io._common import FORMATS
+
+    assert READ_FORMATS  # loads every built-in format
+    assert {k: FORMATS[k].extensions for k in BUILTIN_FORMATS} == BUILTIN_FORMATS

@@ -19,7 +19,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from nmc.bitstream.container import pack_raw_mesh, unpack_raw_mesh
 from nmc.bitstream.ids import BaseMeshCoding
@@ -177,6 +176,8 @@ def code_base_mesh(vertices: np.ndarray, faces: np.ndarray, method: str = "draco
         # Draco split some vertices (non-manifold fans) and dropped faces that became
         # degenerate on its grid: every decoded vertex still sits on its original's grid cell
         # and every decoded face is an original face, which is all the SSP map needs.
+        from scipy.spatial import cKDTree  # encoder only: a decode never needs scipy
+
         vmap = cKDTree(v).query(dv)[1].astype(np.int64)
     else:
         raise BaseMeshBitsError(
@@ -274,6 +275,8 @@ def _match_vertices(v: np.ndarray, f: np.ndarray, dv: np.ndarray, df: np.ndarray
     # The right original lies within half a grid-cell diagonal of its decoded copy; any other
     # original that close makes the match ambiguous.
     radius = 0.5 * np.sqrt(3.0) * extent / (2**bits - 1) * 1.01 + 1e-12 * extent
+    from scipy.spatial import cKDTree  # encoder only: a decode never needs scipy
+
     dist, idx = cKDTree(v).query(dv, k=2)
     vmap = idx[:, 0].copy()
     ambiguous = dist[:, 1] <= radius

@@ -611,9 +611,15 @@ def _log_warning(message, category, filename, lineno, file=None, line=None) -> N
     log.debug("%s: %s (%s:%d)", category.__name__, text[0] if text else "", filename, lineno)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    from nmc.progress import set_quiet
+def _set_quiet(quiet: bool) -> None:
+    """:func:`nmc.progress.set_quiet`, importing the module (and tqdm) only when it matters."""
+    if quiet or "nmc.progress" in sys.modules:
+        from nmc.progress import set_quiet
 
+        set_quiet(quiet)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
@@ -621,7 +627,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_USAGE
     args.outs = Outputs()
     handler = _setup_logging(args.quiet, args.verbose)
-    set_quiet(args.quiet)
+    _set_quiet(args.quiet)
     code = EXIT_INTERNAL
     try:
         with warnings.catch_warnings():
@@ -643,7 +649,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         code = EXIT_INTERNAL
     finally:
         args.outs.cleanup(failed=code != 0)
-        set_quiet(False)
+        _set_quiet(False)
         logging.getLogger("nmc").removeHandler(handler)
     return code
 

@@ -49,11 +49,14 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
-import scipy.sparse as sp
 
 from nmc.errors import ConfigError, MeshError
+
+if TYPE_CHECKING:
+    import scipy.sparse as sp
 
 #: Subdivision levels above this are refused (4^8 = 65,536 faces per coarse face).
 MAX_LEVELS = 8
@@ -135,6 +138,8 @@ class Subdivision:
         if self._operator is None:
             n0 = self.level_sizes[0]
             if self.scheme == "loop":
+                import scipy.sparse as sp
+
                 op = sp.identity(n0, format="csr")
                 for m in loop_matrices(self):
                     op = (m @ op).tocsr()
@@ -219,6 +224,8 @@ def _loop_matrix(f: np.ndarray, n: int, edges: np.ndarray, face_edge: np.ndarray
                                             np.ascontiguousarray(edges, dtype=np.int64),
                                             *edge_slots(face_edge, len(edges)),
                                             np.zeros((n, 3)), True)
+    import scipy.sparse as sp
+
     return sp.csr_matrix((data, indices, indptr), shape=(n + len(edges), n))
 
 
@@ -325,6 +332,8 @@ def _operator(faces: np.ndarray, coarse_face: np.ndarray, bary: np.ndarray,
     rows = np.concatenate([rows, lone])
     cols = np.concatenate([cols, lone])
     data = np.concatenate([data, np.ones(len(lone))])
+    import scipy.sparse as sp  # the operators only: subdividing needs no scipy
+
     op = sp.csr_matrix((data, (rows, cols)), shape=(n, n_coarse))
     op.sum_duplicates()
     op.sort_indices()

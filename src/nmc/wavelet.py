@@ -36,9 +36,7 @@ import struct
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
-from nmc.coding.rangecoder import RansDecoder, RansEncoder, quantize_counts
 from nmc.errors import ConfigError, CorruptFileError, MeshError
 from nmc.subdivide import SCHEMES, Subdivision, numba_kernel
 
@@ -221,7 +219,7 @@ def _model_probs(p0: int, ratio: int, max_mag: int) -> np.ndarray:
     return np.concatenate([[pz], tail])
 
 
-@njit(cache=True)
+@numba_kernel
 def _geometric_weights(ratio, n):  # pragma: no cover - numba
     g = np.zeros(n, np.int64)
     acc = np.int64(65536)
@@ -242,6 +240,8 @@ def model_frequencies(p0: int, ratio: int, max_mag: int) -> np.ndarray:
     if not 1 <= max_mag <= MAX_MAGNITUDE:
         raise ConfigError(f"max magnitude {max_mag} is outside 1..{MAX_MAGNITUDE}")
     f0 = 1 + (p0 * (m - k)) // 65536
+    from nmc.coding.rangecoder import quantize_counts  # numba: imported on first coding
+
     tail = quantize_counts(_geometric_weights(np.int64(ratio), max_mag), m - f0)
     return np.concatenate([[f0], tail])
 
@@ -276,6 +276,8 @@ def encode_coefficients(q: np.ndarray, level_sizes: tuple[int, ...]) -> bytes:
     The format-1.2 stream of the module docstring (rANS of :mod:`nmc.coding.rangecoder`).
     """
     q = np.asarray(q, dtype=np.int64)
+    from nmc.coding.rangecoder import RansEncoder
+
     header = bytearray()
     enc = RansEncoder()
     for _, _, x in _contexts(q, level_sizes):
@@ -327,6 +329,8 @@ def decode_coefficients(data: bytes, level_sizes: tuple[int, ...], components: i
     ctx = [_CTX.unpack_from(data, i * _CTX.size) for i in range(n_ctx)]
     if tuple(version) <= (1, 1):
         return _decode_coefficients_constriction(data, head, ctx, level_sizes, components)
+    from nmc.coding.rangecoder import RansDecoder
+
     dec = RansDecoder(memoryview(data)[head:], "the wavelet coefficient stream")
     q = np.zeros((level_sizes[-1], components), dtype=np.int64)
     bounds = (0, *level_sizes)

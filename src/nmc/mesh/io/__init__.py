@@ -38,13 +38,13 @@ from __future__ import annotations
 import os
 import re
 import struct
+from importlib import import_module
 from pathlib import Path
 
 import numpy as np
 
 from nmc.errors import EmptyMeshError, MeshError, MeshFormatError, OutputExistsError
 from nmc.mesh.core import Mesh
-from nmc.mesh.io import drc, gltf, obj, off, ply, stl  # noqa: F401  (each registers its format)
 from nmc.mesh.io._common import (
     BY_EXTENSION,
     FORMATS,
@@ -73,19 +73,51 @@ __all__ = [
 
 #: Order in which formats are listed (docs, messages): the common ones first, then the rest.
 _LISTING_ORDER = ("obj", "ply", "off", "stl", "gltf", "drc")
-_LISTED = [FORMATS[k] for k in _LISTING_ORDER] + [
-    f for k, f in sorted(FORMATS.items()) if k not in _LISTING_ORDER
-]
-#: Formats :func:`load_mesh` reads, by name, with the file extensions that select each.
-READ_FORMATS: dict[str, tuple[str, ...]] = {
-    f.name: f.extensions for f in _LISTED if f.read is not None
-}
-#: Formats :func:`save_mesh` writes, by name, with the file extensions that select each.
-WRITE_FORMATS: dict[str, tuple[str, ...]] = {
-    f.name: f.extensions for f in _LISTED if f.write is not None
-}
+#: The built-in format modules (each registers its format on import) and their extensions.
+#: A module is imported when a file of its extension is read or written, or when the whole
+#: list is needed (:data:`READ_FORMATS`): writing a PLY loads no other format.
+BUILTIN_FORMATS = {"obj": (".obj",), "ply": (".ply",), "off": (".off",), "stl": (".stl",),
+                   "gltf": (".glb", ".gltf"), "drc": (".drc",)}
 #: Other names accepted by ``format=``: "glb" is glTF written as binary.
 _ALIASES = {"glb": "gltf"}
+
+
+def _load_format(name: str) -> None:
+    """Import the built-in module of format ``name`` (nothing for other names)."""
+    if name in BUILTIN_FORMATS and name not in FORMATS:
+        import_module(f"nmc.mesh.io.{name}")
+
+
+def _load_extension(ext: str) -> None:
+    for name, exts in BUILTIN_FORMATS.items():
+        if ext in exts:
+            _load_format(name)
+
+
+def _listed() -> list[FileFormat]:
+    """Every format, built-ins loaded, in :data:`_LISTING_ORDER` then by name."""
+    for name in BUILTIN_FORMATS:
+        _load_format(name)
+    return [FORMATS[k] for k in _LISTING_ORDER] + [
+        f for k, f in sorted(FORMATS.items()) if k not in _LISTING_ORDER]
+
+
+def _read_formats() -> dict[str, tuple[str, ...]]:
+    return {f.name: f.extensions for f in _listed() if f.read is not None}
+
+
+def _write_formats() -> dict[str, tuple[str, ...]]:
+    return {f.name: f.extensions for f in _listed() if f.write is not None}
+
+
+def __getattr__(name: str):
+    """``READ_FORMATS`` and ``WRITE_FORMATS``: formats :func:`load_mesh` reads and
+    :func:`save_mesh` writes, by name, with the file extensions that select each."""
+    if name == "READ_FORMATS":
+        return _read_formats()
+    if name == "WRITE_FORMATS":
+        return _write_formats()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def _supported(table: dict[str, tuple[str, ...]]) -> str:
@@ -116,6 +148,7 @@ def detect_format(path: str | os.PathLike, head: bytes | None = None) -> str:
         if head.startswith(b"DRACO"):
             return "drc"
     ext = Path(path).suffix.lower()
+    _load_extension(ext)
     fmt = BY_EXTENSION.get(ext)
     if fmt is not None and fmt.read is not None:
         return fmt.name
@@ -126,7 +159,7 @@ def detect_format(path: str | os.PathLike, head: bytes | None = None) -> str:
         if re.match(rb"(v|f|o|g|vn|vt|mtllib|#)[ \t]", s[:8]):
             return "obj"
     raise MeshFormatError(
-        f"{path}: unknown mesh format {ext!r}; supported: {_supported(READ_FORMATS)}"
+        f"{path}: unknown mesh format {ext!r}; supported: {_supported(_read_formats())}"
     )
 
 
@@ -178,9 +211,11 @@ def load_mesh(path: str | os.PathLike, *, format: str | None = None,
     if not data.strip():
         raise EmptyMeshError(f"{src}: the file is empty")
     name = _ALIASES.get(format, format) if format else detect_format(p, data[:64])
+    _load_format(name)
     fmt = FORMATS.get(name)
     if fmt is None or fmt.read is None:
-        raise MeshFormatError(f"unknown format {name!r}; supported: {', '.join(READ_FORMATS)}")
+        raise MeshFormatError(f"unknown format {name!r}; supported: "
+                              f"{', '.join(_read_formats())}")
     ctx = ReadContext(source=src, path=p, apply_transforms=apply_transforms)
     try:
         with np.errstate(all="ignore"):  # bad values are reported by validate_mesh instead
@@ -191,7 +226,7 @@ def load_mesh(path: str | os.PathLike, *, format: str | None = None,
         up = fmt.name.upper()
         raise MeshFormatError(
             f"{src}: cannot parse as {up} ({type(exc).__name__}: {exc}); check that the "
-            f"file is complete and really {up} (supported: {_supported(READ_FORMATS)})"
+            f"file is complete and really {up} (supported: {_supported(_read_formats())})"
         ) from None
     mesh = validate_mesh(v, f, src)
     warn_dropped(ctx, stacklevel=2)
@@ -251,17 +286,19 @@ def save_mesh(path: str | os.PathLike, mesh: Mesh | tuple[np.ndarray, np.ndarray
     m = validate_mesh(v, f, "mesh to save")
     ext = p.suffix.lower()
     if format is None:
+        _load_extension(ext)
         fmt = BY_EXTENSION.get(ext)
         if fmt is None or fmt.write is None:
             raise MeshFormatError(
                 f"{p}: cannot write {ext or 'files without an extension'!r}; "
-                f"supported: {_supported(WRITE_FORMATS)}"
+                f"supported: {_supported(_write_formats())}"
             )
     else:
+        _load_format(_ALIASES.get(format, format))
         fmt = FORMATS.get(_ALIASES.get(format, format))
         if fmt is None or fmt.write is None:
             raise MeshFormatError(
-                f"unknown format {format!r}; writable: {', '.join(WRITE_FORMATS)}, glb"
+                f"unknown format {format!r}; writable: {', '.join(_write_formats())}, glb"
             )
     binary = format == "glb" or (format in (None, "gltf") and ext == ".glb")
     extra = [p.with_suffix(".bin")] if fmt.name == "gltf" and gltf_bin and not binary else []
