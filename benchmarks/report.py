@@ -432,6 +432,43 @@ def _cell(run: Run, *, bold: bool = False, with_bytes: bool = True, at: bool = F
     return txt
 
 
+def decoded_faces(run: Run) -> int | None:
+    """Faces of the run's decoded mesh: ``Run.decoded_faces``, or a QS-DRC run's ``faces``."""
+    if run.decoded_faces is not None:
+        return run.decoded_faces
+    faces = run.config.get("faces") if run.codec == "qsdrc" else None
+    return int(faces) if isinstance(faces, (int, float)) else None
+
+
+def faces_table(series: Sequence[Series]) -> str:
+    """Markdown table of decoded faces: rows mesh × codec, columns budgets.
+
+    Cells are the face count and its ratio to the original's; runs without a count are blank,
+    and series without any are left out (an empty string when none has one).
+    """
+    known = [s for s in series if any(decoded_faces(r) is not None for r in s.runs)]
+    if not known:
+        return ""
+    budgets = _grid_budgets(known)
+    head = ["mesh (faces)", "codec", *[_kb(b) for b in budgets]]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for mesh in _meshes(known):
+        ms = [s for s in known if s.mesh == mesh]
+        faces = next((s.faces for s in ms if s.faces), None)
+        for i, s in enumerate(ms):
+            name = (f"{mesh} ({faces:,})" if faces else mesh) if i == 0 else ""
+            cells = [name, CODEC_LABEL.get(s.codec, s.codec)]
+            runs = s.by_budget()
+            for b in budgets:
+                n = decoded_faces(runs[b]) if b in runs else None
+                if n is None:
+                    cells.append("")
+                else:
+                    cells.append(f"{n:,}" + (f" ({n / faces:.1f}×)" if faces else ""))
+            lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def bd_markdown(rows: Sequence[BDRow], method: str) -> str:
     """Markdown table of BD-rates."""
     fit = ("monotone piecewise-cubic (PCHIP)" if method == "pchip"
@@ -801,6 +838,8 @@ def build_report(series: Sequence[Series], *, method: str = "pchip",
         "",
         rd_table(series),
         "",
+        *(["## Decoded faces (× the original's)", "", faces_table(series), ""]
+          if faces_table(series) else []),
         "## BD-rate",
         "",
         bd_markdown(bd_table(series, method), method),

@@ -132,3 +132,39 @@ def test_cli_max_faces(capsys, tmp_path, mesh):
         assert code == 2 and "--max-faces" in err and bad in err
     code, _, err = run(capsys, "decompress", f, "-o", tmp_path / "z.ply", "--max-faces", "0")
     assert code == 2 and "--max-faces" in err
+
+
+def _report():
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "report.py"
+    if "report" not in sys.modules:
+        spec = importlib.util.spec_from_file_location("report", path)
+        mod = importlib.util.module_from_spec(spec)
+        sys.modules["report"] = mod
+        spec.loader.exec_module(mod)
+    return sys.modules["report"]
+
+
+def test_report_shows_decoded_faces_where_runs_have_them():
+    report = _report()
+    schema = __import__("sys").modules["results_schema"]
+
+    def run(codec, budget, faces=None, config=None):
+        return schema.Run("toy", codec, budget=budget, bytes=budget - 10,
+                          metrics={"d_pm_x1e4": 2.0, "d_norm_deg": 5.0}, decoded_faces=faces,
+                          config=config or {})
+
+    nmc = report.Series("toy", "nmc", [run("nmc", 8000, 4000), run("nmc", 16000)], faces=2000)
+    drc = report.Series("toy", "qsdrc", [run("qsdrc", 8000, config={"faces": 900})], faces=2000)
+    old = report.Series("toy", "ngf", [run("ngf", 8000)], faces=2000)
+    table = report.faces_table([nmc, drc, old])
+    lines = table.splitlines()
+    assert lines[0].startswith("| mesh (faces) | codec | 8 KB | 16 KB")
+    assert "| toy (2,000) | nmc | 4,000 (2.0×) |  |" in table
+    assert "| qsdrc | 900 (0.5×) |" in table.replace("QS-DRC", "qsdrc")
+    assert "ngf" not in table.lower()  # no counts: left out
+    assert report.faces_table([old]) == ""
+    assert "Decoded faces" in report.build_report([nmc, drc])
