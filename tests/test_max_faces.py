@@ -7,8 +7,8 @@ import json
 import numpy as np
 import pytest
 from conftest import icosphere
+from test_cli import run
 
-from nmc.cli import main
 from nmc.codecs.wavelet import WaveletParams, encode_wavelet
 from nmc.decode import decompress
 from nmc.errors import ConfigError
@@ -97,12 +97,6 @@ def test_decode_max_faces_picks_the_finest_level_within(remesher):
         decompress(enc.data, max_faces=f0 - 1)
     with pytest.raises(ConfigError, match="not both"):
         decompress(enc.data, level=1, max_faces=10**6)
-
-
-def run(capsys, *argv):
-    code = main([str(a) for a in argv])
-    out = capsys.readouterr()
-    return code, out.out, out.err
 
 
 def test_cli_max_faces(capsys, tmp_path, mesh):

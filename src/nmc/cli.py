@@ -224,7 +224,8 @@ def cmd_compress(args: argparse.Namespace) -> int:
     name = args.outs.write_bytes(out, enc.data)
     if args.json:
         _print_json({"output": name, "bytes": enc.n_bytes, "codec": enc.codec,
-                     "decoded_faces": enc.mesh.n_faces, "seconds": enc.seconds, "sections": enc.sections, "params": enc.params,
+                     "decoded_faces": enc.mesh.n_faces, "seconds": enc.seconds,
+                     "sections": enc.sections, "params": enc.params,
                      "candidates": enc.candidates})
     else:
         sections = ", ".join(f"{k} {v}" for k, v in enc.sections.items())
