@@ -19,7 +19,9 @@ from nmc.mesh.core import Mesh
 from nmc.mesh.io import save_mesh
 from nmc.rate import CompressConfig
 
-CFG = CompressConfig(codec="wavelet", size=2000, search_samples=5000, progress=False)
+# no face cap: these small meshes fill a larger budget only with remeshes finer than the input
+CFG = CompressConfig(codec="wavelet", size=2000, search_samples=5000, max_faces=0,
+                     progress=False)
 
 
 def _mesh(k: int) -> Mesh:

@@ -97,7 +97,8 @@ def test_batch_rerun_with_other_settings_redoes_files(work, tmp_path):
     assert code == 0, err
     assert json.loads(out)[0]["codec"] == "draco"
     code, out, err = nmc("compress-batch", "in", "-o", "out", "--size", "16KB", "--codec",
-                         "wavelet", "--base-coding", "raw", "--json", cwd=tmp_path)
+                         "wavelet", "--base-coding", "raw", "--max-faces", "none", "--json",
+                         cwd=tmp_path)  # uncapped: the small mesh fills 16 KB
     assert code == 0, err
     row = json.loads(out)[0]
     assert row["status"] == "ok" and row["codec"] == "wavelet"
@@ -106,7 +107,8 @@ def test_batch_rerun_with_other_settings_redoes_files(work, tmp_path):
     code, out, _ = nmc("info", "out/s.nmc", "--json", cwd=tmp_path)
     assert json.loads(out)["base_mesh_coding"].startswith("raw")  # --base-coding got through
     code, out, err = nmc("compress-batch", "in", "-o", "out", "--size", "16KB", "--codec",
-                         "wavelet", "--base-coding", "raw", "--json", cwd=tmp_path)
+                         "wavelet", "--base-coding", "raw", "--max-faces", "none", "--json",
+                         cwd=tmp_path)  # uncapped: the small mesh fills 16 KB
     assert json.loads(out)[0]["status"] == "skipped", err
 
 
