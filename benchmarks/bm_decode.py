@@ -20,6 +20,7 @@ Usage::
 
     python benchmarks/bm_decode.py                                  # 6 meshes x 8, 16, 32 KB
     python benchmarks/bm_decode.py --meshes armadillo --budgets 16
+    python benchmarks/bm_decode.py --cached-only      # only what is made already, no encoding
 
 Writes ``benchmarks/results/decode.json`` and prints a Markdown table. Making a missing file costs
 1-5 minutes per (mesh, budget) and codec.
@@ -155,6 +156,9 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=5, help="in-process decodes per codec (5)")
     ap.add_argument("--cli-repeats", type=int, default=3, help="CLI decompress runs (3)")
     ap.add_argument("--out", default=str(OUT), help="JSON output path")
+    ap.add_argument("--cached-only", action="store_true",
+                    help="measure only the (mesh, budget) pairs whose files are already made; "
+                         "the others are listed as skipped")
     args = ap.parse_args()
     sys.path.insert(0, str(REPO / "src"))
     try:
@@ -163,14 +167,20 @@ def main() -> None:
         raise SystemExit(f"--budgets must be integers in KB, got {args.budgets!r}") from None
     if args.repeats < 1 or args.cli_repeats < 1:
         raise SystemExit("--repeats and --cli-repeats must be >= 1")
-    rows = []
+    rows, skipped = [], []
     for name in [m for m in args.meshes.split(",") if m]:
         for kb in budgets:
+            if args.cached_only and not all((CACHE / f"{name}_{kb}KB{e}").exists()
+                                            for e in (".nmc", ".drc")):
+                print(f"{name} {kb} KB: no cached files, skipped", flush=True)
+                skipped.append(f"{name} {kb} KB")
+                continue
             print(f"{name} {kb} KB", flush=True)
             rows.append(measure(name, kb, args.repeats, args.cli_repeats))
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     meta = {"python": sys.version.split()[0], "cpus": os.cpu_count(),
-            "load_average_1min": os.getloadavg()[0]}  # wall times suffer on a busy machine
+            "load_average_1min": os.getloadavg()[0],  # wall times suffer on a busy machine
+            **({"skipped": skipped} if skipped else {})}
     Path(args.out).write_text(json.dumps({**meta, "rows": rows}, indent=2) + "\n")
     print(table(rows))
 
