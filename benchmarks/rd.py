@@ -19,6 +19,7 @@ Usage::
     python benchmarks/rd.py                       # default meshes x 8,16,32,85,130 KB
     python benchmarks/rd.py --quick               # armadillo at 8 and 16 KB (<= 20 min)
     python benchmarks/rd.py --meshes armadillo,igea --budgets 8,16 --codecs nmc,qsdrc
+    python benchmarks/rd.py --max-faces default   # with the encoder's default decoded-face cap
     python benchmarks/report.py                   # tables, BD-rate, plots, README section
 """
 
@@ -71,10 +72,11 @@ def load(name: str):
 class Runner:
     """One mesh and codec in this process; decimations are shared across its budgets."""
 
-    def __init__(self, name: str, codec: str, samples: int, seed: int) -> None:
+    def __init__(self, name: str, codec: str, samples: int, seed: int,
+                 max_faces: int | None = 0) -> None:
         from nmc.metrics import ReferenceEvaluator
 
-        self.name, self.codec, self.seed = name, codec, seed
+        self.name, self.codec, self.seed, self.max_faces = name, codec, seed, max_faces
         self.mesh = load(name)
         self.ev = ReferenceEvaluator(self.mesh, samples=samples, seed=seed)
         self.remesher = None
@@ -108,7 +110,7 @@ class Runner:
                 self.remesher = Remesher(mesh)
             which = {"nmc": "auto", "nmc-wavelet": "wavelet", "nmc-neural": "neural"}[self.codec]
             enc = compress(mesh, CompressConfig(codec=which, size=budget, seed=self.seed,
-                                                progress=False),
+                                                max_faces=self.max_faces, progress=False),
                            remesher=self.remesher, qsdrc=self.search)
             enc_s = time.perf_counter() - t0
             data = enc.data
@@ -142,6 +144,9 @@ def main(argv=None) -> int:
     ap.add_argument("--samples", type=int, default=1_000_000)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--quick", action="store_true", help="armadillo at 8 and 16 KB")
+    ap.add_argument("--max-faces", default="none",
+                    help="decoded-face cap of nmc's search: 'none' (default; the stored tables "
+                         "were measured without it), 'default' (2x the input's faces) or N")
     ap.add_argument("--results", default=None,
                     help="results folder (default: benchmarks/results/rd)")
     ap.add_argument("--child", nargs=3, metavar=("MESH", "CODEC", "BUDGETS"),
@@ -152,7 +157,10 @@ def main(argv=None) -> int:
         RESULTS = Path(args.results)
     if args.child:
         name, codec, budgets = args.child
-        runner = Runner(name, codec, args.samples, args.seed)
+        cap = {"none": 0, "default": None}.get(args.max_faces)
+        runner = Runner(name, codec, args.samples, args.seed,
+                        int(args.max_faces) if cap is None and args.max_faces != "default"
+                        else cap)
         mesh = {"vertices": runner.mesh.n_vertices, "faces": runner.mesh.n_faces}
         for b in budgets.split(","):
             try:
@@ -188,6 +196,7 @@ def main(argv=None) -> int:
             proc = subprocess.Popen(
                 [sys.executable, __file__, "--child", name, codec, ",".join(map(str, todo)),
                  "--samples", str(args.samples), "--seed", str(args.seed),
+                 "--max-faces", args.max_faces,
                  "--results", str(RESULTS)],
                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
             )
