@@ -10,16 +10,34 @@ decoder imports torch.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
-from nmc.bitstream.container import read_container, read_header
+from nmc.bitstream.container import read_container, read_container_prefix, read_header
+from nmc.bitstream.ids import CodecKind, SectionId
 from nmc.codecs.registry import by_kind
+from nmc.errors import ConfigError, TruncatedFileError
 from nmc.mesh.core import Mesh
 
-__all__ = ["decompress", "info"]
+__all__ = ["PartialDecode", "decompress", "decompress_partial", "info", "level_prefixes"]
 
 
-def decompress(data: bytes, level: int | None = None, *,
+@dataclass(frozen=True)
+class PartialDecode:
+    """What :func:`decompress_partial` made of a file or of a prefix of one."""
+
+    mesh: Mesh
+    level: int
+    """The subdivision level of ``mesh``."""
+    levels: int
+    """The file's finest level ``s`` (0 for Draco)."""
+    complete: bool
+    """False when the data was a truncated file."""
+    file_bytes: int
+    """Bytes given."""
+
+
+def decompress(data: bytes, level: int | None = None, *, partial: bool = False,
                activation_bits: int | None = None) -> Mesh:
     """Reconstruct the mesh stored in ``data``.
 
@@ -31,6 +49,11 @@ def decompress(data: bytes, level: int | None = None, *,
         Subdivision level to reconstruct, ``0 <= level <= s`` (default ``s``). A lower level gives
         the coarser mesh of the same hierarchy (progressive level of detail): its vertices are the
         first vertices of the full mesh, at the same displaced positions.
+    partial : bool
+        Accept a truncated file (a prefix of a progressive wavelet file, docs/format.md §3.5):
+        it decodes to the finest level whose coefficients are wholly present (at most
+        ``level``), see :func:`decompress_partial`. A complete file decodes as without it.
+        Without ``partial`` a truncated file is a ``TruncatedFileError``.
     activation_bits : int, optional
         Neural field only: quantize hidden activations dynamically to this many bits at decode
         (the paper's §3.5 option); None keeps float32 activations.
@@ -46,8 +69,78 @@ def decompress(data: bytes, level: int | None = None, *,
         ``NotAnNMCFileError``, ``UnsupportedVersionError``, ``TruncatedFileError``,
         ``ChecksumError`` or ``CorruptFileError`` for bad input; ``ConfigError`` for a bad level.
     """
+    if partial:
+        return decompress_partial(data, level, activation_bits=activation_bits).mesh
     c = read_container(data)
     return by_kind(c.header.codec).decode(c, level, activation_bits=activation_bits)
+
+
+def decompress_partial(data: bytes, level: int | None = None, *,
+                       activation_bits: int | None = None) -> PartialDecode:
+    """Decode a file or a prefix of one to the finest level it holds (progressive decoding).
+
+    Preamble, header and every complete section are CRC-checked as usual; of the section the
+    data ends inside (DISPLACEMENTS of a format-1.2 wavelet file) each level segment that is
+    wholly present is checked against its own CRC32 and decoded, and the finer levels'
+    coefficients are taken as 0 (docs/format.md §6.5). The level decoded is ``min(level, top)``
+    with ``top`` the finest complete level (``level`` None: ``top``).
+
+    Raises
+    ------
+    TruncatedFileError
+        The data is truncated and is not a format-1.2 wavelet file (neural and Draco files
+        have no partial levels), or it ends before the level-0 coefficients do.
+    ConfigError
+        ``level`` outside ``0..s``.
+    NMCError
+        As :func:`decompress` for anything corrupt.
+    """
+    c = read_container_prefix(data)
+    codec = by_kind(c.header.codec)
+    s = 0 if c.header.codec == CodecKind.DRACO else c.header.subdivisions
+    if level is not None and not 0 <= level <= s:
+        raise ConfigError(f"level must be in 0..{s} for this file, got {level}")
+    want = s if level is None else level
+    if c.complete:
+        mesh = codec.decode(c, want, activation_bits=activation_bits)
+        return PartialDecode(mesh, want, s, True, len(data))
+    if c.header.codec != CodecKind.WAVELET:
+        raise TruncatedFileError(
+            f"the file is truncated ({len(data)} bytes) and {codec.name} files have no partial "
+            "levels (only wavelet files decode from a prefix); get the whole file")
+    got = min(want, codec.prefix_level(c))
+    mesh = codec.decode(c, got, activation_bits=activation_bits)
+    return PartialDecode(mesh, got, s, False, len(data))
+
+
+def level_prefixes(data: bytes) -> list[int]:
+    """Bytes of the shortest prefix of a progressive file that decodes to each level 0..s.
+
+    ``data`` is a format-1.2 wavelet file, or a prefix of one that reaches past the level table
+    at the start of DISPLACEMENTS (a streaming viewer can read it from the first bytes and ask
+    for the rest level by level). The last entry is the file size.
+
+    Raises ConfigError for a file that is not progressive (another codec, format 1.0/1.1, or
+    DISPLACEMENTS stored before BASE_MESH).
+    """
+    c = read_container_prefix(data)
+    if c.header.codec != CodecKind.WAVELET or c.version <= (1, 1):
+        raise ConfigError("only wavelet files of format 1.2 have levels that decode from a prefix")
+    ids = [sec.id for sec in c.info.sections]
+    if SectionId.DISPLACEMENTS in ids:
+        i = ids.index(SectionId.DISPLACEMENTS)
+        offset = c.info.sections[i].offset
+        ok = SectionId.BASE_MESH in ids[:i]
+    else:
+        cut = c.truncated
+        if cut is None or cut.id != SectionId.DISPLACEMENTS:
+            raise ConfigError("the data ends before the wavelet coefficients begin; give more of "
+                              "the file")
+        offset = len(data) - len(cut.payload)
+        ok = SectionId.BASE_MESH in ids
+    if not ok:
+        raise ConfigError("this file stores DISPLACEMENTS before BASE_MESH: no prefix decodes")
+    return by_kind(CodecKind.WAVELET).level_extents(c, offset)
 
 
 def info(data: bytes) -> dict[str, Any]:

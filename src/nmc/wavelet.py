@@ -14,32 +14,37 @@ Components are taken in a frame: ``"normal"`` codes only the component along the
 ``"local"`` codes (normal, tangent, bitangent) with coarser tangential steps, ``"xyz"`` codes the
 global axes. Frames are computed from the decoded base mesh only, so encoder and decoder agree.
 
-Coefficient stream (docs/format.md §3.5; all little-endian), per context in the order level
-0..s, component 0..C-1::
+Coefficient stream (docs/format.md §3.5; all little-endian). Format 1.2 is progressive: a table of
+one ``(u32 size, u32 crc32)`` entry per level 0..s, then one independently terminated segment per
+level, coarse to fine, so any prefix that ends at a segment boundary decodes to that level
+(:func:`decode_coefficient_levels`; the missing finer coefficients are zero). A segment holds
+the level's context headers, component 0..C-1::
 
     u8   flags            bit 0: context is all zero (nothing of it is coded)
     u16  p0               P(q = 0) * 65536
     u16  ratio            geometric tail ratio r * 65536 for |q| >= 1
     u16  max_magnitude    largest |q| in the context
 
-followed (format 1.2) by one rANS stream of :mod:`nmc.coding.rangecoder` to the end of the
-payload holding, context by context, the magnitudes under the context's integer model
-(:func:`model_frequencies`, precision 16) and then the signs of its non-zero coefficients in
-vertex order (1 = negative) under the model (2^15, 2^15). Formats 1.0/1.1 have instead ``u32
+followed by one rANS stream of :mod:`nmc.coding.rangecoder` to the end of the segment holding,
+context by context, the magnitudes under the context's integer model (:func:`model_frequencies`,
+precision 16) and then the signs of its non-zero coefficients in vertex order (1 = negative)
+under the model (2^15, 2^15). Formats 1.0/1.1 have instead all context headers first, then ``u32
 n_words`` and that many u32 words of constriction 0.5's queue range coder under the float model
-of :func:`_model_probs` (p0 and ratio then in units of 1/65535); they are still decoded.
+of :func:`_model_probs` (p0 and ratio then in units of 1/65535); they are still decoded, and
+have no partial levels.
 """
 
 from __future__ import annotations
 
 import struct
+import zlib
 from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
 
 from nmc.coding.rangecoder import RansDecoder, RansEncoder, quantize_counts
-from nmc.errors import ConfigError, CorruptFileError, MeshError
+from nmc.errors import ChecksumError, ConfigError, CorruptFileError, MeshError
 from nmc.subdivide import SCHEMES, Subdivision, numba_kernel
 
 FRAMES = ("normal", "local", "xyz")
@@ -270,22 +275,113 @@ def _contexts(q: np.ndarray, level_sizes: tuple[int, ...]):
             yield lev, c, q[bounds[lev]:bounds[lev + 1], c]
 
 
-def encode_coefficients(q: np.ndarray, level_sizes: tuple[int, ...]) -> bytes:
-    """Range-code quantized coefficients (N, C) int, context per (level, component).
+#: One entry of the level table of format 1.2: segment size, CRC32 of the segment.
+_LEVEL = struct.Struct("<II")
 
-    The format-1.2 stream of the module docstring (rANS of :mod:`nmc.coding.rangecoder`).
-    """
-    q = np.asarray(q, dtype=np.int64)
+
+def _encode_level(x: np.ndarray) -> bytes:
+    """One level's segment: context headers, then its rANS stream; ``x`` is (n, C) int64."""
     header = bytearray()
     enc = RansEncoder()
-    for _, _, x in _contexts(q, level_sizes):
-        flags, p0, ratio, max_mag = _context_params(x, 65536)
+    for c in range(x.shape[1]):
+        flags, p0, ratio, max_mag = _context_params(x[:, c], 65536)
         header += _CTX.pack(flags, p0, ratio, max_mag)
         if flags & 1:
             continue
-        enc.encode(np.abs(x), model_frequencies(p0, ratio, max_mag), COEFF_PRECISION)
-        enc.encode((x[x != 0] < 0).astype(np.int64), _SIGN_FREQ, COEFF_PRECISION)
+        enc.encode(np.abs(x[:, c]), model_frequencies(p0, ratio, max_mag), COEFF_PRECISION)
+        enc.encode((x[x[:, c] != 0, c] < 0).astype(np.int64), _SIGN_FREQ, COEFF_PRECISION)
     return bytes(header) + enc.finish()
+
+
+def encode_coefficients(q: np.ndarray, level_sizes: tuple[int, ...]) -> bytes:
+    """Range-code quantized coefficients (N, C) int, context per (level, component).
+
+    The format-1.2 stream of the module docstring: the level table, then one segment per level.
+    """
+    q = np.asarray(q, dtype=np.int64)
+    bounds = (0, *level_sizes)
+    segments = [_encode_level(q[bounds[lev]:bounds[lev + 1]]) for lev in range(len(level_sizes))]
+    table = b"".join(_LEVEL.pack(len(seg), zlib.crc32(seg) & 0xFFFFFFFF) for seg in segments)
+    return table + b"".join(segments)
+
+
+def level_table(data: bytes | memoryview, levels: int) -> list[tuple[int, int, int]]:
+    """(offset, size, crc32) of each level's segment in a format-1.2 stream (or a prefix of one).
+
+    ``levels`` is s + 1; offsets count from the start of ``data``. Raises CorruptFileError when
+    ``data`` is shorter than the table.
+    """
+    head = _LEVEL.size * levels
+    if len(data) < head:
+        raise CorruptFileError(f"the wavelet coefficient stream ends inside its level table "
+                               f"({len(data)} of {head} bytes)")
+    out, pos = [], head
+    for lev in range(levels):
+        size, crc = _LEVEL.unpack_from(data, _LEVEL.size * lev)
+        out.append((pos, size, crc))
+        pos += size
+    return out
+
+
+def _decode_level(seg: bytes, n: int, components: int, lev: int) -> np.ndarray:
+    """The (n, C) coefficients of one verified level segment."""
+    what = f"the wavelet coefficients of level {lev}"
+    head = _CTX.size * components
+    if len(seg) < head:
+        raise CorruptFileError(f"{what}: the segment is shorter than its context headers")
+    dec = RansDecoder(memoryview(seg)[head:], what)
+    x = np.zeros((n, components), dtype=np.int64)
+    for c in range(components):
+        flags, p0, ratio, max_mag = _CTX.unpack_from(seg, c * _CTX.size)
+        if flags & 1:
+            continue
+        if max_mag == 0:
+            raise CorruptFileError("a wavelet context claims data but has magnitude 0")
+        mag = dec.decode(n, model_frequencies(p0, ratio, max_mag), COEFF_PRECISION)
+        nz = np.flatnonzero(mag)
+        neg = dec.decode(len(nz), _SIGN_FREQ, COEFF_PRECISION).astype(bool)
+        val = mag.astype(np.int64)
+        val[nz[neg]] *= -1
+        x[:, c] = val
+    dec.finish()
+    return x
+
+
+def decode_coefficient_levels(data: bytes | memoryview, level_sizes: tuple[int, ...],
+                              components: int) -> tuple[np.ndarray, int]:
+    """Decode the complete level segments of a format-1.2 stream or of a prefix of one.
+
+    Returns
+    -------
+    q : (N, C) int64
+        Coefficients of levels ``0..top``; those of the finer levels are 0.
+    top : int
+        The last level whose segment is wholly present (-1: none is).
+
+    Raises CorruptFileError (ChecksumError for a segment whose CRC32 does not match) for a
+    segment that is present but bad, and when ``data`` extends past the last segment.
+    """
+
+    table = level_table(data, len(level_sizes))
+    q = np.zeros((level_sizes[-1], components), dtype=np.int64)
+    bounds = (0, *level_sizes)
+    top = -1
+    for lev, (pos, size, crc) in enumerate(table):
+        if pos + size > len(data):
+            return q, top
+        seg = bytes(data[pos:pos + size])
+        got = zlib.crc32(seg) & 0xFFFFFFFF
+        if got != crc:
+            raise ChecksumError(f"the wavelet coefficients of level {lev} fail their CRC32 "
+                                f"(stored {crc:#010x}, computed {got:#010x}): the file is corrupt")
+        q[bounds[lev]:bounds[lev + 1]] = _decode_level(seg, bounds[lev + 1] - bounds[lev],
+                                                       components, lev)
+        top = lev
+    end = table[-1][0] + table[-1][1]
+    if len(data) != end:
+        raise CorruptFileError(f"the wavelet coefficient stream has {len(data) - end} bytes "
+                               "after its last level")
+    return q, top
 
 
 def encode_coefficients_constriction(q: np.ndarray, level_sizes: tuple[int, ...]) -> bytes:
@@ -318,33 +414,20 @@ def decode_coefficients(data: bytes, level_sizes: tuple[int, ...], components: i
                         version: tuple[int, int] = (1, 2)) -> np.ndarray:
     """Inverse of :func:`encode_coefficients`; raises CorruptFileError on malformed data.
 
-    ``version`` is the file's format version: up to 1.1 the stream is constriction's.
+    Every level must be present (a prefix is :func:`decode_coefficient_levels`'s). ``version``
+    is the file's format version: up to 1.1 the stream is constriction's.
     """
-    n_ctx = len(level_sizes) * components
-    head = _CTX.size * n_ctx
-    if len(data) < head:
-        raise CorruptFileError("the wavelet coefficient stream is shorter than its header")
-    ctx = [_CTX.unpack_from(data, i * _CTX.size) for i in range(n_ctx)]
     if tuple(version) <= (1, 1):
+        n_ctx = len(level_sizes) * components
+        head = _CTX.size * n_ctx
+        if len(data) < head:
+            raise CorruptFileError("the wavelet coefficient stream is shorter than its header")
+        ctx = [_CTX.unpack_from(data, i * _CTX.size) for i in range(n_ctx)]
         return _decode_coefficients_constriction(data, head, ctx, level_sizes, components)
-    dec = RansDecoder(memoryview(data)[head:], "the wavelet coefficient stream")
-    q = np.zeros((level_sizes[-1], components), dtype=np.int64)
-    bounds = (0, *level_sizes)
-    for lev in range(len(level_sizes)):
-        n = bounds[lev + 1] - bounds[lev]
-        for c in range(components):
-            flags, p0, ratio, max_mag = ctx[lev * components + c]
-            if flags & 1:
-                continue
-            if max_mag == 0:
-                raise CorruptFileError("a wavelet context claims data but has magnitude 0")
-            mag = dec.decode(n, model_frequencies(p0, ratio, max_mag), COEFF_PRECISION)
-            nz = np.flatnonzero(mag)
-            neg = dec.decode(len(nz), _SIGN_FREQ, COEFF_PRECISION).astype(bool)
-            val = mag.astype(np.int64)
-            val[nz[neg]] *= -1
-            q[bounds[lev]:bounds[lev + 1], c] = val
-    dec.finish()
+    q, top = decode_coefficient_levels(data, level_sizes, components)
+    if top != len(level_sizes) - 1:
+        raise CorruptFileError(f"the wavelet coefficient stream is truncated: level {top + 1} "
+                               f"of 0..{len(level_sizes) - 1} is incomplete")
     return q
 
 
@@ -459,6 +542,19 @@ def decode_displacements(data: bytes, sub: Subdivision, cfg: WaveletConfig,
     """
     q = decode_coefficients(data, sub.level_sizes, cfg.components, version)
     return reconstruct(q, sub, cfg)
+
+
+def decode_displacements_prefix(data: bytes | memoryview, sub: Subdivision,
+                                cfg: WaveletConfig) -> tuple[np.ndarray, int]:
+    """Displacements (N, 3) from a format-1.2 stream or a prefix of one, and its top level.
+
+    The coefficients of the levels whose segments are missing are taken as 0; the inverse
+    lifting then leaves the coarser vertices unchanged, so the first ``level_sizes[top]`` rows
+    are the level-``top`` reconstruction (docs/format.md §6.5). ``top`` is -1 when not even
+    level 0 is complete (the displacements are then meaningless).
+    """
+    q, top = decode_coefficient_levels(data, sub.level_sizes, cfg.components)
+    return reconstruct(q, sub, cfg), top
 
 
 # --- numba kernels (compiled on first use; float expressions in the numpy formulation's order) ----

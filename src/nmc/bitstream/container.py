@@ -61,6 +61,7 @@ __all__ = [
     "metadata_to_bytes",
     "pack_raw_mesh",
     "read_container",
+    "read_container_prefix",
     "read_header",
     "unpack_raw_mesh",
     "write_container",
@@ -380,6 +381,12 @@ class Container:
 
     info: ContainerInfo
     sections: tuple[Section, ...]
+    complete: bool = True
+    """False only from :func:`read_container_prefix` of a file that ends before its last
+    section does; ``sections`` then holds the complete sections before the cut."""
+    truncated: Section | None = None
+    """With ``complete`` False: the section whose payload the file ends inside, with the bytes
+    that are present (not CRC-checked); None when the file ends at or inside a framing."""
 
     @property
     def header(self) -> Header:
@@ -458,7 +465,8 @@ def write_container(
     return out.getvalue()
 
 
-def _parse(data: bytes | bytearray | memoryview, verify: bool) -> tuple[ContainerInfo, list]:
+def _parse(data: bytes | bytearray | memoryview, verify: bool,
+           partial: bool = False) -> tuple[ContainerInfo, list, bool, Section | None]:
     mv = memoryview(data).cast("B")
     n = len(mv)
     if n < len(MAGIC):
@@ -501,12 +509,20 @@ def _parse(data: bytes | bytearray | memoryview, verify: bool) -> tuple[Containe
     payloads: list[memoryview] = []
     seen: set[int] = set()
     for i in range(nsec):
+        if partial and pos + SECTION_FRAMING_SIZE > n:  # ends inside (or before) a framing
+            info = ContainerInfo((major, minor), header, hsize, tuple(infos), n)
+            return info, payloads, False, None
         if pos + SECTION_FRAMING_SIZE > n:
             raise TruncatedFileError(
                 f"file ends inside the framing of section {i + 1} of {nsec} (offset {pos})"
             )
         sid, size, scrc = _FRAMING.unpack(mv[pos : pos + SECTION_FRAMING_SIZE])
         pos += SECTION_FRAMING_SIZE
+        if partial and size > n - pos:
+            if sid in seen:
+                raise CorruptFileError(f"section id {sid} occurs twice")
+            info = ContainerInfo((major, minor), header, hsize, tuple(infos), n)
+            return info, payloads, False, Section(_section_id(sid), bytes(mv[pos:]))
         if size > n - pos:
             raise TruncatedFileError(
                 f"section {_section_name(_section_id(sid))} announces {size} bytes but only "
@@ -531,7 +547,7 @@ def _parse(data: bytes | bytearray | memoryview, verify: bool) -> tuple[Containe
             f"{n - pos} trailing bytes after the last section: the file is corrupt"
         )
     info = ContainerInfo((major, minor), header, hsize, tuple(infos), n)
-    return info, payloads
+    return info, payloads, True, None
 
 
 def read_header(data: bytes | bytearray | memoryview) -> ContainerInfo:
@@ -542,7 +558,7 @@ def read_header(data: bytes | bytearray | memoryview) -> ContainerInfo:
     NotAnNMCFileError, UnsupportedVersionError, TruncatedFileError, ChecksumError (header CRC),
     CorruptFileError
     """
-    info, _ = _parse(data, verify=False)
+    info, _, _, _ = _parse(data, verify=False)
     return info
 
 
@@ -554,9 +570,23 @@ def read_container(data: bytes | bytearray | memoryview) -> Container:
     NotAnNMCFileError, UnsupportedVersionError, TruncatedFileError, ChecksumError,
     CorruptFileError
     """
-    info, payloads = _parse(data, verify=True)
+    info, payloads, _, _ = _parse(data, verify=True)
     secs = tuple(Section(s.id, bytes(p)) for s, p in zip(info.sections, payloads, strict=True))
     return Container(info, secs)
+
+
+def read_container_prefix(data: bytes | bytearray | memoryview) -> Container:
+    """Read a ``.nmc`` file that may have been cut short (progressive decoding, §3.5).
+
+    Preamble and header block must be complete and pass their CRC32; every section that is
+    wholly present is CRC-checked as in :func:`read_container`. The section the data ends inside
+    is returned as :attr:`Container.truncated` (payload prefix, unchecked), the sections after
+    it are absent and :attr:`Container.complete` is False. A complete file reads exactly as with
+    :func:`read_container`; trailing bytes after the last section are still *corrupt*.
+    """
+    info, payloads, complete, cut = _parse(data, verify=True, partial=True)
+    secs = tuple(Section(s.id, bytes(p)) for s, p in zip(info.sections, payloads, strict=True))
+    return Container(info, secs, complete, cut)
 
 
 # --- small payload helpers ---------------------------------------------------------------------

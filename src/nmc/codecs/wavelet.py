@@ -8,6 +8,10 @@ Encoder::
 
 Every parameter of :class:`nmc.wavelet.WaveletConfig` goes in the header (:class:`WaveletFields`);
 the decoder inverts the transform on the subdivided decoded base mesh.
+
+Format-1.2 files are progressive by prefix (docs/format.md §3.5, §6.5): BASE_MESH comes first and
+DISPLACEMENTS last, its coefficients one CRC-checked segment per level, coarse to fine, so a
+file cut after the segment of level L decodes to level L (:meth:`WaveletCodec.prefix_level`).
 """
 
 from __future__ import annotations
@@ -29,7 +33,7 @@ from nmc.codecs.surface import (
     base_header,
     remesh_params,
 )
-from nmc.errors import ConfigError, CorruptFileError
+from nmc.errors import ConfigError, CorruptFileError, TruncatedFileError
 from nmc.subdivide import Subdivision
 from nmc.wavelet import WaveletConfig
 
@@ -128,10 +132,70 @@ class WaveletCodec(SurfaceCodec):
 
     def displacements(self, container: Container, fields: WaveletFields, sub: Subdivision,
                       n: int, activation_bits: int | None) -> np.ndarray:
-        from nmc.wavelet import decode_displacements
+        from nmc.wavelet import decode_displacements, decode_displacements_prefix
 
-        return decode_displacements(container.section(SectionId.DISPLACEMENTS), sub,
-                                    fields.config(), container.version)[:n]
+        if container.complete:
+            return decode_displacements(container.section(SectionId.DISPLACEMENTS), sub,
+                                        fields.config(), container.version)[:n]
+        d, top = decode_displacements_prefix(self._prefix(container), sub, fields.config())
+        if n > sub.level_sizes[max(top, 0)] or top < 0:
+            raise TruncatedFileError(f"the truncated file holds the coefficients of levels "
+                                     f"0..{top} only; {n} vertices were asked for")
+        return d[:n]
+
+    def _prefix(self, container: Container) -> bytes:
+        """The DISPLACEMENTS bytes present in a truncated container (TruncatedFileError if none)."""
+        n = container.info.file_size
+        if container.version <= (1, 1):
+            raise TruncatedFileError(
+                f"the file is truncated ({n} bytes) and is of format "
+                f"{'.'.join(map(str, container.version))}, whose wavelet coefficients have no "
+                "partial levels (format 1.2 files have); get the whole file")
+        if not container.has(SectionId.BASE_MESH):
+            raise TruncatedFileError(f"the file is truncated ({n} bytes) before its base mesh "
+                                     "ends: no level can be decoded; get more of the file")
+        if container.has(SectionId.DISPLACEMENTS):  # the cut lies in a later section
+            return container.section(SectionId.DISPLACEMENTS)
+        cut = container.truncated
+        if cut is None or cut.id != SectionId.DISPLACEMENTS:
+            raise TruncatedFileError(f"the file is truncated ({n} bytes) before its wavelet "
+                                     "coefficients begin: no level can be decoded; get more of "
+                                     "the file")
+        return cut.payload
+
+    def prefix_level(self, container: Container) -> int:
+        """The finest level whose coefficients a truncated container holds completely.
+
+        Reads the level table only (the segments' CRCs are checked when they are decoded).
+        Raises TruncatedFileError when not even level 0 is complete.
+        """
+        from nmc.wavelet import level_table
+
+        data = self._prefix(container)
+        s = container.header.subdivisions
+        try:
+            table = level_table(data, s + 1)
+        except CorruptFileError:
+            table = []
+        top = sum(1 for pos, size, _ in table if pos + size <= len(data)) - 1
+        if top < 0:
+            raise TruncatedFileError(
+                f"the file is truncated ({container.info.file_size} bytes) before the "
+                "coefficients of level 0 end: no level can be decoded; get more of the file")
+        return top
+
+    def level_extents(self, container: Container, offset: int) -> list[int]:
+        """File bytes up to the end of each level's segment, levels 0..s.
+
+        ``offset``: where the DISPLACEMENTS payload starts in the file. A prefix of that many
+        bytes decodes to the level with :func:`nmc.decode.decompress` (``partial=True``).
+        """
+        from nmc.wavelet import level_table
+
+        data = (container.section(SectionId.DISPLACEMENTS) if container.complete
+                else self._prefix(container))
+        table = level_table(data, container.header.subdivisions + 1)
+        return [offset + pos + size for pos, size, _ in table]
 
     def info(self, header: Header) -> dict[str, Any]:
         return {"wavelet": asdict(self.header_fields(header).config())}
