@@ -241,7 +241,7 @@ def cmd_decompress(args: argparse.Namespace) -> int:
     out = args.outs.claim(args.output, force=args.force, inputs=[args.input], mesh=True,
                           stdout_format=args.format)
     name, data = read_input(args.input, args.outs)
-    if args.level is not None:
+    if args.level is not None and not args.partial:  # (decompress_partial checks it itself)
         from nmc.decode import info
 
         d = decode_named(name, data, info)
@@ -249,8 +249,18 @@ def cmd_decompress(args: argparse.Namespace) -> int:
         if args.level > top:
             raise ConfigError(f"--level must be between 0 and {top} for {name} ({d['codec']}, "
                               f"{d['subdivisions']} subdivisions), got {args.level}")
-    mesh = decode_named(name, data, decompress, level=args.level,
-                   activation_bits=args.activation_bits)
+    if args.partial:  # a truncated progressive file decodes to its finest complete level
+        from nmc.decode import decompress_partial
+
+        res = decode_named(name, data, decompress_partial, level=args.level,
+                           activation_bits=args.activation_bits)
+        mesh = res.mesh
+        if not res.complete:
+            print(f"{name}: truncated ({res.file_bytes} bytes); decoded level {res.level} of "
+                  f"0..{res.levels}", file=sys.stderr)
+    else:
+        mesh = decode_named(name, data, decompress, level=args.level,
+                            activation_bits=args.activation_bits)
     where = args.outs.write_mesh(out, mesh, args.format)
     _say(args, f"wrote {where} ({mesh.n_vertices} vertices, {mesh.n_faces} faces)",
          out.path is None)
@@ -511,6 +521,9 @@ def build_parser() -> argparse.ArgumentParser:
                          "with --format)")
     sp.add_argument("--level", type=int, default=None,
                     help="subdivision level to decode, 0..s (default: s, the finest)")
+    sp.add_argument("--partial", action="store_true",
+                    help="accept a truncated wavelet file: decode the finest level it holds "
+                         "completely (at most --level) and name it on stderr")
     sp.add_argument("--activation-bits", type=int, default=None,
                     help="neural: quantize activations to this many bits (2-16) at decode "
                          "(default: off, float32 activations)")

@@ -71,7 +71,12 @@ def decompress(data: bytes, level: int | None = None, *, partial: bool = False,
     """
     if partial:
         return decompress_partial(data, level, activation_bits=activation_bits).mesh
-    c = read_container(data)
+    try:
+        c = read_container(data)
+    except TruncatedFileError as e:
+        raise TruncatedFileError(f"{e} (a truncated wavelet file of format 1.2 decodes to its "
+                                 "complete levels with partial=True, nmc decompress --partial)"
+                                 ) from None
     return by_kind(c.header.codec).decode(c, level, activation_bits=activation_bits)
 
 
