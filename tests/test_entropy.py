@@ -6,6 +6,7 @@ from __future__ import annotations
 import heapq
 import struct
 import sys
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -404,23 +405,27 @@ def test_wavelet_stream_matches_reference_and_old_streams_decode():
 
     q, sizes = _coefficients()
     data = encode_coefficients(q, sizes)
-    head = 7 * len(sizes) * 3
-    chunks = []
-    bounds = (0, *sizes)
-    for i in range(len(sizes) * 3):
-        flags, p0, ratio, mx = struct.unpack_from("<BHHH", data, 7 * i)
-        lev, c = divmod(i, 3)
-        x = q[bounds[lev]:bounds[lev + 1], c]
-        if flags & 1:
-            assert not x.any()
-            continue
-        chunks.append((np.abs(x).tolist(), _ref_model(p0, ratio, mx), 16))
-        chunks.append(((x[x != 0] < 0).astype(int).tolist(), [1 << 15, 1 << 15], 16))
-    assert data[head:] == _ref_encode(chunks)
+    bounds, pos = (0, *sizes), 8 * len(sizes)  # level table, then one segment per level
+    for lev in range(len(sizes)):
+        size, crc = struct.unpack_from("<II", data, 8 * lev)
+        seg, pos, chunks = data[pos:pos + size], pos + size, []
+        assert zlib.crc32(seg) == crc
+        for c in range(3):
+            flags, p0, ratio, mx = struct.unpack_from("<BHHH", seg, 7 * c)
+            x = q[bounds[lev]:bounds[lev + 1], c]
+            if flags & 1:
+                assert not x.any()
+                continue
+            chunks.append((np.abs(x).tolist(), _ref_model(p0, ratio, mx), 16))
+            chunks.append(((x[x != 0] < 0).astype(int).tolist(), [1 << 15, 1 << 15], 16))
+        assert seg[21:] == _ref_encode(chunks)
+    assert pos == len(data)
+    head = 0
     assert np.array_equal(decode_coefficients(data, sizes, 3), q)
     old = encode_coefficients_constriction(q, sizes)
     assert np.array_equal(decode_coefficients(old, sizes, 3, version=(1, 1)), q)
-    assert len(data) <= len(old) * 1.01 + 8
+    # the level table and one 4-byte rANS termination per extra level are the progressive cost
+    assert len(data) - 8 * len(sizes) <= len(old) * 1.01 + 8 + 4 * (len(sizes) - 1)
     for cut in range(head, len(data), 5):
         with pytest.raises(CorruptFileError):
             decode_coefficients(data[:cut], sizes, 3)

@@ -19,9 +19,13 @@ Kinds (all from one procedural bumpy torus, deterministic):
 With format 1.1 current, the 1.0 file ``wavelet_raw_1_0.nmc`` was made as a 1.0 writer made it:
 the 1.1 raw-base wavelet file without the ``w.sub`` entry and with version byte 1.0.
 
+Format 1.2 changed before its release (the DISPLACEMENTS layout became progressive by level);
+its wavelet files were then remade: remove their entries from ``expected.json`` and run with
+``--only wavelet``.
+
 Usage::
 
-    PYTHONPATH=src python tests/golden/make_golden.py [--out tests/golden]
+    PYTHONPATH=src python tests/golden/make_golden.py [--out tests/golden] [--only wavelet]
 """
 
 from __future__ import annotations
@@ -97,28 +101,34 @@ def with_version(data: bytes, minor: int) -> bytes:
     return bytes(b)
 
 
-def build() -> dict[str, bytes]:
+def build(only: str = "") -> dict[str, bytes]:
+    """The golden files of the current version (``only``: just the kinds starting with it)."""
     from nmc.bitstream.container import FORMAT_VERSION, Header, read_container, write_container
     from nmc.bitstream.ids import SectionId
+    from nmc.codecs.draco import encode_draco
+    from nmc.codecs.wavelet import WaveletParams, encode_wavelet
     from nmc.coding.entropy import decode_symbols, encode_symbols
     from nmc.mesh.core import Mesh
     from nmc.rate import CompressConfig, compress
+    from nmc.remesh import Remesher
     from nmc.wavelet import WaveletConfig
 
-    codec = _codec()
     v, f = bumpy_torus()
     mesh = Mesh(v, f)
-    rem = codec.Remesher(mesh)
+    rem = Remesher(mesh)
     out: dict[str, bytes] = {}
 
     def wavelet(scheme: str, base: str) -> bytes:
-        p = codec.WaveletParams(coarse_vertices=150, subdivisions=2, base_coding=base,
-                                base_bits=11, wavelet=WaveletConfig(step=2e-3, scheme=scheme))
-        return codec.encode_wavelet(rem, p, decode=False).data
+        p = WaveletParams(coarse_vertices=150, subdivisions=2, base_coding=base,
+                          base_bits=11, wavelet=WaveletConfig(step=2e-3, scheme=scheme))
+        return encode_wavelet(rem, p, decode=False).data
 
     tag = "_{}_{}.nmc".format(*FORMAT_VERSION)
     out["wavelet_loop" + tag] = wavelet("loop", "draco")
     out["wavelet_midpoint" + tag] = wavelet("midpoint", "draco")
+    if only.startswith("wavelet"):  # the wavelet kinds need no training
+        out["wavelet_raw" + tag] = wavelet("midpoint", "raw")
+        return {k: d for k, d in out.items() if k.startswith(only)}
 
     cfg = CompressConfig(codec="neural", preset="smoke", epochs=6, device="cpu", seed=0,
                          threads=1, progress=False, weight_bits=6)
@@ -130,7 +140,7 @@ def build() -> dict[str, bytes]:
             for s in c.sections]
     out["neural_huffman" + tag] = write_container(c.header, secs)
 
-    out["draco" + tag] = codec.encode_draco(mesh, 6000, search_samples=5000).data
+    out["draco" + tag] = encode_draco(mesh, 6000, search_samples=5000).data
 
     raw_data = wavelet("midpoint", "raw")
     if FORMAT_VERSION != (1, 1):
@@ -148,13 +158,15 @@ def build() -> dict[str, bytes]:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=HERE)
+    ap.add_argument("--only", default="", help="build only the kinds whose file name starts "
+                    "with this (e.g. wavelet)")
     args = ap.parse_args(argv)
     from nmc.bitstream.container import read_header
 
     codec = _codec()
     path = args.out / "expected.json"
     expected = json.loads(path.read_text()) if path.exists() else {}
-    for name, data in build().items():
+    for name, data in build(args.only).items():
         if name in expected:
             print(f"{name}: kept (already frozen)", file=sys.stderr)
             continue

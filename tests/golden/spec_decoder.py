@@ -3,7 +3,7 @@
 It checks that the specification is complete: ``tests/test_golden.py`` decodes the golden files
 with it and compares with the reference decoder's frozen output. Plain Python integers for the
 bitstreams (§1–§4), numpy for the geometry (§5–§7) in the order the text prescribes. Format 1.2
-codings only (RANGE32 and the rANS coefficient stream; HUFFMAN; raw and Draco base meshes);
+codings only (RANGE32 and the progressive rANS coefficient stream, also from a prefix; HUFFMAN; raw and Draco base meshes);
 seam closing (§8.2) is not implemented.
 """
 
@@ -60,11 +60,17 @@ class Reader:
 # --- §2 container ------------------------------------------------------------------------------
 
 
-def parse_file(data: bytes) -> tuple[tuple[int, int], dict, dict[int, bytes]]:
+def parse_file(data: bytes, partial: bool = False):
+    """§2 (and the section loop of §8.1's DecodePartial with ``partial``).
+
+    Returns (version, header, complete sections, truncated section (id, bytes) or None); without
+    ``partial`` the last is always None.
+    """
     need(data[:4] == b"NMC\x00", "magic")
     _, major, minor, flags, hsize, nsec, hcrc = struct.unpack_from("<4sBBHIHI", data)
     need(major == 1 and flags == 0, "version/flags")
     block = data[18:18 + hsize]
+    need(len(block) == hsize, "truncated header")
     need(zlib.crc32(block, zlib.crc32(data[:14])) == hcrc, "header CRC")
     r = Reader(block)
     h = {}
@@ -81,14 +87,18 @@ def parse_file(data: bytes) -> tuple[tuple[int, int], dict, dict[int, bytes]]:
     h["extra"] = extra
     pos, sections = 18 + hsize, {}
     for _ in range(nsec):
+        if partial and pos + 10 > len(data):
+            return (major, minor), h, sections, (None, b"")
         sid, size, crc = struct.unpack_from("<HII", data, pos)
         payload = data[pos + 10:pos + 10 + size]
+        if partial and len(payload) < size:
+            return (major, minor), h, sections, (sid, payload)
         need(len(payload) == size, "truncated")
         need(zlib.crc32(payload, zlib.crc32(data[pos:pos + 6])) == crc, "section CRC")
         sections[sid] = payload
         pos += 10 + size
     need(pos == len(data), "trailing bytes")
-    return (major, minor), h, sections
+    return (major, minor), h, sections, None
 
 
 # --- §4 entropy streams ------------------------------------------------------------------------
@@ -350,26 +360,41 @@ def magnitude_model(p0: int, ratio: int, max_mag: int) -> list[int]:
     return [f0, *frequencies(g, t - f0)]
 
 
-def wavelet(h: dict, payload: bytes, p: np.ndarray, faces, sizes, parents) -> np.ndarray:
-    x = h["extra"]
-    comps = 1 if x["w.frame"] == 0 else 3
+def wavelet_coefficients(h: dict, payload: bytes, sizes) -> tuple[np.ndarray, int]:
+    """§3.5, format 1.2: q (N, C) with the missing levels 0, and the last complete level T."""
+    comps = 1 if h["extra"]["w.frame"] == 0 else 3
     s = len(sizes) - 1
     q = np.zeros((sizes[-1], comps), dtype=np.int64)
-    head = 7 * (s + 1) * comps
-    ctx = [struct.unpack_from("<BHHH", payload, 7 * i) for i in range((s + 1) * comps)]
-    dec = RansDecoder(payload[head:])
-    bounds = [0, *sizes]
-    for lev in range(s + 1):
+    need(len(payload) >= 8 * (s + 1), "level table")
+    table = [struct.unpack_from("<II", payload, 8 * lev) for lev in range(s + 1)]
+    bounds, o, top = [0, *sizes], 8 * (s + 1), -1
+    for lev, (size, crc) in enumerate(table):
+        seg = payload[o:o + size]
+        if len(seg) < size:
+            return q, top
+        need(zlib.crc32(seg) == crc, f"CRC of level {lev}")
+        need(len(seg) >= 7 * comps, "context headers")
+        dec = RansDecoder(seg[7 * comps:])
+        n = bounds[lev + 1] - bounds[lev]
         for c in range(comps):
-            flags, p0, ratio, mx = ctx[lev * comps + c]
+            flags, p0, ratio, mx = struct.unpack_from("<BHHH", seg, 7 * c)
             if flags & 1:
                 continue
             need(1 <= mx, "max magnitude")
-            n = bounds[lev + 1] - bounds[lev]
             mag = dec.decode(n, magnitude_model(p0, ratio, mx), 16)
             signs = iter(dec.decode(sum(1 for m in mag if m), [32768, 32768], 16))
             q[bounds[lev]:bounds[lev + 1], c] = [-m if m and next(signs) else m for m in mag]
-    dec.finish()
+        dec.finish()
+        o, top = o + size, lev
+    need(o == len(payload), "DISPLACEMENTS trailing bytes")
+    return q, top
+
+
+def wavelet(h: dict, q: np.ndarray, p: np.ndarray, faces, sizes, parents) -> np.ndarray:
+    """§6: displacements of every vertex from the coefficients ``q`` (N, C)."""
+    x = h["extra"]
+    comps = q.shape[1]
+    s = len(sizes) - 1
     step = np.array([[(x["w.step"] * math.pow(x["w.lf"], lev))
                       * (x["w.tf"] if (x["w.frame"] == 1 and c >= 1) else 1.0)
                       for c in range(comps)] for lev in range(s + 1)])
@@ -458,17 +483,30 @@ def neural(h: dict, sections: dict[int, bytes], p: np.ndarray, faces: np.ndarray
     return out.astype(np.float64) * x["f.o"]
 
 
-def decode(data: bytes) -> tuple[np.ndarray, np.ndarray]:
-    """Vertices (input units) and faces of a format-1.2 file without seams."""
-    version, h, sec = parse_file(data)
+def decode(data: bytes, partial: bool = False):
+    """Vertices (input units) and faces of a format-1.2 file without seams.
+
+    ``partial`` (§8.1 DecodePartial): ``data`` may be a prefix of a wavelet file; returns
+    (vertices, faces, level) of the finest complete level.
+    """
+    version, h, sec, cut = parse_file(data, partial)
     need(version == (1, 2) and h["extra"].get("seams", 0) != 1, "scope of this decoder")
+    need(cut is None or (h["codec"] == 2 and 1 in sec and cut[0] in (5, None)), "no partial")
     if h["codec"] == 3:
         return base_mesh(sec[1], 1)
     v, f = base_mesh(sec[1], h["bmc"])
     loop = h["codec"] == 2 and h["extra"].get("w.sub", 0) == 1
     p, faces, sizes, parents = subdivide(v, f, h["s"], loop)
+    level = h["s"]
     if h["codec"] == 1:
         d = neural(h, sec, p, faces)
     else:
-        d = wavelet(h, sec[5], p, faces, sizes, parents)
-    return (p + d) / h["scale"] + np.array(h["center"]), faces
+        q, top = wavelet_coefficients(h, sec[5] if 5 in sec else cut[1], sizes)
+        need(top == h["s"] or (cut is not None and top >= 0), "levels missing")
+        d = wavelet(h, q, p, faces, sizes, parents)
+        if top < h["s"]:
+            level = top
+            n = sizes[level]
+            p, d, faces = p[:n], d[:n], subdivide(v, f, level, loop)[1]
+    out = (p + d) / h["scale"] + np.array(h["center"]), faces
+    return (*out, level) if partial else out
