@@ -106,3 +106,29 @@ def test_decoder_written_from_the_spec_agrees(name):
     tol = (1e-6 if name.startswith("neural") else 1e-9) * exp["bbox_diagonal"]
     err = np.abs(v[exp["probe_index"]] - np.array(exp["probe_vertices"])).max()
     assert err <= tol
+
+
+@pytest.mark.parametrize("name", sorted(n for n in EXPECTED
+                                        if n.startswith("wavelet") and n.endswith("_1_2.nmc")))
+def test_level_prefixes_of_golden_files_decode_as_the_spec_says(name):
+    """Each prefix B_L (docs/format.md §3.5) decodes to level L, in the reference decoder and in
+    the decoder written from the specification (§8.1 DecodePartial); one byte less gives L - 1."""
+    from nmc.decode import decompress_partial, level_prefixes
+    from nmc.errors import TruncatedFileError
+
+    data = (GOLDEN / name).read_bytes()
+    spec = _spec_decoder()
+    tol = 1e-9 * EXPECTED[name]["bbox_diagonal"]
+    pre = level_prefixes(data)
+    assert pre[-1] == len(data) and len(pre) == data[19] + 1
+    for lev, n in enumerate(pre):
+        got = decompress_partial(data[:n])
+        v, f, spec_level = spec.decode(data[:n], partial=True)
+        assert got.level == spec_level == lev
+        assert np.array_equal(got.mesh.faces, f)
+        assert np.abs(got.mesh.vertices - v).max() <= tol
+        if lev:
+            assert decompress_partial(data[:n - 1]).level == lev - 1
+        else:
+            with pytest.raises(TruncatedFileError):
+                decompress_partial(data[:n - 1])
