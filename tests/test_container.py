@@ -30,6 +30,8 @@ from nmc.bitstream import (
     write_container,
 )
 from nmc.bitstream.container import (
+    SECTION_FRAMING_SIZE,
+    read_container_prefix,
     PREAMBLE_SIZE,
     ByteReader,
     ByteWriter,
@@ -232,6 +234,46 @@ def test_every_truncation_raises_truncated():
             read_container(data[:cut])
         with pytest.raises(TruncatedFileError):
             read_header(data[:cut])
+
+
+def test_every_prefix_reads_as_its_complete_sections_and_the_cut_one():
+    """read_container_prefix: complete sections as written, the cut section's bytes present."""
+    data = _file()
+    info = read_header(data)
+    start = PREAMBLE_SIZE + info.header_size
+    for cut in range(len(data) + 1):
+        if cut < start:
+            with pytest.raises(TruncatedFileError):
+                read_container_prefix(data[:cut])
+            continue
+        c = read_container_prefix(data[:cut])
+        done = [(sid, p) for (sid, p), s in zip(SECTIONS, info.sections, strict=True)
+                if s.offset + s.size <= cut]
+        assert [(s.id, s.payload) for s in c.sections] == done
+        assert c.complete == (cut == len(data)) and c.header == HEADER
+        inside = [s for s in info.sections if s.offset <= cut < s.offset + s.size]
+        if inside:  # the framing is complete, the payload is not
+            assert c.truncated.id == inside[0].id
+            assert c.truncated.payload == data[inside[0].offset:cut]
+        else:  # at a section boundary or inside a framing
+            assert c.truncated is None
+    assert read_container_prefix(data).sections == read_container(data).sections
+
+
+def test_prefix_reading_still_checks_what_is_complete():
+    data = _file()
+    info = read_header(data)
+    w = info.sections[1]
+    buf = bytearray(data)
+    buf[w.offset] ^= 0x10  # QUANT_PARAMS is complete in the prefix below
+    with pytest.raises(ChecksumError, match="QUANT_PARAMS"):
+        read_container_prefix(bytes(buf[:info.sections[2].offset + 5]))
+    c = read_container_prefix(bytes(buf[:w.offset + 2]))  # now it is the cut section: unchecked
+    assert c.truncated.id == SectionId.QUANT_PARAMS and not c.complete
+    with pytest.raises(CorruptFileError, match="trailing"):
+        read_container_prefix(data + b"\x00")
+    c = read_container_prefix(data[:w.offset - SECTION_FRAMING_SIZE + 3])  # inside a framing
+    assert not c.complete and c.truncated is None and len(c.sections) == 1
 
 
 def test_checksum_errors():

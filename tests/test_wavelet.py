@@ -2,21 +2,28 @@
 
 from __future__ import annotations
 
+import struct
+import zlib
+
 import numpy as np
 import pytest
 from conftest import icosphere
 
-from nmc.errors import ConfigError, CorruptFileError
+from nmc.errors import ChecksumError, ConfigError, CorruptFileError
 from nmc.subdivide import subdivide
 from nmc.wavelet import (
     WaveletConfig,
+    decode_coefficient_levels,
     decode_coefficients,
     decode_displacements,
+    decode_displacements_prefix,
     encode_coefficients,
     encode_displacements,
     lifting_forward,
     lifting_inverse,
     quantize,
+    steps,
+    vertex_normals,
 )
 
 
@@ -94,6 +101,55 @@ def test_bad_config_and_corrupt_stream(sphere_sub):
         WaveletConfig(frame="polar")
     with pytest.raises(CorruptFileError):
         decode_coefficients(b"\x00\x01", (10, 20), 1)
+
+
+def test_level_segments_decode_from_every_prefix():
+    rng = np.random.default_rng(5)
+    sizes = (50, 200, 800)
+    q = np.round(rng.laplace(scale=2.0, size=(800, 3)) * (rng.random((800, 3)) > 0.4))
+    q = q.astype(np.int64)
+    q[200:, 2] = 0  # an all-zero context
+    data = encode_coefficients(q, sizes)
+    ends, pos = [], 24
+    for lev in range(3):  # the level table of docs/format.md §3.5, read by hand
+        size, crc = struct.unpack_from("<II", data, 8 * lev)
+        assert zlib.crc32(data[pos:pos + size]) == crc
+        pos += size
+        ends.append(pos)
+    assert ends[-1] == len(data)
+    for cut in range(0, len(data) + 1, 7):
+        if cut < 24:
+            with pytest.raises(CorruptFileError, match="level table"):
+                decode_coefficient_levels(data[:cut], sizes, 3)
+            continue
+        got, top = decode_coefficient_levels(data[:cut], sizes, 3)
+        assert top == sum(e <= cut for e in ends) - 1
+        n = sizes[top] if top >= 0 else 0
+        np.testing.assert_array_equal(got[:n], q[:n])
+        assert not got[n:].any()
+    bad = bytearray(data)
+    bad[ends[0] + 2] ^= 1
+    with pytest.raises(ChecksumError, match="level 1"):
+        decode_coefficient_levels(bytes(bad[:ends[1]]), sizes, 3)
+    assert decode_coefficient_levels(bytes(bad[:ends[1] - 1]), sizes, 3)[1] == 0
+
+
+def test_prefix_displacements_are_the_inverse_lifting_with_finer_levels_zeroed(sphere_sub):
+    _, _, sub = sphere_sub
+    target = sub.vertices * (1 + 0.05 * np.sin(9 * sub.vertices[:, :1]))
+    cfg = WaveletConfig(step=2e-4, update=0.125)
+    data, _ = encode_displacements(target - sub.vertices, sub, cfg)
+    q = decode_coefficients(data, sub.level_sizes, 1)
+    end = 8 * 4 + sum(struct.unpack_from("<I", data, 8 * lev)[0] for lev in range(2))
+    d, top = decode_displacements_prefix(data[:end], sub, cfg)
+    assert top == 1
+    st = np.repeat(steps(cfg, 3), np.diff((0, *sub.level_sizes)), axis=0)
+    zeroed = q * st
+    zeroed[sub.level_sizes[1]:] = 0
+    comp = _brute_lifting(zeroed, sub, cfg.predict, cfg.update, True)
+    want = comp * vertex_normals(sub.vertices, sub.faces)
+    n = sub.level_sizes[1]
+    np.testing.assert_allclose(d[:n], want[:n], rtol=0, atol=1e-15)
 
 
 # --- the compiled kernels against brute force ----------------------------------------------------
