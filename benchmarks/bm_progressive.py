@@ -6,7 +6,10 @@ A format-1.2 wavelet file decodes from any prefix that ends at a level boundary
 level_prefixes``), decodes each prefix (``decompress(..., partial=True)``) and measures it; then it
 codes single-rate files at the prefix sizes (``--size <prefix bytes>``) and reports the BD-rate of
 the prefix curve against the single-rate curve (``benchmarks/report.py``'s ``bd_rate``, pchip;
-positive = the prefixes need that many percent more bytes for the same distortion).
+positive = the prefixes need that many percent more bytes for the same distortion). Two prefix
+curves: each prefix at its own level (``nmc decompress --partial``; codec
+``nmc-wavelet-prefix``), and each prefix decoded at the finest level with the missing details 0
+(``decompress_partial(..., fill=True)``; ``nmc-wavelet-prefix-filled``).
 
 It also measures the rate cost of the progressive layout: each file's DISPLACEMENTS payload
 against the same coefficients in one rANS stream with all context headers first (the layout
@@ -14,7 +17,7 @@ before levels were separately terminated), i.e. the level table (8 bytes per lev
 per-level rANS terminations.
 
 Usage: python benchmarks/bm_progressive.py [--mesh ../shared/meshes/armadillo.obj] [--size 32KB]
-       [--samples 300000] [--json benchmarks/results/progressive.json]
+       [--samples 300000] [--json benchmarks/results/progressive.json] [--work DIR]
 """
 
 from __future__ import annotations
@@ -33,7 +36,7 @@ import numpy as np
 from nmc.bitstream.container import read_container
 from nmc.bitstream.ids import SectionId
 from nmc.coding.rangecoder import RansEncoder
-from nmc.decode import decompress, level_prefixes
+from nmc.decode import decompress, decompress_partial, level_prefixes
 from nmc.metrics import ReferenceEvaluator
 from nmc.units import parse_size
 from nmc.wavelet import (
@@ -91,7 +94,16 @@ def layout_cost(data: bytes) -> dict:
 
 
 def compress_cli(mesh: Path, size: int, out: Path) -> tuple[bytes, float, dict]:
-    """``python -m nmc compress MESH -o OUT --codec wavelet --size SIZE --json``."""
+    """``python -m nmc compress MESH -o OUT --codec wavelet --size SIZE --json``.
+
+    A file already at ``out`` (``--work`` of an earlier run) is reused: its params are then the
+    ``nmc info`` of it and the seconds 0.
+    """
+    if out.exists():
+        from nmc.decode import info
+
+        data = out.read_bytes()
+        return data, 0.0, {"reused": str(out), **info(data)}
     env = dict(os.environ, OMP_NUM_THREADS="1", NUMBA_NUM_THREADS="1")
     env["PYTHONPATH"] = str(REPO / "src") + os.pathsep + env.get("PYTHONPATH", "")
     t0 = time.perf_counter()
@@ -114,6 +126,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--size", default="32KB")
     ap.add_argument("--samples", type=int, default=300_000)
     ap.add_argument("--json", type=Path, default=HERE / "results" / "progressive.json")
+    ap.add_argument("--work", type=Path, default=None,
+                    help="folder for the coded files; files already there are reused")
     args = ap.parse_args(argv)
     from nmc.mesh.io import load_mesh
 
@@ -125,7 +139,8 @@ def main(argv: list[str] | None = None) -> int:
     ev = ReferenceEvaluator(original, samples=args.samples, seed=0)
     budget = parse_size(args.size)
     runs: list[Run] = []
-    tmp = Path(tempfile.mkdtemp(prefix="bm_progressive_"))
+    tmp = args.work or Path(tempfile.mkdtemp(prefix="bm_progressive_"))
+    tmp.mkdir(parents=True, exist_ok=True)
     data, secs, params = compress_cli(args.mesh, budget, tmp / "full.nmc")
     prefixes = level_prefixes(data)
     print(f"{name}: {len(data)} bytes at --size {args.size} ({secs:.0f} s); level prefixes "
@@ -137,14 +152,22 @@ def main(argv: list[str] | None = None) -> int:
         dec_s = time.perf_counter() - t0
         m = metrics(ev, mesh)
         m_full = metrics(ev, decompress(data, level=lev))  # the level of the whole file
+        config = {"level": lev, "source_bytes": len(data), "source_budget": budget,
+                  "full_file_level_metrics": m_full, "source_params": params}
         runs.append(Run(mesh=name, codec="nmc-wavelet-prefix", budget=n, bytes=n, metrics=m,
-                        timings={"decode_s": dec_s}, decoded_faces=mesh.n_faces,
-                        config={"level": lev, "source_bytes": len(data), "source_budget": budget,
-                                "full_file_level_metrics": m_full, "source_params": params},
+                        timings={"decode_s": dec_s}, decoded_faces=mesh.n_faces, config=config,
                         variant=f"level {lev}"))
+        # the same prefix decoded at the finest level, the missing details 0 (fill=True)
+        filled = decompress_partial(data[:n], fill=True).mesh
+        m_fill = metrics(ev, filled)
+        runs.append(Run(mesh=name, codec="nmc-wavelet-prefix-filled", budget=n, bytes=n,
+                        metrics=m_fill, decoded_faces=filled.n_faces, config=config,
+                        variant=f"level {lev} filled to {len(prefixes) - 1}"))
         print(f"  prefix level {lev}: {n} bytes, {mesh.n_faces} faces, d_pm {m['d_pm_x1e4']:.3f}"
               f" d_norm {m['d_norm_deg']:.2f} (whole file at level {lev}: d_pm "
-              f"{m_full['d_pm_x1e4']:.3f} d_norm {m_full['d_norm_deg']:.2f})", flush=True)
+              f"{m_full['d_pm_x1e4']:.3f} d_norm {m_full['d_norm_deg']:.2f}; filled to the "
+              f"finest level: {filled.n_faces} faces, d_pm {m_fill['d_pm_x1e4']:.3f} d_norm "
+              f"{m_fill['d_norm_deg']:.2f})", flush=True)
     for lev, n in enumerate(prefixes):
         if n == len(data):  # the whole file is the single-rate file of its own size
             single, secs = data, 0.0
@@ -163,13 +186,15 @@ def main(argv: list[str] | None = None) -> int:
                         config={"params": params}))
         print(f"  single-rate --size {n}: {len(single)} bytes, {mesh.n_faces} faces, d_pm "
               f"{m['d_pm_x1e4']:.3f} d_norm {m['d_norm_deg']:.2f} ({secs:.0f} s)", flush=True)
-    pre = [r for r in runs if r.codec == "nmc-wavelet-prefix"]
     one = [r for r in runs if r.codec == "nmc-wavelet" and r.ok]
-    bd = {key: bd_rate([r.bytes for r in pre], [r.metrics[key] for r in pre],
-                       [r.bytes for r in one], [r.metrics[key] for r in one])
-          for key in ("d_pm_x1e4", "d_norm_deg")}
-    print(f"BD-rate of the prefixes vs single-rate: d_pm {bd['d_pm_x1e4']}, d_norm "
-          f"{bd['d_norm_deg']} (percent; goal <= 10)")
+    bd = {}
+    for codec in ("nmc-wavelet-prefix", "nmc-wavelet-prefix-filled"):
+        pre = [r for r in runs if r.codec == codec]
+        bd[codec] = {key: bd_rate([r.bytes for r in pre], [r.metrics[key] for r in pre],
+                                  [r.bytes for r in one], [r.metrics[key] for r in one])
+                     for key in ("d_pm_x1e4", "d_norm_deg")}
+        print(f"BD-rate of {codec} vs single-rate: d_pm {bd[codec]['d_pm_x1e4']:+.1f} %, "
+              f"d_norm {bd[codec]['d_norm_deg']:+.1f} % (goal <= 10 %)")
     print("layout cost (DISPLACEMENTS bytes, progressive - single stream): "
           + ", ".join(f"{k} {v['extra_bytes']:+d} B ({v['extra_percent_of_file']:.2f} %)"
                       for k, v in layout.items()))

@@ -73,15 +73,16 @@ def spec_prefix_bytes(data: bytes) -> list[int]:
     return out
 
 
-def spec_zeroed(data: bytes, level: int) -> tuple[np.ndarray, np.ndarray]:
-    """The level-``level`` mesh of the whole file with the finer coefficients zeroed (spec)."""
+def spec_zeroed(data: bytes, level: int, keep: int | None = None):
+    """The level-``level`` (vertices, faces) of the whole file with the coefficients of the
+    levels after ``keep`` (default ``level``) zeroed, by the decoder written from the spec."""
     _, h, sec, _ = spec_decoder.parse_file(data)
     v, f = spec_decoder.base_mesh(sec[1], h["bmc"])
     loop = h["extra"].get("w.sub", 0) == 1
     p, faces, sizes, parents = spec_decoder.subdivide(v, f, h["s"], loop)
     q, top = spec_decoder.wavelet_coefficients(h, sec[5], sizes)
     assert top == h["s"]
-    q[sizes[level]:] = 0
+    q[sizes[level if keep is None else keep]:] = 0
     d = spec_decoder.wavelet(h, q, p, faces, sizes, parents)
     n = sizes[level]
     faces_l = spec_decoder.subdivide(v, f, level, loop)[1]
@@ -246,3 +247,17 @@ def test_errors_are_nmc_errors(files):
             decompress(data[:cut], partial=True)
     with pytest.raises(NMCError, match="trailing"):
         decompress(data + b"\0", partial=True)
+
+
+def test_fill_decodes_a_prefix_at_a_finer_level_with_zero_details(files):
+    data = files[("loop", 0.125)]
+    pre = level_prefixes(data)
+    diag = np.ptp(decompress(data).vertices, axis=0).max()
+    r = decompress_partial(data[:pre[1]], fill=True)
+    assert (r.level, r.coded_level) == (3, 1)
+    v, f = spec_zeroed(data, 3, keep=1)  # level 3 of the whole file with levels 2, 3 zeroed
+    np.testing.assert_array_equal(r.mesh.faces, f)
+    np.testing.assert_allclose(r.mesh.vertices, v, rtol=0, atol=1e-9 * diag)
+    coarse = decompress(data[:pre[1]], partial=True).vertices  # the first vertices are level 1's
+    assert np.abs(r.mesh.vertices[:len(coarse)] - coarse).max() <= 1e-9 * diag
+    assert decompress_partial(data[:pre[1]], level=2, fill=True).level == 2

@@ -35,6 +35,9 @@ class PartialDecode:
     """False when the data was a truncated file."""
     file_bytes: int
     """Bytes given."""
+    coded_level: int
+    """The finest level whose coefficients were present (``levels`` for a complete file);
+    ``level`` exceeds it only with ``fill``."""
 
 
 def decompress(data: bytes, level: int | None = None, *, partial: bool = False,
@@ -80,7 +83,7 @@ def decompress(data: bytes, level: int | None = None, *, partial: bool = False,
     return by_kind(c.header.codec).decode(c, level, activation_bits=activation_bits)
 
 
-def decompress_partial(data: bytes, level: int | None = None, *,
+def decompress_partial(data: bytes, level: int | None = None, *, fill: bool = False,
                        activation_bits: int | None = None) -> PartialDecode:
     """Decode a file or a prefix of one to the finest level it holds (progressive decoding).
 
@@ -88,7 +91,9 @@ def decompress_partial(data: bytes, level: int | None = None, *,
     data ends inside (DISPLACEMENTS of a format-1.2 wavelet file) each level segment that is
     wholly present is checked against its own CRC32 and decoded, and the finer levels'
     coefficients are taken as 0 (docs/format.md §6.5). The level decoded is ``min(level, top)``
-    with ``top`` the finest complete level (``level`` None: ``top``).
+    with ``top`` the finest complete level (``level`` None: ``top``). With ``fill`` it is
+    ``level`` itself (None: ``s``) whatever ``top`` is: the vertices of the missing levels then
+    come from the inverse lifting with zero details (a smooth refinement of level ``top``).
 
     Raises
     ------
@@ -108,14 +113,15 @@ def decompress_partial(data: bytes, level: int | None = None, *,
     want = s if level is None else level
     if c.complete:
         mesh = codec.decode(c, want, activation_bits=activation_bits)
-        return PartialDecode(mesh, want, s, True, len(data))
+        return PartialDecode(mesh, want, s, True, len(data), s)
     if c.header.codec != CodecKind.WAVELET:
         raise TruncatedFileError(
             f"the file is truncated ({len(data)} bytes) and {codec.name} files have no partial "
             "levels (only wavelet files decode from a prefix); get the whole file")
-    got = min(want, codec.prefix_level(c))
+    top = codec.prefix_level(c)
+    got = want if fill else min(want, top)
     mesh = codec.decode(c, got, activation_bits=activation_bits)
-    return PartialDecode(mesh, got, s, False, len(data))
+    return PartialDecode(mesh, got, s, False, len(data), top)
 
 
 def level_prefixes(data: bytes) -> list[int]:

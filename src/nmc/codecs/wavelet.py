@@ -138,10 +138,10 @@ class WaveletCodec(SurfaceCodec):
             return decode_displacements(container.section(SectionId.DISPLACEMENTS), sub,
                                         fields.config(), container.version)[:n]
         d, top = decode_displacements_prefix(self._prefix(container), sub, fields.config())
-        if n > sub.level_sizes[max(top, 0)] or top < 0:
-            raise TruncatedFileError(f"the truncated file holds the coefficients of levels "
-                                     f"0..{top} only; {n} vertices were asked for")
-        return d[:n]
+        if top < 0:
+            raise TruncatedFileError("the truncated file does not hold the coefficients of "
+                                     "level 0: no level can be decoded; get more of the file")
+        return d[:n]  # vertices of levels > top: predicted from coarser ones, details 0
 
     def _prefix(self, container: Container) -> bytes:
         """The DISPLACEMENTS bytes present in a truncated container (TruncatedFileError if none)."""
