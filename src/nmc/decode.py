@@ -6,6 +6,11 @@ did after the base mesh was coded (decode the base mesh, subdivide it in the sam
 order, evaluate the field and add the displacements, map back into the input's frame); because
 the encoder trains on the decoded base mesh, both sides see identical inputs. Only the neural
 decoder imports torch.
+
+Wavelet files of format 1.2 are progressive by prefix (docs/format.md §3.5, §6.5, §8.1):
+:func:`level_prefixes` gives the byte count that decodes each level, and
+:func:`decompress_partial` (``decompress(..., partial=True)``) decodes a truncated file to the
+finest level it holds completely.
 """
 
 from __future__ import annotations
