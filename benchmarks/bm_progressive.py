@@ -168,7 +168,7 @@ def main(argv: list[str] | None = None) -> int:
               f"{m_full['d_pm_x1e4']:.3f} d_norm {m_full['d_norm_deg']:.2f}; filled to the "
               f"finest level: {filled.n_faces} faces, d_pm {m_fill['d_pm_x1e4']:.3f} d_norm "
               f"{m_fill['d_norm_deg']:.2f})", flush=True)
-    for lev, n in enumerate(prefixes):
+    for n in prefixes:
         if n == len(data):  # the whole file is the single-rate file of its own size
             single, secs = data, 0.0
         else:

@@ -30,13 +30,13 @@ from nmc.bitstream import (
     write_container,
 )
 from nmc.bitstream.container import (
-    SECTION_FRAMING_SIZE,
-    read_container_prefix,
     PREAMBLE_SIZE,
+    SECTION_FRAMING_SIZE,
     ByteReader,
     ByteWriter,
     decode_varints,
     encode_varints,
+    read_container_prefix,
 )
 from nmc.errors import (
     BitstreamError,

@@ -256,8 +256,8 @@ def cmd_decompress(args: argparse.Namespace) -> int:
                            activation_bits=args.activation_bits)
         mesh = res.mesh
         if not res.complete:
-            print(f"{name}: truncated ({res.file_bytes} bytes); decoded level {res.level} of "
-                  f"0..{res.levels}", file=sys.stderr)
+            sys.stderr.write(f"{name}: truncated ({res.file_bytes} bytes); decoded level "
+                             f"{res.level} of 0..{res.levels}\n")
     else:
         mesh = decode_named(name, data, decompress, level=args.level,
                             activation_bits=args.activation_bits)

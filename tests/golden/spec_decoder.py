@@ -3,8 +3,8 @@
 It checks that the specification is complete: ``tests/test_golden.py`` decodes the golden files
 with it and compares with the reference decoder's frozen output. Plain Python integers for the
 bitstreams (§1–§4), numpy for the geometry (§5–§7) in the order the text prescribes. Format 1.2
-codings only (RANGE32 and the progressive rANS coefficient stream, also from a prefix; HUFFMAN; raw and Draco base meshes);
-seam closing (§8.2) is not implemented.
+codings only (RANGE32 and the progressive rANS coefficient stream, also from a prefix; HUFFMAN;
+raw and Draco base meshes); seam closing (§8.2) is not implemented.
 """
 
 from __future__ import annotations
