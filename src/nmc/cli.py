@@ -264,7 +264,7 @@ def cmd_decompress(args: argparse.Namespace) -> int:
     out = args.outs.claim(args.output, force=args.force, inputs=[args.input], mesh=True,
                           stdout_format=args.format)
     name, data = read_input(args.input, args.outs)
-    if args.level is not None:
+    if args.level is not None and not args.partial:  # (decompress_partial checks it itself)
         from nmc.decode import info
 
         d = decode_named(name, data, info)
@@ -272,8 +272,21 @@ def cmd_decompress(args: argparse.Namespace) -> int:
         if args.level > top:
             raise ConfigError(f"--level must be between 0 and {top} for {name} ({d['codec']}, "
                               f"{d['subdivisions']} subdivisions), got {args.level}")
-    mesh = decode_named(name, data, decompress, level=args.level, max_faces=max_faces,
-                        activation_bits=args.activation_bits)
+    if args.partial:  # a truncated progressive file decodes to its finest complete level
+        from nmc.decode import decompress_partial
+
+        if max_faces is not None:
+            raise ConfigError("--partial decodes the finest complete level; give --level, "
+                              "not --max-faces, with it")
+        res = decode_named(name, data, decompress_partial, level=args.level,
+                           activation_bits=args.activation_bits)
+        mesh = res.mesh
+        if not res.complete:
+            sys.stderr.write(f"{name}: truncated ({res.file_bytes} bytes); decoded level "
+                             f"{res.level} of 0..{res.levels}\n")
+    else:
+        mesh = decode_named(name, data, decompress, level=args.level, max_faces=max_faces,
+                            activation_bits=args.activation_bits)
     where = args.outs.write_mesh(out, mesh, args.format)
     _say(args, f"wrote {where} ({mesh.n_vertices} vertices, {mesh.n_faces} faces)",
          out.path is None)
@@ -539,6 +552,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="subdivision level to decode, 0..s (default: s, the finest)")
     sp.add_argument("--max-faces", default=None, metavar="N",
                     help="decode the finest level of at most N faces (instead of --level)")
+    sp.add_argument("--partial", action="store_true",
+                    help="accept a truncated wavelet file: decode the finest level it holds "
+                         "completely (at most --level) and name it on stderr")
     sp.add_argument("--activation-bits", type=int, default=None,
                     help="neural: quantize activations to this many bits (2-16) at decode "
                          "(default: off, float32 activations)")
