@@ -339,3 +339,17 @@ def test_unknown_preset_lists_the_names(work, tmp_path):
     code, _, err = nmc("compress", work / "tri.obj", "-o", "x.nmc", "--preset", "nonexistent",
                        cwd=tmp_path)
     one_line_error(code, err, "--preset", "paper-85KB")
+
+
+def test_base_bits_option_reaches_the_file(work, tmp_path):
+    """``--base-bits`` sets the Draco bits of the base mesh, read back from the header by info."""
+    code, _, err = nmc("compress", work / "s.ply", "-o", "b.nmc", *WAVELET, "--base-bits", "13",
+                       cwd=tmp_path)
+    assert code == 0, err
+    code, out, err = nmc("info", "b.nmc", "--json", cwd=tmp_path)
+    assert code == 0, err
+    assert json.loads(out)["base_mesh_bits"] == 13
+    code, _, err = nmc("compress", work / "s.ply", "-o", "c.nmc", "--size", "4KB",
+                       "--base-bits", "3", cwd=tmp_path)
+    one_line_error(code, err, "--base-bits", "between 4 and 24")
+    assert not (tmp_path / "c.nmc").exists()

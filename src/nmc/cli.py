@@ -120,6 +120,7 @@ def _compress_config(args: argparse.Namespace, progress: bool):
     _check(args.epochs, "--epochs", 1)
     _check(args.weight_bits, "--weight-bits", 4, 8)
     _check(args.threads, "--threads", 1)
+    _check(args.base_bits, "--base-bits", 4, 24)
     _check_cuda(args.device)
     codec = args.codec
     if args.preset is not None and codec == "auto":
@@ -129,7 +130,8 @@ def _compress_config(args: argparse.Namespace, progress: bool):
     return CompressConfig(codec=codec, size=size, preset=args.preset, epochs=args.epochs,
                           device=args.device, seed=args.seed,
                           neural_in_auto=True if args.with_neural else None,
-                          base_coding=args.base_coding, weight_bits=args.weight_bits,
+                          base_coding=args.base_coding, base_bits=args.base_bits,
+                          weight_bits=args.weight_bits,
                           threads=args.threads, max_faces=_max_faces(args.max_faces),
                           progress=progress)
 
@@ -436,6 +438,10 @@ def _add_compress_options(sp: argparse.ArgumentParser, per_file: str = "") -> No
                     help="neural training device (default: auto)")
     sp.add_argument("--base-coding", default="draco", choices=["draco", "raw"],
                     help="base mesh coding (raw: the paper's float32 layout; default: draco)")
+    sp.add_argument("--base-bits", type=int, default=None,
+                    help="Draco position bits of the base mesh, 4 to 24 (default: searched: 10 "
+                         "for the wavelet coder, more where base vertices would collide; 11 for "
+                         "the neural field)")
     sp.add_argument("--weight-bits", type=int, default=8,
                     help="neural weight bits, 4 to 8 (default: 8)")
     sp.add_argument("--threads", type=int, default=None,
