@@ -16,7 +16,8 @@ interpreter, which sees nothing but the file. The decode is then checked against
   largest side from the other. Pieces of these inputs lie at least 0.2 apart (in the unit
   frame), so a dropped or misplaced piece, or a stray vertex, fails this bound even when its
   area is too small to move d_pm; :func:`test_the_bounds_catch_a_lost_component` checks that.
-* sane counts: at least 20 faces (a coarse hull is not a decode), at most ``FACES_PER_BYTE``
+* sane counts: at least 20 faces or the input's own count (a coarse hull is not a decode; the
+  12-face cube may come back whole), at most ``FACES_PER_BYTE``
   faces per byte of the file, every index in range, every coordinate finite.
 
 Beast (../shared) is checked the same way at 16 KB through the CLI (slow, shared).
@@ -112,7 +113,7 @@ def assert_close(original: Mesh, out: Mesh, n_bytes: int):
     """The bounds of the module docstring."""
     assert np.isfinite(out.vertices).all()
     assert out.faces.min() >= 0 and out.faces.max() < out.n_vertices
-    assert 20 <= out.n_faces <= FACES_PER_BYTE * n_bytes, out.n_faces
+    assert min(20, original.n_faces) <= out.n_faces <= FACES_PER_BYTE * n_bytes, out.n_faces
     m = evaluate(original, out, samples=SAMPLES)
     assert m.d_pm < D_PM_MAX, m
     assert m.hausdorff < HAUSDORFF_MAX, m
