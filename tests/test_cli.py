@@ -193,8 +193,8 @@ print(" ".join(sorted(sys.modules)))
 
 
 def test_wavelet_decompress_and_info_load_only_what_they_use(tmp_path, mesh_file):
-    """A wavelet decode to PLY imports no torch, no scipy.spatial or .sparse, no progress bars,
-    no other mesh format (numba itself imports scipy.linalg to look for a BLAS)."""
+    """A wavelet decode to PLY imports no torch, no scipy, no numba (a small file decodes on
+    the numpy kernels), no progress bars, no other mesh format."""
     import os
     import subprocess
     import sys
@@ -209,7 +209,7 @@ def test_wavelet_decompress_and_info_load_only_what_they_use(tmp_path, mesh_file
     f.write_bytes(encode_wavelet(Remesher(load_mesh(mesh_file)), WaveletParams(
         60, 2, wavelet=WaveletConfig(step=1e-3, scheme="loop"))).data)
     env = {**os.environ, "PYTHONPATH": str(REPO / "src"), "OMP_NUM_THREADS": "1"}
-    banned = ("torch", "scipy.spatial", "scipy.sparse", "tqdm", "trimesh", "nmc.progress",
+    banned = ("torch", "scipy", "numba", "tqdm", "trimesh", "nmc.progress",
               "nmc.mesh.io.obj", "nmc.mesh.io.gltf", "nmc.mesh.io.stl", "nmc.rate")
     for argv in (["decompress", f, "-o", tmp_path / "w.ply"], ["info", f]):
         proc = subprocess.run([sys.executable, "-c", _IMPORTS, *map(str, argv)], env=env,
@@ -219,8 +219,6 @@ def test_wavelet_decompress_and_info_load_only_what_they_use(tmp_path, mesh_file
         loaded = sorted(m for m in mods if m in banned
                         or any(m.startswith(b + ".") for b in banned))
         assert loaded == [], (argv[0], loaded)
-        if argv[0] == "info":  # nothing decoded: no compiled kernels
-            assert "numba" not in mods
     from nmc.decode import decompress
 
     assert load_mesh(tmp_path / "w.ply").n_faces == decompress(f.read_bytes()).n_faces

@@ -85,6 +85,22 @@ def test_golden_file_decodes_to_frozen_mesh(name):
         assert d <= tol * n, f"{name}: {key} differs by {d:.3e}"
 
 
+@pytest.mark.parametrize("name", sorted(n for n in EXPECTED if not n.startswith("neural")))
+def test_numpy_kernels_decode_golden_files_bit_identically(name):
+    """The numpy back end (what ``nmc decompress`` runs on small files) gives the frozen mesh."""
+    sys.path.insert(0, str(GOLDEN))
+    from make_golden import mesh_digest
+
+    from nmc import kernels
+    from nmc.decode import decompress
+
+    with kernels.backend("numpy"):
+        m = decompress((GOLDEN / name).read_bytes())
+    got = mesh_digest(m.vertices, m.faces)
+    assert got["faces_sha256"] == EXPECTED[name]["faces_sha256"]
+    assert got["vertices_sha256"] == EXPECTED[name]["vertices_sha256"]
+
+
 def _spec_decoder():
     sys.path.insert(0, str(GOLDEN))
     import spec_decoder

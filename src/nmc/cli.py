@@ -256,6 +256,13 @@ def cmd_compress_batch(args: argparse.Namespace) -> int:
 
 
 def cmd_decompress(args: argparse.Namespace) -> int:
+    from nmc import kernels
+
+    with kernels.backend("auto"):  # one file per process: small ones skip numba's start-up
+        return _decompress(args)
+
+
+def _decompress(args: argparse.Namespace) -> int:
     from nmc.decode import decompress
 
     _check(args.level, "--level", 0)

@@ -47,13 +47,13 @@ counting sort on their lower end, every output written once in place.
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from nmc.errors import ConfigError, MeshError
+from nmc.kernels import numba_kernel
 
 if TYPE_CHECKING:
     import scipy.sparse as sp
@@ -387,28 +387,11 @@ def edge_lengths(vertices: np.ndarray, indptr: np.ndarray, indices: np.ndarray) 
 
 
 # --- numba kernels --------------------------------------------------------------------------------
-# Compiled on first call (``cache=True``), so importing this module does not import numba. Every
+# Compiled on first call (``cache=True``), so importing this module does not import numba; each
+# one the decoder uses has a bit-identical numpy twin (nmc.kernels_numpy, nmc.kernels). Every
 # float expression is written in the order of the numpy/scipy formulation it replaces (the
 # module docstring's rules; scipy's CSR product sums each row from 0.0 in column order), so the
 # results are bit-identical to it.
-
-
-def numba_kernel(fn):
-    """Wrap ``fn`` so that it is compiled with ``numba.njit(cache=True)`` on its first call.
-
-    The kernel may not call other wrapped kernels (they are plain Python until compiled).
-    """
-    compiled = []
-
-    @functools.wraps(fn)
-    def call(*args):
-        if not compiled:
-            from numba import njit
-
-            compiled.append(njit(cache=True)(fn))
-        return compiled[0](*args)
-
-    return call
 
 
 @numba_kernel

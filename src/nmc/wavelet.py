@@ -43,7 +43,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from nmc.errors import ChecksumError, ConfigError, CorruptFileError, MeshError
-from nmc.subdivide import SCHEMES, Subdivision, numba_kernel
+from nmc.kernels import numba_kernel
+from nmc.subdivide import SCHEMES, Subdivision
 
 FRAMES = ("normal", "local", "xyz")
 

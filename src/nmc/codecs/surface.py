@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from nmc import kernels
 from nmc.basemesh import decode_base_mesh
 from nmc.bitstream.container import Container, Header
 from nmc.bitstream.ids import BaseMeshCoding, CodecKind, SectionId
@@ -161,6 +162,9 @@ def close_seams(pts: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndar
 class SurfaceCodec(Codec):
     """A codec whose file is a base mesh, a subdivision depth and coded displacements."""
 
+    numpy_kernels: bool = False
+    """Its decoder may run on the numpy kernels (:mod:`nmc.kernels`) for a fast start."""
+
     @abstractmethod
     def displacements(self, container: Container, fields: Any, sub: Subdivision, n: int,
                       activation_bits: int | None) -> np.ndarray:
@@ -180,12 +184,15 @@ class SurfaceCodec(Codec):
             raise ConfigError(f"level must be in 0..{s} for this file, got {level}")
         v, f = decode_base(container, h)
         fields = self.header_fields(h)
-        sub = subdivide_checked(v, f, s, container.info.file_size, self.scheme(fields))
-        n = sub.level_sizes[level]
-        pts = sub.vertices[:n] + self.displacements(container, fields, sub, n, activation_bits)
-        if not np.isfinite(pts).all():
-            raise CorruptFileError("the decoded vertices are not finite")
-        faces = sub.faces if level == s else subdivide(v, f, level).faces
+        chosen = kernels.choose(len(v) * 4 ** s) if self.numpy_kernels else "numba"
+        with kernels.backend(chosen):  # the same result either way
+            sub = subdivide_checked(v, f, s, container.info.file_size, self.scheme(fields))
+            n = sub.level_sizes[level]
+            pts = sub.vertices[:n] + self.displacements(container, fields, sub, n,
+                                                        activation_bits)
+            if not np.isfinite(pts).all():
+                raise CorruptFileError("the decoded vertices are not finite")
+            faces = sub.faces if level == s else subdivide(v, f, level).faces
         if fields.seams == 1:
             pts, faces = close_seams(pts, faces)
         frame = Frame(center=np.asarray(h.center, dtype=np.float64), scale=h.scale)

@@ -94,6 +94,7 @@ class WaveletFields(SurfaceFields):
 class WaveletCodec(SurfaceCodec):
     """Base mesh + subdivision + lifting-wavelet coded displacements."""
 
+    numpy_kernels = True
     kind = CodecKind.WAVELET
     name = "wavelet"
     fields = WaveletFields

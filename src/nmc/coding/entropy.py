@@ -23,10 +23,10 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-from numba import njit
 
 from nmc.bitstream.ids import CoderId
 from nmc.bitstream.primitives import ByteReader, ByteWriter
+from nmc.kernels import numba_kernel
 from nmc.coding.rangecoder import RansDecoder, RansEncoder, quantize_counts
 from nmc.errors import ConfigError, CorruptFileError, MissingDependencyError
 
@@ -181,7 +181,7 @@ def _write_exp_golomb(w: ByteWriter, v: np.ndarray) -> None:
     w.raw(_bits_pack(u, lengths, (total + 7) // 8).tobytes())
 
 
-@njit(cache=True)
+@numba_kernel
 def _bits_pack(codes, lengths, nbytes):  # pragma: no cover - numba
     out = np.zeros(nbytes, np.uint8)
     acc = 0
@@ -206,7 +206,7 @@ def _bits_pack(codes, lengths, nbytes):  # pragma: no cover - numba
     return out
 
 
-@njit(cache=True)
+@numba_kernel
 def _exp_golomb_unpack(data, n, k, max_value):  # pragma: no cover - numba
     """Decode n order-k Exp-Golomb values; status < 0 on a malformed or out-of-range code."""
     out = np.zeros(n, np.int64)
@@ -311,7 +311,7 @@ def _canonical_codes(lengths: np.ndarray) -> np.ndarray:
     return codes
 
 
-@njit(cache=True)
+@numba_kernel
 def _huff_unpack(data, n, table_sym, table_len, nbits_table):  # pragma: no cover - numba
     """Decode n symbols; returns (indices, bits used) or bits used < 0 on a corrupt stream."""
     out = np.zeros(n, np.int32)

@@ -43,9 +43,9 @@ symbol count, never by the data.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
 from nmc.errors import ConfigError, CorruptFileError
+from nmc.kernels import numba_kernel
 
 __all__ = [
     "RANS_L",
@@ -61,7 +61,7 @@ MAX_PRECISION = 18
 """Largest model precision P (total 2^P) the coder supports with a 32-bit state."""
 
 
-@njit(cache=True)
+@numba_kernel
 def _quantize(counts, total):  # pragma: no cover - numba
     k = counts.size
     c = counts.astype(np.int64)
@@ -119,7 +119,7 @@ def cumulative(freqs: np.ndarray) -> np.ndarray:
     return np.concatenate([[0], np.cumsum(np.asarray(freqs, dtype=np.int64))])
 
 
-@njit(cache=True)
+@numba_kernel
 def _enc_chunk(x, out, pos, sym, freq, cum, prec):  # pragma: no cover - numba
     """Encode ``sym`` back to front into ``out[:pos]`` (filled from the end); new (x, pos)."""
     for i in range(sym.size - 1, -1, -1):
@@ -134,7 +134,7 @@ def _enc_chunk(x, out, pos, sym, freq, cum, prec):  # pragma: no cover - numba
     return x, pos
 
 
-@njit(cache=True)
+@numba_kernel
 def _dec_chunk(x, data, pos, n, freq, cum, prec):  # pragma: no cover - numba
     """Decode ``n`` symbols; (symbols, x, pos, status) with status < 0 when the data ends."""
     out = np.empty(n, np.int32)
