@@ -10,8 +10,9 @@ Then, in this process:
 * DracoPy: ``DracoPy.decode`` on the ``.drc`` bytes, best of ``--repeats``, its triangles per
   second, and nmc's throughput over DracoPy's (``ratio`` >= 1: nmc decodes more triangles per
   second);
-* the CLI: wall time of ``python -m nmc decompress F -o out.ply``, interpreter start and PLY
-  writing included, best of 3.
+* nmc on the numpy kernels (``nmc.kernels``), which ``nmc decompress`` uses for small files;
+* the CLI: wall and CPU time of ``python -m nmc decompress F -o out.ply``, interpreter start and
+  PLY writing included, best of 3.
 
 Each time is reported as wall clock (``*_s``) and as this process's CPU time (``*_cpu_s``), the
 latter being steadier on a busy machine.
@@ -35,6 +36,7 @@ for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_
 
 import argparse  # noqa: E402
 import json  # noqa: E402
+import resource  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
@@ -65,15 +67,17 @@ def _env() -> dict:
     return env
 
 
-def _nmc(*args: str) -> float:
-    """Run ``python -m nmc ARGS`` and return its wall time (it must succeed)."""
+def _nmc(*args: str) -> tuple[float, float]:
+    """Run ``python -m nmc ARGS``; its wall and CPU (user + system) seconds (it must succeed)."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
     res = subprocess.run([sys.executable, "-m", "nmc", *args], env=_env(), capture_output=True,
                          text=True)
     wall = time.perf_counter() - t
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if res.returncode != 0:
         raise SystemExit(f"python -m nmc {' '.join(args)} failed:\n{res.stderr[-2000:]}")
-    return wall
+    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
 
 
 def ensure_files(name: str, kb: int) -> tuple[Path, Path]:
@@ -105,6 +109,7 @@ def measure(name: str, kb: int, repeats: int, cli_repeats: int) -> dict:
     import DracoPy
     import numpy as np
 
+    from nmc import kernels
     from nmc.decode import decompress
 
     nmc_file, drc_file = ensure_files(name, kb)
@@ -112,13 +117,15 @@ def measure(name: str, kb: int, repeats: int, cli_repeats: int) -> dict:
     decompress(data)  # warm-up: imports and compiled kernels
     nmc_s, nmc_cpu, mesh = best_of(lambda: decompress(data), repeats)
     tri = len(mesh.faces)
+    with kernels.backend("numpy"):  # what a one-file process (nmc decompress) runs on
+        numpy_s, numpy_cpu, _ = best_of(lambda: decompress(data), repeats)
     DracoPy.decode(drc)
     drc_s, drc_cpu, dm = best_of(lambda: DracoPy.decode(drc), repeats)
     drc_tri = len(np.asarray(dm.faces))
     with tempfile.TemporaryDirectory() as tmp:
         out = str(Path(tmp) / "out.ply")
-        cli = min(_nmc("decompress", str(nmc_file), "-o", out, "--force")
-                  for _ in range(cli_repeats))
+        cli = [_nmc("decompress", str(nmc_file), "-o", out, "--force")
+               for _ in range(cli_repeats)]
     row = {
         "mesh": name, "budget_kb": kb, "nmc_bytes": len(data), "drc_bytes": len(drc),
         "nmc_triangles": tri, "nmc_decode_s": nmc_s, "nmc_decode_cpu_s": nmc_cpu,
@@ -127,15 +134,17 @@ def measure(name: str, kb: int, repeats: int, cli_repeats: int) -> dict:
         "drc_tri_per_s": drc_tri / drc_s, "drc_tri_per_cpu_s": drc_tri / drc_cpu,
         "ratio": (tri / nmc_s) / (drc_tri / drc_s),
         "ratio_cpu": (tri / nmc_cpu) / (drc_tri / drc_cpu),
-        "cli_decompress_s": cli,
+        "nmc_numpy_decode_s": numpy_s, "nmc_numpy_decode_cpu_s": numpy_cpu,
+        "cli_decompress_s": min(w for w, _ in cli),
+        "cli_decompress_cpu_s": min(c for _, c in cli),
     }
     return row
 
 
 def table(rows: list[dict]) -> str:
     lines = ["| mesh | KB | nmc tris | nmc ms (cpu) | nmc Mtri/s | drc tris | drc ms (cpu) | "
-             "drc Mtri/s | ratio (cpu) | CLI s |",
-             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+             "drc Mtri/s | ratio (cpu) | numpy ms | CLI s (cpu) |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
         lines.append(
             f"| {r['mesh']} | {r['budget_kb']} | {r['nmc_triangles']:,} | "
@@ -143,7 +152,8 @@ def table(rows: list[dict]) -> str:
             f"{r['nmc_tri_per_s'] / 1e6:.2f} | {r['drc_triangles']:,} | "
             f"{r['drc_decode_s'] * 1e3:.2f} ({r['drc_decode_cpu_s'] * 1e3:.2f}) | "
             f"{r['drc_tri_per_s'] / 1e6:.2f} | {r['ratio']:.2f} ({r['ratio_cpu']:.2f}) | "
-            f"{r['cli_decompress_s']:.2f} |")
+            f"{r['nmc_numpy_decode_s'] * 1e3:.1f} | "
+            f"{r['cli_decompress_s']:.2f} ({r['cli_decompress_cpu_s']:.2f}) |")
     return "\n".join(lines)
 
 
