@@ -15,8 +15,13 @@ from nmc import kernels
 from nmc.coding.rangecoder import RansDecoder, RansEncoder, quantize_counts
 from nmc.errors import ConfigError, CorruptFileError
 from nmc.subdivide import one_ring, subdivide, unique_edges
-from nmc.wavelet import lifting_forward, lifting_inverse, local_frames, model_frequencies, \
-    vertex_normals
+from nmc.wavelet import (
+    lifting_forward,
+    lifting_inverse,
+    local_frames,
+    model_frequencies,
+    vertex_normals,
+)
 
 
 def _bits(a: np.ndarray) -> np.ndarray:

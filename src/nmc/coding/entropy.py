@@ -26,9 +26,9 @@ import numpy as np
 
 from nmc.bitstream.ids import CoderId
 from nmc.bitstream.primitives import ByteReader, ByteWriter
-from nmc.kernels import numba_kernel
 from nmc.coding.rangecoder import RansDecoder, RansEncoder, quantize_counts
 from nmc.errors import ConfigError, CorruptFileError, MissingDependencyError
+from nmc.kernels import numba_kernel
 
 __all__ = [
     "MAX_ALPHABET",
