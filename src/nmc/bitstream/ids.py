@@ -104,11 +104,12 @@ class WaveletFrameId(IntEnum):
     """
 
     NORMAL = 0
-    """Normal and two tangents of the base surface."""
+    """One component per vertex, along the subdivided surface's vertex normal."""
     LOCAL = 1
-    """The local frame of the parent edge."""
+    """Three components: the vertex normal, a tangent from the least-aligned axis, the
+    bitangent (docs/format.md §6.1)."""
     XYZ = 2
-    """The unit frame's axes."""
+    """Three components along the unit frame's axes."""
 
 
 class WaveletSchemeId(IntEnum):

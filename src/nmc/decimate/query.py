@@ -403,23 +403,10 @@ def fine_to_coarse(dec: Decimation, fine_face: np.ndarray, barycentric: np.ndarr
                    ) -> MappedPoints:
     """Map points of the original (cleaned) surface to the coarse surface.
 
-    Parameters
-    ----------
-    dec : Decimation
-    fine_face : (N,) int
-        Face of ``dec.fine_faces`` holding each point.
-    barycentric : (N, 3) float
-        Coordinates in that face's corner order.
-
-    Returns
-    -------
-    MappedPoints
-        ``face`` indexes ``dec.faces``; ``barycentric`` is in that coarse face's corner order.
-
-    Raises
-    ------
-    GeometryError
-        If a point cannot be located, or a clamp exceeds :data:`CLAMP_TOLERANCE`.
+    The inverse direction of :func:`coarse_to_fine`, with the same errors: ``fine_face`` (N,)
+    int is the face of ``dec.fine_faces`` holding each point and ``barycentric`` (N, 3) its
+    coordinates in that face's corner order. In the result ``face`` indexes ``dec.faces`` and
+    ``barycentric`` is in that coarse face's corner order.
     """
     f, bary = _check_bary(fine_face, barycentric, len(dec.fine_faces))
     end, stats, w = _map(dec, f, bary, forward=True)
@@ -448,16 +435,8 @@ def coarse_points(dec: Decimation, face: np.ndarray, barycentric: np.ndarray) ->
 def vertex_queries(faces: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.ndarray]:
     """One (face, one-hot barycentric) query per vertex, using its lowest-numbered face.
 
-    Parameters
-    ----------
-    faces : (F, 3) int
-    n_vertices : int
-
-    Returns
-    -------
-    face : (V,) int64
-        -1 for unreferenced vertices.
-    barycentric : (V, 3) float64
+    ``faces`` (F, 3) int index ``0..n_vertices - 1``. Returns ``face`` (V,) int64, -1 for
+    unreferenced vertices, and ``barycentric`` (V, 3) float64, the one-hot corner of the vertex.
     """
     flat = np.asarray(faces, dtype=np.int64).ravel()
     order = np.argsort(flat, kind="stable")

@@ -263,17 +263,8 @@ def _stitch_points(ends, owners, cand_ptr, cand_face, faces, verts, local_ptr, l
 def boundary_vertices(faces: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.ndarray]:
     """Boundary vertices and boundary edges (edges used by exactly one face).
 
-    Parameters
-    ----------
-    faces : (F, 3) int
-    n_vertices : int
-
-    Returns
-    -------
-    vertices : (B,) int64
-        Sorted.
-    edges : (E_b, 2) int64
-        In face winding order.
+    ``faces`` (F, 3) int index ``0..n_vertices - 1``. Returns the sorted (B,) int64 boundary
+    vertices and the (E_b, 2) int64 boundary edges, each oriented as its face winds it.
     """
     bv, e, _ = _boundary(faces, n_vertices)
     return bv, e
