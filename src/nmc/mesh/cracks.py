@@ -99,26 +99,32 @@ class CrackReport:
 
 
 @njit(cache=True)
+def _dot3(u, v):  # pragma: no cover - numba
+    """``(u0 v0 + u1 v1) + u2 v2``, each operation rounded (``u @ v`` is BLAS, which may fuse)."""
+    return (u[0] * v[0] + u[1] * v[1]) + u[2] * v[2]
+
+
+@njit(cache=True)
 def _closest_on_triangle(p, a, b, c):  # pragma: no cover - numba
     """Closest point to p on triangle abc (Voronoi-region case analysis)."""
     ab = b - a
     ac = c - a
     ap = p - a
-    d1 = ab @ ap
-    d2 = ac @ ap
+    d1 = _dot3(ab, ap)
+    d2 = _dot3(ac, ap)
     if d1 <= 0.0 and d2 <= 0.0:
         return a.copy()
     bp = p - b
-    d3 = ab @ bp
-    d4 = ac @ bp
+    d3 = _dot3(ab, bp)
+    d4 = _dot3(ac, bp)
     if d3 >= 0.0 and d4 <= d3:
         return b.copy()
     vc = d1 * d4 - d3 * d2
     if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0 and d1 - d3 > 0.0:  # (a zero-length ab skips)
         return a + (d1 / (d1 - d3)) * ab
     cp = p - c
-    d5 = ab @ cp
-    d6 = ac @ cp
+    d5 = _dot3(ab, cp)
+    d6 = _dot3(ac, cp)
     if d6 >= 0.0 and d5 <= d6:
         return c.copy()
     vb = d5 * d2 - d1 * d6
@@ -304,7 +310,12 @@ def _local_sets(faces: np.ndarray, nv: int, rings: int):
 
 
 def _candidates(points: np.ndarray, verts: np.ndarray, faces: np.ndarray, radius: float):
-    """CSR of the faces whose bounding sphere comes within ``radius`` of each point."""
+    """CSR of the faces whose bounding sphere comes within ``radius`` of each point.
+
+    Each point's faces are in ascending face index (not the KD-tree's traversal order), so the
+    first-wins tie rule of :func:`_nearest_face` picks the lowest face index: a written rule an
+    independent decoder can follow (docs/format.md §8.2).
+    """
     from scipy.spatial import cKDTree
 
     cen = verts[faces].mean(axis=1)
@@ -313,7 +324,7 @@ def _candidates(points: np.ndarray, verts: np.ndarray, faces: np.ndarray, radius
     pairs = cKDTree(points).sparse_distance_matrix(cKDTree(cen), r, output_type="ndarray")
     i = pairs["i"].astype(np.int64)
     j = pairs["j"].astype(np.int64)
-    o = np.argsort(i, kind="stable")
+    o = np.lexsort((j, i))
     ptr = np.zeros(len(points) + 1, dtype=np.int64)
     np.cumsum(np.bincount(i, minlength=len(points)), out=ptr[1:])
     return ptr, j[o]
