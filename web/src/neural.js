@@ -91,7 +91,10 @@ export function erf(x) {
 
 // --- network layout (§7.1) ------------------------------------------------------------------
 
-/** A Lin(W, b) layer: dense (out × in) weights, and the non-zero entries by row when sparse. */
+/**
+ * A Lin(W, b) layer: weights widened to binary64 (exactly), dense (out × in, row-major) or, when
+ * mostly zero, as the non-zero entries of each row.
+ */
 function makeLinear(w, b, out, inp, what) {
   if (!(w instanceof Float32Array) || !(b instanceof Float32Array)) {
     throw new TypeError(`${what}: tensors must be Float32Array`);
@@ -102,23 +105,31 @@ function makeLinear(w, b, out, inp, what) {
   }
   let nnz = 0;
   for (let i = 0; i < w.length; i++) if (w[i] !== 0) nnz++;
-  const layer = { w, b, out, inp, sparse: nnz < 0.6 * w.length, ptr: null, col: null, val: null };
-  if (layer.sparse) {
-    const ptr = new Int32Array(out + 1);
-    const col = new Int32Array(nnz);
-    const val = new Float32Array(nnz);
-    let q = 0;
-    for (let o = 0; o < out; o++) {
-      for (let c = 0; c < inp; c++) {
-        const v = w[o * inp + c];
-        if (v !== 0) { col[q] = c; val[q] = v; q++; }
-      }
-      ptr[o + 1] = q;
-    }
-    layer.ptr = ptr; layer.col = col; layer.val = val;
+  const layer = {
+    out, inp, b: Float64Array.from(b), sparse: nnz < SPARSE_BELOW * w.length,
+    w: null, ptr: null, col: null, val: null,
+  };
+  if (!layer.sparse) {
+    layer.w = Float64Array.from(w);
+    return layer;
   }
+  const ptr = new Int32Array(out + 1);
+  const col = new Int32Array(nnz);
+  const val = new Float64Array(nnz);
+  let q = 0;
+  for (let o = 0; o < out; o++) {
+    for (let c = 0; c < inp; c++) {
+      const v = w[o * inp + c];
+      if (v !== 0) { col[q] = c; val[q] = v; q++; }
+    }
+    ptr[o + 1] = q;
+  }
+  layer.ptr = ptr; layer.col = col; layer.val = val;
   return layer;
 }
+
+/** Weight density below which a matrix is multiplied by its non-zero entries only. */
+const SPARSE_BELOW = 0.4;
 
 function makeNorm(gamma, beta, k, what) {
   if (!(gamma instanceof Float32Array) || !(beta instanceof Float32Array)) {
@@ -128,7 +139,7 @@ function makeNorm(gamma, beta, k, what) {
     throw nmcError('CorruptFileError', `${what} has ${gamma.length} and ${beta.length} values; ` +
       `the header's network needs ${k}`);
   }
-  return { gamma, beta };
+  return { gamma: Float64Array.from(gamma), beta: Float64Array.from(beta) };
 }
 
 /** The tensors in §7.1 order -> {main, norms, aux, auxNorms, head}. */
@@ -158,77 +169,80 @@ function unpack(tensors, Q, l, k, g) {
   return { main, norms, aux, auxNorms, head };
 }
 
-// --- kernels over blocks of vertex-major rows -------------------------------------------------
+// --- kernels over blocks of vertex-major rows ---------------------------------------------------
+// Block buffers are Float64Array holding binary32 values; every block has a multiple of 4 rows
+// (rows past the block's vertices are computed and ignored), so no kernel has a tail loop.
 
 /**
- * dst[dd + r·out + o] = f32(b[o] + Σ_c W[o][c] · src[so + r·in + c]) for rows r = 0 … n-1
- * (binary64 sums of exact products; four rows share each weight load).
+ * dst[r·out + o] = f32(b[o] + Σ_c W[o][c] · src[r·in + c]), rows r = 0 … n-1 (n a multiple of 4):
+ * binary64 sums of exact products, 4 rows × 2 outputs per pass over a weight row pair.
  */
-function linear(L, src, so, n, dst, dd) {
-  const { out, inp, b } = L;
-  let r = 0;
-  if (L.sparse) {
-    const { ptr, col, val } = L;
-    for (; r + 4 <= n; r += 4) {
-      const x0 = so + r * inp, x1 = x0 + inp, x2 = x1 + inp, x3 = x2 + inp;
-      const y0 = dd + r * out;
-      for (let o = 0; o < out; o++) {
-        const bo = b[o];
-        let s0 = bo, s1 = bo, s2 = bo, s3 = bo;
-        for (let q = ptr[o], e = ptr[o + 1]; q < e; q++) {
-          const c = col[q];
-          const w = val[q];
-          s0 += w * src[x0 + c]; s1 += w * src[x1 + c]; s2 += w * src[x2 + c]; s3 += w * src[x3 + c];
-        }
-        dst[y0 + o] = s0; dst[y0 + out + o] = s1; dst[y0 + 2 * out + o] = s2; dst[y0 + 3 * out + o] = s3;
+function linear(L, src, n, dst) {
+  if (L.sparse) { linearSparse(L, src, n, dst); return; }
+  const { out, inp, b, w } = L;
+  const out2 = out - (out % 2);
+  for (let r = 0; r < n; r += 4) {
+    const x0 = r * inp, x1 = x0 + inp, x2 = x1 + inp, x3 = x2 + inp;
+    const y0 = r * out, y1 = y0 + out, y2 = y1 + out, y3 = y2 + out;
+    for (let o = 0; o < out2; o += 2) {
+      const wa = o * inp, wb = wa + inp;
+      const ba = b[o], bb = b[o + 1];
+      let s0 = ba, s1 = ba, s2 = ba, s3 = ba, t0 = bb, t1 = bb, t2 = bb, t3 = bb;
+      for (let c = 0; c < inp; c++) {
+        const u = w[wa + c], v = w[wb + c];
+        const a0 = src[x0 + c], a1 = src[x1 + c], a2 = src[x2 + c], a3 = src[x3 + c];
+        s0 += u * a0; s1 += u * a1; s2 += u * a2; s3 += u * a3;
+        t0 += v * a0; t1 += v * a1; t2 += v * a2; t3 += v * a3;
       }
+      dst[y0 + o] = fround(s0); dst[y1 + o] = fround(s1); dst[y2 + o] = fround(s2); dst[y3 + o] = fround(s3);
+      dst[y0 + o + 1] = fround(t0); dst[y1 + o + 1] = fround(t1);
+      dst[y2 + o + 1] = fround(t2); dst[y3 + o + 1] = fround(t3);
     }
-    for (; r < n; r++) {
-      const x0 = so + r * inp;
-      const y0 = dd + r * out;
-      for (let o = 0; o < out; o++) {
-        let s0 = b[o];
-        for (let q = ptr[o], e = ptr[o + 1]; q < e; q++) s0 += val[q] * src[x0 + col[q]];
-        dst[y0 + o] = s0;
-      }
-    }
-    return;
+    if (out2 < out) linearLastRow(L, src, r, dst);
   }
-  const w = L.w;
-  for (; r + 4 <= n; r += 4) {
-    const x0 = so + r * inp, x1 = x0 + inp, x2 = x1 + inp, x3 = x2 + inp;
-    const y0 = dd + r * out;
+}
+
+/** The last output of an odd-sized layer for rows r … r+3 (the head's third coordinate). */
+function linearLastRow(L, src, r, dst) {
+  const { out, inp, b, w } = L;
+  const o = out - 1, wa = o * inp;
+  const x0 = r * inp, x1 = x0 + inp, x2 = x1 + inp, x3 = x2 + inp;
+  let s0 = b[o], s1 = s0, s2 = s0, s3 = s0;
+  for (let c = 0; c < inp; c++) {
+    const u = w[wa + c];
+    s0 += u * src[x0 + c]; s1 += u * src[x1 + c]; s2 += u * src[x2 + c]; s3 += u * src[x3 + c];
+  }
+  const y0 = r * out;
+  dst[y0 + o] = fround(s0); dst[y0 + out + o] = fround(s1);
+  dst[y0 + 2 * out + o] = fround(s2); dst[y0 + 3 * out + o] = fround(s3);
+}
+
+/** linear() over the non-zero entries of each weight row (4 rows share each entry). */
+function linearSparse(L, src, n, dst) {
+  const { out, inp, b, ptr, col, val } = L;
+  for (let r = 0; r < n; r += 4) {
+    const x0 = r * inp, x1 = x0 + inp, x2 = x1 + inp, x3 = x2 + inp;
+    const y0 = r * out, y1 = y0 + out, y2 = y1 + out, y3 = y2 + out;
     for (let o = 0; o < out; o++) {
       const bo = b[o];
-      const wo = o * inp;
       let s0 = bo, s1 = bo, s2 = bo, s3 = bo;
-      for (let c = 0; c < inp; c++) {
-        const wc = w[wo + c];
-        s0 += wc * src[x0 + c]; s1 += wc * src[x1 + c]; s2 += wc * src[x2 + c]; s3 += wc * src[x3 + c];
+      for (let q = ptr[o], e = ptr[o + 1]; q < e; q++) {
+        const c = col[q], u = val[q];
+        s0 += u * src[x0 + c]; s1 += u * src[x1 + c]; s2 += u * src[x2 + c]; s3 += u * src[x3 + c];
       }
-      dst[y0 + o] = s0; dst[y0 + out + o] = s1; dst[y0 + 2 * out + o] = s2; dst[y0 + 3 * out + o] = s3;
-    }
-  }
-  for (; r < n; r++) {
-    const x0 = so + r * inp;
-    const y0 = dd + r * out;
-    for (let o = 0; o < out; o++) {
-      const wo = o * inp;
-      let s0 = b[o];
-      for (let c = 0; c < inp; c++) s0 += w[wo + c] * src[x0 + c];
-      dst[y0 + o] = s0;
+      dst[y0 + o] = fround(s0); dst[y1 + o] = fround(s1); dst[y2 + o] = fround(s2); dst[y3 + o] = fround(s3);
     }
   }
 }
 
 /**
- * Rows r = 0 … n-1 of k values of buf from offset off, in place: act(LN(γ, β)(row)), with
- * μ = Σ z / k and σ² = Σ (z - μ)² / k (population variance), eps 1e-5 (§7.3).
+ * Rows r = 0 … n-1 of k values of buf, in place: act(LN(γ, β)(row)), with μ = Σ z / k and
+ * σ² = Σ (z - μ)² / k (population variance), eps 1e-5 (§7.3); results rounded to binary32.
  */
-function normAct(N, act, buf, off, n, k) {
+function normAct(N, act, buf, n, k) {
   const { gamma, beta } = N;
   for (let r = 0; r < n; r++) {
-    const o = off + r * k;
+    const o = r * k;
     let s = 0;
     for (let c = 0; c < k; c++) s += buf[o + c];
     const mu = fround(s / k);
@@ -243,19 +257,19 @@ function normAct(N, act, buf, off, n, k) {
     } else if (act === SILU) {
       for (let c = 0; c < k; c++) {
         const y = fround((buf[o + c] - mu) * rstd * gamma[c] + beta[c]);
-        buf[o + c] = y / (1 + Math.exp(-y));
+        buf[o + c] = fround(y / (1 + Math.exp(-y)));
       }
     } else {
       for (let c = 0; c < k; c++) {
         const y = fround((buf[o + c] - mu) * rstd * gamma[c] + beta[c]);
-        buf[o + c] = 0.5 * y * (1 + erf(y * Math.SQRT1_2));
+        buf[o + c] = fround(0.5 * y * (1 + erf(y * Math.SQRT1_2)));
       }
     }
   }
 }
 
 /**
- * Positional encoding (§7.2, paper Eq. 1) of vertices v0 … v0+n-1 into dst (n × 6Q, from 0):
+ * Positional encoding (§7.2, paper Eq. 1) of vertices v0 … v0+n-1 into dst (n × 6Q):
  * γ[6q + j] = f32(sin(π 2^q u_j)), γ[6q + 3 + j] = f32(cos(π 2^q u_j)).
  */
 function encode(u, v0, n, Q, dst) {
@@ -268,9 +282,40 @@ function encode(u, v0, n, Q, dst) {
       const w = Math.PI * 2 ** q;
       const a = w * ux, b = w * uy, c = w * uz;
       const g = o + 6 * q;
-      dst[g] = Math.sin(a); dst[g + 1] = Math.sin(b); dst[g + 2] = Math.sin(c);
-      dst[g + 3] = Math.cos(a); dst[g + 4] = Math.cos(b); dst[g + 5] = Math.cos(c);
+      dst[g] = fround(Math.sin(a)); dst[g + 1] = fround(Math.sin(b)); dst[g + 2] = fround(Math.sin(c));
+      dst[g + 3] = fround(Math.cos(a)); dst[g + 4] = fround(Math.cos(b)); dst[g + 5] = fround(Math.cos(c));
     }
+  }
+}
+
+/** Rows v0 … v0+n-1 of a k-wide Float32Array into the block buffer dst (widened exactly). */
+function load(src, v0, n, k, dst) {
+  const o = v0 * k;
+  for (let i = 0, m = n * k; i < m; i++) dst[i] = src[o + i];
+}
+
+/** Block rows 0 … n-1 (k wide) into rows v0 … of the Float32Array dst (values are binary32). */
+function store(src, v0, n, k, dst) {
+  const o = v0 * k;
+  for (let i = 0, m = n * k; i < m; i++) dst[o + i] = src[i];
+}
+
+/**
+ * The one-ring sums of block rows 0 … n-1 (vertices v0 …): z_i = (z_i + Σ_j e_ij α_j) · 0.5, with
+ * the binary64 sum rounded once to binary32 (paper Eq. 2).
+ */
+function ringSum(ring, X, v0, n, k, z, acc) {
+  const { ptr, idx, w } = ring;
+  for (let r = 0; r < n; r++) {
+    const i = v0 + r;
+    for (let c = 0; c < k; c++) acc[c] = 0;
+    for (let q = ptr[i], e = ptr[i + 1]; q < e; q++) {
+      const ew = w[q];
+      const jo = idx[q] * k;
+      for (let c = 0; c < k; c++) acc[c] += ew * X[jo + c];
+    }
+    const zo = r * k;
+    for (let c = 0; c < k; c++) z[zo + c] = fround(fround(z[zo + c] + fround(acc[c])) * 0.5);
   }
 }
 
@@ -315,8 +360,8 @@ export function oneRing(faces, n) {
 
 // --- the field --------------------------------------------------------------------------------
 
-/** Vertices per block of the layer loops (keeps the block buffers in cache). */
-const CHUNK = 256;
+/** Vertices per block of the layer loops (a multiple of 4; keeps the blocks in cache). */
+const CHUNK = 128;
 
 function headerNumber(extra, key) {
   const v = extra ? extra[key] : undefined;
@@ -337,6 +382,22 @@ function checkRange(name, v, lo, hi) {
 function overflow(what, factor) {
   return nmcError('CorruptFileError', `the field's ${what} (factor ${factor}) overflow float32; ` +
     'the stored normalization is corrupt');
+}
+
+/** One-ring CSR of the level-s faces with binary32 ring weights e_ij = f32(|p_i - p_j| · f.e). */
+function ringGraph(p, faces, V, fe) {
+  const { ptr, idx } = oneRing(faces, V);
+  const w = new Float32Array(idx.length);
+  for (let i = 0; i < V; i++) {
+    for (let q = ptr[i]; q < ptr[i + 1]; q++) {
+      const j = idx[q];
+      const dx = p[3 * i] - p[3 * j], dy = p[3 * i + 1] - p[3 * j + 1], dz = p[3 * i + 2] - p[3 * j + 2];
+      const e = Math.sqrt((dx * dx + dy * dy) + dz * dz) * fe;
+      if (!(Math.abs(e) <= F32_MAX)) throw overflow('ring weights e_ij * edge_scale', fe);
+      w[q] = e;
+    }
+  }
+  return { ptr, idx, w };
 }
 
 /**
@@ -382,78 +443,46 @@ export function neuralDisplacements(header, tensors, p, faces, N) {
   for (let i = 0; i < u.length; i++) {
     if (!(Math.abs(u[i]) <= F32_MAX)) throw overflow('unit positions (p - center) * scale', fs);
   }
-  const enc = new Float32Array(CHUNK * 6 * Q);
-  const z = new Float32Array(CHUNK * k);
-
-  // One-ring CSR with binary32 ring weights; X holds α_t (then x̂_{t+1}) of every vertex.
-  let ring = null;
-  let X = null;
-  if (g > 0) {
-    const { ptr, idx } = oneRing(faces, V);
-    const w = new Float32Array(idx.length);
-    for (let i = 0; i < V; i++) {
-      for (let q = ptr[i]; q < ptr[i + 1]; q++) {
-        const j = idx[q];
-        const dx = p[3 * i] - p[3 * j], dy = p[3 * i + 1] - p[3 * j + 1], dz = p[3 * i + 2] - p[3 * j + 2];
-        const e = Math.sqrt((dx * dx + dy * dy) + dz * dz) * fe;
-        if (!(Math.abs(e) <= F32_MAX)) throw overflow('ring weights e_ij * edge_scale', fe);
-        w[q] = e;
-      }
-    }
-    ring = { ptr, idx, w };
-    X = new Float32Array(V * k);
-  }
+  const inBlock = new Float64Array(CHUNK * Math.max(6 * Q, k));
+  const z = new Float64Array(CHUNK * Math.max(k, 3));
   const acc = new Float64Array(k);
+  // X: α_t, then x̂_{t+1}, of every vertex; H: the main branch of the N output rows.
+  const ring = g > 0 ? ringGraph(p, faces, V, fe) : null;
+  const X = g > 0 ? new Float32Array(V * k) : null;
   const H = new Float32Array(N * k);
 
   for (let t = 0; t < l; t++) {
-    if (t < g) { // α_t = A_t x̂ + a_t for every vertex (x̂ = γ at t = 0, else X itself)
-      const A = net.aux[t];
+    if (t < g) { // α_t = A_t x̂ + a_t for every vertex (x̂ = γ at t = 0)
       for (let v0 = 0; v0 < V; v0 += CHUNK) {
         const n = Math.min(CHUNK, V - v0);
-        if (t === 0) {
-          encode(u, v0, n, Q, enc);
-          linear(A, enc, 0, n, X, v0 * k);
-        } else {
-          z.set(X.subarray(v0 * k, (v0 + n) * k));
-          linear(A, z, 0, n, X, v0 * k);
-        }
+        if (t === 0) encode(u, v0, n, Q, inBlock); else load(X, v0, n, k, inBlock);
+        linear(net.aux[t], inBlock, (n + 3) & ~3, z);
+        store(z, v0, n, k, X);
       }
     }
-    const W = net.main[t];
     for (let v0 = 0; v0 < N; v0 += CHUNK) {
       const n = Math.min(CHUNK, N - v0);
-      if (t === 0) {
-        encode(u, v0, n, Q, enc);
-        linear(W, enc, 0, n, z, 0);
-      } else {
-        linear(W, H, v0 * k, n, z, 0);
-      }
-      if (t < g) { // z_i = (z_i + Σ_j e_ij α_j) · 0.5 (paper Eq. 2)
-        const { ptr, idx, w } = ring;
-        for (let r = 0; r < n; r++) {
-          const i = v0 + r;
-          acc.fill(0);
-          for (let q = ptr[i]; q < ptr[i + 1]; q++) {
-            const e = w[q];
-            const jo = idx[q] * k;
-            for (let c = 0; c < k; c++) acc[c] += e * X[jo + c];
-          }
-          const zo = r * k;
-          for (let c = 0; c < k; c++) z[zo + c] = fround(z[zo + c] + fround(acc[c])) * 0.5;
-        }
-      }
-      normAct(net.norms[t], act, z, 0, n, k);
-      H.set(z.subarray(0, n * k), v0 * k);
+      if (t === 0) encode(u, v0, n, Q, inBlock); else load(H, v0, n, k, inBlock);
+      linear(net.main[t], inBlock, (n + 3) & ~3, z);
+      if (t < g) ringSum(ring, X, v0, n, k, z, acc);
+      normAct(net.norms[t], act, z, n, k);
+      store(z, v0, n, k, H);
     }
-    if (t + 1 < g) normAct(net.auxNorms[t], act, X, 0, V, k);
+    if (t + 1 < g) { // x̂_{t+1} = act(LN(α_t))
+      for (let v0 = 0; v0 < V; v0 += CHUNK) {
+        const n = Math.min(CHUNK, V - v0);
+        load(X, v0, n, k, z);
+        normAct(net.auxNorms[t], act, z, n, k);
+        store(z, v0, n, k, X);
+      }
+    }
   }
-  const out = new Float32Array(CHUNK * 3);
   const disp = new Float64Array(3 * N);
   for (let v0 = 0; v0 < N; v0 += CHUNK) {
     const n = Math.min(CHUNK, N - v0);
-    linear(net.head, H, v0 * k, n, out, 0);
-    for (let c = 0; c < 3 * n; c++) disp[3 * v0 + c] = out[c] * fo;
+    load(H, v0, n, k, inBlock);
+    linear(net.head, inBlock, (n + 3) & ~3, z);
+    for (let c = 0; c < 3 * n; c++) disp[3 * v0 + c] = z[c] * fo;
   }
   return disp;
 }
