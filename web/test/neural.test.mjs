@@ -4,6 +4,7 @@
 import { test } from 'node:test';
 import assert from 'node:assert/strict';
 import { erf, neuralDisplacements, oneRing, RELU, SILU, GELU } from '../src/neural.js';
+import { randomNetwork, wavySheet } from './tools/synthetic.mjs';
 
 // erf(x) rounded from mpmath at 40 digits (x the binary64 value shown).
 const ERF_REF = [[1e-300, 1.1283791670955126e-300], [1e-08, 1.1283791670955126e-08],
@@ -154,50 +155,13 @@ function plainField(header, T, p, faces, N) {
   return h.flatMap((hi) => lin(T[head], T[head + 1], hi).map((o) => o * extra['f.o']));
 }
 
-function rng(seed) { // xorshift32, uniform in [-1, 1)
-  let s = seed >>> 0 || 1;
-  return () => { s ^= s << 13; s >>>= 0; s ^= s >>> 17; s ^= s << 5; s >>>= 0; return s / 2 ** 31 - 1; };
-}
-
-function randomNetwork(Q, l, k, g, zeroFraction, seed) {
-  const r = rng(seed);
-  const mat = (out, inp) => Float32Array.from({ length: out * inp },
-    () => (Math.abs(r()) < zeroFraction ? 0 : r() / Math.sqrt(inp)));
-  const vec = (n, base) => Float32Array.from({ length: n }, () => base + 0.3 * r());
-  const T = [];
-  for (let i = 0; i < l; i++) T.push(mat(k, i ? k : 6 * Q), vec(k, 0));
-  for (let i = 0; i < l; i++) T.push(vec(k, 1), vec(k, 0));
-  for (let j = 0; j < g; j++) T.push(mat(k, j ? k : 6 * Q), vec(k, 0));
-  for (let j = 0; j + 1 < g; j++) T.push(vec(k, 1), vec(k, 0));
-  T.push(mat(3, k), vec(3, 0));
-  return T;
-}
-
-function gridMesh(n) { // n x n vertices on a wavy sheet in [-0.4, 0.4]^2
-  const p = new Float64Array(3 * n * n);
-  for (let i = 0; i < n; i++) {
-    for (let j = 0; j < n; j++) {
-      const x = -0.4 + 0.8 * i / (n - 1), y = -0.4 + 0.8 * j / (n - 1);
-      p.set([x, y, 0.1 * Math.sin(7 * x) * Math.cos(5 * y)], 3 * (i * n + j));
-    }
-  }
-  const f = [];
-  for (let i = 0; i + 1 < n; i++) {
-    for (let j = 0; j + 1 < n; j++) {
-      const a = i * n + j;
-      f.push(a, a + n, a + n + 1, a, a + n + 1, a + 1);
-    }
-  }
-  return { p, faces: Uint32Array.from(f) };
-}
-
 for (const [name, act, Q, l, k, g, zeros] of [
   ['GELU, pruned (sparse rows), 2 ring layers', GELU, 3, 3, 12, 2, 0.8],
   ['SILU, dense, every layer a ring layer', SILU, 2, 2, 9, 2, 0],
   ['RELU, dense, no ring', RELU, 4, 2, 5, 0, 0.1],
 ]) {
   test(`matches a plain forward pass: ${name}`, () => {
-    const { p, faces } = gridMesh(9);
+    const { p, faces } = wavySheet(9);
     const T = randomNetwork(Q, l, k, g, zeros, 7 + Q);
     const header = { peFrequencies: Q, layers: l, width: k, ringLayers: g, activation: act, extra: { ...EXTRA, 'f.cx': 0, 'f.cy': 0, 'f.cz': 0, 'f.s': 1 } };
     const N = 70; // fewer rows than vertices: the ring still reads every neighbour
@@ -214,7 +178,7 @@ for (const [name, act, Q, l, k, g, zeros] of [
 }
 
 test('bad headers and tensors give errors that say what is wrong', () => {
-  const { p, faces } = gridMesh(3);
+  const { p, faces } = wavySheet(3);
   const T = randomNetwork(1, 1, 2, 0, 0, 3);
   const header = { peFrequencies: 1, layers: 1, width: 2, ringLayers: 0, activation: RELU, extra: EXTRA };
   assert.throws(() => neuralDisplacements({ ...header, activation: 4 }, T, p, faces, 9),

@@ -4,11 +4,7 @@
 import { test } from 'node:test';
 import assert from 'node:assert/strict';
 import { closeSeams, closestOnTriangle } from '../src/seams.js';
-
-function rng(seed) { // xorshift32, uniform in [-1, 1)
-  let s = seed >>> 0 || 1;
-  return () => { s ^= s << 13; s >>>= 0; s ^= s >>> 17; s ^= s << 5; s >>>= 0; return s / 2 ** 31 - 1; };
-}
+import { rng } from './tools/synthetic.mjs';
 
 const dist = (a, b) => Math.hypot(a[0] - b[0], a[1] - b[1], a[2] - b[2]);
 

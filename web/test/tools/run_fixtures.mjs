@@ -13,6 +13,9 @@ import { readFileSync, writeFileSync } from 'node:fs';
 import { join } from 'node:path';
 import { neuralDisplacements, erf } from '../../src/neural.js';
 
+// `node --test test/` loads every file under test/: this tool is not a test.
+if (process.env.NODE_TEST_CONTEXT) process.exit(0);
+
 const dir = process.argv[2];
 if (!dir) {
   console.error('usage: node run_fixtures.mjs DIR (a folder with cases.json)');
