@@ -252,7 +252,7 @@ function normAct(N, act, buf, n, k) {
     if (act === RELU) {
       for (let c = 0; c < k; c++) {
         const y = fround((buf[o + c] - mu) * rstd * gamma[c] + beta[c]);
-        buf[o + c] = y > 0 ? y : 0;
+        buf[o + c] = (y + Math.abs(y)) * 0.5; // max(y, 0) exactly, without a branch
       }
     } else if (act === SILU) {
       for (let c = 0; c < k; c++) {
@@ -449,22 +449,22 @@ export function neuralDisplacements(header, tensors, p, faces, N) {
   // X: α_t, then x̂_{t+1}, of every vertex; H: the main branch of the N output rows.
   const ring = g > 0 ? ringGraph(p, faces, V, fe) : null;
   const X = g > 0 ? new Float32Array(V * k) : null;
-  const H = new Float32Array(N * k);
+  // H: the main branch of the N output rows after each ring layer.
+  const H = g > 0 ? new Float32Array(N * k) : null;
 
-  for (let t = 0; t < l; t++) {
-    if (t < g) { // α_t = A_t x̂ + a_t for every vertex (x̂ = γ at t = 0)
-      for (let v0 = 0; v0 < V; v0 += CHUNK) {
-        const n = Math.min(CHUNK, V - v0);
-        if (t === 0) encode(u, v0, n, Q, inBlock); else load(X, v0, n, k, inBlock);
-        linear(net.aux[t], inBlock, (n + 3) & ~3, z);
-        store(z, v0, n, k, X);
-      }
+  // Ring layers, layer by layer: each needs α_t of every neighbour.
+  for (let t = 0; t < g; t++) {
+    for (let v0 = 0; v0 < V; v0 += CHUNK) { // α_t = A_t x̂ + a_t (x̂ = γ at t = 0)
+      const n = Math.min(CHUNK, V - v0);
+      if (t === 0) encode(u, v0, n, Q, inBlock); else load(X, v0, n, k, inBlock);
+      linear(net.aux[t], inBlock, (n + 3) & ~3, z);
+      store(z, v0, n, k, X);
     }
     for (let v0 = 0; v0 < N; v0 += CHUNK) {
       const n = Math.min(CHUNK, N - v0);
       if (t === 0) encode(u, v0, n, Q, inBlock); else load(H, v0, n, k, inBlock);
       linear(net.main[t], inBlock, (n + 3) & ~3, z);
-      if (t < g) ringSum(ring, X, v0, n, k, z, acc);
+      ringSum(ring, X, v0, n, k, z, acc);
       normAct(net.norms[t], act, z, n, k);
       store(z, v0, n, k, H);
     }
@@ -477,12 +477,19 @@ export function neuralDisplacements(header, tensors, p, faces, N) {
       }
     }
   }
+  // The other layers and the head read only the row itself: all of them block by block.
   const disp = new Float64Array(3 * N);
   for (let v0 = 0; v0 < N; v0 += CHUNK) {
-    const n = Math.min(CHUNK, N - v0);
-    load(H, v0, n, k, inBlock);
-    linear(net.head, inBlock, (n + 3) & ~3, z);
-    for (let c = 0; c < 3 * n; c++) disp[3 * v0 + c] = z[c] * fo;
+    const n = Math.min(CHUNK, N - v0), n4 = (n + 3) & ~3;
+    if (g === 0) encode(u, v0, n, Q, inBlock); else load(H, v0, n, k, inBlock);
+    let src = inBlock, dst = z;
+    for (let t = g; t < l; t++) {
+      linear(net.main[t], src, n4, dst);
+      normAct(net.norms[t], act, dst, n, k);
+      const swap = src; src = dst; dst = swap;
+    }
+    linear(net.head, src, n4, dst);
+    for (let c = 0; c < 3 * n; c++) disp[3 * v0 + c] = dst[c] * fo;
   }
   return disp;
 }
