@@ -105,9 +105,11 @@ function makeLinear(w, b, out, inp, what) {
   }
   let nnz = 0;
   for (let i = 0; i < w.length; i++) if (w[i] !== 0) nnz++;
+  // Every field always holds the same type (empty arrays when unused), so layer objects keep one
+  // shape and the kernels' loads stay monomorphic.
   const layer = {
     out, inp, b: Float64Array.from(b), sparse: nnz < SPARSE_BELOW * w.length,
-    w: null, ptr: null, col: null, val: null,
+    w: new Float64Array(0), ptr: new Int32Array(0), col: new Int32Array(0), val: new Float64Array(0),
   };
   if (!layer.sparse) {
     layer.w = Float64Array.from(w);

@@ -150,14 +150,19 @@ class FaceGrid {
     for (let f = 0; f < nf; f++) {
       const i = 3 * faces[3 * f], j = 3 * faces[3 * f + 1], k = 3 * faces[3 * f + 2];
       for (let c = 0; c < 3; c++) cen[3 * f + c] = ((x[i + c] + x[j + c]) + x[k + c]) / 3;
-      for (const v of [i, j, k]) {
+      for (let t = 0; t < 3; t++) {
+        const v = 3 * faces[3 * f + t];
         const dx = x[v] - cen[3 * f], dy = x[v + 1] - cen[3 * f + 1], dz = x[v + 2] - cen[3 * f + 2];
         const r = Math.sqrt((dx * dx + dy * dy) + dz * dz);
         if (r > rmax) rmax = r;
       }
     }
+    let extent = 0;
+    for (let i = 0; i < x.length; i++) extent = Math.max(extent, Math.abs(x[i]));
     this.r = radius + rmax;
-    this.cell = this.r > 0 ? this.r : 1;
+    // Cells of the query radius, but at most 2^40 per coordinate unit of the extent, so that
+    // cell coordinates stay exact integers however small the faces are.
+    this.cell = Math.max(this.r, extent * 2 ** -40) || 1;
     let size = 1;
     while (size < 2 * nf) size *= 2;
     this.mask = size - 1;
