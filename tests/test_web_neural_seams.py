@@ -32,8 +32,19 @@ NODE = shutil.which("node")
 WEB = REPO / "web"
 RUNNER = WEB / "test" / "tools" / "run_fixtures.mjs"
 
+
+def _node_major() -> int:
+    try:
+        out = subprocess.run([NODE, "--version"], capture_output=True, text=True, timeout=30)
+        return int(out.stdout.strip().lstrip("v").split(".")[0])
+    except (OSError, ValueError, subprocess.SubprocessError):
+        return 0
+
+
 pytestmark = [
     pytest.mark.skipif(NODE is None, reason="needs node (>= 18) on PATH to run web/src"),
+    pytest.mark.skipif(NODE is not None and _node_major() < 18,
+                       reason="needs node >= 18 (top-level await) to run web/src"),
     pytest.mark.skipif(not (WEB / "node_modules").is_dir(),
                        reason="web/node_modules is absent: run `npm ci` in web/"),
 ]
