@@ -5,14 +5,16 @@
  *   γ --l hidden layers Lin -> [one-ring accumulation, first g layers] -> LayerNorm -> act-->
  *     --head Lin(k, 3)--> out (binary32);  d = f64(out) · f.o
  *
- * The auxiliary branch (one chain per vertex, §7.3) reads only the vertex's own encoding, so the
- * pass runs layer by layer over vertex-major Float32Array buffers: the main activations of the N
- * output rows, and (with ring layers) the auxiliary activations of every vertex. A product of two
- * binary32 values is exact in binary64, so matrix products and ring sums accumulate the exact
- * products in binary64 and round each result once to binary32 (§7.3 leaves the order of the
- * float32 sums open); LayerNorm statistics and activations are evaluated in binary64 and rounded
- * to binary32. Weight rows of a mostly zero (pruned) matrix are kept sparse: a zero weight adds
- * exactly nothing, so skipping it changes no result.
+ * The auxiliary branch (one chain per vertex, §7.3) reads only the vertex's own encoding. The
+ * ring layers run layer by layer over vertex-major Float32Array buffers (the auxiliary values of
+ * every vertex, the main values of the N output rows), since each needs its neighbours' α; the
+ * later layers and the head read only the row itself and run block by block. Kernels work on
+ * blocks of 128 rows in Float64Array buffers holding binary32 values. A product of two binary32
+ * values is exact in binary64, so matrix products and ring sums accumulate the exact products in
+ * binary64 and round each result once to binary32 (§7.3 leaves the order of the float32 sums
+ * open); LayerNorm statistics and activations are evaluated in binary64 and rounded to binary32.
+ * Weight rows of a mostly zero (pruned) matrix are kept sparse: a zero weight adds exactly
+ * nothing, so skipping it changes no result. Memory: 8 (V + N) k bytes with ring layers.
  */
 
 const ERRORS = await import('./errors.js').catch(() => null);
