@@ -14,7 +14,7 @@
  * binary64 and round each result once to binary32 (§7.3 leaves the order of the float32 sums
  * open); LayerNorm statistics and activations are evaluated in binary64 and rounded to binary32.
  * Weight rows of a mostly zero (pruned) matrix are kept sparse: a zero weight adds exactly
- * nothing, so skipping it changes no result. Memory: 8 (V + N) k bytes with ring layers.
+ * nothing, so skipping it changes no result. Memory: 4 (V + N) k bytes with ring layers.
  */
 
 const ERRORS = await import('./errors.js').catch(() => null);
