@@ -133,7 +133,7 @@ function makeLinear(w, b, out, inp, what) {
 }
 
 /** Weight density below which a matrix is multiplied by its non-zero entries only. */
-const SPARSE_BELOW = 0.55;
+const SPARSE_BELOW = 0.4;
 
 function makeNorm(gamma, beta, k, what) {
   if (!(gamma instanceof Float32Array) || !(beta instanceof Float32Array)) {
