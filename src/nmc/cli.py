@@ -608,6 +608,13 @@ def build_parser() -> argparse.ArgumentParser:
     _add_input_format(sp)
     _add_force(sp)
 
+    from nmc.view import add_view_arguments, cmd_view  # (standard library only: cheap)
+
+    sp = add("view", cmd_view, "view an .nmc file in the browser, decoded there level by level "
+             "as it streams in, beside its original mesh if given (local server, Ctrl-C stops)",
+             "examples:\n  nmc view arm.nmc armadillo.obj\n  nmc view arm.nmc --port 8000 --no-open")
+    add_view_arguments(sp)
+
     sp = add("demo", cmd_demo, "run nmc end to end on the built-in example and print the table",
              "example:\n  nmc demo")
     sp.add_argument("--quick", action="store_true", help="smaller example and budgets (seconds)")
