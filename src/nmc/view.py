@@ -250,7 +250,7 @@ def make_server(cfg: ViewConfig) -> _Server:
     if original is not None:
         query["original"] = ORIGINAL_PATH
     query["name"] = Path(cfg.file).name
-    server.page_path = "/viewer/?" + urllib.parse.urlencode(query)
+    server.page_path = "/viewer/?" + urllib.parse.urlencode(query, safe="/")
     return server
 
 
