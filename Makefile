@@ -1,12 +1,18 @@
 # `make demo` and `make test` set everything up on a fresh machine: they create .venv if it is
 # missing, install nmc there (torch pinned to the CPU wheel, see requirements.lock) and run.
+# `make test` also installs web/node_modules (`npm ci`, versions pinned by web/package-lock.json)
+# and runs the JavaScript decoder's and the viewer's tests with node (the browser tests need
+# /usr/bin/chromium and skip without it).
 
 PYTHON ?= python3
 VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.nmc-installed
+NODE   ?= node
+NPM    ?= npm
+WEB_STAMP := web/node_modules/.nmc-installed
 
-.PHONY: demo test lint bench-quick clean
+.PHONY: demo setup test test-python test-web lint bench-quick clean
 
 $(STAMP): pyproject.toml requirements.lock
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -15,14 +21,29 @@ $(STAMP): pyproject.toml requirements.lock
 	$(PY) -m pip install --quiet --no-deps -e .
 	touch $(STAMP)
 
+$(WEB_STAMP): web/package.json web/package-lock.json
+	@command -v $(NPM) >/dev/null || { echo "make: $(NPM) not found: install Node.js >= 18 (with npm) for the JavaScript tests" >&2; exit 1; }
+	cd web && $(NPM) ci --no-audit --no-fund
+	touch $(WEB_STAMP)
+
+setup: $(STAMP) $(WEB_STAMP)
+
 demo: $(STAMP)
 	$(VENV)/bin/nmc demo
 
-test: $(STAMP)
+# The Python suite, then the node tests (in this order, also under make -j).
+test: $(STAMP) $(WEB_STAMP)
 	$(PY) -m pytest -q
+	cd web && NMC_PYTHON="$(abspath $(PY))" $(NODE) --test test/
+
+test-python: $(STAMP)
+	$(PY) -m pytest -q
+
+test-web: $(STAMP) $(WEB_STAMP)
+	cd web && NMC_PYTHON="$(abspath $(PY))" $(NODE) --test test/
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check src tests benchmarks
 
 clean:
-	rm -rf $(VENV) build dist src/*.egg-info .pytest_cache
+	rm -rf $(VENV) build dist src/*.egg-info .pytest_cache web/node_modules
