@@ -56,9 +56,9 @@ controls.enableDamping = false;
 
 function makeView(color) {
   const scene = new THREE.Scene();
-  scene.add(new THREE.HemisphereLight(0xffffff, 0x50505a, 1.1));
-  const key = new THREE.DirectionalLight(0xffffff, 1.9);
-  const fill = new THREE.DirectionalLight(0xdfe8ff, 0.6);
+  scene.add(new THREE.HemisphereLight(0xffffff, 0x404048, 0.8));
+  const key = new THREE.DirectionalLight(0xffffff, 2.2);
+  const fill = new THREE.DirectionalLight(0xdfe8ff, 0.5);
   scene.add(key, key.target, fill, fill.target);
   const material = new THREE.MeshPhongMaterial({ color, specular: 0x202020, shininess: 25,
     flatShading: false, side: THREE.DoubleSide });
@@ -94,9 +94,8 @@ let viewDir = new THREE.Vector3(0, 0, 1);
 function frameTarget() {
   const m = (showOriginal && right.mesh) || left.mesh;
   if (!m) return null;
-  const box = m.geometry.boundingBox.clone();
-  if (left.mesh) box.union(left.mesh.geometry.boundingBox);
-  return { center: box.getCenter(new THREE.Vector3()), radius: box.getSize(new THREE.Vector3()).length() / 2 };
+  const s = m.geometry.boundingSphere;
+  return { center: s.center.clone(), radius: s.radius };
 }
 
 function frame() {
