@@ -11,6 +11,8 @@ STAMP  := $(VENV)/.nmc-installed
 NODE   ?= node
 NPM    ?= npm
 WEB_STAMP := web/node_modules/.nmc-installed
+# The node test files (node --test on the folder would also run the helper scripts beside them).
+WEB_TESTS = $$(find test -name '*.test.mjs' -o -name '*.test.js' | sort)
 
 .PHONY: demo setup test test-python test-web lint bench-quick clean
 
@@ -34,13 +36,13 @@ demo: $(STAMP)
 # The Python suite, then the node tests (in this order, also under make -j).
 test: $(STAMP) $(WEB_STAMP)
 	$(PY) -m pytest -q
-	cd web && NMC_PYTHON="$(abspath $(PY))" $(NODE) --test test/
+	cd web && NMC_PYTHON="$(abspath $(PY))" $(NODE) --test $(WEB_TESTS)
 
 test-python: $(STAMP)
 	$(PY) -m pytest -q
 
 test-web: $(STAMP) $(WEB_STAMP)
-	cd web && NMC_PYTHON="$(abspath $(PY))" $(NODE) --test test/
+	cd web && NMC_PYTHON="$(abspath $(PY))" $(NODE) --test $(WEB_TESTS)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check src tests benchmarks

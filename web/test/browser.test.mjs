@@ -177,6 +177,25 @@ describe('viewer in Chromium', { skip, timeout: 240000 }, () => {
     assert.equal(st.vertexCount, top.vertices);
     assert.equal(st.faceCount, top.faces);
 
+    // Every golden file (each codec, formats 1.0-1.2, progressive or not) against its frozen
+    // counts; those the JavaScript decoder refuses by design (wavelet coefficients or neural
+    // weights coded with constriction's range coder, formats 1.0/1.1) must show that on the page.
+    const refusedName = /^(wavelet_\w+|neural)_1_[01]\.nmc$/;
+    const refusal = /^UnsupportedError: .*constriction/;
+    const golden = JSON.parse(readFileSync(path.join(REPO, 'tests', 'golden', 'expected.json'), 'utf8'));
+    for (const [name, want] of Object.entries(golden)) {
+      await drop([...readFileSync(path.join(REPO, 'tests', 'golden', name))], name);
+      await waitReady(page);
+      st = await page.evaluate(() => ({ ...window.nmcViewer }));
+      if (refusedName.test(name)) {
+        assert.match(st.error ?? '', refusal, `${name}: expected the decoder's refusal on the page`);
+        assert.match(await page.textContent('#error'), refusal);
+        continue;
+      }
+      assert.equal(st.error, null, `${name}: the page shows an error: ${st.error}`);
+      assert.deepEqual([st.vertexCount, st.faceCount], [want.n_vertices, want.n_faces], `${name}: vertices, faces`);
+    }
+
     await drop([...Buffer.from('this is a text file, not a compressed mesh at all.\n'.repeat(3))], 'notes.nmc');
     await waitReady(page);
     st = await page.evaluate(() => ({ ...window.nmcViewer }));

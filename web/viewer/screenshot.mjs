@@ -1,7 +1,7 @@
 // Screenshot of the viewer: `nmc view FILE.nmc ORIGINAL` opened in headless Chromium, written as a
 // PNG once the file is decoded (docs/viewer.png is armadillo at 16 KB beside its original).
 //
-//   node web/test/fixtures-for-browser/screenshot.mjs FILE.nmc ORIGINAL OUT.png [AZIMUTH ELEVATION]
+//   node web/viewer/screenshot.mjs FILE.nmc ORIGINAL OUT.png [AZIMUTH ELEVATION]
 //   (docs/viewer.png: armadillo_16KB.nmc ../shared/meshes/armadillo.obj docs/viewer.png 200 10)
 //
 // The Python of NMC_PYTHON (default .venv/bin/python) runs nmc view; Chromium is /usr/bin/chromium.
@@ -11,7 +11,7 @@ import path from 'node:path';
 import { fileURLToPath } from 'node:url';
 import { chromium } from 'playwright-core';
 
-const REPO = path.resolve(path.dirname(fileURLToPath(import.meta.url)), '..', '..', '..');
+const REPO = path.resolve(path.dirname(fileURLToPath(import.meta.url)), '..', '..');
 const [file, original, out, az = '20', el = '10'] = process.argv.slice(2);
 if (!out) {
   console.error('usage: screenshot.mjs FILE.nmc ORIGINAL OUT.png [AZIMUTH ELEVATION]');
