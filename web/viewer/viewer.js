@@ -39,7 +39,12 @@ window.nmcViewer = state;
 let decoder = null; // the module ../src/index.js, imported on first use
 
 async function loadDecoder() {
-  if (!decoder) decoder = await import('../src/index.js');
+  if (!decoder) {
+    decoder = await import('../src/index.js');
+    // Load the Draco decoder (wasm) now, so that the first decode time is the decode's own.
+    const draco = await import('../src/draco.js').catch(() => null);
+    if (draco && typeof draco.dracoModule === 'function') await draco.dracoModule().catch(() => null);
+  }
   return decoder;
 }
 
