@@ -226,18 +226,20 @@ def test_throttle_limits_the_rate(web_root):
     assert took < 10
 
 
-def test_ctrl_c_stops_cleanly(web_root):
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_ctrl_c_stops_cleanly(web_root, sig):
     env = {**os.environ, "PYTHONPATH": str(SRC) + os.pathsep + os.environ.get("PYTHONPATH", "")}
     proc = subprocess.Popen([sys.executable, "-m", "nmc", "view", str(NMC_FILE), "--no-open",
                              "--web-root", str(web_root)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env=env)
+                            stderr=subprocess.PIPE, text=True, env=env,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         url = proc.stdout.readline().strip()
         assert url.startswith("http://127.0.0.1:") and "/viewer/?file=" in url, url
         host_port = url.split("/")[2]
         host, port = host_port.split(":")
         assert get((host, int(port)), "/view/file.nmc")[2] == NMC_FILE.read_bytes()
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(sig)
         out, err = proc.communicate(timeout=20)
     finally:
         if proc.poll() is None:

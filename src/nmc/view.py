@@ -22,6 +22,7 @@ import argparse
 import errno
 import http.server
 import logging
+import signal
 import struct
 import sys
 import threading
@@ -276,8 +277,17 @@ def add_view_arguments(sp: argparse.ArgumentParser) -> None:
                     help="the web/ folder to serve (default: the one of this checkout)")
 
 
+def _stop_on_sigterm() -> None:
+    """SIGTERM stops the server as Ctrl-C does (a clean exit, status 0)."""
+    def stop(signum, frame):
+        raise KeyboardInterrupt
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, stop)
+
+
 def cmd_view(args: argparse.Namespace) -> int:
-    """Serve until Ctrl-C; the URL goes to standard output."""
+    """Serve until Ctrl-C (or SIGTERM); the URL goes to standard output."""
     server = make_server(ViewConfig(file=args.file, original=args.original, port=args.port,
                                     throttle=args.throttle, web_root=args.web_root))
     url = server_url(server)
@@ -289,6 +299,7 @@ def cmd_view(args: argparse.Namespace) -> int:
         import webbrowser
 
         threading.Thread(target=webbrowser.open, args=(url,), daemon=True).start()
+    _stop_on_sigterm()
     try:
         server.serve_forever(poll_interval=0.2)
     except KeyboardInterrupt:

@@ -100,7 +100,13 @@ describe('viewer in Chromium', { skip, timeout: 240000 }, () => {
 
   after(async () => {
     if (browser) await browser.close();
-    if (view) view.proc.kill('SIGINT');
+    if (view && view.proc.exitCode === null) {
+      const exited = new Promise((r) => view.proc.once('exit', r));
+      view.proc.kill('SIGTERM'); // (SIGINT may be ignored when the tests run in the background)
+      const t = setTimeout(() => view.proc.kill('SIGKILL'), 5000);
+      await exited;
+      clearTimeout(t);
+    }
     if (tmp) rmSync(tmp, { recursive: true, force: true });
   });
 
