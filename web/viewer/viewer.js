@@ -250,6 +250,8 @@ function draw(res, bytes, ms) {
   state.faceCount = res.faceCount;
   state.decodeMs = ms;
   state.decodedBytes = bytes;
+  $('level').max = String(res.levels);
+  $('level').value = String(res.level);
   if (!framed) frame();
   updateStats();
   render();
