@@ -612,7 +612,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     sp = add("view", cmd_view, "view an .nmc file in the browser, decoded there level by level "
              "as it streams in, beside its original mesh if given (local server, Ctrl-C stops)",
-             "examples:\n  nmc view arm.nmc armadillo.obj\n  nmc view arm.nmc --port 8000 --no-open")
+             "examples:\n  nmc view arm.nmc armadillo.obj\n"
+             "  nmc view arm.nmc --port 8000 --no-open")
     add_view_arguments(sp)
 
     sp = add("demo", cmd_demo, "run nmc end to end on the built-in example and print the table",

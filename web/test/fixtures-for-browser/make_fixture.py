@@ -55,7 +55,7 @@ def main(argv: list[str]) -> int:
     expected = {"file_bytes": len(data), "level_prefixes": [int(b) for b in level_prefixes(data)],
                 "levels": levels, "original_vertices": int(len(v)), "original_faces": int(len(f))}
     (out / "expected.json").write_text(json.dumps(expected, indent=1) + "\n")
-    print(json.dumps(expected))
+    sys.stdout.write(json.dumps(expected) + "\n")
     return 0
 
 
