@@ -1,0 +1,187 @@
+"""The JavaScript decoder (web/, docs/format.md) against the reference decoder nmc.decode.
+
+Small procedural meshes are encoded with the Python encoder (wavelet with Loop and midpoint,
+every frame, raw and Draco base meshes; the Draco codec), then one node process decodes them all
+(``web/bin/nmc-batch.mjs``); faces must be identical and vertices bit-identical to
+:func:`nmc.decode.decompress`, also for every level, every level prefix (``partial``) and
+``max_faces``. Truncated and corrupted files must give an NmcError in JavaScript (its class name,
+no other exception). Skips when ``node`` or ``web/node_modules`` is absent.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+WEB = REPO / "web"
+BATCH = WEB / "bin" / "nmc-batch.mjs"
+
+
+def node_available() -> str | None:
+    """Why the JavaScript decoder cannot run here, or None when it can."""
+    if shutil.which("node") is None:
+        return "node is not on PATH (the JavaScript decoder needs node >= 18)"
+    if not (WEB / "node_modules" / "draco3d").is_dir():
+        return "web/node_modules is absent: run `npm ci` in web/"
+    return None
+
+
+def js_decode_batch(jobs: list[dict], workdir: Path, timeout_ms: int = 60_000,
+                    total_timeout: float | None = None) -> list[dict]:
+    """Decode ``jobs`` ({"path", "level"?, "partial"?, "fill"?, "maxFaces"?}) in one node process.
+
+    Returns one dict per job: the batch tool's result (``ok``, ``error``, ``message``, ``nmc``,
+    ``ms``, ...) plus ``vertices`` ((V, 3) float64) and ``faces`` ((F, 3) int64) when it decoded.
+    """
+    workdir.mkdir(parents=True, exist_ok=True)
+    spec = workdir / "jobs.json"
+    spec.write_text(json.dumps([{k: (str(v) if k == "path" else v) for k, v in j.items()}
+                                for j in jobs]))
+    out = workdir / "out"
+    if out.exists():
+        shutil.rmtree(out)
+    limit = total_timeout if total_timeout is not None else 60 + len(jobs) * timeout_ms / 1000
+    subprocess.run(["node", str(BATCH), str(spec), str(out), "--timeout-ms", str(timeout_ms)],
+                   check=True, timeout=limit, capture_output=True)
+    results = json.loads((out / "results.json").read_text())
+    for i, r in enumerate(results):
+        if r.get("ok"):
+            r["vertices"] = np.fromfile(out / f"{i}.f64", dtype="<f8").reshape(-1, 3)
+            r["faces"] = np.fromfile(out / f"{i}.u32", dtype="<u4").astype(np.int64).reshape(-1, 3)
+    return results
+
+
+def relative_error(a: np.ndarray, b: np.ndarray) -> float:
+    """Max |a - b| over the bounding-box diagonal of ``b`` (inf when the shapes differ)."""
+    if a.shape != b.shape:
+        return float("inf")
+    if a.size == 0:
+        return 0.0
+    diag = float(np.linalg.norm(b.max(axis=0) - b.min(axis=0))) or 1.0
+    return float(np.abs(a - b).max()) / diag
+
+
+pytestmark = pytest.mark.skipif(node_available() is not None, reason=str(node_available()))
+
+
+@pytest.fixture(scope="module")
+def files() -> dict[str, bytes]:
+    from conftest import icosphere
+
+    from nmc.codecs.wavelet import WaveletParams, encode_wavelet
+    from nmc.mesh.core import Mesh
+    from nmc.remesh import Remesher
+    from nmc.wavelet import WaveletConfig
+
+    v, f = icosphere(3)
+    v = v * (1.0 + 0.08 * np.sin(5 * v[:, :1]) * np.cos(3 * v[:, 1:2]))
+    r = Remesher(Mesh(v * 2.0 + [0.5, -1.0, 3.0], f))
+    out = {}
+    for name, base, sub, w in [
+        ("loop-normal", "draco", 2, WaveletConfig(step=1e-3, scheme="loop")),
+        ("midpoint-local", "draco", 2, WaveletConfig(step=1e-3, scheme="midpoint", frame="local")),
+        ("loop-xyz-raw", "raw", 2, WaveletConfig(step=2e-3, scheme="loop", frame="xyz",
+                                                 update=0.0)),
+        ("midpoint-raw-s3", "raw", 3, WaveletConfig(step=1e-3, scheme="midpoint",
+                                                    level_factor=1.7)),
+    ]:
+        p = WaveletParams(coarse_vertices=50, subdivisions=sub, base_coding=base, wavelet=w)
+        out[name] = encode_wavelet(r, p, decode=False).data
+    return out
+
+
+@pytest.fixture(scope="module")
+def draco_file() -> bytes:
+    from conftest import icosphere
+
+    from nmc.bitstream import BaseMeshCoding, CodecKind, Header, SectionId, write_container
+    from nmc.baselines.draco import draco_encode
+    from nmc.mesh.core import Mesh
+
+    v, f = icosphere(2)
+    data = draco_encode(Mesh(v, f), quantization_bits=12)
+    h = Header(codec=CodecKind.DRACO, base_mesh_coding=BaseMeshCoding.DRACO, base_mesh_bits=12)
+    return write_container(h, [(SectionId.BASE_MESH, data)])
+
+
+def _reference(data: bytes, **kw):
+    from nmc.decode import decompress
+
+    return decompress(data, **kw)
+
+
+def _write(tmp: Path, name: str, data: bytes) -> Path:
+    p = tmp / f"{name}.nmc"
+    p.write_bytes(data)
+    return p
+
+
+def test_js_decodes_like_the_reference(files, draco_file, tmp_path):
+    from nmc.decode import level_prefixes
+
+    jobs, want = [], []
+    for name, data in {**files, "draco": draco_file}.items():
+        path = _write(tmp_path, name, data)
+        jobs.append({"path": path})
+        want.append((name, _reference(data)))
+        if name == "draco":
+            continue
+        s = int(data[18 + 1])  # header byte 1: subdivisions
+        for lev in range(s):
+            jobs.append({"path": path, "level": lev})
+            want.append((f"{name} level {lev}", _reference(data, level=lev)))
+        for lev, cut in enumerate(level_prefixes(data)[:-1]):
+            cp = _write(tmp_path, f"{name}-prefix{lev}", data[:cut])
+            jobs.append({"path": cp, "partial": True})
+            want.append((f"{name} prefix B_{lev}", _reference(data[:cut], partial=True)))
+        mf = len(_reference(data, level=1).faces)
+        jobs.append({"path": path, "maxFaces": mf})
+        want.append((f"{name} max_faces {mf}", _reference(data, max_faces=mf)))
+    got = js_decode_batch(jobs, tmp_path / "js")
+    for (what, ref), r in zip(want, got, strict=True):
+        assert r["ok"], f"{what}: {r.get('error')}: {r.get('message')}"
+        np.testing.assert_array_equal(r["faces"], ref.faces, err_msg=what)
+        assert r["vertices"].shape == ref.vertices.shape, what
+        # bit-identical (also the sign of zero)
+        assert r["vertices"].tobytes() == np.ascontiguousarray(ref.vertices).tobytes(), (
+            f"{what}: max error / diagonal {relative_error(r['vertices'], ref.vertices)}")
+
+
+def test_js_raises_nmc_errors_on_bad_files(files, tmp_path):
+    rng = np.random.default_rng(5)
+    jobs, cases = [], []
+    data = files["loop-normal"]
+    raw = files["loop-xyz-raw"]
+    for cut in (0, 3, 17, 40, 200, len(data) // 2, len(data) - 1):
+        jobs.append({"path": _write(tmp_path, f"cut{cut}", data[:cut])})
+        cases.append(f"truncated at {cut}")
+    for i in range(12):
+        b = bytearray(raw if i % 2 else data)
+        for _ in range(1 + i % 3):
+            j = int(rng.integers(len(b)))
+            b[j] ^= 1 << int(rng.integers(8))
+        jobs.append({"path": _write(tmp_path, f"flip{i}", bytes(b))})
+        cases.append(f"bit flips {i}")
+    jobs.append({"path": _write(tmp_path, "text", b"solid cube\nfacet normal 0 0 1\n")})
+    cases.append("not an nmc file")
+    got = js_decode_batch(jobs, tmp_path / "js")
+    names = []
+    for what, r in zip(cases, got, strict=True):
+        assert not r["ok"], f"{what}: decoded"
+        assert r["nmc"], f"{what}: {r['error']}: {r.get('stack')}"
+        names.append(r["error"])
+    assert "TruncatedFileError" in names and "ChecksumError" in names
+    assert names[-1] == "NotAnNMCFileError"
+    # the reference agrees that these files do not decode
+    from nmc.decode import decompress
+    from nmc.errors import NMCError
+
+    for j in jobs[:7]:
+        with pytest.raises(NMCError):
+            decompress(Path(j["path"]).read_bytes())
