@@ -12,8 +12,9 @@
 // (web/src/draco.js: DecodeArrayToMesh, then the triangles and positions as typed arrays) on the
 // .drc bytes, each after one warm-up call (module loading, wasm compilation), best of --repeats
 // wall times; output triangles, triangles per second, and nmc's throughput over draco3d's
-// (`ratio` >= 1: nmc decodes more triangles per second). The Chromium page is cross-origin
-// isolated (COOP/COEP), so its performance.now() has microsecond resolution.
+// (`ratio` >= 1: nmc decodes more triangles per second); in node also the best CPU times of the
+// process and their ratio (`ratio_cpu`), steadier on a busy machine. The Chromium page is
+// cross-origin isolated (COOP/COEP), so its performance.now() has microsecond resolution.
 //
 // Usage:
 //   node benchmarks/bm_web_decode.mjs                          # armadillo at 16 and 32 KB
@@ -79,15 +80,21 @@ function ensureFiles(mesh, kb) {
 async function measure({ nmcUrl, dracoUrl, files, repeats }) {
   const { decode } = await import(nmcUrl);
   const { decodeDraco } = await import(dracoUrl);
+  // CPU time of this process (node only: steadier than wall time on a busy machine).
+  const cpu = typeof process === 'object' && process && typeof process.cpuUsage === 'function'
+    ? () => { const u = process.cpuUsage(); return (u.user + u.system) / 1e3; } : null;
   const best = async (fn) => {
     let out = await fn(); // warm-up
     let t = Infinity;
+    let c = Infinity;
     for (let i = 0; i < repeats; i++) {
+      const c0 = cpu ? cpu() : 0;
       const t0 = performance.now();
       out = await fn();
       t = Math.min(t, performance.now() - t0);
+      if (cpu) c = Math.min(c, cpu() - c0);
     }
-    return { s: t / 1000, out };
+    return { s: t / 1000, cpu: cpu ? c / 1000 : null, out };
   };
   const rows = [];
   for (const f of files) {
@@ -96,8 +103,8 @@ async function measure({ nmcUrl, dracoUrl, files, repeats }) {
     const n = await best(() => decode(nmcBytes));
     const d = await best(() => decodeDraco(drcBytes));
     rows.push({ mesh: f.mesh, budget_kb: f.kb, nmc_bytes: nmcBytes.length, drc_bytes: drcBytes.length,
-      nmc_level: n.out.level, nmc_triangles: n.out.faceCount, nmc_decode_s: n.s,
-      drc_triangles: d.out.faceCount, drc_decode_s: d.s });
+      nmc_level: n.out.level, nmc_triangles: n.out.faceCount, nmc_decode_s: n.s, nmc_decode_cpu_s: n.cpu,
+      drc_triangles: d.out.faceCount, drc_decode_s: d.s, drc_decode_cpu_s: d.cpu });
   }
   return rows;
 }
@@ -106,7 +113,9 @@ function finish(rows, env) {
   return rows.map((r) => {
     const nmcTps = r.nmc_triangles / r.nmc_decode_s;
     const drcTps = r.drc_triangles / r.drc_decode_s;
-    return { env, ...r, nmc_tri_per_s: nmcTps, drc_tri_per_s: drcTps, ratio: nmcTps / drcTps };
+    const cpuRatio = r.nmc_decode_cpu_s && r.drc_decode_cpu_s
+      ? (r.nmc_triangles / r.nmc_decode_cpu_s) / (r.drc_triangles / r.drc_decode_cpu_s) : null;
+    return { env, ...r, nmc_tri_per_s: nmcTps, drc_tri_per_s: drcTps, ratio: nmcTps / drcTps, ratio_cpu: cpuRatio };
   });
 }
 
@@ -157,12 +166,12 @@ async function inChromium(files, repeats) {
 }
 
 function table(rows) {
-  const lines = ['| env | mesh | KB | nmc triangles | nmc ms | nmc Mtri/s | draco3d triangles | draco3d ms | draco3d Mtri/s | ratio |',
-    '|---|---|---:|---:|---:|---:|---:|---:|---:|---:|'];
+  const lines = ['| env | mesh | KB | nmc triangles | nmc ms | nmc Mtri/s | draco3d triangles | draco3d ms | draco3d Mtri/s | ratio | ratio (CPU time) |',
+    '|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|'];
   for (const r of rows) {
     lines.push(`| ${r.env} | ${r.mesh} | ${r.budget_kb} | ${r.nmc_triangles} | ${(1e3 * r.nmc_decode_s).toFixed(2)} | ` +
       `${(r.nmc_tri_per_s / 1e6).toFixed(2)} | ${r.drc_triangles} | ${(1e3 * r.drc_decode_s).toFixed(2)} | ` +
-      `${(r.drc_tri_per_s / 1e6).toFixed(2)} | ${r.ratio.toFixed(2)} |`);
+      `${(r.drc_tri_per_s / 1e6).toFixed(2)} | ${r.ratio.toFixed(2)} | ${r.ratio_cpu == null ? '-' : r.ratio_cpu.toFixed(2)} |`);
   }
   return lines.join('\n');
 }
