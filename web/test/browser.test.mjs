@@ -183,6 +183,20 @@ describe('viewer in Chromium', { skip, timeout: 240000 }, () => {
     assert.equal(st.vertexCount, top.vertices);
     assert.equal(st.faceCount, top.faces);
 
+    // A cut file (docs/format.md §3.5: a prefix decodes to the levels it holds completely).
+    const whole = readFileSync(path.join(tmp, 'torus.nmc'));
+    await drop([...whole.subarray(0, expected.level_prefixes[1] + 10)], 'cut.nmc');
+    await waitReady(page);
+    st = await page.evaluate(() => ({ ...window.nmcViewer }));
+    assert.equal(st.error, null, `cut file: the page shows an error: ${st.error}`);
+    assert.deepEqual([st.level, st.truncated, st.vertexCount], [1, true, expected.levels[1].vertices]);
+    await page.evaluate(() => window.nmcViewer.setLevel(0));
+    await page.waitForFunction(() => window.nmcViewer.level === 0, null, { timeout: 30000 });
+    assert.equal(await page.evaluate(() => window.nmcViewer.vertexCount), expected.levels[0].vertices);
+    await drop([...whole.subarray(0, 100)], 'stub.nmc'); // not even level 0
+    await waitReady(page);
+    assert.match(await page.evaluate(() => window.nmcViewer.error), /^TruncatedFileError: /);
+
     // Every golden file (each codec, formats 1.0-1.2, progressive or not) against its frozen
     // counts; those the JavaScript decoder refuses by design (wavelet coefficients or neural
     // weights coded with constriction's range coder, formats 1.0/1.1) must show that on the page.

@@ -28,6 +28,7 @@ const state = {
   bytesReceived: 0,
   totalBytes: null,
   complete: false, // the whole file has arrived
+  truncated: false, // the file ended before its finest level (B_s bytes)
   error: null,
   original: null, // {vertexCount, faceCount} when an original is shown
   setLevel: (lv) => showLevel(lv),
@@ -321,7 +322,7 @@ async function openStream(stream, total, name) {
   cache = new Map();
   Object.assign(state, { status: 'loading', name, codec: null, level: null, levels: null,
     vertexCount: 0, faceCount: 0, decodeMs: null, decodedBytes: null, levelsDrawn: [],
-    prefixes: null, bytesReceived: 0, totalBytes: total ?? null, complete: false });
+    prefixes: null, bytesReceived: 0, totalBytes: total ?? null, complete: false, truncated: false });
   $('drop').hidden = true;
   $('name').textContent = name || '';
   $('status').textContent = 'loading…';
@@ -357,8 +358,17 @@ async function openStream(stream, total, name) {
     if (state.error) return;
     await pump(id);
     if (id !== session || state.error) return;
-    if (!state.levelsDrawn.length) throw new Error(`${name || 'the file'}: nothing could be decoded`);
-    const top = state.levels;
+    if (!state.levelsDrawn.length) {
+      // Not even level 0 is in (or no level table): the decoder's own error says what is wrong.
+      const { res, ms } = await decodePrefix(null, n, true);
+      state.levelsDrawn.push({ level: res.level, bytes: n, bytesReceived: n, totalBytes: n, complete: true,
+        vertexCount: res.vertexCount, faceCount: res.faceCount, decodeMs: ms });
+      draw(res, n, ms);
+    }
+    // A truncated file (fewer bytes than B_s) offers the levels it holds completely.
+    const p = state.prefixes;
+    state.truncated = !!p && p.length > 1 && n < p[p.length - 1];
+    const top = state.truncated ? state.level : state.levels;
     const slider = $('level');
     slider.max = String(top);
     slider.value = String(state.level);
@@ -373,11 +383,12 @@ async function openStream(stream, total, name) {
 async function showLevel(level) {
   if (!state.complete || state.error) return;
   const id = session;
+  level = Math.max(0, Math.min(Number($('level').max), level));
   try {
     let hit = cache.get(level);
     if (!hit) {
       $('status').textContent = `decoding level ${level}…`;
-      const { res, ms } = await decodePrefix(level, fileBytes.length, false);
+      const { res, ms } = await decodePrefix(level, fileBytes.length, state.truncated);
       hit = { res, ms, bytes: fileBytes.length };
       cache.set(level, hit);
     }
