@@ -139,6 +139,7 @@ describe('viewer in Chromium', { skip, timeout: 240000 }, () => {
     assert.equal(st.vertexCount, top.vertices);
     assert.equal(st.faceCount, top.faces);
     assert.ok(st.decodeMs > 0);
+    assert.equal(st.decodedIn, 'worker', 'decoded off the main thread (web/viewer/decode-worker.js)');
     assert.deepEqual(st.original, { vertexCount: expected.original_vertices, faceCount: expected.original_faces });
     const text = await page.textContent('#stats');
     assert.match(text, new RegExp(top.vertices.toLocaleString('en-US')));

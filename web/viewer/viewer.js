@@ -30,6 +30,7 @@ const state = {
   complete: false, // the whole file has arrived
   truncated: false, // the file ended before its finest level (B_s bytes)
   error: null,
+  decodedIn: null, // 'worker' (decode-worker.js) or 'page' (no module worker could start)
   original: null, // {vertexCount, faceCount} when an original is shown
   setLevel: (lv) => showLevel(lv),
   setView: (azimuthDeg, elevationDeg) => setView(azimuthDeg, elevationDeg),
@@ -37,16 +38,70 @@ const state = {
 };
 window.nmcViewer = state;
 
-let decoder = null; // the module ../src/index.js, imported on first use
+let decoder = null; // the module ../src/index.js (levelPrefixes; decode where no worker runs)
 
 async function loadDecoder() {
-  if (!decoder) {
-    decoder = await import('../src/index.js');
-    // Load the Draco decoder (wasm) now, so that the first decode time is the decode's own.
-    const draco = await import('../src/draco.js').catch(() => null);
-    if (draco && typeof draco.dracoModule === 'function') await draco.dracoModule().catch(() => null);
-  }
+  if (!decoder) decoder = await import('../src/index.js');
   return decoder;
+}
+
+// decode() in a module worker (decode-worker.js); in this thread if the worker cannot start.
+let worker = null;
+let workerFailed = false;
+const pending = new Map(); // request id -> {resolve, reject}
+let nextId = 0;
+
+function namedError({ name, message }) {
+  const e = new Error(message);
+  e.name = name;
+  return e;
+}
+
+function startWorker() {
+  if (worker || workerFailed) return worker;
+  try {
+    worker = new Worker(new URL('decode-worker.js', import.meta.url), { type: 'module' });
+  } catch (e) {
+    workerFailed = true;
+    return null;
+  }
+  worker.onmessage = (e) => {
+    const p = pending.get(e.data.id);
+    pending.delete(e.data.id);
+    if (!p) return;
+    if (e.data.error) p.reject(namedError(e.data.error));
+    else p.resolve({ res: e.data.result, ms: e.data.ms });
+  };
+  worker.onerror = (e) => { // the worker module did not load: decode in this thread from now on
+    e.preventDefault();
+    console.warn(`decode worker unavailable (${e.message || 'not loaded'}); decoding in the page`);
+    workerFailed = true;
+    worker.terminate();
+    worker = null;
+    for (const [, p] of pending) decodeHere(p.bytes, p.opts).then(p.resolve, p.reject);
+    pending.clear();
+  };
+  return worker;
+}
+
+async function decodeHere(bytes, opts) {
+  const dec = await loadDecoder();
+  state.decodedIn = 'page';
+  const t0 = performance.now();
+  const res = await dec.decode(bytes, opts);
+  return { res, ms: performance.now() - t0 };
+}
+
+// {res, ms}: decode(bytes, opts) and its time.
+function runDecode(bytes, opts) {
+  const w = startWorker();
+  if (!w) return decodeHere(bytes, opts);
+  const id = ++nextId;
+  const copy = bytes.slice();
+  return new Promise((resolve, reject) => {
+    pending.set(id, { resolve: (r) => { state.decodedIn = 'worker'; resolve(r); }, reject, bytes: copy, opts });
+    w.postMessage({ id, bytes: copy, opts });
+  });
 }
 
 // --- rendering ------------------------------------------------------------------------------
@@ -258,12 +313,9 @@ function draw(res, bytes, ms) {
   render();
 }
 
-async function decodePrefix(level, nbytes, partial) {
-  const dec = await loadDecoder();
-  const t0 = performance.now();
+function decodePrefix(level, nbytes, partial) {
   const opts = level == null ? { partial } : { level, partial };
-  const res = await dec.decode(fileBytes.subarray(0, nbytes), opts);
-  return { res, ms: performance.now() - t0 };
+  return runDecode(fileBytes.subarray(0, nbytes), opts);
 }
 
 // The finest level whose bytes are all in: {level (null: the file's own), bytes}, or null.
@@ -332,6 +384,7 @@ async function openStream(stream, total, name) {
   let n = 0;
   try {
     await loadDecoder();
+    startWorker();
     const reader = stream.getReader();
     for (;;) {
       const { done, value } = await reader.read();
