@@ -159,9 +159,19 @@ function frameTarget() {
   return { center: s.center.clone(), radius: s.radius };
 }
 
+// The camera's aspect: that of one view (half the canvas when the original is shown).
+function updateAspect() {
+  const w = canvas.clientWidth;
+  const h = canvas.clientHeight;
+  if (w === 0 || h === 0) return;
+  camera.aspect = Math.floor(w / (showOriginal ? 2 : 1)) / h;
+  camera.updateProjectionMatrix();
+}
+
 function frame() {
   const t = frameTarget();
   if (!t) return;
+  updateAspect();
   const halfFov = THREE.MathUtils.degToRad(camera.fov / 2);
   const fit = Math.min(halfFov, Math.atan(Math.tan(halfFov) * camera.aspect));
   const dist = (t.radius / Math.sin(fit)) * 1.02;
@@ -207,10 +217,8 @@ function render() {
   if (w === 0 || h === 0) return;
   const pw = Math.floor(w * renderer.getPixelRatio());
   if (canvas.width !== pw) renderer.setSize(w, h, false);
-  const halves = showOriginal ? 2 : 1;
-  const vw = Math.floor(w / halves);
-  camera.aspect = vw / h;
-  camera.updateProjectionMatrix();
+  const vw = Math.floor(w / (showOriginal ? 2 : 1));
+  updateAspect();
   const views = showOriginal ? [left, right] : [left];
   views.forEach((view, i) => {
     placeLights(view);
@@ -231,7 +239,8 @@ $('wire').addEventListener('change', () => {
   for (const v of [left, right]) if (v.wire) v.wire.visible = $('wire').checked;
   render();
 });
-$('reset').addEventListener('click', () => { viewDir = new THREE.Vector3(0, 0, 1); frame(); render(); });
+let initialDir = viewDir.clone(); // the view of ?az=&el=, or from +z
+$('reset').addEventListener('click', () => { viewDir = initialDir.clone(); frame(); render(); });
 
 // --- page state -----------------------------------------------------------------------------
 
@@ -512,7 +521,10 @@ $('picker').addEventListener('change', () => openFile($('picker').files[0]));
 const params = new URLSearchParams(location.search);
 const fileUrl = params.get('file');
 const originalUrl = params.get('original');
-if (params.has('az') || params.has('el')) viewDir = direction(Number(params.get('az') || 0), Number(params.get('el') || 0));
+if (params.has('az') || params.has('el')) {
+  viewDir = direction(Number(params.get('az') || 0), Number(params.get('el') || 0));
+  initialDir = viewDir.clone();
+}
 if (originalUrl) loadOriginal(originalUrl).catch(showError);
 if (fileUrl) {
   openUrl(fileUrl, params.get('name') || fileUrl.split('/').pop());
