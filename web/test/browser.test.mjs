@@ -19,7 +19,7 @@ const WEB = path.resolve(path.dirname(fileURLToPath(import.meta.url)), '..');
 const REPO = path.resolve(WEB, '..');
 const CHROMIUM = process.env.NMC_CHROMIUM || '/usr/bin/chromium';
 const PYTHON = path.resolve(WEB, process.env.NMC_PYTHON || '../.venv/bin/python');
-const THROTTLE = 1500; // bytes/s: the fixture's ~4.6 KB take ~3 s, its levels ~0.4-1 s apart
+const THROTTLE = 1000; // bytes/s: the fixture's ~4.6 KB take ~4.6 s, its levels ~0.6-1.2 s apart
 const CHROMIUM_ARGS = ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run',
   '--disable-background-networking', '--disable-component-update', '--disable-sync',
   '--use-angle=swiftshader', '--enable-unsafe-swiftshader'];

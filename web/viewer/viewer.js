@@ -392,8 +392,8 @@ async function openStream(stream, total, name) {
   let buf = new Uint8Array(total || 1 << 16);
   let n = 0;
   try {
-    await loadDecoder();
     startWorker();
+    loadDecoder().catch(() => {}); // (pump awaits it; reading starts at once)
     const reader = stream.getReader();
     for (;;) {
       const { done, value } = await reader.read();
