@@ -22,6 +22,7 @@ import argparse
 import errno
 import http.server
 import logging
+import os
 import signal
 import struct
 import sys
@@ -277,6 +278,12 @@ def add_view_arguments(sp: argparse.ArgumentParser) -> None:
                     help="the web/ folder to serve (default: the one of this checkout)")
 
 
+def _has_display() -> bool:
+    """Whether a graphical browser can open here (else webbrowser may start a text browser)."""
+    return (sys.platform in ("darwin", "win32") or any(
+        os.environ.get(k) for k in ("DISPLAY", "WAYLAND_DISPLAY", "BROWSER")))
+
+
 def _stop_on_sigterm() -> None:
     """SIGTERM stops the server as Ctrl-C does (a clean exit, status 0)."""
     def stop(signum, frame):
@@ -296,9 +303,13 @@ def cmd_view(args: argparse.Namespace) -> int:
     if not args.quiet:
         sys.stderr.write("nmc view: serving on 127.0.0.1 (Ctrl-C stops)\n")
     if not args.no_open:
-        import webbrowser
+        if _has_display():
+            import webbrowser
 
-        threading.Thread(target=webbrowser.open, args=(url,), daemon=True).start()
+            threading.Thread(target=webbrowser.open, args=(url,), daemon=True).start()
+        elif not args.quiet:
+            sys.stderr.write("nmc view: no display here; open the URL in a browser (an SSH "
+                             "tunnel, e.g. ssh -L PORT:127.0.0.1:PORT, reaches it remotely)\n")
     _stop_on_sigterm()
     try:
         server.serve_forever(poll_interval=0.2)
