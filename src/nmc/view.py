@@ -134,11 +134,10 @@ class _Handler(http.server.SimpleHTTPRequestHandler):
 
     server: _Server
     extensions_map = {**http.server.SimpleHTTPRequestHandler.extensions_map, **MIME}
+    server_root = "."  # the web root, set per server by a subclass (make_server)
 
     def __init__(self, *args, **kwargs):
         super().__init__(*args, directory=str(self.server_root), **kwargs)
-
-    server_root = "."  # replaced per server by a subclass
 
     def log_message(self, format: str, *args) -> None:  # noqa: A002 - base-class signature
         log.debug("%s %s", self.address_string(), format % args)
@@ -194,8 +193,8 @@ class _Handler(http.server.SimpleHTTPRequestHandler):
                 return
             chunk = CHUNK if rate is None else max(1, min(CHUNK, rate // 20))
             start, sent = time.monotonic(), 0
-            while True:
-                block = fh.read(chunk)
+            while sent < size:  # (what the file holds at the request; Content-Length says so)
+                block = fh.read(min(chunk, size - sent))
                 if not block:
                     break
                 self.wfile.write(block)
