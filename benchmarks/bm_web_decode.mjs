@@ -7,12 +7,13 @@
 // --size B -o X.drc`); missing ones are made through bm_decode.ensure_files with the Python of
 // NMC_PYTHON (default: .venv/bin/python), which takes minutes per file.
 //
-// Per environment (node, then Chromium through playwright-core), in one process each, with the
-// same loaded modules: nmc's `decode(bytes)` (the finest level, as `nmc decompress`) and draco3d
-// (web/src/draco.js: DecodeArrayToMesh, then the triangles and positions as typed arrays) on the
-// .drc bytes, each after one warm-up call (module loading, wasm compilation), best of --repeats
-// wall times; output triangles, triangles per second, and nmc's throughput over draco3d's
-// (`ratio` >= 1: nmc decodes more triangles per second); in node also the best CPU times of the
+// Per environment (node, then Chromium through playwright-core), in one process each: nmc's
+// `decode(bytes)` (the finest level, as `nmc decompress`) and draco3d alone on the .drc bytes
+// (DecodeArrayToMesh, then the triangles and float32 positions as typed arrays; the wasm module
+// loaded as web/src/draco.js loads it), each after one warm-up call, taking turns, best of
+// --repeats wall times (and their median); output triangles, triangles per second, and nmc's
+// throughput over draco3d's (`ratio` >= 1: nmc decodes more triangles per second); in node also
+// the best CPU times of the
 // process and their ratio (`ratio_cpu`), steadier on a busy machine. The Chromium page is
 // cross-origin isolated (COOP/COEP), so its performance.now() has microsecond resolution.
 //
@@ -75,38 +76,64 @@ function ensureFiles(mesh, kb) {
   return { nmc, drc };
 }
 
-// Runs in node and, serialized, in the page: best-of-`repeats` wall times of both decoders.
-// `nmcUrl`/`dracoUrl` are the module URLs of web/src/index.js and web/src/draco.js.
+// Runs in node and, serialized, in the page: best-of-`repeats` wall times of both decoders, the
+// decodes taking turns (nmc and draco3d of every file, then again) so that all see the same load.
+// `nmcUrl`/`dracoUrl` are the module URLs of web/src/index.js and web/src/draco.js (the latter
+// only for its loader of the draco3d wasm module, the same one nmc's BASE_MESH decode uses).
 async function measure({ nmcUrl, dracoUrl, files, repeats }) {
   const { decode } = await import(nmcUrl);
-  const { decodeDraco } = await import(dracoUrl);
+  const { dracoModule } = await import(dracoUrl);
+  const draco = await dracoModule();
+  // draco3d alone, as a viewer uses it: the mesh, then its triangles and float32 positions.
+  const dracoDecode = (bytes) => {
+    const decoder = new draco.Decoder();
+    const mesh = new draco.Mesh();
+    try {
+      const status = decoder.DecodeArrayToMesh(bytes, bytes.length, mesh);
+      if (!status.ok()) throw new Error(`draco3d: ${status.error_msg()}`);
+      const nf = mesh.num_faces();
+      const nv = mesh.num_points();
+      const fptr = draco._malloc(12 * nf);
+      decoder.GetTrianglesUInt32Array(mesh, 12 * nf, fptr);
+      const faces = new Uint32Array(draco.HEAPF32.buffer, fptr, 3 * nf).slice();
+      draco._free(fptr);
+      const att = decoder.GetAttribute(mesh, decoder.GetAttributeId(mesh, draco.POSITION));
+      const pptr = draco._malloc(12 * nv);
+      decoder.GetAttributeDataArrayForAllPoints(mesh, att, draco.DT_FLOAT32, 12 * nv, pptr);
+      const positions = new Float32Array(draco.HEAPF32.buffer, pptr, 3 * nv).slice();
+      draco._free(pptr);
+      return { faceCount: nf, vertexCount: nv, positions, faces };
+    } finally {
+      draco.destroy(mesh);
+      draco.destroy(decoder);
+    }
+  };
   // CPU time of this process (node only: steadier than wall time on a busy machine).
   const cpu = typeof process === 'object' && process && typeof process.cpuUsage === 'function'
     ? () => { const u = process.cpuUsage(); return (u.user + u.system) / 1e3; } : null;
-  const best = async (fn) => {
-    let out = await fn(); // warm-up
-    let t = Infinity;
-    let c = Infinity;
-    for (let i = 0; i < repeats; i++) {
-      const c0 = cpu ? cpu() : 0;
-      const t0 = performance.now();
-      out = await fn();
-      t = Math.min(t, performance.now() - t0);
-      if (cpu) c = Math.min(c, cpu() - c0);
-    }
-    return { s: t / 1000, cpu: cpu ? c / 1000 : null, out };
+  const timed = async (fn, acc) => {
+    const c0 = cpu ? cpu() : 0;
+    const t0 = performance.now();
+    acc.out = await fn();
+    acc.wall.push(performance.now() - t0);
+    if (cpu) acc.cpu.push(cpu() - c0);
   };
-  const rows = [];
-  for (const f of files) {
-    const nmcBytes = Uint8Array.from(f.nmc);
-    const drcBytes = Uint8Array.from(f.drc);
-    const n = await best(() => decode(nmcBytes));
-    const d = await best(() => decodeDraco(drcBytes));
-    rows.push({ mesh: f.mesh, budget_kb: f.kb, nmc_bytes: nmcBytes.length, drc_bytes: drcBytes.length,
-      nmc_level: n.out.level, nmc_triangles: n.out.faceCount, nmc_decode_s: n.s, nmc_decode_cpu_s: n.cpu,
-      drc_triangles: d.out.faceCount, drc_decode_s: d.s, drc_decode_cpu_s: d.cpu });
+  const jobs = files.map((f) => ({ f, nmcBytes: Uint8Array.from(f.nmc), drcBytes: Uint8Array.from(f.drc),
+    n: { wall: [], cpu: [], out: null }, d: { wall: [], cpu: [], out: null } }));
+  for (const j of jobs) { await decode(j.nmcBytes); dracoDecode(j.drcBytes); } // warm-up
+  for (let i = 0; i < repeats; i++) {
+    for (const j of jobs) {
+      await timed(() => decode(j.nmcBytes), j.n);
+      await timed(() => dracoDecode(j.drcBytes), j.d);
+    }
   }
-  return rows;
+  const min = (a) => (a.length ? Math.min(...a) / 1000 : null);
+  const median = (a) => { const b = [...a].sort((x, y) => x - y); return b[b.length >> 1] / 1000; };
+  return jobs.map(({ f, nmcBytes, drcBytes, n, d }) => ({ mesh: f.mesh, budget_kb: f.kb,
+    nmc_bytes: nmcBytes.length, drc_bytes: drcBytes.length, nmc_level: n.out.level,
+    nmc_triangles: n.out.faceCount, nmc_decode_s: min(n.wall), nmc_decode_median_s: median(n.wall),
+    nmc_decode_cpu_s: min(n.cpu), drc_triangles: d.out.faceCount, drc_decode_s: min(d.wall),
+    drc_decode_median_s: median(d.wall), drc_decode_cpu_s: min(d.cpu) }));
 }
 
 function finish(rows, env) {
