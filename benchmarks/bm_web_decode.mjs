@@ -13,9 +13,9 @@
 // loaded as web/src/draco.js loads it), each after one warm-up call, taking turns, best of
 // --repeats wall times (and their median); output triangles, triangles per second, and nmc's
 // throughput over draco3d's (`ratio` >= 1: nmc decodes more triangles per second); in node also
-// the best CPU times of the
-// process and their ratio (`ratio_cpu`), steadier on a busy machine. The Chromium page is
-// cross-origin isolated (COOP/COEP), so its performance.now() has microsecond resolution.
+// the best CPU times of the process and their ratio (`ratio_cpu`), steadier on a busy machine.
+// The Chromium page is cross-origin isolated (COOP/COEP): its performance.now() has microsecond
+// resolution.
 //
 // Usage:
 //   node benchmarks/bm_web_decode.mjs                          # armadillo at 16 and 32 KB
