@@ -164,7 +164,7 @@ describe('viewer in Chromium', { skip, timeout: 240000 }, () => {
     assert.ok(v.left > 20, `flat + wireframe view looks blank (variance ${v.left.toFixed(2)})`);
   });
 
-  test('static page: a dropped .nmc file is decoded; a dropped non-nmc file shows an error', async () => {
+  test('static page: dropped or picked .nmc files are decoded (cut, golden); bad ones show their error', async () => {
     const base = new URL(view.url);
     await page.goto(`${base.origin}/viewer/`);
     await page.waitForFunction(() => window.nmcViewer && window.nmcViewer.status === 'idle');
@@ -183,6 +183,12 @@ describe('viewer in Chromium', { skip, timeout: 240000 }, () => {
     const top = expected.levels[expected.levels.length - 1];
     assert.equal(st.vertexCount, top.vertices);
     assert.equal(st.faceCount, top.faces);
+
+    // the file picker takes the same path
+    await page.setInputFiles('#picker', path.join(tmp, 'torus.nmc'));
+    await waitReady(page);
+    st = await page.evaluate(() => ({ ...window.nmcViewer }));
+    assert.deepEqual([st.error, st.name, st.vertexCount], [null, 'torus.nmc', top.vertices]);
 
     // A cut file (docs/format.md §3.5: a prefix decodes to the levels it holds completely).
     const whole = readFileSync(path.join(tmp, 'torus.nmc'));
