@@ -12,6 +12,8 @@ value). One node process decodes every case (``web/bin/nmc-batch.mjs``, a worker
 * ``js_error``: the JavaScript decoder raised an NmcError (whatever the reference does);
 * ``same_mesh``: it decoded, and :func:`nmc.decode.decompress` decodes the file to the same mesh
   (faces equal; vertices bit-identical, within 1e-6 of the bounding box for neural files);
+* (``js_error`` cases that the reference decodes are counted apart: the JavaScript decoder is
+  stricter there, e.g. it refuses the constriction streams of formats 1.0/1.1);
 * ``BUG``: it raised anything else, ran past the time limit, or decoded a mesh the reference
   does not give (a different mesh, or the reference rejects the file).
 
@@ -92,6 +94,8 @@ def run(n_cases: int, seed: int, case_ms: int) -> dict:
     by_kind: dict[str, dict[str, int]] = {str(k): {} for k in range(N_KINDS)}
     js_errors: dict[str, int] = {}
     bugs = []
+    stricter: dict[str, int] = {}
+    stricter_examples: list[dict] = []
     signal.signal(signal.SIGALRM, _alarm)
     t1 = time.perf_counter()
     for c, r in zip(cases, got, strict=True):
@@ -101,6 +105,18 @@ def run(n_cases: int, seed: int, case_ms: int) -> dict:
             if r.get("nmc"):
                 outcome = "js_error"
                 js_errors[r["error"]] = js_errors.get(r["error"], 0) + 1
+                signal.alarm(PY_LIMIT_S)
+                try:  # stricter than the reference? (allowed, but worth knowing)
+                    decompress(data)
+                    key = f"{r['error']} ({c['base']})"
+                    stricter[key] = stricter.get(key, 0) + 1
+                    if len(stricter_examples) < 20:
+                        stricter_examples.append({"case": c["case"], "base": c["base"],
+                                                  "kind": c["kind"], "js": r["message"][:300]})
+                except (NMCError, _Timeout):
+                    pass
+                finally:
+                    signal.alarm(0)
             else:
                 outcome = "BUG"
                 detail = f"JS {r['error']}: {r['message']} {r.get('stack', '')}"[:600]
@@ -137,6 +153,8 @@ def run(n_cases: int, seed: int, case_ms: int) -> dict:
         "base_bytes": {k: len(v) for k, v in bases.items()},
         "counts": dict(sorted(counts.items())), "bugs": counts.get("BUG", 0),
         "js_errors": dict(sorted(js_errors.items())), "by_kind": by_kind,
+        "js_error_reference_decodes": dict(sorted(stricter.items())),
+        "js_error_reference_decodes_examples": stricter_examples,
         "js_case_ms": {"mean": float(ms.mean()), "p99": float(np.quantile(ms, 0.99)),
                        "max": float(ms.max())},
         "js_seconds": js_s, "python_seconds": py_s, "failures": bugs[:50],
@@ -152,7 +170,9 @@ def main(argv: list[str] | None = None) -> int:
     res = run(args.cases, args.seed, args.case_ms)
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text(json.dumps(res, indent=1))
-    print(json.dumps({k: v for k, v in res.items() if k not in ("failures", "by_kind")}, indent=1))
+    print(json.dumps({k: v for k, v in res.items()
+                      if k not in ("failures", "by_kind", "js_error_reference_decodes_examples")},
+                     indent=1))
     for b in res["failures"][:10]:
         print(f"  BUG case {b['case']} ({b['base']}, kind {b['kind']}): {b['detail'][:300]}")
     return 0

@@ -104,20 +104,22 @@ export function decodeCoefficients(data, levelSizes, comps) {
 
 /** §6.1 unit vertex normals (3N) of positions p (3N) and faces (3F). */
 export function vertexNormals(p, faces, nv) {
-  const nf = faces.length / 3;
-  const fn = new Float64Array(faces.length);
-  for (let i = 0; i < faces.length; i += 3) {
-    const a = 3 * faces[i], b = 3 * faces[i + 1], c = 3 * faces[i + 2];
-    const x0 = p[b] - p[a], x1 = p[b + 1] - p[a + 1], x2 = p[b + 2] - p[a + 2];
-    const y0 = p[c] - p[a], y1 = p[c + 1] - p[a + 1], y2 = p[c + 2] - p[a + 2];
-    fn[i] = x1 * y2 - x2 * y1;
-    fn[i + 1] = x2 * y0 - x0 * y2;
-    fn[i + 2] = x0 * y1 - x1 * y0;
-  }
+  const nc = faces.length;
+  const fn = new Float64Array(nc);
   const n = new Float64Array(3 * nv);
-  for (let k = 0; k < 3; k++) {
-    for (let i = 0, t = k; i < 3 * nf; i += 3, t += 3) {
-      const j = 3 * faces[t];
+  // corner 0 of every face (computing the face's cross product once), then corners 1 and 2
+  for (let i = 0; i < nc; i += 3) {
+    const a = 3 * faces[i], b = 3 * faces[i + 1], c = 3 * faces[i + 2];
+    const pa0 = p[a], pa1 = p[a + 1], pa2 = p[a + 2];
+    const x0 = p[b] - pa0, x1 = p[b + 1] - pa1, x2 = p[b + 2] - pa2;
+    const y0 = p[c] - pa0, y1 = p[c + 1] - pa1, y2 = p[c + 2] - pa2;
+    const f0 = x1 * y2 - x2 * y1, f1 = x2 * y0 - x0 * y2, f2 = x0 * y1 - x1 * y0;
+    fn[i] = f0; fn[i + 1] = f1; fn[i + 2] = f2;
+    n[a] += f0; n[a + 1] += f1; n[a + 2] += f2;
+  }
+  for (let k = 1; k < 3; k++) {
+    for (let i = 0; i < nc; i += 3) {
+      const j = 3 * faces[i + k];
       n[j] += fn[i];
       n[j + 1] += fn[i + 1];
       n[j + 2] += fn[i + 2];
