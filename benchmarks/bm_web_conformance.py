@@ -147,6 +147,8 @@ def corpus_specs(shared: bool, neural: bool) -> list[dict]:
             for size in sizes:
                 specs.append({"name": f"{Path(mname).stem}-rate-{size}", "mesh": mname,
                               "kind": "rate", "size": size})
+        specs.append({"name": "armadillo-rate-64000-nocap", "mesh": "armadillo.obj",
+                      "kind": "rate", "size": 64_000, "max_faces": 0})
         specs.append({"name": "fandisk-draco", "mesh": "fandisk.obj", "kind": "draco", "bits": 12})
     if neural:
         specs.append({"name": "sphere-neural", "mesh": "sphere", "kind": "neural"})

@@ -5,8 +5,8 @@
 
 import { Reader } from './bytes.js';
 import {
-  BaseMeshCoding, CODEC_NAMES, CodecKind, SectionId, extraValue, getSection, readContainer,
-  requireSection, FRAMING_SIZE,
+  BaseMeshCoding, CODEC_NAMES, CodecKind, SectionId, extraValue, getSection, plainExtra,
+  readContainer, requireSection, FRAMING_SIZE,
 } from './container.js';
 import { decodeDraco } from './draco.js';
 import { MAX_SYMBOLS, decodeSymbols } from './entropy.js';
@@ -169,9 +169,15 @@ function neuralTensors(c) {
   }
   if (h.width > 4096 || h.layers > 256) throw new CorruptFileError(`network ${h.layers}x${h.width} exceeds decoder limits`);
   const params = tensorParams(requireSection(c, SectionId.QUANT_PARAMS));
-  const sym = decodeSymbols(requireSection(c, SectionId.WEIGHTS));
   let total = 0;
   for (const p of params) total += p.size;
+  const weights = requireSection(c, SectionId.WEIGHTS);
+  // the stream's symbol count (coder u8, n varint) must match before anything is allocated
+  const head = new Reader(weights, 'entropy stream', CorruptFileError);
+  head.u8();
+  const count = head.varint(MAX_SYMBOLS, 'symbol count');
+  if (count !== total) throw new CorruptFileError(`WEIGHTS holds ${count} values but QUANT_PARAMS describes ${total}`);
+  const sym = decodeSymbols(weights);
   if (sym.length !== total) throw new CorruptFileError(`WEIGHTS holds ${sym.length} values but QUANT_PARAMS describes ${total}`);
   const tensors = [];
   let off = 0;
@@ -438,7 +444,7 @@ export function info(bytes) {
     version: c.version.slice(),
     codec: CODEC_NAMES[h.codec],
     subdivisions: h.subdivisions,
-    header: h,
+    header: { ...h, center: h.center.slice(), extra: plainExtra(h.extra) },
     sections: c.sections.map((s) => ({ id: s.id, name: s.name, size: s.size })),
     fileSize: data.length,
   };
