@@ -6,7 +6,9 @@ with a raw base mesh, a neural file, a Draco-codec file). Each case mutates one 
 ``_mutate`` of tests/test_fuzz_container.py (kinds 0-7: bit flips, truncation, random bytes,
 preamble fields, section framing, payload edits with valid CRCs, huge varints, header bytes with
 a valid CRC) or bm_fuzz_decoder's kind 8 (one typed header field set to a wrong or extreme
-value). One node process decodes every case (``web/bin/nmc-batch.mjs``, a worker stopped after
+value), or kind 9 here: bytes of one wavelet level segment (its context headers or rANS data)
+edited with the segment's and the section's CRCs recomputed, so the coefficient decoder itself is
+reached. One node process decodes every case (``web/bin/nmc-batch.mjs``, a worker stopped after
 ``--case-ms``). Outcomes per case:
 
 * ``js_error``: the JavaScript decoder raised an NmcError (whatever the reference does);
@@ -41,7 +43,7 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 WORK = ROOT / "benchmarks" / "results" / "web_corpus" / "fuzz"
 RESULTS = ROOT / "benchmarks" / "results" / "web_fuzz.json"
-N_KINDS = 9
+N_KINDS = 10
 PY_LIMIT_S = 60
 
 
@@ -51,6 +53,36 @@ class _Timeout(Exception):
 
 def _alarm(signum, frame):  # noqa: ARG001
     raise _Timeout()
+
+
+def _segment_edit(rng: np.random.Generator, base: bytes) -> bytes | None:
+    """Kind 9: edit one DISPLACEMENTS level segment, with valid segment and section CRCs."""
+    import struct
+    import zlib
+
+    from nmc.bitstream import SectionId, read_container, write_container
+    from nmc.wavelet import level_table
+
+    c = read_container(base)
+    disp = c.get(SectionId.DISPLACEMENTS)
+    if disp is None:
+        return None
+    buf = bytearray(disp)
+    table = level_table(buf, c.header.subdivisions + 1)
+    lev = int(rng.integers(len(table)))
+    pos, size, _ = table[lev]
+    if size == 0:
+        return None
+    for _ in range(int(rng.integers(1, 4))):
+        j = pos + int(rng.integers(min(size, 24) if rng.random() < 0.5 else size))
+        if rng.random() < 0.5:
+            buf[j] ^= 1 << int(rng.integers(8))
+        else:
+            buf[j] = int(rng.integers(256))
+    struct.pack_into("<I", buf, 8 * lev + 4, zlib.crc32(bytes(buf[pos:pos + size])) & 0xFFFFFFFF)
+    secs = [(s.id, bytes(buf) if s.id == SectionId.DISPLACEMENTS else s.payload)
+            for s in c.sections]
+    return write_container(c.header, secs)
 
 
 def run(n_cases: int, seed: int, case_ms: int) -> dict:
@@ -79,9 +111,13 @@ def run(n_cases: int, seed: int, case_ms: int) -> dict:
     for i in range(n_cases):
         name = names[i % len(names)]
         kind = int(rng.integers(N_KINDS))
-        data = _header_edit(rng, bases[name]) if kind == 8 else None
+        data = None
+        if kind == 8:
+            data = _header_edit(rng, bases[name])
+        elif kind == 9:
+            data = _segment_edit(rng, bases[name])
         if data is None:
-            kind = 7 if kind == 8 else kind
+            kind = {8: 7, 9: 5}.get(kind, kind)
             data = _mutate(rng, bases[name], kind)
         path = WORK / f"case{i}.nmc"
         path.write_bytes(data)

@@ -85,6 +85,9 @@ export class RansDecoder {
    * table (Uint16Array/Int32Array of 2^P entries).
    */
   decode(n, freq, cum, prec, out, at = 0, lut = null) {
+    // integer tables: every value of §4.5 is below 2^31
+    if (!(freq instanceof Int32Array)) freq = Int32Array.from(freq);
+    if (!(cum instanceof Int32Array)) cum = Int32Array.from(cum);
     const d = this.d;
     const end = this.end;
     const mask = (1 << prec) - 1;
@@ -105,10 +108,10 @@ export class RansDecoder {
         s = lo;
       }
       out[at + i] = s;
-      x = freq[s] * (x >>> prec) + slot - cum[s];
+      x = (freq[s] * (x >>> prec) + slot - cum[s]) | 0;
       while (x < RANS_L) {
         if (pos >= end) throw new CorruptFileError(`${this.what}: the data ends before its last symbol`);
-        x = x * 256 + d[pos++];
+        x = (x << 8) | d[pos++];
       }
     }
     this.x = x;
