@@ -57,7 +57,8 @@ def torus(nu: int = 40, nv: int = 24):
     i, j = np.meshgrid(np.arange(nu), np.arange(nv), indexing="ij")
     a, b = i * nv + j, ((i + 1) % nu) * nv + j
     c, d = ((i + 1) % nu) * nv + (j + 1) % nv, i * nv + (j + 1) % nv
-    f = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3), np.stack([a, c, d], -1).reshape(-1, 3)])
+    f = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3),
+                        np.stack([a, c, d], -1).reshape(-1, 3)])
     return v, f
 
 
@@ -68,7 +69,8 @@ def wavy_sheet(n: int = 30):
     v = np.stack([x, y, z], -1).reshape(-1, 3)
     i, j = np.meshgrid(np.arange(n - 1), np.arange(n - 1), indexing="ij")
     a, b, c, d = i * n + j, (i + 1) * n + j, (i + 1) * n + j + 1, i * n + j + 1
-    f = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3), np.stack([a, c, d], -1).reshape(-1, 3)])
+    f = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3),
+                        np.stack([a, c, d], -1).reshape(-1, 3)])
     return v, f
 
 
@@ -251,7 +253,8 @@ def main(argv: list[str] | None = None) -> int:
             except NMCError as e:
                 print(f"  {spec['name']}: not built ({type(e).__name__}: {e})")
                 continue
-            print(f"  built {spec['name']} ({path.stat().st_size} B, {time.perf_counter() - ts:.1f} s)")
+            print(f"  built {spec['name']} ({path.stat().st_size} B, "
+                  f"{time.perf_counter() - ts:.1f} s)")
         files[spec["name"]] = path.read_bytes()
     build_s = time.perf_counter() - t0
 

@@ -161,7 +161,8 @@ def run(n_cases: int, seed: int, case_ms: int) -> dict:
             try:
                 ref = decompress(data)
                 tol = 1e-6 if c["base"] == "neural" else 0.0
-                same = (ref.faces.shape == r["faces"].shape and np.array_equal(ref.faces, r["faces"])
+                same = (ref.faces.shape == r["faces"].shape
+                        and np.array_equal(ref.faces, r["faces"])
                         and relative_error(r["vertices"], ref.vertices) <= tol)
                 if tol == 0.0 and same:
                     same = r["vertices"].tobytes() == np.ascontiguousarray(ref.vertices).tobytes()

@@ -100,8 +100,8 @@ def files() -> dict[str, bytes]:
 def draco_file() -> bytes:
     from conftest import icosphere
 
-    from nmc.bitstream import BaseMeshCoding, CodecKind, Header, SectionId, write_container
     from nmc.baselines.draco import draco_encode
+    from nmc.bitstream import BaseMeshCoding, CodecKind, Header, SectionId, write_container
     from nmc.mesh.core import Mesh
 
     v, f = icosphere(2)
