@@ -61,13 +61,13 @@ export async function decodeDraco(bytes) {
 
 /** decodeDraco with an already loaded module (synchronous). */
 export function decodeDracoWith(draco, bytes) {
-  if (bytes.length < 8 || draco.Decoder.prototype.GetEncodedGeometryType.call(null, bytes) !== draco.TRIANGULAR_MESH) {
-    const type = bytes.length >= 8 ? bytes[7] : -1;
-    throw new CorruptFileError(type === 0
+  const decoder = new draco.Decoder();
+  if (decoder.GetEncodedGeometryType(bytes) !== draco.TRIANGULAR_MESH) {
+    draco.destroy(decoder);
+    throw new CorruptFileError(bytes.length >= 8 && bytes[7] === 0
       ? 'the Draco data holds a point cloud, not a triangle mesh'
       : 'BASE_MESH is not a Draco triangle mesh bitstream');
   }
-  const decoder = new draco.Decoder();
   const mesh = new draco.Mesh();
   let ptr = 0;
   try {
