@@ -146,8 +146,8 @@ def run(n_cases: int, seed: int, case_ms: int) -> dict:
                     decompress(data)
                     key = f"{r['error']} ({c['base']})"
                     stricter[key] = stricter.get(key, 0) + 1
-                    if len(stricter_examples) < 20:
-                        stricter_examples.append({"case": c["case"], "base": c["base"],
+                    if sum(e["key"] == key for e in stricter_examples) < 3:
+                        stricter_examples.append({"key": key, "case": c["case"], "base": c["base"],
                                                   "kind": c["kind"], "js": r["message"][:300]})
                 except (NMCError, _Timeout):
                     pass
