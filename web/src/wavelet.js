@@ -63,12 +63,15 @@ function decodeLevel(seg, q, lo, n, comps, lev) {
     const lut = n >= 1024 && maxMag > 3 ? slotTable(freq, 16) : null;
     dec.decode(n, freq, cumulative(freq), 16, mag, 0, lut);
     let nz = 0;
-    for (let i = 0; i < n; i++) if (mag[i]) nz++;
+    for (let i = 0; i < n; i++) nz += (-mag[i]) >>> 31; // magnitudes are >= 0
     dec.decode(nz, SIGN_FREQ, SIGN_CUM, 16, sign, 0, null);
     let j = 0;
-    for (let i = 0; i < n; i++) {
+    if (nz < n) sign[nz] = 0; // read (and not used) after the last non-zero magnitude
+    for (let i = 0; i < n; i++) { // branch-free: q = m (1 - 2 sign) for m != 0
       const m = mag[i];
-      q[(lo + i) * comps + c] = m && sign[j++] ? -m : m;
+      const nonzero = (-m) >>> 31;
+      q[(lo + i) * comps + c] = m * (1 - 2 * (sign[j] & nonzero));
+      j += nonzero;
     }
   }
   dec.finish();
