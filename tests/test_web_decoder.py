@@ -185,3 +185,78 @@ def test_js_raises_nmc_errors_on_bad_files(files, tmp_path):
     for j in jobs[:7]:
         with pytest.raises(NMCError):
             decompress(Path(j["path"]).read_bytes())
+
+
+HAVE_NEURAL = (WEB / "src" / "neural.js").exists()
+HAVE_SEAMS = (WEB / "src" / "seams.js").exists()
+
+
+def _neural_file(activation: int, seams: int = 0) -> bytes:
+    """A NEURAL_FIELD file of random quantized weights (docs/format.md §7.1 shapes), untrained."""
+    from conftest import icosphere
+
+    from nmc.bitstream import BaseMeshCoding, CodecKind, Header, SectionId, write_container
+    from nmc.bitstream.container import pack_raw_mesh
+    from nmc.coding.quantize import encode_tensors, quantize_tensor
+
+    rng = np.random.default_rng(activation)
+    q, layers, k, g = 4, 2, 16, 1
+    shapes = []
+    for i in range(layers):
+        shapes += [(k, 6 * q if i == 0 else k), (k,)]
+    shapes += [(k,)] * (2 * layers)
+    for j in range(g):
+        shapes += [(k, 6 * q if j == 0 else k), (k,)]
+    shapes += [(k,)] * (2 * max(0, g - 1)) + [(3, k), (3,)]
+    tensors = [quantize_tensor(rng.normal(0, 0.3, s), 8) for s in shapes]
+    params, weights = encode_tensors(tensors)
+    v, f = icosphere(1)
+    extra = {"f.cx": 0.0, "f.cy": 0.0, "f.cz": 0.0, "f.s": 0.5, "f.e": 2.0, "f.o": 0.01}
+    if seams:
+        extra["seams"] = 1
+    h = Header(codec=CodecKind.NEURAL_FIELD, subdivisions=2, pe_frequencies=q, layers=layers,
+               width=k, ring_layers=g, activation=activation, weight_bits=8,
+               center=(0.1, 0.2, 0.3), scale=0.5, base_mesh_coding=BaseMeshCoding.RAW_F32,
+               extra=extra)
+    return write_container(h, [(SectionId.BASE_MESH, pack_raw_mesh(v, f, BaseMeshCoding.RAW_F32)),
+                               (SectionId.QUANT_PARAMS, params), (SectionId.WEIGHTS, weights)])
+
+
+@pytest.mark.skipif(not HAVE_NEURAL, reason="web/src/neural.js is not in this tree")
+def test_js_neural_files_within_tolerance(tmp_path):
+    jobs, refs = [], []
+    for act in (1, 2, 3):  # RELU, SILU, GELU
+        data = _neural_file(act)
+        jobs.append({"path": _write(tmp_path, f"neural{act}", data)})
+        refs.append(_reference(data))
+        jobs.append({"path": jobs[-1]["path"], "level": 1})
+        refs.append(_reference(data, level=1))
+    for (r, ref) in zip(js_decode_batch(jobs, tmp_path / "js"), refs, strict=True):
+        assert r["ok"], f"{r.get('error')}: {r.get('message')}"
+        np.testing.assert_array_equal(r["faces"], ref.faces)
+        assert relative_error(r["vertices"], ref.vertices) <= 1e-6
+
+
+@pytest.mark.skipif(not HAVE_SEAMS, reason="web/src/seams.js is not in this tree")
+def test_js_seam_files_within_tolerance(tmp_path):
+    from conftest import icosphere
+
+    from nmc.codecs.wavelet import WaveletParams, encode_wavelet
+    from nmc.mesh.core import Mesh
+    from nmc.remesh import Remesher
+    from nmc.wavelet import WaveletConfig
+
+    v, f = icosphere(3)
+    a, b = f[0, 0], f[0, 1]
+    v = np.vstack([v, (v[a] + v[b]) * 0.8])  # a fin: edge (a, b) gets a third face
+    r = Remesher(Mesh(v, np.vstack([f, [[a, b, len(v) - 1]]])))
+    assert r.split
+    data = encode_wavelet(r, WaveletParams(coarse_vertices=60, subdivisions=2,
+                                           wavelet=WaveletConfig(step=1e-3)), decode=False).data
+    jobs = [{"path": _write(tmp_path, "seams", data)}, {"path": _write(tmp_path, "seams", data),
+                                                        "level": 1}]
+    refs = [_reference(data), _reference(data, level=1)]
+    for (r, ref) in zip(js_decode_batch(jobs, tmp_path / "js"), refs, strict=True):
+        assert r["ok"], f"{r.get('error')}: {r.get('message')}"
+        np.testing.assert_array_equal(r["faces"], ref.faces)
+        assert relative_error(r["vertices"], ref.vertices) <= 1e-9
