@@ -17,6 +17,9 @@ const WORKER = `
 import { parentPort } from 'node:worker_threads';
 import { readFileSync } from 'node:fs';
 const { decode, NmcError } = await import(${JSON.stringify(new URL('../src/index.js', import.meta.url).href)});
+const { dracoModule } = await import(${JSON.stringify(new URL('../src/draco.js', import.meta.url).href)});
+await dracoModule();
+parentPort.postMessage('ready');
 parentPort.on('message', async (job) => {
   const t = performance.now();
   try {
@@ -35,8 +38,15 @@ parentPort.on('message', async (job) => {
 });
 `;
 
-function startWorker() {
-  return new Worker(WORKER, { eval: true, type: 'module' });
+/** A worker with the decoder loaded (the time limit counts from a job's start only). */
+async function startWorker() {
+  const w = new Worker(WORKER, { eval: true, type: 'module' });
+  await new Promise((resolve, reject) => {
+    w.once('message', resolve);
+    w.once('error', reject);
+  });
+  w.removeAllListeners('error');
+  return w;
 }
 
 async function main() {
@@ -51,7 +61,7 @@ async function main() {
   const jobs = JSON.parse(readFileSync(args[0], 'utf8'));
   const out = args[1];
   mkdirSync(out, { recursive: true });
-  let worker = startWorker();
+  let worker = await startWorker();
   const results = [];
   for (let i = 0; i < jobs.length; i++) {
     const res = await new Promise((resolve) => {
@@ -67,7 +77,7 @@ async function main() {
     worker.removeAllListeners('error');
     if (res.error === 'TIMEOUT' || res.error === 'WORKER_CRASH') {
       await worker.terminate();
-      worker = startWorker();
+      worker = await startWorker();
     }
     if (res.ok) {
       writeFileSync(join(out, `${i}.f64`), new Uint8Array(res.positions.buffer, res.positions.byteOffset, res.positions.byteLength));
