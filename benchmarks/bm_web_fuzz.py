@@ -6,12 +6,16 @@ with a raw base mesh, a neural file, a Draco-codec file). Each case mutates one 
 ``_mutate`` of tests/test_fuzz_container.py (kinds 0-7: bit flips, truncation, random bytes,
 preamble fields, section framing, payload edits with valid CRCs, huge varints, header bytes with
 a valid CRC) or bm_fuzz_decoder's kind 8 (one typed header field set to a wrong or extreme
-value). One node process decodes every case (``web/bin/nmc-batch.mjs``, a worker stopped after
+value), or kind 9 here: bytes of one wavelet level segment (its context headers or rANS data)
+edited with the segment's and the section's CRCs recomputed, so the coefficient decoder itself is
+reached. One node process decodes every case (``web/bin/nmc-batch.mjs``, a worker stopped after
 ``--case-ms``). Outcomes per case:
 
 * ``js_error``: the JavaScript decoder raised an NmcError (whatever the reference does);
 * ``same_mesh``: it decoded, and :func:`nmc.decode.decompress` decodes the file to the same mesh
   (faces equal; vertices bit-identical, within 1e-6 of the bounding box for neural files);
+* (``js_error`` cases that the reference decodes are counted apart: the JavaScript decoder is
+  stricter there, e.g. it refuses the constriction streams of formats 1.0/1.1);
 * ``BUG``: it raised anything else, ran past the time limit, or decoded a mesh the reference
   does not give (a different mesh, or the reference rejects the file).
 
@@ -39,7 +43,7 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 WORK = ROOT / "benchmarks" / "results" / "web_corpus" / "fuzz"
 RESULTS = ROOT / "benchmarks" / "results" / "web_fuzz.json"
-N_KINDS = 9
+N_KINDS = 10
 PY_LIMIT_S = 60
 
 
@@ -49,6 +53,36 @@ class _Timeout(Exception):
 
 def _alarm(signum, frame):  # noqa: ARG001
     raise _Timeout()
+
+
+def _segment_edit(rng: np.random.Generator, base: bytes) -> bytes | None:
+    """Kind 9: edit one DISPLACEMENTS level segment, with valid segment and section CRCs."""
+    import struct
+    import zlib
+
+    from nmc.bitstream import SectionId, read_container, write_container
+    from nmc.wavelet import level_table
+
+    c = read_container(base)
+    disp = c.get(SectionId.DISPLACEMENTS)
+    if disp is None:
+        return None
+    buf = bytearray(disp)
+    table = level_table(buf, c.header.subdivisions + 1)
+    lev = int(rng.integers(len(table)))
+    pos, size, _ = table[lev]
+    if size == 0:
+        return None
+    for _ in range(int(rng.integers(1, 4))):
+        j = pos + int(rng.integers(min(size, 24) if rng.random() < 0.5 else size))
+        if rng.random() < 0.5:
+            buf[j] ^= 1 << int(rng.integers(8))
+        else:
+            buf[j] = int(rng.integers(256))
+    struct.pack_into("<I", buf, 8 * lev + 4, zlib.crc32(bytes(buf[pos:pos + size])) & 0xFFFFFFFF)
+    secs = [(s.id, bytes(buf) if s.id == SectionId.DISPLACEMENTS else s.payload)
+            for s in c.sections]
+    return write_container(c.header, secs)
 
 
 def run(n_cases: int, seed: int, case_ms: int) -> dict:
@@ -77,9 +111,13 @@ def run(n_cases: int, seed: int, case_ms: int) -> dict:
     for i in range(n_cases):
         name = names[i % len(names)]
         kind = int(rng.integers(N_KINDS))
-        data = _header_edit(rng, bases[name]) if kind == 8 else None
+        data = None
+        if kind == 8:
+            data = _header_edit(rng, bases[name])
+        elif kind == 9:
+            data = _segment_edit(rng, bases[name])
         if data is None:
-            kind = 7 if kind == 8 else kind
+            kind = {8: 7, 9: 5}.get(kind, kind)
             data = _mutate(rng, bases[name], kind)
         path = WORK / f"case{i}.nmc"
         path.write_bytes(data)
@@ -92,6 +130,8 @@ def run(n_cases: int, seed: int, case_ms: int) -> dict:
     by_kind: dict[str, dict[str, int]] = {str(k): {} for k in range(N_KINDS)}
     js_errors: dict[str, int] = {}
     bugs = []
+    stricter: dict[str, int] = {}
+    stricter_examples: list[dict] = []
     signal.signal(signal.SIGALRM, _alarm)
     t1 = time.perf_counter()
     for c, r in zip(cases, got, strict=True):
@@ -101,6 +141,18 @@ def run(n_cases: int, seed: int, case_ms: int) -> dict:
             if r.get("nmc"):
                 outcome = "js_error"
                 js_errors[r["error"]] = js_errors.get(r["error"], 0) + 1
+                signal.alarm(PY_LIMIT_S)
+                try:  # stricter than the reference? (allowed, but worth knowing)
+                    decompress(data)
+                    key = f"{r['error']} ({c['base']})"
+                    stricter[key] = stricter.get(key, 0) + 1
+                    if sum(e["key"] == key for e in stricter_examples) < 3:
+                        stricter_examples.append({"key": key, "case": c["case"], "base": c["base"],
+                                                  "kind": c["kind"], "js": r["message"][:300]})
+                except (NMCError, _Timeout):
+                    pass
+                finally:
+                    signal.alarm(0)
             else:
                 outcome = "BUG"
                 detail = f"JS {r['error']}: {r['message']} {r.get('stack', '')}"[:600]
@@ -109,7 +161,8 @@ def run(n_cases: int, seed: int, case_ms: int) -> dict:
             try:
                 ref = decompress(data)
                 tol = 1e-6 if c["base"] == "neural" else 0.0
-                same = (ref.faces.shape == r["faces"].shape and np.array_equal(ref.faces, r["faces"])
+                same = (ref.faces.shape == r["faces"].shape
+                        and np.array_equal(ref.faces, r["faces"])
                         and relative_error(r["vertices"], ref.vertices) <= tol)
                 if tol == 0.0 and same:
                     same = r["vertices"].tobytes() == np.ascontiguousarray(ref.vertices).tobytes()
@@ -137,6 +190,8 @@ def run(n_cases: int, seed: int, case_ms: int) -> dict:
         "base_bytes": {k: len(v) for k, v in bases.items()},
         "counts": dict(sorted(counts.items())), "bugs": counts.get("BUG", 0),
         "js_errors": dict(sorted(js_errors.items())), "by_kind": by_kind,
+        "js_error_reference_decodes": dict(sorted(stricter.items())),
+        "js_error_reference_decodes_examples": stricter_examples,
         "js_case_ms": {"mean": float(ms.mean()), "p99": float(np.quantile(ms, 0.99)),
                        "max": float(ms.max())},
         "js_seconds": js_s, "python_seconds": py_s, "failures": bugs[:50],
@@ -152,7 +207,9 @@ def main(argv: list[str] | None = None) -> int:
     res = run(args.cases, args.seed, args.case_ms)
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text(json.dumps(res, indent=1))
-    print(json.dumps({k: v for k, v in res.items() if k not in ("failures", "by_kind")}, indent=1))
+    print(json.dumps({k: v for k, v in res.items()
+                      if k not in ("failures", "by_kind", "js_error_reference_decodes_examples")},
+                     indent=1))
     for b in res["failures"][:10]:
         print(f"  BUG case {b['case']} ({b['base']}, kind {b['kind']}): {b['detail'][:300]}")
     return 0
