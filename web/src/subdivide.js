@@ -175,7 +175,25 @@ function loop(v, f, n, ne, ea, eb, faceEdge) {
       }
       continue;
     }
-    cols[0] = a; cols[1] = b; cols[2] = f[first[e]]; cols[3] = f[second[e]];
+    let c = f[first[e]], d = f[second[e]];
+    if (a !== b && c !== d && c !== a && c !== b && d !== a && d !== b) {
+      // four distinct vertices: merge the ascending pairs (a, b) and (min, max of c, d)
+      if (c > d) { const t = c; c = d; d = t; }
+      let i = 0, j = 0, s0 = 0.0, s1 = 0.0, s2 = 0.0;
+      for (let q = 0; q < 4; q++) {
+        let col, w;
+        if (j === 2 || (i < 2 && (i === 0 ? a : b) < (j === 0 ? c : d))) {
+          col = i === 0 ? a : b; w = 0.375; i++;
+        } else {
+          col = j === 0 ? c : d; w = 0.125; j++;
+        }
+        const p = 3 * col;
+        s0 += w * v[p]; s1 += w * v[p + 1]; s2 += w * v[p + 2];
+      }
+      out[o] = s0; out[o + 1] = s1; out[o + 2] = s2;
+      continue;
+    }
+    cols[0] = a; cols[1] = b; cols[2] = c; cols[3] = d;
     ws[0] = 0.375; ws[1] = 0.375; ws[2] = 0.125; ws[3] = 0.125;
     for (let q = 1; q < 4; q++) { // stable insertion sort by column
       const cq = cols[q], wq = ws[q];
