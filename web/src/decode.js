@@ -328,24 +328,32 @@ async function decodeSurface(c, level, state) {
     state.codedLevel = codedLevel;
   }
   const p = sub.positions;
+  const { center, scale } = h;
+  const [c0, c1, c2] = center;
+  const seams = fields.seams === 1;
   let P = new Float64Array(3 * n);
-  for (let i = 0; i < 3 * n; i++) {
-    const x = p[i] + d[i];
-    if (!Number.isFinite(x)) throw new CorruptFileError('the decoded vertices are not finite');
-    P[i] = x;
+  for (let i = 0; i < 3 * n; i += 3) {
+    const x = p[i] + d[i], y = p[i + 1] + d[i + 1], z = p[i + 2] + d[i + 2];
+    if (!(Number.isFinite(x) && Number.isFinite(y) && Number.isFinite(z))) {
+      throw new CorruptFileError('the decoded vertices are not finite');
+    }
+    if (seams) {
+      P[i] = x; P[i + 1] = y; P[i + 2] = z;
+    } else { // unit frame -> input frame (binary64: divide, then add)
+      P[i] = x / scale + c0; P[i + 1] = y / scale + c1; P[i + 2] = z / scale + c2;
+    }
   }
   let faces = sub.levelFaces[level];
-  if (fields.seams === 1) {
+  if (seams) {
     const { closeSeams } = await optional('./seams.js', 'files with seams (seams = 1)');
     const r = closeSeams(P, faces);
     P = r.positions;
     faces = r.faces;
-  }
-  const { center, scale } = h;
-  for (let i = 0; i < P.length; i += 3) {
-    P[i] = P[i] / scale + center[0];
-    P[i + 1] = P[i + 1] / scale + center[1];
-    P[i + 2] = P[i + 2] / scale + center[2];
+    for (let i = 0; i < P.length; i += 3) {
+      P[i] = P[i] / scale + c0;
+      P[i + 1] = P[i + 1] / scale + c1;
+      P[i + 2] = P[i + 2] / scale + c2;
+    }
   }
   return { positions: P, faces, level, codedLevel: state.codedLevel, levelSizes: sizes.slice() };
 }
