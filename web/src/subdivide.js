@@ -78,6 +78,114 @@ export function edges(f, n) {
   return { ne, ea: ea.subarray(0, ne), eb: eb.subarray(0, ne), faceEdge };
 }
 
+/**
+ * edges() of the faces that split() made from `f` (level l - 1 with `n` vertices and edges
+ * `ed`), from the structure of the split instead of a sort of all corners: the level-l edges
+ * are (old vertex x, n + e) for every old edge e at x (keys with an old lower end, ascending by
+ * x then e), then the edges between two new vertices inside each old face (sorted like edges()).
+ * Same result as edges(split(f, n, ed.faceEdge), n + ed.ne).
+ */
+export function edgesOfSplit(f, n, ed) {
+  const { ne: pe, ea: pa, eb: pb, faceEdge: fe } = ed;
+  const nf = f.length / 3;
+  // (A) per old vertex, its old edges ascending: new edge ids of (x, n + e)
+  const start = new Int32Array(n + 1);
+  for (let e = 0; e < pe; e++) {
+    start[pa[e] + 1]++;
+    if (pb[e] !== pa[e]) start[pb[e] + 1]++;
+  }
+  for (let i = 0; i < n; i++) start[i + 1] += start[i];
+  const na = start[n];
+  const idLo = new Int32Array(pe);
+  const idHi = new Int32Array(pe);
+  const nb3 = 3 * nf;
+  const ea = new Int32Array(na + nb3);
+  const eb = new Int32Array(na + nb3);
+  const fill = start.slice(0, n);
+  for (let e = 0; e < pe; e++) {
+    const a = pa[e], b = pb[e];
+    let id = fill[a]++;
+    ea[id] = a; eb[id] = n + e; idLo[e] = id;
+    if (b !== a) { id = fill[b]++; ea[id] = b; eb[id] = n + e; }
+    idHi[e] = id;
+  }
+  // (B) three edges between new vertices per old face, bucketed by their lower end
+  const bstart = new Int32Array(pe + 1);
+  const key = (u, v) => (u < v ? u : v);
+  for (let i = 0; i < nb3; i += 3) {
+    const mbc = fe[i], mca = fe[i + 1], mab = fe[i + 2];
+    bstart[key(mbc, mca) + 1]++;
+    bstart[key(mca, mab) + 1]++;
+    bstart[key(mab, mbc) + 1]++;
+  }
+  for (let i = 0; i < pe; i++) bstart[i + 1] += bstart[i];
+  const bfill = bstart.slice(0, pe);
+  const hi = new Int32Array(nb3);
+  const slot = new Int32Array(nb3);
+  for (let i = 0; i < nb3; i += 3) {
+    const mbc = fe[i], mca = fe[i + 1], mab = fe[i + 2];
+    let p = bfill[key(mbc, mca)]++; hi[p] = mbc < mca ? mca : mbc; slot[p] = i;
+    p = bfill[key(mca, mab)]++; hi[p] = mca < mab ? mab : mca; slot[p] = i + 1;
+    p = bfill[key(mab, mbc)]++; hi[p] = mab < mbc ? mbc : mab; slot[p] = i + 2;
+  }
+  const bid = new Int32Array(nb3);
+  let ne = na;
+  let keys = null;
+  for (let lo = 0; lo < pe; lo++) {
+    const s0 = bstart[lo], s1 = bstart[lo + 1];
+    if (s1 - s0 > 24) {
+      const m = s1 - s0;
+      if (keys === null || keys.length < m) keys = new Float64Array(Math.max(m, 64));
+      const kk = keys.subarray(0, m);
+      for (let q = 0; q < m; q++) kk[q] = hi[s0 + q] * nb3 + slot[s0 + q];
+      kk.sort();
+      for (let q = 0; q < m; q++) {
+        const h = Math.floor(kk[q] / nb3);
+        hi[s0 + q] = h;
+        slot[s0 + q] = kk[q] - h * nb3;
+      }
+    } else {
+      for (let q = s0 + 1; q < s1; q++) {
+        const h = hi[q], sl = slot[q];
+        let t = q - 1;
+        while (t >= s0 && hi[t] > h) { hi[t + 1] = hi[t]; slot[t + 1] = slot[t]; t--; }
+        hi[t + 1] = h;
+        slot[t + 1] = sl;
+      }
+    }
+    let prev = -1;
+    for (let q = s0; q < s1; q++) {
+      if (hi[q] !== prev) {
+        prev = hi[q];
+        ea[ne] = n + lo;
+        eb[ne] = n + prev;
+        ne++;
+      }
+      bid[slot[q]] = ne - 1;
+    }
+  }
+  // the edge opposite each corner of the child faces 4i .. 4i+3 (see split())
+  const faceEdge = new Int32Array(12 * nf);
+  for (let i = 0, t = 0, o = 0; i < nf; i++, t += 3, o += 12) {
+    const a = f[t], b = f[t + 1], c = f[t + 2];
+    const ebc = fe[t], eca = fe[t + 1], eab = fe[t + 2];
+    const b0 = bid[t], b1 = bid[t + 1], b2 = bid[t + 2]; // (m_bc, m_ca), (m_ca, m_ab), (m_ab, m_bc)
+    faceEdge[o] = b1;
+    faceEdge[o + 1] = a === pa[eca] ? idLo[eca] : idHi[eca];
+    faceEdge[o + 2] = a === pa[eab] ? idLo[eab] : idHi[eab];
+    faceEdge[o + 3] = b === pa[ebc] ? idLo[ebc] : idHi[ebc];
+    faceEdge[o + 4] = b2;
+    faceEdge[o + 5] = b === pa[eab] ? idLo[eab] : idHi[eab];
+    faceEdge[o + 6] = c === pa[ebc] ? idLo[ebc] : idHi[ebc];
+    faceEdge[o + 7] = c === pa[eca] ? idLo[eca] : idHi[eca];
+    faceEdge[o + 8] = b0;
+    faceEdge[o + 9] = b0;
+    faceEdge[o + 10] = b1;
+    faceEdge[o + 11] = b2;
+  }
+  return { ne, ea: ea.subarray(0, ne), eb: eb.subarray(0, ne), faceEdge };
+}
+
 /** Faces after a 1-to-4 split (§5 step 3); new vertex of edge e is n + e. */
 function split(f, n, faceEdge) {
   const nc = f.length;
@@ -232,12 +340,13 @@ export function subdivide(positions, faces, levels, isLoop, e0 = null) {
   const levelSizes = [n];
   const levelFaces = [faces];
   const parts = [];
+  let ed = e0 ?? (levels > 0 ? edges(f, n) : null);
   for (let level = 0; level < levels; level++) {
-    const ed = level === 0 && e0 ? e0 : edges(f, n);
     const { ne, ea, eb, faceEdge } = ed;
     const fNext = split(f, n, faceEdge);
     v = isLoop ? loop(v, f, n, ne, ea, eb, faceEdge) : midpoint(v, n, ne, ea, eb);
     parts.push(ea, eb);
+    if (level + 1 < levels) ed = edgesOfSplit(f, n, ed);
     f = fNext;
     n += ne;
     levelSizes.push(n);

@@ -5,7 +5,7 @@ import { crc32 } from '../src/crc32.js';
 import { Reader } from '../src/bytes.js';
 import { frequencyRule, RansDecoder, cumulative, decodeSymbols } from '../src/entropy.js';
 import { magnitudeModel, powInt } from '../src/wavelet.js';
-import { edges, subdivide } from '../src/subdivide.js';
+import { edges, edgesOfSplit, subdivide } from '../src/subdivide.js';
 import { CorruptFileError, NmcError } from '../src/errors.js';
 
 test('CRC-32 of "123456789" is 0xCBF43926 (§1), also continued and unaligned', () => {
@@ -235,5 +235,39 @@ test('Loop subdivision of a closed tetrahedron follows the weights of §5', () =
   for (let j = 0; j < 3; j++) {
     const want = ((0.375 * p[j] + 0.375 * p[3 + j]) + 0.125 * p[6 + j]) + 0.125 * p[9 + j];
     assert.equal(l.positions[12 + j], want);
+  }
+});
+
+test('edgesOfSplit equals edges() of the split faces, also with repeated corners and faces', () => {
+  let seed = 5;
+  const rnd = (k) => Math.floor(((seed = (seed * 1103515245 + 12345) % 2147483648) / 2147483648) * k);
+  const split = (f, n, fe) => { // §5 step 3
+    const out = new Uint32Array(4 * f.length);
+    for (let i = 0, o = 0; i < f.length; i += 3, o += 12) {
+      const a = f[i], b = f[i + 1], c = f[i + 2];
+      const mbc = n + fe[i], mca = n + fe[i + 1], mab = n + fe[i + 2];
+      out.set([a, mab, mca, mab, b, mbc, mca, mbc, c, mab, mbc, mca], o);
+    }
+    return out;
+  };
+  for (let t = 0; t < 150; t++) {
+    const n = 3 + rnd(30), nf = 1 + rnd(40);
+    let f = Uint32Array.from({ length: 3 * nf }, () => rnd(n));
+    if (t % 3 === 0) for (let i = 0; i < f.length; i += 3) if (rnd(3) === 0) f[i + 1] = f[i];
+    if (t % 5 === 0) f = Uint32Array.from([...f, ...f.subarray(0, 6)]);
+    let nv = n;
+    let ed = edges(f, nv);
+    for (let l = 0; l < 3; l++) {
+      const g = split(f, nv, ed.faceEdge);
+      const ref = edges(g, nv + ed.ne);
+      const got = edgesOfSplit(f, nv, ed);
+      assert.equal(got.ne, ref.ne);
+      assert.deepEqual(Array.from(got.ea), Array.from(ref.ea));
+      assert.deepEqual(Array.from(got.eb), Array.from(ref.eb));
+      assert.deepEqual(Array.from(got.faceEdge), Array.from(ref.faceEdge));
+      nv += ed.ne;
+      f = g;
+      ed = ref;
+    }
   }
 });
