@@ -6,12 +6,12 @@
 import { Reader } from './bytes.js';
 import {
   BaseMeshCoding, CODEC_NAMES, CodecKind, SectionId, extraValue, getSection, plainExtra,
-  readContainer, requireSection, FRAMING_SIZE,
+  readContainer, requireSection,
 } from './container.js';
 import { decodeDraco } from './draco.js';
 import { MAX_SYMBOLS, decodeSymbols } from './entropy.js';
 import {
-  ConfigError, CorruptFileError, NmcError, TruncatedFileError, UnsupportedError,
+  ConfigError, CorruptFileError, TruncatedFileError, UnsupportedError,
 } from './errors.js';
 import { edges, subdivide, subdividedVertexCount } from './subdivide.js';
 import { decodeCoefficients, displacements, levelTable } from './wavelet.js';
@@ -501,4 +501,3 @@ export function levelPrefixes(bytes) {
   return table.map((t) => offset + t.offset + t.size);
 }
 
-export { NmcError, FRAMING_SIZE };
