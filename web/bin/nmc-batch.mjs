@@ -40,7 +40,7 @@ parentPort.on('message', async (job) => {
 
 /** A worker with the decoder loaded (the time limit counts from a job's start only). */
 async function startWorker() {
-  const w = new Worker(WORKER, { eval: true, type: 'module' });
+  const w = new Worker(new URL(`data:text/javascript,${encodeURIComponent(WORKER)}`));
   await new Promise((resolve, reject) => {
     w.once('message', resolve);
     w.once('error', reject);
