@@ -1,6 +1,7 @@
 // Subdivision and vertex numbering (docs/format.md §5): sorted-key edges, 1-to-4 face split,
 // midpoint or Loop positions (binary64, the written order of additions). Typed arrays only:
-// the edges come from a counting sort on their lower end, each bucket sorted by the upper end.
+// the base mesh's edges come from a counting sort on their lower end, each bucket sorted by the
+// upper end; the edges of later levels from the structure of the split (edgesOfSplit).
 
 /**
  * The sorted unique edges of `faces` and the edge opposite each corner.
