@@ -260,3 +260,50 @@ def test_js_seam_files_within_tolerance(tmp_path):
         assert r["ok"], f"{r.get('error')}: {r.get('message')}"
         np.testing.assert_array_equal(r["faces"], ref.faces)
         assert relative_error(r["vertices"], ref.vertices) <= 1e-9
+
+
+def _wavelet_file_of(v: np.ndarray, f: np.ndarray, scheme: str, s: int, frame: int,
+                     seed: int) -> bytes:
+    """A WAVELET file of a raw base mesh (any faces, also degenerate) with random coefficients."""
+    from nmc.bitstream import BaseMeshCoding, CodecKind, Header, SectionId, write_container
+    from nmc.bitstream.container import pack_raw_mesh
+    from nmc.subdivide import subdivide
+    from nmc.wavelet import encode_coefficients
+
+    sub = subdivide(v, f, s, scheme)
+    rng = np.random.default_rng(seed)
+    q = rng.integers(-4, 5, size=(len(sub.vertices), 1 if frame == 0 else 3))
+    q[rng.random(q.shape) < 0.5] = 0
+    extra = {"w.step": 1e-3, "w.lf": 1.5, "w.tf": 3.0, "w.frame": frame, "w.p": 0.5,
+             "w.u": 0.125, "w.dz": 0.25, "w.sub": int(scheme == "loop")}
+    h = Header(codec=CodecKind.WAVELET, subdivisions=s, center=(1.0, -2.0, 0.5), scale=0.7,
+               base_mesh_coding=BaseMeshCoding.RAW_F32, extra=extra)
+    return write_container(h, [(SectionId.BASE_MESH,
+                                pack_raw_mesh(v, f, BaseMeshCoding.RAW_F32)),
+                               (SectionId.DISPLACEMENTS, encode_coefficients(q, sub.level_sizes))])
+
+
+def test_js_degenerate_base_meshes_like_the_reference(tmp_path):
+    """Faces with repeated corners and repeated faces (edges (i, i), non-manifold edges), both
+    position rules and every frame: bit-identical to the reference."""
+    from conftest import icosphere
+
+    rng = np.random.default_rng(11)
+    v, f = icosphere(1)
+    f = f.copy()
+    f[::5, 1] = f[::5, 0]  # repeated corners
+    f = np.vstack([f, f[:4], [[0, 0, 0], [1, 2, 1]]])  # repeated and fully degenerate faces
+    v = v + rng.normal(0, 0.01, v.shape)
+    jobs, refs = [], []
+    for i, (scheme, frame) in enumerate([("loop", 0), ("loop", 1), ("midpoint", 2),
+                                         ("loop", 2)]):
+        data = _wavelet_file_of(v, f, scheme, 3, frame, i)
+        path = _write(tmp_path, f"degenerate{i}", data)
+        for lev in (None, 1):
+            jobs.append({"path": path, "level": lev})
+            refs.append(_reference(data, level=lev))
+    for r, ref in zip(js_decode_batch(jobs, tmp_path / "js"), refs, strict=True):
+        assert r["ok"], f"{r.get('error')}: {r.get('message')}"
+        np.testing.assert_array_equal(r["faces"], ref.faces)
+        assert r["vertices"].tobytes() == np.ascontiguousarray(ref.vertices).tobytes(), (
+            relative_error(r["vertices"], ref.vertices))

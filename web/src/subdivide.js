@@ -240,30 +240,36 @@ function loop(v, f, n, ne, ea, eb, faceEdge) {
     valence[b]++;
     if (count[e] !== 2) { fixed[a] = 1; fixed[b] = 1; }
   }
-  const rptr = new Int32Array(n + 1);
-  for (let i = 0; i < n; i++) rptr[i + 1] = rptr[i] + valence[i];
-  const fill = rptr.slice(0, n);
-  const nbr = new Int32Array(2 * ne);
-  for (let e = 0; e < ne; e++) nbr[fill[eb[e]]++] = ea[e];
-  for (let e = 0; e < ne; e++) nbr[fill[ea[e]]++] = eb[e];
+  // neighbours of r ascending: the lower ends of the edges (a, r) (a scatter, a ascending),
+  // then the upper ends of the edges (r, b), which are the run of r in the sorted edge list
+  const lptr = new Int32Array(n + 1);
+  const uptr = new Int32Array(n + 1);
+  for (let e = 0; e < ne; e++) { lptr[eb[e] + 1]++; uptr[ea[e] + 1]++; }
+  for (let i = 0; i < n; i++) { lptr[i + 1] += lptr[i]; uptr[i + 1] += uptr[i]; }
+  const fill = lptr.slice(0, n);
+  const lower = new Int32Array(ne);
+  for (let e = 0; e < ne; e++) lower[fill[eb[e]]++] = ea[e];
   const out = new Float64Array(3 * (n + ne));
   for (let r = 0; r < n; r++) {
     const k = valence[r];
     let beta = k === 3 ? 3.0 / 16.0 : 3.0 / (8.0 * (k > 1 ? k : 1));
     if (fixed[r] || k === 0) beta = 0.0;
-    let j = rptr[r];
-    const end = rptr[r + 1];
     let s0 = 0.0, s1 = 0.0, s2 = 0.0;
-    for (; j < end && nbr[j] < r; j++) {
-      const c = 3 * nbr[j];
+    let w = 1.0 - k * beta;
+    const lend = lptr[r + 1];
+    for (let j = lptr[r]; j < lend; j++) {
+      const a = lower[j];
+      if (a === r) { w += beta; continue; } // an edge (r, r): its lower end
+      const c = 3 * a;
       s0 += beta * v[c]; s1 += beta * v[c + 1]; s2 += beta * v[c + 2];
     }
-    let w = 1.0 - k * beta;
-    for (; j < end && nbr[j] === r; j++) w += beta;
+    let j = uptr[r];
+    const uend = uptr[r + 1];
+    if (j < uend && eb[j] === r) { w += beta; j++; } // ... and its upper end
     const c = 3 * r;
     s0 += w * v[c]; s1 += w * v[c + 1]; s2 += w * v[c + 2];
-    for (; j < end; j++) {
-      const c2 = 3 * nbr[j];
+    for (; j < uend; j++) {
+      const c2 = 3 * eb[j];
       s0 += beta * v[c2]; s1 += beta * v[c2 + 1]; s2 += beta * v[c2 + 2];
     }
     out[c] = s0; out[c + 1] = s1; out[c + 2] = s2;
