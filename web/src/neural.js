@@ -5,14 +5,16 @@
  *   γ --l hidden layers Lin -> [one-ring accumulation, first g layers] -> LayerNorm -> act-->
  *     --head Lin(k, 3)--> out (binary32);  d = f64(out) · f.o
  *
- * The auxiliary branch (one chain per vertex, §7.3) reads only the vertex's own encoding, so the
- * pass runs layer by layer over vertex-major Float32Array buffers: the main activations of the N
- * output rows, and (with ring layers) the auxiliary activations of every vertex. A product of two
- * binary32 values is exact in binary64, so matrix products and ring sums accumulate the exact
- * products in binary64 and round each result once to binary32 (§7.3 leaves the order of the
- * float32 sums open); LayerNorm statistics and activations are evaluated in binary64 and rounded
- * to binary32. Weight rows of a mostly zero (pruned) matrix are kept sparse: a zero weight adds
- * exactly nothing, so skipping it changes no result.
+ * The auxiliary branch (one chain per vertex, §7.3) reads only the vertex's own encoding. The
+ * ring layers run layer by layer over vertex-major Float32Array buffers (the auxiliary values of
+ * every vertex, the main values of the N output rows), since each needs its neighbours' α; the
+ * later layers and the head read only the row itself and run block by block. Kernels work on
+ * blocks of 128 rows in Float64Array buffers holding binary32 values. A product of two binary32
+ * values is exact in binary64, so matrix products and ring sums accumulate the exact products in
+ * binary64 and round each result once to binary32 (§7.3 leaves the order of the float32 sums
+ * open); LayerNorm statistics and activations are evaluated in binary64 and rounded to binary32.
+ * Weight rows of a mostly zero (pruned) matrix are kept sparse: a zero weight adds exactly
+ * nothing, so skipping it changes no result. Memory: 4 (V + N) k bytes with ring layers.
  */
 
 const ERRORS = await import('./errors.js').catch(() => null);
@@ -105,9 +107,11 @@ function makeLinear(w, b, out, inp, what) {
   }
   let nnz = 0;
   for (let i = 0; i < w.length; i++) if (w[i] !== 0) nnz++;
+  // Every field always holds the same type (empty arrays when unused), so layer objects keep one
+  // shape and the kernels' loads stay monomorphic.
   const layer = {
     out, inp, b: Float64Array.from(b), sparse: nnz < SPARSE_BELOW * w.length,
-    w: null, ptr: null, col: null, val: null,
+    w: new Float64Array(0), ptr: new Int32Array(0), col: new Int32Array(0), val: new Float64Array(0),
   };
   if (!layer.sparse) {
     layer.w = Float64Array.from(w);
@@ -252,7 +256,7 @@ function normAct(N, act, buf, n, k) {
     if (act === RELU) {
       for (let c = 0; c < k; c++) {
         const y = fround((buf[o + c] - mu) * rstd * gamma[c] + beta[c]);
-        buf[o + c] = y > 0 ? y : 0;
+        buf[o + c] = (y + Math.abs(y)) * 0.5; // max(y, 0) exactly, without a branch
       }
     } else if (act === SILU) {
       for (let c = 0; c < k; c++) {
@@ -449,22 +453,22 @@ export function neuralDisplacements(header, tensors, p, faces, N) {
   // X: α_t, then x̂_{t+1}, of every vertex; H: the main branch of the N output rows.
   const ring = g > 0 ? ringGraph(p, faces, V, fe) : null;
   const X = g > 0 ? new Float32Array(V * k) : null;
-  const H = new Float32Array(N * k);
+  // H: the main branch of the N output rows after each ring layer.
+  const H = g > 0 ? new Float32Array(N * k) : null;
 
-  for (let t = 0; t < l; t++) {
-    if (t < g) { // α_t = A_t x̂ + a_t for every vertex (x̂ = γ at t = 0)
-      for (let v0 = 0; v0 < V; v0 += CHUNK) {
-        const n = Math.min(CHUNK, V - v0);
-        if (t === 0) encode(u, v0, n, Q, inBlock); else load(X, v0, n, k, inBlock);
-        linear(net.aux[t], inBlock, (n + 3) & ~3, z);
-        store(z, v0, n, k, X);
-      }
+  // Ring layers, layer by layer: each needs α_t of every neighbour.
+  for (let t = 0; t < g; t++) {
+    for (let v0 = 0; v0 < V; v0 += CHUNK) { // α_t = A_t x̂ + a_t (x̂ = γ at t = 0)
+      const n = Math.min(CHUNK, V - v0);
+      if (t === 0) encode(u, v0, n, Q, inBlock); else load(X, v0, n, k, inBlock);
+      linear(net.aux[t], inBlock, (n + 3) & ~3, z);
+      store(z, v0, n, k, X);
     }
     for (let v0 = 0; v0 < N; v0 += CHUNK) {
       const n = Math.min(CHUNK, N - v0);
       if (t === 0) encode(u, v0, n, Q, inBlock); else load(H, v0, n, k, inBlock);
       linear(net.main[t], inBlock, (n + 3) & ~3, z);
-      if (t < g) ringSum(ring, X, v0, n, k, z, acc);
+      ringSum(ring, X, v0, n, k, z, acc);
       normAct(net.norms[t], act, z, n, k);
       store(z, v0, n, k, H);
     }
@@ -477,12 +481,19 @@ export function neuralDisplacements(header, tensors, p, faces, N) {
       }
     }
   }
+  // The other layers and the head read only the row itself: all of them block by block.
   const disp = new Float64Array(3 * N);
   for (let v0 = 0; v0 < N; v0 += CHUNK) {
-    const n = Math.min(CHUNK, N - v0);
-    load(H, v0, n, k, inBlock);
-    linear(net.head, inBlock, (n + 3) & ~3, z);
-    for (let c = 0; c < 3 * n; c++) disp[3 * v0 + c] = z[c] * fo;
+    const n = Math.min(CHUNK, N - v0), n4 = (n + 3) & ~3;
+    if (g === 0) encode(u, v0, n, Q, inBlock); else load(H, v0, n, k, inBlock);
+    let src = inBlock, dst = z;
+    for (let t = g; t < l; t++) {
+      linear(net.main[t], src, n4, dst);
+      normAct(net.norms[t], act, dst, n, k);
+      const swap = src; src = dst; dst = swap;
+    }
+    linear(net.head, src, n4, dst);
+    for (let c = 0; c < 3 * n; c++) disp[3 * v0 + c] = dst[c] * fo;
   }
   return disp;
 }
