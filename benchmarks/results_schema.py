@@ -45,7 +45,10 @@ NOT_RUN_FILES = {
     "ssp_golden_bunny.json": "SSP remesh checks (benchmarks/bm_golden_bunny.py)",
     "ssp_quality.json": "SSP remesh quality and times (benchmarks/bm_ssp_quality.py)",
     "ssp_speed.json": "SSP remesh times (benchmarks/bm_ssp_speed.py)",
+    "web_conformance.json": "JavaScript decoder against the Python one on a corpus "
+                            "(benchmarks/bm_web_conformance.py)",
     "web_decode.json": "JavaScript decode throughput against draco3d (benchmarks/bm_web_decode.mjs)",
+    "web_fuzz.json": "JavaScript decoder fuzzing counts (benchmarks/bm_web_fuzz.py)",
 }
 
 
