@@ -191,7 +191,8 @@ HAVE_NEURAL = (WEB / "src" / "neural.js").exists()
 HAVE_SEAMS = (WEB / "src" / "seams.js").exists()
 
 
-def _neural_file(activation: int, seams: int = 0) -> bytes:
+def _neural_file(activation: int, seams: int = 0, edge_scale: float = 2.0,
+                 weight_sigma: float = 0.3) -> bytes:
     """A NEURAL_FIELD file of random quantized weights (docs/format.md §7.1 shapes), untrained."""
     from conftest import icosphere
 
@@ -208,10 +209,10 @@ def _neural_file(activation: int, seams: int = 0) -> bytes:
     for j in range(g):
         shapes += [(k, 6 * q if j == 0 else k), (k,)]
     shapes += [(k,)] * (2 * max(0, g - 1)) + [(3, k), (3,)]
-    tensors = [quantize_tensor(rng.normal(0, 0.3, s), 8) for s in shapes]
+    tensors = [quantize_tensor(rng.normal(0, weight_sigma, s), 8) for s in shapes]
     params, weights = encode_tensors(tensors)
     v, f = icosphere(1)
-    extra = {"f.cx": 0.0, "f.cy": 0.0, "f.cz": 0.0, "f.s": 0.5, "f.e": 2.0, "f.o": 0.01}
+    extra = {"f.cx": 0.0, "f.cy": 0.0, "f.cz": 0.0, "f.s": 0.5, "f.e": edge_scale, "f.o": 0.01}
     if seams:
         extra["seams"] = 1
     h = Header(codec=CodecKind.NEURAL_FIELD, subdivisions=2, pe_frequencies=q, layers=layers,
@@ -235,6 +236,26 @@ def test_js_neural_files_within_tolerance(tmp_path):
         assert r["ok"], f"{r.get('error')}: {r.get('message')}"
         np.testing.assert_array_equal(r["faces"], ref.faces)
         assert relative_error(r["vertices"], ref.vertices) <= 1e-6
+
+
+@pytest.mark.skipif(not HAVE_NEURAL, reason="web/src/neural.js is not in this tree")
+def test_weights_and_ring_weights_beyond_the_bounds_are_corrupt_in_both_decoders(tmp_path):
+    """docs/format.md §3.3 and §7.2: |w| <= 2^32 and |e_ij| <= 2^20, so no binary32 sum of the
+    forward pass can overflow in one decoder and not in the other."""
+    from nmc.decode import decompress
+    from nmc.errors import CorruptFileError
+
+    bad = {"ring": _neural_file(2, edge_scale=1e9), "weights": _neural_file(2, weight_sigma=1e10)}
+    near = _neural_file(2, edge_scale=1e6)  # ring weights of order 2^15: still decodes
+    jobs = [{"path": _write(tmp_path, k, d)} for k, d in bad.items()]
+    jobs.append({"path": _write(tmp_path, "near", near)})
+    got = js_decode_batch(jobs, tmp_path / "js")
+    for (what, data), r in zip(bad.items(), got, strict=False):
+        with pytest.raises(CorruptFileError, match="2\\^20" if what == "ring" else "2\\^32"):
+            decompress(data)
+        assert not r["ok"] and r["error"] == "CorruptFileError", (what, r)
+    ref = _reference(near)
+    assert got[-1]["ok"] and relative_error(got[-1]["vertices"], ref.vertices) <= 1e-6
 
 
 @pytest.mark.skipif(not HAVE_SEAMS, reason="web/src/seams.js is not in this tree")

@@ -189,6 +189,7 @@ function neuralTensors(c) {
       const q = d + p.zp;
       if (q < 0 || q > top) throw new CorruptFileError(`WEIGHTS: tensor ${i} has values outside its ${p.bits}-bit range`);
       t[j] = d * p.scale; // f32(f64(q - zp) * f64(scale))
+      if (!(Math.abs(t[j]) <= 2 ** 32)) throw new CorruptFileError(`QUANT_PARAMS: tensor ${i} dequantizes to a weight of magnitude ${Math.abs(t[j])} > 2^32 (scale ${p.scale}): corrupt`);
     }
     off += p.size;
     tensors.push(t);

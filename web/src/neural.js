@@ -398,6 +398,10 @@ function ringGraph(p, faces, V, fe) {
       const dx = p[3 * i] - p[3 * j], dy = p[3 * i + 1] - p[3 * j + 1], dz = p[3 * i + 2] - p[3 * j + 2];
       const e = Math.sqrt((dx * dx + dy * dy) + dz * dz) * fe;
       if (!(Math.abs(e) <= F32_MAX)) throw overflow('ring weights e_ij * edge_scale', fe);
+      if (Math.abs(e) > 2 ** 20) {
+        throw nmcError('CorruptFileError', `a ring weight e_ij * edge_scale exceeds 2^20 (edge_scale ${fe}; ` +
+          "the encoder's average 1): the stored normalization is corrupt");
+      }
       w[q] = e;
     }
   }

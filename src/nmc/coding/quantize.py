@@ -55,6 +55,10 @@ MAX_TENSORS = 4096
 MAX_NDIM = 8
 
 
+#: Largest weight magnitude a decoder accepts (docs/format.md §3.3): with it and the ring-weight
+#: bound no binary32 sum of the network can overflow, whatever the summation order.
+MAX_WEIGHT = 2.0 ** 32
+
 def _check_bits(bits: int) -> int:
     if isinstance(bits, bool) or not isinstance(bits, int | np.integer):
         raise ConfigError(f"bits must be an integer, got {bits!r}")
@@ -357,5 +361,10 @@ def decode_tensors(params: bytes, weights: bytes) -> list[QuantizedTensor]:
         off += p.size
         if q.size and (q.min() < 0 or q.max() > (1 << p.bits) - 1):
             raise CorruptFileError(f"WEIGHTS: tensor {i} has values outside its {p.bits}-bit range")
+        peak = float(max(abs(int(q.max()) - p.zero_point), abs(int(q.min()) - p.zero_point))
+                     ) * float(p.scale) if q.size else 0.0
+        if peak > MAX_WEIGHT:
+            raise CorruptFileError(f"QUANT_PARAMS: tensor {i} dequantizes to a weight of magnitude "
+                                   f"{peak:.3g} > 2^32 (scale {p.scale:.6g}): corrupt")
         out.append(QuantizedTensor(q.astype(np.uint16), p.scale, p.zero_point, p.shape, p.bits))
     return out

@@ -201,6 +201,9 @@ class RingGraph:
 
 _FLOAT32_MAX = float(np.finfo(np.float32).max)
 
+#: Largest ring weight a decoder accepts (docs/format.md §7.2; the encoder's mean is 1).
+MAX_RING_WEIGHT = 2.0 ** 20
+
 
 def _check_float32(x: np.ndarray, what: str, factor: float) -> None:
     """CorruptFileError unless every value of ``x`` is finite in float32 (checked before a cast).
@@ -302,6 +305,10 @@ class DisplacementField(nn.Module):
         with np.errstate(over="ignore", invalid="ignore"):
             w = np.asarray(edge_lengths, dtype=np.float64) * float(self.edge_scale)
         _check_float32(w, "ring weights e_ij * edge_scale", float(self.edge_scale))
+        if w.size and float(np.abs(w).max()) > MAX_RING_WEIGHT:
+            raise CorruptFileError(f"a ring weight e_ij * edge_scale exceeds 2^20 (edge_scale "
+                                   f"{float(self.edge_scale):g}; the encoder's average 1): the "
+                                   "stored normalization is corrupt")
         return RingGraph(indptr, indices, w, device=device)
 
     # --- evaluation -----------------------------------------------------------------------
