@@ -47,7 +47,8 @@ NOT_RUN_FILES = {
     "ssp_speed.json": "SSP remesh times (benchmarks/bm_ssp_speed.py)",
     "web_conformance.json": "JavaScript decoder against the Python one on a corpus "
                             "(benchmarks/bm_web_conformance.py)",
-    "web_decode.json": "JavaScript decode throughput against draco3d (benchmarks/bm_web_decode.mjs)",
+    "web_decode.json": "JavaScript decode throughput against draco3d "
+                       "(benchmarks/bm_web_decode.mjs)",
     "web_fuzz.json": "JavaScript decoder fuzzing counts (benchmarks/bm_web_fuzz.py)",
 }
 
