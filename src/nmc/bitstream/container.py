@@ -46,6 +46,7 @@ from nmc.errors import (
 
 __all__ = [
     "FORMAT_VERSION",
+    "file_version",
     "MAGIC",
     "Container",
     "ContainerInfo",
@@ -66,8 +67,10 @@ __all__ = [
 MAGIC = b"NMC\x00"
 """The first four bytes of every ``.nmc`` file."""
 
-FORMAT_VERSION = (1, 2)
-"""(major, minor) of the format this module writes. Independent of ``nmc.__version__``.
+FORMAT_VERSION = (1, 3)
+"""(major, minor) of the newest format this module reads and writes. Independent of
+``nmc.__version__``. Each file is written with the lowest version that describes it
+(:func:`file_version`): 1.3 for CodecKind.FULLRES, 1.2 for every other codec.
 
 A decoder reads every file whose major equals its own, whatever the minor: minor versions only
 append header fields, add key/value entries or add optional section ids, all of which an older
@@ -421,6 +424,12 @@ def _section_crc(sid: int, size: int, payload: bytes | memoryview) -> int:
     return zlib.crc32(payload, zlib.crc32(struct.pack("<HI", sid, size))) & 0xFFFFFFFF
 
 
+def file_version(header: Header) -> tuple[int, int]:
+    """The lowest format version that describes a file with ``header``: (1, 3) for
+    CodecKind.FULLRES (its GEOMETRY section is new in 1.3), (1, 2) otherwise."""
+    return (1, 3) if int(header.codec) == int(CodecKind.FULLRES) else (1, 2)
+
+
 def write_container(
     header: Header | Mapping[str, Any],
     sections: Iterable[tuple[SectionId | int, bytes]],
@@ -448,7 +457,8 @@ def write_container(
     if len(set(ids)) != len(ids):
         raise ConfigError(f"section ids must be unique, got {ids}")
     out = ByteWriter()
-    pre = _PREAMBLE.pack(MAGIC, FORMAT_VERSION[0], FORMAT_VERSION[1], 0, len(block), len(secs), 0)
+    major, minor = file_version(h)
+    pre = _PREAMBLE.pack(MAGIC, major, minor, 0, len(block), len(secs), 0)
     crc = zlib.crc32(block, zlib.crc32(pre[:14])) & 0xFFFFFFFF
     out.raw(pre[:14] + struct.pack("<I", crc))
     out.raw(block)

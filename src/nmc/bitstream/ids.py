@@ -14,6 +14,8 @@ __all__ = [
     "BaseMeshCoding",
     "CodecKind",
     "CoderId",
+    "FullresFrameId",
+    "FullresPredictorId",
     "SectionId",
     "ValueType",
     "WaveletFrameId",
@@ -34,6 +36,8 @@ class SectionId(IntEnum):
     """Optional UTF-8 JSON (encoder version, seed, config). Never needed for decoding."""
     DISPLACEMENTS = 5
     """Explicitly coded displacements: the wavelet coefficient stream (CodecKind.WAVELET)."""
+    GEOMETRY = 6
+    """Vertex positions coded over the decoded connectivity (CodecKind.FULLRES, format 1.3)."""
 
 
 class CodecKind(IntEnum):
@@ -45,6 +49,9 @@ class CodecKind(IntEnum):
     """Base mesh + subdivision + explicitly coded displacements."""
     DRACO = 3
     """A plain Draco mesh in the BASE_MESH section and nothing else."""
+    FULLRES = 4
+    """The input's own connectivity (Draco, BASE_MESH) and its positions coded by a local-frame
+    predictive coder (GEOMETRY). Format 1.3."""
 
 
 class ActivationId(IntEnum):
@@ -120,3 +127,21 @@ class WaveletSchemeId(IntEnum):
 
     MIDPOINT = 0
     LOOP = 1
+
+
+class FullresPredictorId(IntEnum):
+    """Gate prediction of a FULLRES file (``r.pred`` entry). Values are frozen."""
+
+    PARALLELOGRAM = 0
+    """``a + b - o``: the parent triangle mirrored across the gate edge."""
+    MIDPOINT = 1
+    """``(a + b) / 2``: the middle of the gate edge."""
+
+
+class FullresFrameId(IntEnum):
+    """Residual frame of a FULLRES file's gate vertices (``r.frame`` entry). Values are frozen."""
+
+    GATE = 0
+    """The parent triangle's normal, the gate edge's direction and their cross product."""
+    XYZ = 1
+    """The unit frame's axes, one step for all three."""

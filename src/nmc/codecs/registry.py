@@ -19,6 +19,7 @@ BUILTIN = (
     "nmc.codecs.neural",
     "nmc.codecs.wavelet",
     "nmc.codecs.draco",
+    "nmc.codecs.fullres",
 )
 
 _BY_KIND: dict[int, Codec] = {}

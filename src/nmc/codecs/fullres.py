@@ -1,0 +1,337 @@
+"""The full-resolution codec (CodecKind.FULLRES, format 1.3): the input's own faces, coded by
+Draco, and its vertex positions coded by :mod:`nmc.meshcoder` (docs/format.md §12).
+
+This is the high-rate end of paper §4's comparison: where a budget holds the whole mesh, the
+QS-DRC baseline barely decimates and spends most bytes on the two position components *along*
+the surface, which neither d_pm nor d_norm measures. This codec keeps every face and quantizes a
+vertex's residual with step ``h`` along its gate triangle's normal and ``t * h`` along the
+surface (``t >= 1``), choosing ``(h, t)`` per budget by the search metric ``d_pm * d_norm``.
+
+* **Connectivity** (BASE_MESH). One Draco mesh bitstream (edgebreaker, compression level 10) of
+  the input's faces, its positions all quantized onto one grid point: 1 bit over a range of 2^12
+  with every input coordinate in ``[0, 2^10)`` (the vertex index spread over three axes, so that
+  Draco merges no two vertices). Only the decoded faces and the vertex count are used, in the
+  order the Draco decoder gives them; unreferenced vertices are not coded. The encoder finds the
+  decoded order of its own vertices by a second Draco encoding of the same faces with the index
+  coordinates kept exactly (11 bits over a range of 2047) and checks that both decode to the
+  same faces.
+* **Positions** (GEOMETRY): :func:`nmc.meshcoder.pack_residuals` of the closed-loop residuals.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from nmc.bitstream.container import Container, Header
+from nmc.bitstream.ids import (
+    BaseMeshCoding,
+    CodecKind,
+    FullresFrameId,
+    FullresPredictorId,
+    SectionId,
+)
+from nmc.codecs.base import Codec, Encoded, ExtraKey, HeaderFields
+from nmc.errors import (
+    BudgetError,
+    ConfigError,
+    CorruptFileError,
+    EmptyMeshError,
+    GeometryError,
+    NMCError,
+)
+from nmc.mesh.core import Frame, Mesh, bbox_frame
+from nmc.meshcoder import Traversal, code_positions, pack_residuals, traverse, unpack_residuals
+
+__all__ = [
+    "CONNECTIVITY_BITS",
+    "FullresCodec",
+    "FullresCoder",
+    "FullresFields",
+    "FullresParams",
+    "fullres_candidates",
+]
+
+CONNECTIVITY_BITS = 1
+"""Draco quantization bits of the connectivity stream (header ``base_mesh_bits``)."""
+_COLLAPSE_RANGE = 4096.0
+_LABEL_BITS = 11
+_LABEL_RANGE = 2047.0
+#: Steps the rate search tries, log2 in the unit frame.
+STEP_RANGE_LOG2 = (-22.0, -3.0)
+#: Tangent factors ``t`` of the candidates offered to ``--codec auto``.
+AUTO_TANGENTS = (1.0, 2.0, 3.0, 4.0)
+MAX_VERTICES = 1 << 26
+
+
+@dataclass(frozen=True)
+class FullresParams:
+    """One FULLRES configuration.
+
+    Attributes
+    ----------
+    step : float
+        ``h``: quantization step along the gate normal (and of free vertices), unit frame.
+    tangent : float
+        ``t >= 1``: the steps along the gate edge and the bitangent are ``t * h``.
+    predictor : str
+        ``"parallelogram"`` or ``"midpoint"`` (gate prediction).
+    frame : str
+        ``"gate"`` (residual in the parent triangle's frame) or ``"xyz"`` (axes, step ``h``).
+    """
+
+    step: float
+    tangent: float = 1.0
+    predictor: str = "parallelogram"
+    frame: str = "gate"
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.step) and 0 < self.step <= 1):
+            raise ConfigError(f"the step must be in (0, 1] (unit frame), got {self.step}")
+        if not (math.isfinite(self.tangent) and 1 <= self.tangent <= 1024):
+            raise ConfigError(f"the tangent factor must be in [1, 1024], got {self.tangent}")
+        if self.predictor not in ("parallelogram", "midpoint"):
+            raise ConfigError(f"predictor must be 'parallelogram' or 'midpoint', got "
+                              f"{self.predictor!r}")
+        if self.frame not in ("gate", "xyz"):
+            raise ConfigError(f"frame must be 'gate' or 'xyz', got {self.frame!r}")
+        if self.frame == "xyz" and self.tangent != 1:
+            raise ConfigError("the xyz frame has one step for all axes: tangent must be 1")
+
+
+@dataclass(frozen=True)
+class FullresFields(HeaderFields):
+    """Key/value entries of a FULLRES header (docs/format.md §3.6)."""
+
+    step: float
+    tangent: float
+    predictor: FullresPredictorId
+    frame: FullresFrameId
+
+    KEYS = (
+        ExtraKey("step", "r.h", float),
+        ExtraKey("tangent", "r.t", float),
+        ExtraKey("predictor", "r.pred", FullresPredictorId, what="FULLRES predictor"),
+        ExtraKey("frame", "r.frame", FullresFrameId, what="FULLRES frame"),
+    )
+
+    def check(self) -> None:
+        if not 2.0 ** -40 <= self.step <= 1.0:
+            raise CorruptFileError(f"FULLRES step r.h = {self.step} is outside [2^-40, 1]")
+        if not 1.0 <= self.tangent <= 1024.0:
+            raise CorruptFileError(f"FULLRES tangent factor r.t = {self.tangent} is outside "
+                                   "[1, 1024]")
+        if self.frame == FullresFrameId.XYZ and self.tangent != 1.0:
+            raise CorruptFileError("FULLRES xyz frame with a tangent factor other than 1")
+
+
+def _index_coords(n: int) -> np.ndarray:
+    """(n, 3) float32: vertex ``i`` at ``(i mod 2^10, (i >> 10) mod 2^10, i >> 20)``."""
+    i = np.arange(n, dtype=np.int64)
+    return np.stack([i & 1023, (i >> 10) & 1023, i >> 20], axis=1).astype(np.float32)
+
+
+def _draco(points: np.ndarray, faces: np.ndarray, bits: int, rng: float) -> bytes:
+    import DracoPy
+
+    return bytes(DracoPy.encode(points, faces.astype(np.uint32), quantization_bits=bits,
+                                compression_level=10, quantization_range=rng,
+                                quantization_origin=np.zeros(3, np.float32)))
+
+
+def _draco_decode(data: bytes) -> tuple[int, np.ndarray, np.ndarray]:
+    """(vertex count, faces (F, 3) int64, points (V, 3) float64) of a Draco mesh bitstream."""
+    import DracoPy
+
+    out = DracoPy.decode(bytes(data))
+    faces = getattr(out, "faces", None)
+    if faces is None or len(faces) == 0:
+        raise CorruptFileError("BASE_MESH holds a point cloud, not a triangle mesh")
+    pts = np.asarray(out.points, dtype=np.float64).reshape(-1, 3)
+    return pts.shape[0], np.asarray(faces, dtype=np.int64).reshape(-1, 3), pts
+
+
+@dataclass(frozen=True)
+class _Prepared:
+    frame: Frame
+    connectivity: bytes
+    faces: np.ndarray  # (F, 3) decoded order
+    source: np.ndarray  # (V,) input vertex of each decoded vertex
+    target: np.ndarray  # (V, 3) unit-frame positions in decoded order
+    trav: Traversal
+
+
+class FullresCoder:
+    """One mesh prepared for FULLRES coding at many ``(h, t)`` (connectivity coded once).
+
+    Parameters
+    ----------
+    mesh : Mesh
+        The input, in its units. Its referenced vertices are coded; faces are kept as Draco
+        keeps them.
+    """
+
+    def __init__(self, mesh: Mesh) -> None:
+        if mesh.n_faces == 0:
+            raise EmptyMeshError("the full-resolution codec needs a mesh with faces")
+        if mesh.n_vertices > MAX_VERTICES:
+            raise ConfigError(f"{mesh.n_vertices} vertices; the format allows {MAX_VERTICES}")
+        self.mesh = mesh
+        frame = bbox_frame(mesh.vertices, mesh.faces)
+        pts = _index_coords(mesh.n_vertices)
+        try:
+            conn = _draco(pts, mesh.faces, CONNECTIVITY_BITS, _COLLAPSE_RANGE)
+            labelled = _draco(pts, mesh.faces, _LABEL_BITS, _LABEL_RANGE)
+        except Exception as e:  # noqa: BLE001 - DracoPy rejects some meshes
+            raise GeometryError(f"Draco cannot code this mesh's faces: {e}") from e
+        nv, faces, _ = _draco_decode(conn)
+        nv2, faces2, lab = _draco_decode(labelled)
+        if nv != nv2 or not np.array_equal(faces, faces2):
+            raise GeometryError("Draco's connectivity order depends on the positions here; "
+                                "this mesh cannot be coded at full resolution")
+        li = np.rint(lab).astype(np.int64)
+        source = li[:, 0] + (li[:, 1] << 10) + (li[:, 2] << 20)
+        self._p = _Prepared(frame, conn, faces, source,
+                            frame.apply(mesh.vertices[source]), traverse(faces, nv))
+
+    @property
+    def connectivity_bytes(self) -> int:
+        return len(self._p.connectivity)
+
+    @property
+    def source(self) -> np.ndarray:
+        """(V,) the input vertex of each decoded vertex."""
+        return self._p.source
+
+    @property
+    def traversal(self) -> Traversal:
+        return self._p.trav
+
+    def header(self, params: FullresParams) -> Header:
+        f = self._p.frame
+        fields = FullresFields(float(params.step), float(params.tangent),
+                               FullresPredictorId[params.predictor.upper()],
+                               FullresFrameId[params.frame.upper()])
+        return Header(codec=CodecKind.FULLRES, center=tuple(float(c) for c in f.center),
+                      scale=float(f.scale), base_mesh_coding=BaseMeshCoding.DRACO,
+                      base_mesh_bits=CONNECTIVITY_BITS, extra=fields.to_extra())
+
+    def residuals(self, params: FullresParams) -> tuple[np.ndarray, np.ndarray]:
+        """(decoded unit-frame positions (V, 3), residuals (V, 3) per traversal step)."""
+        return code_positions(self._p.trav, params.step, params.tangent,
+                              target=self._p.target, midpoint=params.predictor == "midpoint",
+                              xyz=params.frame == "xyz")
+
+    def encode(self, params: FullresParams, *, decode: bool = True) -> Encoded:
+        """The FULLRES file of ``params`` (``decode``: also its reconstruction, by the decoder)."""
+        t0 = time.perf_counter()
+        _, q = self.residuals(params)
+        sections = [(SectionId.BASE_MESH, self._p.connectivity),
+                    (SectionId.GEOMETRY, pack_residuals(self._p.trav, q))]
+        desc = {"codec": CODEC.name, "step": float(params.step),
+                "tangent": float(params.tangent), "predictor": params.predictor,
+                "frame": params.frame, "vertices": int(self._p.target.shape[0]),
+                "faces": int(self._p.faces.shape[0])}
+        return CODEC.finish(self.header(params), sections, desc, t0, decode=decode)
+
+    def fit(self, budget: int, tangent: float = 1.0, *, predictor: str = "parallelogram",
+            frame: str = "gate", iterations: int = 18, decode: bool = True) -> Encoded:
+        """The file of the smallest step ``h`` (bisection in log2 h) that fits ``budget`` bytes.
+
+        Raises :class:`~nmc.errors.BudgetError` when even the coarsest step does not fit.
+        """
+        lo, hi = STEP_RANGE_LOG2
+
+        def size(e: float) -> int:
+            return self.encode(FullresParams(2.0 ** e, tangent, predictor, frame),
+                               decode=False).n_bytes
+
+        if size(hi) > budget:
+            raise BudgetError(f"the full-resolution mesh needs more than {budget} bytes "
+                              f"(connectivity alone {self.connectivity_bytes})")
+        if size(lo) <= budget:
+            hi = lo
+        else:
+            for _ in range(iterations):
+                mid = 0.5 * (lo + hi)
+                if size(mid) <= budget:
+                    hi = mid
+                else:
+                    lo = mid
+        return self.encode(FullresParams(2.0 ** hi, tangent, predictor, frame), decode=decode)
+
+
+class FullresCodec(Codec):
+    """Draco connectivity + local-frame predictive positions (docs/format.md §12)."""
+
+    kind = CodecKind.FULLRES
+    name = "fullres"
+    fields = FullresFields
+
+    def encode(self, remesher: Any, params: FullresParams, **options: Any) -> Encoded:
+        """Code ``remesher.mesh`` (the input) at full resolution under ``params``."""
+        return FullresCoder(remesher.mesh).encode(params)
+
+    def info(self, header: Header) -> dict[str, Any]:
+        f = self.header_fields(header)
+        return {"step": f.step, "tangent": f.tangent, "predictor": f.predictor.name.lower(),
+                "frame": f.frame.name.lower()}
+
+    def decode(self, container: Container, level: int | None, *,
+               activation_bits: int | None = None) -> Mesh:
+        if level not in (None, 0):
+            raise ConfigError("a FULLRES file has a single level (0)")
+        if container.version < (1, 3):
+            raise CorruptFileError(f"codec FULLRES in a format {container.version[0]}."
+                                   f"{container.version[1]} file (it needs 1.3)")
+        h = container.header
+        f = self.header_fields(h)
+        f.check()
+        if h.base_mesh_coding != BaseMeshCoding.DRACO:
+            raise CorruptFileError("a FULLRES file's BASE_MESH must be Draco-coded")
+        try:
+            nv, faces, _ = _draco_decode(container.section(SectionId.BASE_MESH))
+        except NMCError:
+            raise
+        except Exception as e:  # noqa: BLE001 - third-party decoder on untrusted bytes
+            raise CorruptFileError(f"BASE_MESH does not decode: {e}") from e
+        if nv > MAX_VERTICES or faces.min() < 0 or faces.max() >= nv:
+            raise CorruptFileError("BASE_MESH: impossible vertex count or face index")
+        trav = traverse(faces, nv)
+        q = unpack_residuals(trav, container.section(SectionId.GEOMETRY))
+        P, _ = code_positions(trav, f.step, f.tangent, q=q,
+                              midpoint=f.predictor == FullresPredictorId.MIDPOINT,
+                              xyz=f.frame == FullresFrameId.XYZ)
+        if not np.isfinite(P).all():
+            raise CorruptFileError("GEOMETRY decodes to non-finite positions")
+        return Mesh(Frame(np.asarray(h.center, np.float64), h.scale).invert(P), faces)
+
+
+#: The codec instance (also in :mod:`nmc.codecs.registry`).
+CODEC = FullresCodec()
+
+
+def fullres_candidates(mesh: Mesh, budget: int, cap: int | None = None,
+                       tangents: tuple[float, ...] = AUTO_TANGENTS) -> list[Encoded]:
+    """FULLRES files for ``--codec auto``: one per tangent factor, each the finest that fits.
+
+    Empty when the whole mesh does not fit ``budget`` bytes or ``cap`` (a face cap) is below its
+    face count, or when Draco cannot code its faces.
+    """
+    if cap is not None and mesh.n_faces > cap:
+        return []
+    try:
+        coder = FullresCoder(mesh)
+    except (GeometryError, ConfigError, EmptyMeshError):
+        return []
+    out = []
+    for t in tangents:
+        try:
+            out.append(coder.fit(budget, t))
+        except BudgetError:
+            break
+    return out
