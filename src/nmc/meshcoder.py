@@ -79,6 +79,13 @@ class Traversal:
     ra, rb, ro : (V,) int64
         Gate steps: the gate edge ``(a, b)`` and the parent's third vertex ``o``. Free steps:
         ``ra`` is the reference vertex (-1: the origin), ``rb = ro = -1``.
+    faces : (F, 3) int64
+        The faces traversed.
+    vf_ptr, vf_idx : (V + 1,), (3F,) int64
+        Faces of each vertex ``w``: ``vf_idx[vf_ptr[w]:vf_ptr[w + 1]]``, increasing (a face
+        with a repeated corner is listed once per corner).
+    step_of : (V,) int64
+        Traversal step of each vertex (inverse of ``order``).
     """
 
     order: np.ndarray
@@ -86,6 +93,10 @@ class Traversal:
     ra: np.ndarray
     rb: np.ndarray
     ro: np.ndarray
+    faces: np.ndarray
+    vf_ptr: np.ndarray
+    vf_idx: np.ndarray
+    step_of: np.ndarray
 
     @property
     def n_gate(self) -> int:
@@ -198,21 +209,32 @@ def traverse(faces: np.ndarray, n_vertices: int) -> Traversal:
     f = np.ascontiguousarray(faces, dtype=np.int64).reshape(-1, 3)
     if f.size and (f.min() < 0 or f.max() >= n_vertices):
         raise ConfigError(f"face indices must lie in 0..{n_vertices - 1}")
-    return Traversal(*_traverse(f, np.int64(n_vertices)))
+    order, kind, ra, rb, ro = _traverse(f, np.int64(n_vertices))
+    owner = np.repeat(np.arange(f.shape[0], dtype=np.int64), 3)
+    srt = np.argsort(f.reshape(-1), kind="stable")
+    vf_ptr = np.concatenate([[0], np.cumsum(np.bincount(f.reshape(-1), minlength=n_vertices))])
+    step_of = np.empty(n_vertices, np.int64)
+    step_of[order] = np.arange(n_vertices)
+    return Traversal(order, kind, ra, rb, ro, f, vf_ptr.astype(np.int64), owner[srt], step_of)
 
 
 @numba_kernel
-def _code(order, kind, ra, rb, ro, target, q, encode, h, ht, midpoint, xyz):  # pragma: no cover
+def _code(order, kind, ra, rb, ro, target, q, encode, h, ht, midpoint, frame, faces, vf_ptr,
+          vf_idx, step_of):  # pragma: no cover - numba
     nv = order.size
     P = np.zeros((nv, 3))
     ax = np.empty((3, 3))
     st = np.empty(3)
     pred = np.empty(3)
+    nrm = np.empty(3)
     for i in range(nv):
         v = order[i]
         for r in range(3):
             for c in range(3):
                 ax[r, c] = 1.0 if r == c else 0.0
+        st[0] = h
+        st[1] = h
+        st[2] = h
         if kind[i] == 1:
             a = ra[i]
             b = rb[i]
@@ -222,12 +244,7 @@ def _code(order, kind, ra, rb, ro, target, q, encode, h, ht, midpoint, xyz):  # 
                     pred[c] = (P[a, c] + P[b, c]) * 0.5
                 else:
                     pred[c] = (P[a, c] + P[b, c]) - P[o, c]
-            if xyz:
-                st[0] = h
-                st[1] = h
-                st[2] = h
-            else:
-                st[0] = h
+            if frame != 1:
                 st[1] = ht
                 st[2] = ht
                 e0 = P[b, 0] - P[a, 0]
@@ -236,33 +253,64 @@ def _code(order, kind, ra, rb, ro, target, q, encode, h, ht, midpoint, xyz):  # 
                 d0 = P[o, 0] - P[a, 0]
                 d1 = P[o, 1] - P[a, 1]
                 d2 = P[o, 2] - P[a, 2]
-                n0 = e1 * d2 - e2 * d1
-                n1 = e2 * d0 - e0 * d2
-                n2 = e0 * d1 - e1 * d0
-                ee = (e0 * e0 + e1 * e1) + e2 * e2
-                nn = (n0 * n0 + n1 * n1) + n2 * n2
-                if ee > 0.0 and nn > 0.0:
-                    le = np.sqrt(ee)
+                nrm[0] = e1 * d2 - e2 * d1
+                nrm[1] = e2 * d0 - e0 * d2
+                nrm[2] = e0 * d1 - e1 * d0
+                if frame == 2:
+                    # the decoded fan of a, then of b (faces without a): sum of face normals
+                    f0 = 0.0
+                    f1 = 0.0
+                    f2 = 0.0
+                    for side in range(2):
+                        w = a if side == 0 else b
+                        for j in range(vf_ptr[w], vf_ptr[w + 1]):
+                            f = vf_idx[j]
+                            x = faces[f, 0]
+                            y = faces[f, 1]
+                            z = faces[f, 2]
+                            if side == 1 and (x == a or y == a or z == a):
+                                continue
+                            if step_of[x] >= i or step_of[y] >= i or step_of[z] >= i:
+                                continue
+                            u0 = P[y, 0] - P[x, 0]
+                            u1 = P[y, 1] - P[x, 1]
+                            u2 = P[y, 2] - P[x, 2]
+                            w0 = P[z, 0] - P[x, 0]
+                            w1 = P[z, 1] - P[x, 1]
+                            w2 = P[z, 2] - P[x, 2]
+                            f0 += u1 * w2 - u2 * w1
+                            f1 += u2 * w0 - u0 * w2
+                            f2 += u0 * w1 - u1 * w0
+                    if (f0 * f0 + f1 * f1) + f2 * f2 > 0.0:
+                        nrm[0] = f0
+                        nrm[1] = f1
+                        nrm[2] = f2
+                nn = (nrm[0] * nrm[0] + nrm[1] * nrm[1]) + nrm[2] * nrm[2]
+                if nn > 0.0:
                     ln = np.sqrt(nn)
-                    t0 = e0 / le
-                    t1 = e1 / le
-                    t2 = e2 / le
-                    m0 = n0 / ln
-                    m1 = n1 / ln
-                    m2 = n2 / ln
-                    ax[0, 0] = m0
-                    ax[0, 1] = m1
-                    ax[0, 2] = m2
-                    ax[1, 0] = t0
-                    ax[1, 1] = t1
-                    ax[1, 2] = t2
-                    ax[2, 0] = m1 * t2 - m2 * t1
-                    ax[2, 1] = m2 * t0 - m0 * t2
-                    ax[2, 2] = m0 * t1 - m1 * t0
+                    m0 = nrm[0] / ln
+                    m1 = nrm[1] / ln
+                    m2 = nrm[2] / ln
+                    ed = (e0 * m0 + e1 * m1) + e2 * m2
+                    g0 = e0 - ed * m0
+                    g1 = e1 - ed * m1
+                    g2 = e2 - ed * m2
+                    gg = (g0 * g0 + g1 * g1) + g2 * g2
+                    if gg > 0.0:
+                        lg = np.sqrt(gg)
+                        t0 = g0 / lg
+                        t1 = g1 / lg
+                        t2 = g2 / lg
+                        ax[0, 0] = m0
+                        ax[0, 1] = m1
+                        ax[0, 2] = m2
+                        ax[1, 0] = t0
+                        ax[1, 1] = t1
+                        ax[1, 2] = t2
+                        ax[2, 0] = m1 * t2 - m2 * t1
+                        ax[2, 1] = m2 * t0 - m0 * t2
+                        ax[2, 2] = m0 * t1 - m1 * t0
         else:
-            st[0] = h
-            st[1] = h
-            st[2] = h
             a = ra[i]
             for c in range(3):
                 pred[c] = P[a, c] if a >= 0 else 0.0
@@ -281,9 +329,13 @@ def _code(order, kind, ra, rb, ro, target, q, encode, h, ht, midpoint, xyz):  # 
     return P
 
 
+#: Residual frames of gate vertices (``frame`` of :func:`code_positions`).
+FRAMES = ("gate", "xyz", "fan")
+
+
 def code_positions(trav: Traversal, h: float, t: float, *, target: np.ndarray | None = None,
                    q: np.ndarray | None = None, midpoint: bool = False,
-                   xyz: bool = False) -> tuple[np.ndarray, np.ndarray]:
+                   frame: str = "fan") -> tuple[np.ndarray, np.ndarray]:
     """Quantize ``target`` (encoder) or dequantize ``q`` (decoder) along ``trav``.
 
     Parameters
@@ -295,9 +347,11 @@ def code_positions(trav: Traversal, h: float, t: float, *, target: np.ndarray | 
         Positions to code (unit frame), indexed by vertex.
     q : (V, 3) int64, optional
         Residuals per traversal step (decoder); exactly one of ``target`` and ``q`` is given.
-    midpoint, xyz : bool
-        Gate prediction ``(a + b) / 2`` instead of the parallelogram; xyz axes with step ``h``
-        instead of the gate frame.
+    midpoint : bool
+        Gate prediction ``(a + b) / 2`` instead of the parallelogram ``a + b - o``.
+    frame : str
+        Gate frame (:data:`FRAMES`): ``"fan"`` normal from the decoded faces around the gate
+        edge's ends, ``"gate"`` the parent triangle's normal, ``"xyz"`` the axes with step ``h``.
 
     Returns
     -------
@@ -310,6 +364,8 @@ def code_positions(trav: Traversal, h: float, t: float, *, target: np.ndarray | 
     encode = target is not None
     if encode == (q is not None):
         raise ConfigError("give exactly one of target and q")
+    if frame not in FRAMES:
+        raise ConfigError(f"frame must be one of {FRAMES}, got {frame!r}")
     if encode:
         tgt = np.ascontiguousarray(target, dtype=np.float64).reshape(nv, 3)
         qq = np.zeros((nv, 3), np.int64)
@@ -317,9 +373,10 @@ def code_positions(trav: Traversal, h: float, t: float, *, target: np.ndarray | 
         tgt = np.zeros((1, 3))
         qq = np.ascontiguousarray(q, dtype=np.int64).reshape(nv, 3)
     h = float(h)
-    ht = h if xyz else h * float(t)
+    ht = h if frame == "xyz" else h * float(t)
     P = _code(trav.order, trav.kind, trav.ra, trav.rb, trav.ro, tgt, qq, bool(encode), h, ht,
-              bool(midpoint), bool(xyz))
+              bool(midpoint), np.int64(FRAMES.index(frame)), trav.faces, trav.vf_ptr,
+              trav.vf_idx, trav.step_of)
     return P, qq
 
 

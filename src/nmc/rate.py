@@ -48,6 +48,7 @@ import numpy as np
 from nmc.basemesh import BaseMeshBitsError
 from nmc.codecs.base import Encoded
 from nmc.codecs.draco import DracoParams
+from nmc.codecs.fullres import fullres_candidates
 from nmc.codecs.neural import NeuralParams
 from nmc.codecs.registry import by_name, names
 from nmc.codecs.wavelet import WaveletParams
@@ -572,6 +573,8 @@ def compress(mesh: Mesh, cfg: CompressConfig, *, remesher: Remesher | None = Non
         except NMCError as e:
             table.fail("draco", e)
             errors.append(e)
+        for enc in fullres_candidates(remesher.mesh, cfg.size, cap):  # whole mesh, if it fits
+            table.add(enc)
         use_neural = cfg.neural_in_auto if cfg.neural_in_auto is not None else _cuda()
         if use_neural:
             try:

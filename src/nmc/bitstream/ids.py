@@ -145,3 +145,6 @@ class FullresFrameId(IntEnum):
     """The parent triangle's normal, the gate edge's direction and their cross product."""
     XYZ = 1
     """The unit frame's axes, one step for all three."""
+    FAN = 2
+    """The normal summed over the decoded faces around the gate edge's ends, the gate edge
+    projected off it, and their cross product."""

@@ -45,7 +45,7 @@ from nmc.errors import (
     NMCError,
 )
 from nmc.mesh.core import Frame, Mesh, bbox_frame
-from nmc.meshcoder import Traversal, code_positions, pack_residuals, traverse, unpack_residuals
+from nmc.meshcoder import FRAMES, Traversal, code_positions, pack_residuals, traverse, unpack_residuals
 
 __all__ = [
     "CONNECTIVITY_BITS",
@@ -81,7 +81,8 @@ class FullresParams:
     predictor : str
         ``"parallelogram"`` or ``"midpoint"`` (gate prediction).
     frame : str
-        ``"gate"`` (residual in the parent triangle's frame) or ``"xyz"`` (axes, step ``h``).
+        ``"fan"`` (residual in a frame whose normal sums the decoded faces around the gate
+        edge's ends), ``"gate"`` (the parent triangle's normal) or ``"xyz"`` (axes, step ``h``).
     """
 
     step: float
@@ -97,8 +98,8 @@ class FullresParams:
         if self.predictor not in ("parallelogram", "midpoint"):
             raise ConfigError(f"predictor must be 'parallelogram' or 'midpoint', got "
                               f"{self.predictor!r}")
-        if self.frame not in ("gate", "xyz"):
-            raise ConfigError(f"frame must be 'gate' or 'xyz', got {self.frame!r}")
+        if self.frame not in FRAMES:
+            raise ConfigError(f"frame must be one of {FRAMES}, got {self.frame!r}")
         if self.frame == "xyz" and self.tangent != 1:
             raise ConfigError("the xyz frame has one step for all axes: tangent must be 1")
 
@@ -224,7 +225,7 @@ class FullresCoder:
         """(decoded unit-frame positions (V, 3), residuals (V, 3) per traversal step)."""
         return code_positions(self._p.trav, params.step, params.tangent,
                               target=self._p.target, midpoint=params.predictor == "midpoint",
-                              xyz=params.frame == "xyz")
+                              frame=params.frame)
 
     def encode(self, params: FullresParams, *, decode: bool = True) -> Encoded:
         """The FULLRES file of ``params`` (``decode``: also its reconstruction, by the decoder)."""
@@ -239,7 +240,7 @@ class FullresCoder:
         return CODEC.finish(self.header(params), sections, desc, t0, decode=decode)
 
     def fit(self, budget: int, tangent: float = 1.0, *, predictor: str = "parallelogram",
-            frame: str = "gate", iterations: int = 18, decode: bool = True) -> Encoded:
+            frame: str = "gate", iterations: int = 12, decode: bool = True) -> Encoded:
         """The file of the smallest step ``h`` (bisection in log2 h) that fits ``budget`` bytes.
 
         Raises :class:`~nmc.errors.BudgetError` when even the coarsest step does not fit.
@@ -305,7 +306,7 @@ class FullresCodec(Codec):
         q = unpack_residuals(trav, container.section(SectionId.GEOMETRY))
         P, _ = code_positions(trav, f.step, f.tangent, q=q,
                               midpoint=f.predictor == FullresPredictorId.MIDPOINT,
-                              xyz=f.frame == FullresFrameId.XYZ)
+                              frame=f.frame.name.lower())
         if not np.isfinite(P).all():
             raise CorruptFileError("GEOMETRY decodes to non-finite positions")
         return Mesh(Frame(np.asarray(h.center, np.float64), h.scale).invert(P), faces)
@@ -322,8 +323,8 @@ def fullres_candidates(mesh: Mesh, budget: int, cap: int | None = None,
     Empty when the whole mesh does not fit ``budget`` bytes or ``cap`` (a face cap) is below its
     face count, or when Draco cannot code its faces.
     """
-    if cap is not None and mesh.n_faces > cap:
-        return []
+    if (cap is not None and mesh.n_faces > cap) or budget * 8 < mesh.n_faces:
+        return []  # a face cap below the input, or under 1 bit per face: cannot fit
     try:
         coder = FullresCoder(mesh)
     except (GeometryError, ConfigError, EmptyMeshError):

@@ -1,0 +1,331 @@
+"""The full-resolution codec (``nmc.codecs.fullres``) against Draco and the tuned QS-DRC.
+
+Parts (``--parts``, default all):
+
+* ``quant`` — Draco (compression level 10) at quantization bits 10–16 on each mesh, and FULLRES
+  at the same step ``h = 1 / (2^q - 1)`` (unit frame) with tangent factors ``t = 1, 2, 4, 8``
+  (``t > 1`` also at ``q = 17 … 19``, so that its curve reaches Draco's finest errors). For each
+  Draco point: the FULLRES bytes at equal d_pm and at equal d_norm (log-bytes interpolated
+  linearly in log-distortion along the FULLRES curve of that ``t``), and at ``t = 1`` the bytes
+  at equal ``q``. Metric: ``--quant-samples`` samples per direction (default 200,000), seed 0.
+* ``rd`` — at each budget (85, 130, 187, 260 KB) FULLRES fitted to the budget for each ``t`` of
+  ``--tangents``; each file is decoded by :func:`nmc.decode.decompress`; the ``t`` with the lowest
+  ``d_pm * d_norm`` under the search metric of ``--codec auto`` (100,000 samples, seed 0) is the
+  run, re-measured with 1,000,000 samples (seed 0, the metric of ``benchmarks/rd.py``). The
+  ``t`` rows are kept as ablation runs (lever ``tangent``; search-metric numbers). QS-DRC is read
+  from ``benchmarks/results/rd/<mesh>__qsdrc.json``; budgets missing there are run here
+  (``QSDRCSearch.run(budget)``, as ``rd.py`` does) and stored in this benchmark's file.
+  BD-rate over 85–260 KB per mesh with ``benchmarks/report.py``'s :func:`bd_rate`.
+* ``ablation`` — at 130 KB with the ``t`` the rd run chose: midpoint prediction, the xyz frame
+  (``t = 1``), the fan frame, each fitted to the budget and measured with 1,000,000 samples.
+
+Output: ``benchmarks/results/fullres/quant.json`` (benchmark ``fullres_quant``) and
+``benchmarks/results/fullres/rd.json`` (benchmark ``fullres_rd``: codec ``nmc-fullres`` runs,
+``qsdrc`` runs measured here, lever rows), in the schema of ``benchmarks/results_schema.py``;
+``timings.load`` is the 1-minute load average. Resumable: runs already in the files are skipped.
+
+Usage::
+
+    python benchmarks/bm_fullres.py                                   # everything
+    python benchmarks/bm_fullres.py --parts quant --meshes armadillo
+    python benchmarks/bm_fullres.py --summary                         # tables from the files
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+from rd import load as load_mesh_named  # noqa: E402
+from report import bd_rate  # noqa: E402
+from results_schema import ResultsFile, Run  # noqa: E402
+
+OUT = HERE / "results" / "fullres"
+RD = HERE / "results" / "rd"
+MESHES = ("armadillo", "lucy", "horse", "nefertiti")
+BUDGETS_KB = (85, 130, 187, 260)
+TANGENTS = (1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0)
+QUANT_T = (1.0, 2.0, 4.0, 8.0)
+SEARCH_SAMPLES = 100_000
+SAMPLES = 1_000_000
+
+
+def _load_file(path: Path, benchmark: str) -> ResultsFile:
+    return ResultsFile.load(path) if path.exists() else ResultsFile(benchmark, [], {})
+
+
+def _metrics(ev, mesh) -> dict:
+    m = ev.evaluate(mesh).to_json_dict()
+    return {k: m[k] for k in ("d_pm_x1e4", "d_norm_deg", "hausdorff_x1e4")}
+
+
+def _load() -> float:
+    return os.getloadavg()[0]
+
+
+def part_quant(name: str, samples: int, rf: ResultsFile, path: Path) -> None:
+    from nmc.baselines.draco import draco_decode, draco_encode
+    from nmc.codecs.fullres import FullresCoder, FullresParams
+    from nmc.decode import decompress
+    from nmc.metrics import ReferenceEvaluator
+
+    mesh = load_mesh_named(name)
+    ev = ReferenceEvaluator(mesh, samples=samples, seed=0)
+    coder = FullresCoder(mesh)
+    for q in range(10, 20):
+        if q <= 16 and not rf.has(mesh=name, codec="draco", variant=f"q{q}"):
+            t0 = time.perf_counter()
+            data = draco_encode(mesh, q, 10)
+            rec = draco_decode(data)
+            rf.upsert(Run(name, "draco", bytes=len(data), metrics=_metrics(ev, rec),
+                          timings={"seconds": time.perf_counter() - t0, "load": _load()},
+                          decoded_faces=rec.n_faces, config={"bits": q, "level": 10},
+                          lever="quantization", variant=f"q{q}"))
+            rf.save(path)
+        for t in QUANT_T:
+            if (q > 16 and t == 1.0) or rf.has(mesh=name, codec=f"fullres-t{t:g}",
+                                                variant=f"q{q}"):
+                continue
+            t0 = time.perf_counter()
+            enc = coder.encode(FullresParams(1.0 / (2 ** q - 1), t), decode=False)
+            rec = decompress(enc.data)
+            rf.upsert(Run(name, f"fullres-t{t:g}", bytes=enc.n_bytes, metrics=_metrics(ev, rec),
+                          timings={"seconds": time.perf_counter() - t0, "load": _load()},
+                          decoded_faces=rec.n_faces,
+                          config={**enc.params, "sections": enc.sections, "bits": q},
+                          lever="quantization", variant=f"q{q}"))
+            rf.save(path)
+        print(f"{name} q{q} done", file=sys.stderr, flush=True)
+
+
+def _qsdrc_runs(name: str, rf: ResultsFile) -> dict[int, Run]:
+    out = {}
+    p = RD / f"{name}__qsdrc.json"
+    if p.exists():
+        for r in ResultsFile.load(p).runs:
+            if r.ok and r.budget in {b * 1000 for b in BUDGETS_KB}:
+                out[r.budget] = r
+    for r in rf.runs:
+        if r.codec == "qsdrc" and r.lever is None and r.ok and r.budget not in out:
+            out[r.budget] = r
+    return out
+
+
+def part_rd(name: str, rf: ResultsFile, path: Path, tangents: tuple[float, ...]) -> None:
+    from nmc.baselines import draco_decode
+    from nmc.codecs.draco import qsdrc_search
+    from nmc.codecs.fullres import FullresCoder
+    from nmc.decode import decompress
+    from nmc.metrics import ReferenceEvaluator
+
+    mesh = load_mesh_named(name)
+    search_ev = ReferenceEvaluator(mesh, samples=SEARCH_SAMPLES, seed=0)
+    ev = ReferenceEvaluator(mesh, samples=SAMPLES, seed=0)
+    coder = FullresCoder(mesh)
+    have = _qsdrc_runs(name, rf)
+    search = None
+    for kb in BUDGETS_KB:
+        budget = kb * 1000
+        if budget not in have:
+            search = search or qsdrc_search(mesh, seed=0)
+            t0 = time.perf_counter()
+            res = search.run(budget)
+            rec = draco_decode(res.data)
+            rf.upsert(Run(name, "qsdrc", budget=budget, bytes=len(res.data),
+                          metrics=_metrics(ev, rec),
+                          timings={"encode_s": time.perf_counter() - t0, "load": _load()},
+                          decoded_faces=rec.n_faces,
+                          config={"faces": res.faces, "vertices": res.vertices, "bits": res.bits,
+                                  "target_fraction": res.target_fraction,
+                                  "decimator": res.decimator}))
+            rf.save(path)
+        if rf.has(mesh=name, codec="nmc-fullres", budget=budget, lever=None):
+            continue
+        rows = []
+        for t in tangents:
+            t0 = time.perf_counter()
+            enc = coder.fit(budget, t, decode=False)
+            enc_s = time.perf_counter() - t0
+            t1 = time.perf_counter()
+            rec = decompress(enc.data)
+            dec_s = time.perf_counter() - t1
+            m = _metrics(search_ev, rec)
+            rows.append((m["d_pm_x1e4"] * m["d_norm_deg"], t, enc, rec, enc_s, dec_s))
+            rf.upsert(Run(name, "nmc-fullres", budget=budget, bytes=enc.n_bytes, metrics=m,
+                          timings={"encode_s": enc_s, "decode_s": dec_s, "load": _load()},
+                          decoded_faces=rec.n_faces,
+                          config={**enc.params, "sections": enc.sections,
+                                  "samples": SEARCH_SAMPLES},
+                          lever="tangent", variant=f"t{t:g}"))
+            rf.save(path)
+        _, t, enc, rec, enc_s, dec_s = min(rows, key=lambda r: r[0])
+        rf.upsert(Run(name, "nmc-fullres", budget=budget, bytes=enc.n_bytes,
+                      metrics=_metrics(ev, rec),
+                      timings={"encode_s": enc_s, "decode_s": dec_s, "load": _load()},
+                      decoded_faces=rec.n_faces,
+                      config={**enc.params, "sections": enc.sections, "chosen_tangent": t,
+                              "tangents_tried": list(tangents)}))
+        rf.save(path)
+        print(f"{name} {kb} KB: t = {t:g}", file=sys.stderr, flush=True)
+
+
+def part_ablation(name: str, rf: ResultsFile, path: Path, kb: int = 130) -> None:
+    from nmc.codecs.fullres import FullresCoder
+    from nmc.decode import decompress
+    from nmc.metrics import ReferenceEvaluator
+
+    budget = kb * 1000
+    ref = [r for r in rf.runs if r.mesh == name and r.codec == "nmc-fullres"
+           and r.budget == budget and r.lever is None]
+    if not ref:
+        print(f"{name}: no rd run at {kb} KB; run --parts rd first", file=sys.stderr)
+        return
+    t = float(ref[0].config["chosen_tangent"])
+    rows = {"midpoint": dict(tangent=t, predictor="midpoint"),
+            "frame-xyz": dict(tangent=1.0, frame="xyz"),
+            "frame-fan": dict(tangent=t, frame="fan"),
+            "t1": dict(tangent=1.0)}
+    mesh = load_mesh_named(name)
+    ev = None
+    coder = None
+    for variant, kw in rows.items():
+        if rf.has(mesh=name, lever="ablation", variant=variant, budget=budget):
+            continue
+        ev = ev or ReferenceEvaluator(mesh, samples=SAMPLES, seed=0)
+        coder = coder or FullresCoder(mesh)
+        t0 = time.perf_counter()
+        tan = kw.pop("tangent")
+        enc = coder.fit(budget, tan, decode=False, **kw)
+        rec = decompress(enc.data)
+        rf.upsert(Run(name, "nmc-fullres", budget=budget, bytes=enc.n_bytes,
+                      metrics=_metrics(ev, rec),
+                      timings={"seconds": time.perf_counter() - t0, "load": _load()},
+                      decoded_faces=rec.n_faces, config={**enc.params, "reference_tangent": t},
+                      lever="ablation", variant=variant))
+        rf.save(path)
+
+
+def _interp_bytes(curve: list[tuple[float, float]], d: float) -> float | None:
+    """Bytes at distortion ``d`` on a (bytes, distortion) curve, log-log linear; None outside."""
+    pts = sorted((math.log(dd), math.log(b)) for b, dd in curve if dd and dd > 0)
+    xs = np.array([p[0] for p in pts])
+    ys = np.array([p[1] for p in pts])
+    ld = math.log(d)
+    if ld < xs.min() or ld > xs.max():
+        return None
+    return float(math.exp(np.interp(ld, xs, ys)))
+
+
+def summary(meshes: tuple[str, ...]) -> str:
+    lines = []
+    qf = OUT / "quant.json"
+    if qf.exists():
+        rf = ResultsFile.load(qf)
+        lines.append("## Equal quantization and equal error against Draco cl10 "
+                     "(FULLRES bytes / Draco bytes)\n")
+        lines.append("| mesh | q | Draco B | d_pm / d_norm | t=1 equal q | "
+                     + " | ".join(f"t={t:g} @d_pm / @d_norm" for t in QUANT_T) + " |")
+        lines.append("|---|---|---|---|---|" + "---|" * len(QUANT_T))
+        for name in meshes:
+            dr = {r.config["bits"]: r for r in rf.runs if r.mesh == name and r.codec == "draco"}
+            for q in sorted(dr):
+                d = dr[q]
+                cells = []
+                t1 = [r for r in rf.runs if r.mesh == name and r.codec == "fullres-t1"
+                      and r.config.get("bits") == q]
+                eq = f"{t1[0].bytes / d.bytes:.3f}" if t1 else "-"
+                for t in QUANT_T:
+                    cur = [r for r in rf.runs if r.mesh == name and r.codec == f"fullres-t{t:g}"]
+                    bp = _interp_bytes([(r.bytes, r.d_pm) for r in cur], d.d_pm)
+                    bn = _interp_bytes([(r.bytes, r.d_norm) for r in cur], d.d_norm)
+                    cells.append(("-" if bp is None else f"{bp / d.bytes:.3f}") + " / "
+                                 + ("-" if bn is None else f"{bn / d.bytes:.3f}"))
+                lines.append(f"| {name} | {q} | {d.bytes} | {d.d_pm:.3f} / {d.d_norm:.3f} | "
+                             f"{eq} | " + " | ".join(cells) + " |")
+        lines.append("")
+    rp = OUT / "rd.json"
+    if rp.exists():
+        rf = ResultsFile.load(rp)
+        lines.append("## RD against QS-DRC (d_pm x1e4 / d_norm deg, bytes; 1M samples)\n")
+        lines.append("| mesh | budget | QS-DRC | FULLRES (t) | d_pm change | d_norm change |")
+        lines.append("|---|---|---|---|---|---|")
+        bd = []
+        for name in meshes:
+            qs = _qsdrc_runs(name, rf)
+            fr = {r.budget: r for r in rf.runs if r.mesh == name and r.codec == "nmc-fullres"
+                  and r.lever is None and r.ok}
+            for b in sorted(fr):
+                f = fr[b]
+                a = qs.get(b)
+                if a is None:
+                    continue
+                lines.append(
+                    f"| {name} | {b // 1000} KB | {a.d_pm:.4f} / {a.d_norm:.4f}, {a.bytes} | "
+                    f"{f.d_pm:.4f} / {f.d_norm:.4f}, {f.bytes} "
+                    f"(t={f.config['chosen_tangent']:g}) | {100 * (f.d_pm / a.d_pm - 1):+.1f} % | "
+                    f"{100 * (f.d_norm / a.d_norm - 1):+.1f} % |")
+            ft = [fr[b] for b in sorted(fr)]
+            at = [qs[b] for b in sorted(qs)]
+            if len(ft) >= 3 and len(at) >= 3:
+                bd.append((name,
+                           bd_rate([r.bytes for r in ft], [r.d_pm for r in ft],
+                                   [r.bytes for r in at], [r.d_pm for r in at]),
+                           bd_rate([r.bytes for r in ft], [r.d_norm for r in ft],
+                                   [r.bytes for r in at], [r.d_norm for r in at])))
+        lines.append("\nBD-rate over 85–260 KB against QS-DRC (pchip, benchmarks/report.py):\n")
+        lines.append("| mesh | BD-rate d_pm | BD-rate d_norm |")
+        lines.append("|---|---|---|")
+        for name, p, n in bd:
+            fmt = (lambda v: "n/a" if v is None else f"{v:+.1f} %")
+            lines.append(f"| {name} | {fmt(p)} | {fmt(n)} |")
+        lines.append("\n## Levers (search metric for t rows, 1M samples for ablation rows)\n")
+        lines.append("| mesh | budget | lever | variant | bytes | d_pm | d_norm |")
+        lines.append("|---|---|---|---|---|---|---|")
+        for r in sorted((r for r in rf.runs if r.lever and r.ok),
+                        key=lambda r: (r.mesh, r.budget, r.lever, r.variant or "")):
+            lines.append(f"| {r.mesh} | {r.budget // 1000} KB | {r.lever} | {r.variant} | "
+                         f"{r.bytes} | {r.d_pm:.4f} | {r.d_norm:.4f} |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--meshes", default=",".join(MESHES))
+    ap.add_argument("--parts", default="quant,rd,ablation")
+    ap.add_argument("--quant-samples", type=int, default=200_000)
+    ap.add_argument("--tangents", default=",".join(f"{t:g}" for t in TANGENTS))
+    ap.add_argument("--summary", action="store_true", help="print the tables and exit")
+    args = ap.parse_args(argv)
+    meshes = tuple(m for m in args.meshes.split(",") if m)
+    if args.summary:
+        print(summary(meshes))
+        return 0
+    parts = set(args.parts.split(","))
+    tangents = tuple(float(t) for t in args.tangents.split(","))
+    qpath, rpath = OUT / "quant.json", OUT / "rd.json"
+    for name in meshes:
+        if "quant" in parts:
+            rf = _load_file(qpath, "fullres_quant")
+            rf.meta.update({"samples": args.quant_samples, "seed": 0})
+            part_quant(name, args.quant_samples, rf, qpath)
+        if "rd" in parts:
+            rf = _load_file(rpath, "fullres_rd")
+            rf.meta.update({"samples": SAMPLES, "search_samples": SEARCH_SAMPLES, "seed": 0})
+            part_rd(name, rf, rpath, tangents)
+        if "ablation" in parts:
+            rf = _load_file(rpath, "fullres_rd")
+            part_ablation(name, rf, rpath)
+    print(summary(meshes))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
