@@ -33,14 +33,14 @@ SRC = REPO / "src" / "nmc"
 def test_every_codec_kind_has_exactly_one_codec():
     kinds = [int(c.kind) for c in registry.all_codecs()]
     assert sorted(kinds) == sorted(int(k) for k in CodecKind)
-    assert registry.names() == ("neural", "wavelet", "draco")
+    assert registry.names() == ("neural", "wavelet", "draco", "fullres")
     for k in CodecKind:
         codec = registry.by_kind(k)
         assert codec.kind == k and registry.by_name(codec.name) is codec
         assert issubclass(codec.fields, HeaderFields)
     with pytest.raises(CorruptFileError, match="no decoder for codec id 99"):
         registry.by_kind(99)
-    with pytest.raises(ConfigError, match="choose one of neural, wavelet, draco"):
+    with pytest.raises(ConfigError, match="choose one of neural, wavelet, draco, fullres"):
         registry.by_name("zip")
 
 
@@ -71,6 +71,7 @@ class _Kind(IntEnum):
     NEURAL_FIELD = 1
     WAVELET = 2
     DRACO = 3
+    FULLRES = 4
     RAW_TEST = 200
 
 

@@ -73,7 +73,7 @@ def _recrc_header(buf: bytearray) -> bytearray:
 def test_round_trip_and_sizes():
     data = _file()
     c = read_container(data)
-    assert c.version == FORMAT_VERSION and c.header == HEADER
+    assert c.version == (1, 2) and c.header == HEADER  # the lowest version of this file
     assert [(s.id, s.payload) for s in c.sections] == SECTIONS
     assert c.section(SectionId.WEIGHTS) == bytes(range(40))
     assert c.get(99) is None and c.has(SectionId.METADATA)
@@ -151,15 +151,17 @@ def test_round_trip_arbitrary(sections, extra, subdiv, center, scale):
 def test_ids_are_frozen():
     """The numeric values are part of the format: this test must never be edited to pass."""
     assert {m.name: int(m) for m in SectionId} == {
-        "BASE_MESH": 1, "WEIGHTS": 2, "QUANT_PARAMS": 3, "METADATA": 4, "DISPLACEMENTS": 5}
-    assert {m.name: int(m) for m in CodecKind} == {"NEURAL_FIELD": 1, "WAVELET": 2, "DRACO": 3}
+        "BASE_MESH": 1, "WEIGHTS": 2, "QUANT_PARAMS": 3, "METADATA": 4, "DISPLACEMENTS": 5,
+        "GEOMETRY": 6}
+    assert {m.name: int(m) for m in CodecKind} == {"NEURAL_FIELD": 1, "WAVELET": 2, "DRACO": 3,
+                                                   "FULLRES": 4}
     assert {m.name: int(m) for m in ActivationId} == {
         "NONE": 0, "RELU": 1, "SILU": 2, "GELU": 3, "SINE": 4, "TANH": 5, "LEAKY_RELU": 6}
     assert {m.name: int(m) for m in BaseMeshCoding} == {
         "NONE": 0, "DRACO": 1, "RAW_F32": 2, "RAW_F64": 3}
     assert {m.name: int(m) for m in CoderId} == {"HUFFMAN": 1, "RANGE": 2, "RANGE32": 3}
     assert {m.name: int(m) for m in ValueType} == {"INT": 0, "FLOAT": 1, "STR": 2, "BYTES": 3}
-    assert MAGIC == b"NMC\x00" and FORMAT_VERSION == (1, 2)
+    assert MAGIC == b"NMC\x00" and FORMAT_VERSION == (1, 3)
 
 
 # Checked field by field against docs/format.md: preamble | fixed header fields | 1 key/value

@@ -55,10 +55,10 @@ def test_golden_set_covers_every_version_and_codec():
 
     versions = {tuple(e["format_version"]) for e in EXPECTED.values()}
     assert {(1, 0), (1, 1), FORMAT_VERSION} <= versions
-    tag = "_{}_{}.nmc".format(*FORMAT_VERSION)
     for kind in ("wavelet_loop", "wavelet_midpoint", "wavelet_raw", "neural", "neural_huffman",
-                 "draco"):
-        assert kind + tag in EXPECTED, kind + tag
+                 "draco"):  # written as 1.2, the lowest version that describes them
+        assert kind + "_1_2.nmc" in EXPECTED, kind
+    assert "fullres_{}_{}.nmc".format(*FORMAT_VERSION) in EXPECTED
     assert "wavelet_raw_1_0.nmc" in EXPECTED
     for name in EXPECTED:
         assert (GOLDEN / name).stat().st_size < 30_000

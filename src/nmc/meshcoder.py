@@ -22,6 +22,10 @@ codes the vertex positions given the decoded faces, in the unit frame of the fil
   magnitudes, then two classes per bit length) sent as rANS frequencies; the bits below a class
   and the signs follow as equiprobable binary symbols, all in one rANS stream
   (:mod:`nmc.coding.rangecoder`).
+
+The traversal and the quantizer are sequential (each vertex depends on the decoded ones before
+it), so they have no numpy twin: they run on numba under every kernel back end
+(:mod:`nmc.kernels`).
 """
 
 from __future__ import annotations
@@ -33,7 +37,7 @@ import numpy as np
 from nmc.bitstream.primitives import ByteReader, ByteWriter
 from nmc.coding.rangecoder import RansDecoder, RansEncoder, quantize_counts
 from nmc.errors import ConfigError, CorruptFileError
-from nmc.kernels import numba_kernel
+from nmc.kernels import backend, numba_kernel
 
 __all__ = [
     "GROUPS",
@@ -209,7 +213,8 @@ def traverse(faces: np.ndarray, n_vertices: int) -> Traversal:
     f = np.ascontiguousarray(faces, dtype=np.int64).reshape(-1, 3)
     if f.size and (f.min() < 0 or f.max() >= n_vertices):
         raise ConfigError(f"face indices must lie in 0..{n_vertices - 1}")
-    order, kind, ra, rb, ro = _traverse(f, np.int64(n_vertices))
+    with backend("numba"):  # sequential loops: no numpy twin (see the module docstring)
+        order, kind, ra, rb, ro = _traverse(f, np.int64(n_vertices))
     owner = np.repeat(np.arange(f.shape[0], dtype=np.int64), 3)
     srt = np.argsort(f.reshape(-1), kind="stable")
     vf_ptr = np.concatenate([[0], np.cumsum(np.bincount(f.reshape(-1), minlength=n_vertices))])
@@ -374,9 +379,10 @@ def code_positions(trav: Traversal, h: float, t: float, *, target: np.ndarray | 
         qq = np.ascontiguousarray(q, dtype=np.int64).reshape(nv, 3)
     h = float(h)
     ht = h if frame == "xyz" else h * float(t)
-    P = _code(trav.order, trav.kind, trav.ra, trav.rb, trav.ro, tgt, qq, bool(encode), h, ht,
-              bool(midpoint), np.int64(FRAMES.index(frame)), trav.faces, trav.vf_ptr,
-              trav.vf_idx, trav.step_of)
+    with backend("numba"):
+        P = _code(trav.order, trav.kind, trav.ra, trav.rb, trav.ro, tgt, qq, bool(encode), h, ht,
+                  bool(midpoint), np.int64(FRAMES.index(frame)), trav.faces, trav.vf_ptr,
+                  trav.vf_idx, trav.step_of)
     return P, qq
 
 

@@ -15,6 +15,11 @@ Kinds (all from one procedural bumpy torus, deterministic):
 * ``neural_huffman``    the same network with its weights re-coded by canonical Huffman, so every
   weight coder of a version stays covered
 * ``draco``             DRACO (a plain Draco mesh)
+* ``fullres``           FULLRES (format 1.3): the torus's own faces, positions at step 2^-12,
+  tangent factor 2, parallelogram prediction, gate frame
+
+Each file is named after the version it is written with, the lowest that describes it
+(:func:`nmc.bitstream.container.file_version`): 1.3 for FULLRES, 1.2 for the other kinds.
 
 With format 1.1 current, the 1.0 file ``wavelet_raw_1_0.nmc`` was made as a 1.0 writer made it:
 the 1.1 raw-base wavelet file without the ``w.sub`` entry and with version byte 1.0.
@@ -26,6 +31,7 @@ its wavelet files were then remade: remove their entries from ``expected.json`` 
 Usage::
 
     PYTHONPATH=src python tests/golden/make_golden.py [--out tests/golden] [--only wavelet]
+    PYTHONPATH=src python tests/golden/make_golden.py --only fullres
 """
 
 from __future__ import annotations
@@ -103,7 +109,13 @@ def with_version(data: bytes, minor: int) -> bytes:
 
 def build(only: str = "") -> dict[str, bytes]:
     """The golden files of the current version (``only``: just the kinds starting with it)."""
-    from nmc.bitstream.container import FORMAT_VERSION, Header, read_container, write_container
+    from nmc.bitstream.container import (
+        FORMAT_VERSION,
+        Header,
+        file_version,
+        read_container,
+        write_container,
+    )
     from nmc.bitstream.ids import SectionId
     from nmc.codecs.draco import encode_draco
     from nmc.codecs.wavelet import WaveletParams, encode_wavelet
@@ -123,9 +135,17 @@ def build(only: str = "") -> dict[str, bytes]:
                           base_bits=11, wavelet=WaveletConfig(step=2e-3, scheme=scheme))
         return encode_wavelet(rem, p, decode=False).data
 
-    tag = "_{}_{}.nmc".format(*FORMAT_VERSION)
+    tag = "_1_2.nmc" if FORMAT_VERSION >= (1, 2) else "_{}_{}.nmc".format(*FORMAT_VERSION)
     out["wavelet_loop" + tag] = wavelet("loop", "draco")
     out["wavelet_midpoint" + tag] = wavelet("midpoint", "draco")
+    def fullres() -> dict[str, bytes]:
+        from nmc.codecs.fullres import FullresCoder, FullresParams
+
+        data = FullresCoder(mesh).encode(FullresParams(2.0 ** -12, 2.0), decode=False).data
+        return {"fullres_{}_{}.nmc".format(*file_version(read_container(data).header)): data}
+
+    if only.startswith("fullres"):
+        return fullres()
     if only.startswith("wavelet"):  # the wavelet kinds need no training
         out["wavelet_raw" + tag] = wavelet("midpoint", "raw")
         return {k: d for k, d in out.items() if k.startswith(only)}
@@ -141,6 +161,7 @@ def build(only: str = "") -> dict[str, bytes]:
     out["neural_huffman" + tag] = write_container(c.header, secs)
 
     out["draco" + tag] = encode_draco(mesh, 6000, search_samples=5000).data
+    out.update(fullres())
 
     raw_data = wavelet("midpoint", "raw")
     if FORMAT_VERSION != (1, 1):

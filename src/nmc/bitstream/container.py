@@ -76,6 +76,7 @@ A decoder reads every file whose major equals its own, whatever the minor: minor
 append header fields, add key/value entries or add optional section ids, all of which an older
 decoder skips. A newer major is refused with :class:`UnsupportedVersionError`."""
 
+_FULLRES = int(CodecKind.FULLRES)
 PREAMBLE_SIZE = 18
 SECTION_FRAMING_SIZE = 10
 MAX_HEADER_SIZE = 1 << 20
@@ -427,7 +428,7 @@ def _section_crc(sid: int, size: int, payload: bytes | memoryview) -> int:
 def file_version(header: Header) -> tuple[int, int]:
     """The lowest format version that describes a file with ``header``: (1, 3) for
     CodecKind.FULLRES (its GEOMETRY section is new in 1.3), (1, 2) otherwise."""
-    return (1, 3) if int(header.codec) == int(CodecKind.FULLRES) else (1, 2)
+    return (1, 3) if int(header.codec) == _FULLRES else (1, 2)
 
 
 def write_container(

@@ -1,0 +1,432 @@
+"""The full-resolution codec (CodecKind.FULLRES, docs/format.md §12).
+
+Checked against things the codec does not compute itself: the input's faces and positions, the
+quantization bound recomputed by brute force in the gate frame, and a second decoder of the
+GEOMETRY section written from docs/format.md §12 in plain Python (bit-identical positions).
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+import zlib
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from nmc.bitstream.container import read_container, read_header, write_container
+from nmc.bitstream.ids import CodecKind, SectionId
+from nmc.codecs.fullres import FullresCoder, FullresParams, fullres_candidates
+from nmc.decode import decompress
+from nmc.errors import BitstreamError, BudgetError, ConfigError, CorruptFileError
+from nmc.mesh.core import Mesh, bbox_frame
+from nmc.meshcoder import KIND_GATE, pack_residuals, traverse, unpack_residuals
+
+
+def torus(nu: int = 24, nv: int = 16) -> tuple[np.ndarray, np.ndarray]:
+    u = 2 * np.pi * np.arange(nu) / nu
+    v = 2 * np.pi * np.arange(nv) / nv
+    uu, vv = np.meshgrid(u, v, indexing="ij")
+    r = 0.35 + 0.05 * np.sin(5 * uu) * np.cos(3 * vv)
+    pts = np.stack([(1 + r * np.cos(vv)) * np.cos(uu), (1 + r * np.cos(vv)) * np.sin(uu),
+                    r * np.sin(vv)], -1).reshape(-1, 3)
+    i, j = np.meshgrid(np.arange(nu), np.arange(nv), indexing="ij")
+    a, b = i * nv + j, ((i + 1) % nu) * nv + j
+    c, d = ((i + 1) % nu) * nv + (j + 1) % nv, i * nv + (j + 1) % nv
+    f = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3),
+                        np.stack([a, c, d], -1).reshape(-1, 3)])
+    return pts, f.astype(np.int64)
+
+
+def grid(n: int = 12, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """An open height-field patch with jittered vertices (one boundary loop)."""
+    rng = np.random.default_rng(seed)
+    x, y = np.meshgrid(np.linspace(0, 1, n), np.linspace(0, 1, n), indexing="ij")
+    x = x + rng.uniform(-0.02, 0.02, x.shape)
+    y = y + rng.uniform(-0.02, 0.02, y.shape)
+    z = 0.1 * np.sin(4 * x) * np.cos(3 * y)
+    pts = np.stack([x, y, z], -1).reshape(-1, 3)
+    i, j = np.meshgrid(np.arange(n - 1), np.arange(n - 1), indexing="ij")
+    a, b, c, d = i * n + j, (i + 1) * n + j, (i + 1) * n + j + 1, i * n + j + 1
+    f = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3),
+                        np.stack([a, c, d], -1).reshape(-1, 3)])
+    return pts, f.astype(np.int64)
+
+
+def meshes() -> dict[str, Mesh]:
+    tv, tf = torus()
+    gv, gf = grid()
+    two = Mesh(np.concatenate([tv, gv * 0.8 + 3.0]), np.concatenate([tf, gf + len(tv)]))
+    rng = np.random.default_rng(1)
+    unref = Mesh(np.concatenate([rng.uniform(-5, 5, (7, 3)), gv]), gf + 7)
+    return {"torus": Mesh(tv, tf), "open": Mesh(gv, gf), "two-components": two,
+            "unreferenced": unref}
+
+
+def _canon(faces: np.ndarray) -> set[tuple[int, int, int]]:
+    """Faces as a set, each rotated to start at its smallest index (orientation kept)."""
+    out = set()
+    for f in faces.tolist():
+        k = f.index(min(f))
+        out.add(tuple(f[k:] + f[:k]))
+    return out
+
+
+@pytest.mark.parametrize("name", sorted(meshes()))
+@pytest.mark.parametrize("t", [1.0, 4.0])
+def test_round_trip_faces_and_quantization_bound(name, t):
+    mesh = meshes()[name]
+    h = 2.0 ** -11
+    coder = FullresCoder(mesh)
+    enc = coder.encode(FullresParams(h, t))
+    out = decompress(enc.data)
+    used = np.unique(mesh.faces)
+    assert out.n_vertices == used.size and out.n_faces == mesh.n_faces
+    # faces: decoded vertices mapped to their nearest input vertex (the error is << spacing)
+    _, near = cKDTree(mesh.vertices[used]).query(out.vertices)
+    assert np.unique(near).size == used.size
+    assert _canon(used[near][out.faces]) == _canon(mesh.faces)
+    # every vertex within half a step of its original, in its own gate frame (brute force)
+    fr = bbox_frame(mesh.vertices, mesh.faces)
+    P = fr.apply(out.vertices)
+    X = fr.apply(mesh.vertices[used[near]])
+    trav = traverse(out.faces, out.n_vertices)
+    tol = 1e-9 * h
+    for i in range(out.n_vertices):
+        v = trav.order[i]
+        err = P[v] - X[v]
+        if trav.kind[i] == KIND_GATE:
+            a, b, o = P[trav.ra[i]], P[trav.rb[i]], P[trav.ro[i]]
+            n = np.cross(b - a, o - a)
+            n /= np.linalg.norm(n)
+            tg = (b - a) - np.dot(b - a, n) * n
+            tg /= np.linalg.norm(tg)
+            comps = (abs(err @ n), abs(err @ tg), abs(err @ np.cross(n, tg)))
+            assert comps[0] <= h / 2 + tol and max(comps[1:]) <= t * h / 2 + tol, (i, comps)
+        else:
+            assert np.abs(err).max() <= h / 2 + tol
+    # the encoder's own reconstruction is the decoder's
+    assert np.array_equal(out.vertices, enc.mesh.vertices)
+
+
+def test_larger_tangent_factor_gives_fewer_bytes_and_is_deterministic():
+    mesh = meshes()["torus"]
+    sizes = [FullresCoder(mesh).encode(FullresParams(2.0 ** -12, t), decode=False).n_bytes
+             for t in (1.0, 2.0, 4.0, 8.0)]
+    assert all(a > b for a, b in zip(sizes, sizes[1:])), sizes
+    a = FullresCoder(mesh).encode(FullresParams(2.0 ** -12, 3.0), decode=False).data
+    b = FullresCoder(mesh).encode(FullresParams(2.0 ** -12, 3.0), decode=False).data
+    assert a == b
+    assert read_header(a).version == (1, 3) and read_header(a).header.codec == CodecKind.FULLRES
+
+
+@pytest.mark.parametrize("kw", [dict(predictor="midpoint"), dict(frame="xyz"),
+                                dict(frame="fan", tangent=2.0)])
+def test_variants_decode_to_their_bound(kw):
+    mesh = meshes()["two-components"]
+    p = FullresParams(2.0 ** -10, **kw)
+    enc = FullresCoder(mesh).encode(p)
+    out = decompress(enc.data)
+    used = np.unique(mesh.faces)
+    _, near = cKDTree(mesh.vertices[used]).query(out.vertices)
+    fr = bbox_frame(mesh.vertices, mesh.faces)
+    err = np.linalg.norm(fr.apply(out.vertices) - fr.apply(mesh.vertices[used[near]]), axis=1)
+    # within the half-diagonal of the step box
+    assert err.max() <= 0.5 * p.step * math.sqrt(1 + 2 * p.tangent ** 2) * (1 + 1e-9)
+
+
+def test_residual_coding_round_trips_every_magnitude_class():
+    mesh = meshes()["torus"]
+    trav = traverse(mesh.faces, mesh.n_vertices)
+    rng = np.random.default_rng(3)
+    mags = np.concatenate([np.arange(40), 2 ** np.arange(5, 30), 2 ** np.arange(5, 31) - 1])
+    q = rng.choice(mags, size=(mesh.n_vertices, 3)) * rng.choice([-1, 1], (mesh.n_vertices, 3))
+    back = unpack_residuals(trav, pack_residuals(trav, q))
+    assert np.array_equal(back, q)
+    q[0, 0] = 1 << 30
+    with pytest.raises(ConfigError, match="exceeds"):
+        pack_residuals(trav, q)
+
+
+# --- a second decoder, written from docs/format.md §12 in plain Python ---------------------------
+
+
+def _spec_rans(data: bytes):
+    """§4.5 decoder: returns decode(freqs, P) -> symbol, and finish()."""
+    st = {"x": int.from_bytes(data[:4], "little"), "pos": 4}
+
+    def decode(freqs, prec):
+        cum = [0]
+        for f in freqs:
+            cum.append(cum[-1] + f)
+        slot = st["x"] & ((1 << prec) - 1)
+        s = max(i for i in range(len(freqs)) if cum[i] <= slot)
+        st["x"] = freqs[s] * (st["x"] >> prec) + slot - cum[s]
+        while st["x"] < (1 << 23):
+            st["x"] = (st["x"] << 8) | data[st["pos"]]
+            st["pos"] += 1
+        return s
+
+    def finish():
+        assert st["x"] == 1 << 23 and st["pos"] == len(data)
+
+    return decode, finish
+
+
+def _varint(b: bytes, pos: int) -> tuple[int, int]:
+    v, sh = 0, 0
+    while True:
+        c = b[pos]
+        pos += 1
+        v |= (c & 127) << sh
+        sh += 7
+        if c < 128:
+            return v, pos
+
+
+def _spec_traverse(F, V):
+    nb = {}
+    for f, face in enumerate(F):
+        for k in range(3):
+            nb.setdefault(frozenset((face[k], face[(k + 1) % 3])), []).append(f)
+    seen, done, parent = [False] * len(F), [False] * V, [None] * len(F)
+    steps = []
+    for seed in range(len(F)):
+        if seen[seed]:
+            continue
+        seen[seed] = True
+        queue = [seed]
+        while queue:
+            f = queue.pop(0)
+            for k in range(3):
+                v = F[f][k]
+                if done[v]:
+                    continue
+                a, b, g = F[f][(k + 1) % 3], F[f][(k + 2) % 3], parent[f]
+                o = None
+                if done[a] and done[b] and a != b and g is not None and a in F[g] and b in F[g]:
+                    o = next((x for x in F[g] if x not in (a, b)), None)
+                if o is not None:
+                    steps.append((v, "gate", a, b, o))
+                else:
+                    r = a if done[a] else (b if done[b] else (steps[-1][0] if steps else None))
+                    steps.append((v, "free", r))
+                done[v] = True
+            for k in range(3):
+                for g2 in sorted(nb[frozenset((F[f][k], F[f][(k + 1) % 3]))]):
+                    if g2 != f and not seen[g2]:
+                        seen[g2] = True
+                        parent[g2] = f
+                        queue.append(g2)
+    for v in range(V):
+        if not done[v]:
+            steps.append((v, "free", steps[-1][0] if steps else None))
+    return steps
+
+
+def _spec_positions(F, V, steps, q, h, t, pred_id, frame_id):
+    P = [None] * V
+    step_of = {s[0]: i for i, s in enumerate(steps)}
+    faces_of = {}
+    for f, face in enumerate(F):
+        for x in face:
+            faces_of.setdefault(x, []).append(f)
+
+    def cross(u, w):
+        return [u[1] * w[2] - u[2] * w[1], u[2] * w[0] - u[0] * w[2], u[0] * w[1] - u[1] * w[0]]
+
+    def sq(u):
+        return (u[0] * u[0] + u[1] * u[1]) + u[2] * u[2]
+
+    for i, s in enumerate(steps):
+        axes = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+        st = [h, h, h]
+        if s[1] == "free":
+            pred = list(P[s[2]]) if s[2] is not None else [0.0, 0.0, 0.0]
+        else:
+            _, _, a, b, o = s
+            A, B, O = P[a], P[b], P[o]
+            pred = [(A[c] + B[c]) - O[c] if pred_id == 0 else (A[c] + B[c]) * 0.5
+                    for c in range(3)]
+            if frame_id != 1:
+                st = [h, t * h, t * h]
+                e = [B[c] - A[c] for c in range(3)]
+                m = cross(e, [O[c] - A[c] for c in range(3)])
+                if frame_id == 2:
+                    S = [0.0, 0.0, 0.0]
+                    for w in (a, b):
+                        for f in faces_of[w]:
+                            if (w == b and a in F[f]) or any(step_of[x] >= i for x in F[f]):
+                                continue
+                            x, y, z = F[f]
+                            n = cross([P[y][c] - P[x][c] for c in range(3)],
+                                      [P[z][c] - P[x][c] for c in range(3)])
+                            S = [S[c] + n[c] for c in range(3)]
+                    if sq(S) > 0:
+                        m = S
+                if sq(m) > 0:
+                    n = [m[c] / math.sqrt(sq(m)) for c in range(3)]
+                    ed = (e[0] * n[0] + e[1] * n[1]) + e[2] * n[2]
+                    g = [e[c] - ed * n[c] for c in range(3)]
+                    if sq(g) > 0:
+                        T = [g[c] / math.sqrt(sq(g)) for c in range(3)]
+                        axes = [n, T, cross(n, T)]
+        sig = [float(q[i][k]) * st[k] for k in range(3)]
+        P[s[0]] = [((pred[c] + sig[0] * axes[0][c]) + sig[1] * axes[1][c]) + sig[2] * axes[2][c]
+                   for c in range(3)]
+    return P
+
+
+def spec_decode(data: bytes):
+    """(vertices (V, 3), faces) of a FULLRES file, from docs/format.md §12 alone (Draco aside)."""
+    import DracoPy
+
+    c = read_container(data)
+    hdr = c.header
+    h, t = hdr.extra["r.h"], hdr.extra["r.t"]
+    d = DracoPy.decode(c.section(SectionId.BASE_MESH))
+    F = [list(map(int, f)) for f in np.asarray(d.faces)]
+    V = len(np.asarray(d.points))
+    steps = _spec_traverse(F, V)
+    g = c.section(SectionId.GEOMETRY)
+    nv, pos = _varint(g, 0)
+    assert nv == V
+    n_gate = sum(1 for s in steps if s[1] == "gate")
+    sizes = [n_gate] * 3 + [3 * (V - n_gate)]
+    models = []
+    for n in sizes:
+        if n == 0:
+            models.append(None)
+            continue
+        k = g[pos]
+        pos += 1
+        fs = []
+        for _ in range(k - 1):
+            f, pos = _varint(g, pos)
+            fs.append(f)
+        models.append(fs + [32768 - sum(fs)])
+    dec, finish = _spec_rans(g[pos:])
+    classes = [[dec(m, 15) for _ in range(n)] if m else [] for n, m in zip(sizes, models)]
+    vals = []
+    for cl in classes:
+        row = []
+        for s in cl:
+            if s < 16:
+                row.append(s)
+            else:
+                e, u = (s - 16) // 2 + 5, (s - 16) % 2
+                x = 0
+                for _ in range(e - 2):
+                    x = 2 * x + dec([32768, 32768], 16)
+                row.append((2 + u) * 2 ** (e - 2) + x)
+        vals.append(row)
+    for row in vals:
+        for j, m in enumerate(row):
+            if m and dec([32768, 32768], 16):
+                row[j] = -m
+    finish()
+    q, gi, fi = [], iter(zip(*vals[:3])), iter(vals[3])
+    for s in steps:
+        q.append(next(gi) if s[1] == "gate" else (next(fi), next(fi), next(fi)))
+    P = _spec_positions(F, V, steps, q, h, t, hdr.extra["r.pred"], hdr.extra["r.frame"])
+    verts = np.array(P) / hdr.scale + np.asarray(hdr.center)
+    return verts, np.array(F, dtype=np.int64)
+
+
+@pytest.mark.parametrize("kw", [dict(tangent=3.0), dict(predictor="midpoint", tangent=2.0),
+                                dict(frame="fan", tangent=4.0), dict(frame="xyz")])
+def test_decoder_written_from_the_spec_is_bit_identical(kw):
+    mesh = meshes()["two-components"]
+    data = FullresCoder(mesh).encode(FullresParams(2.0 ** -13, **kw), decode=False).data
+    ref = decompress(data)
+    v, f = spec_decode(data)
+    assert np.array_equal(f, ref.faces)
+    assert np.array_equal(v, ref.vertices)
+
+
+def test_golden_file_decodes_with_the_spec_decoder():
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parent / "golden" / "fullres_1_3.nmc"
+    data = path.read_bytes()
+    assert read_header(data).version == (1, 3)
+    v, f = spec_decode(data)
+    ref = decompress(data)
+    assert np.array_equal(v, ref.vertices) and np.array_equal(f, ref.faces)
+
+
+# --- bad files ---------------------------------------------------------------------------------
+
+
+def _rewrite(data: bytes, extra=None, geometry=None, minor=None) -> bytes:
+    c = read_container(data)
+    hdr = c.header
+    if extra is not None:
+        hdr = type(hdr)(**{**{k: getattr(hdr, k) for k in hdr.__dataclass_fields__},
+                           "extra": {**hdr.extra, **extra}})
+    secs = [(s.id, geometry if (geometry is not None and s.id == SectionId.GEOMETRY)
+             else s.payload) for s in c.sections]
+    out = bytearray(write_container(hdr, secs))
+    if minor is not None:
+        out[5] = minor
+        hsize = struct.unpack_from("<I", out, 8)[0]
+        struct.pack_into("<I", out, 14,
+                         zlib.crc32(bytes(out[18:18 + hsize]), zlib.crc32(bytes(out[:14]))))
+    return bytes(out)
+
+
+def test_bad_header_entries_and_version_are_corrupt():
+    data = FullresCoder(meshes()["open"]).encode(FullresParams(2.0 ** -10, 2.0),
+                                                 decode=False).data
+    for bad in ({"r.h": -1.0}, {"r.h": float("nan")}, {"r.t": 0.5}, {"r.frame": 7},
+                {"r.pred": 5}, {"r.h": 3}, {"r.frame": 1}):
+        with pytest.raises(CorruptFileError):
+            decompress(_rewrite(data, extra=bad))
+    with pytest.raises(CorruptFileError, match="1.3"):
+        decompress(_rewrite(data, minor=2))
+
+
+def test_fuzzed_and_truncated_files_raise_bitstream_errors():
+    data = FullresCoder(meshes()["torus"]).encode(FullresParams(2.0 ** -10, 2.0),
+                                                  decode=False).data
+    geo = read_container(data).section(SectionId.GEOMETRY)
+    rng = np.random.default_rng(7)
+    for _ in range(60):  # whole file: CRCs or framing catch it
+        b = bytearray(data)
+        for j in rng.integers(0, len(b), rng.integers(1, 4)):
+            b[j] ^= int(rng.integers(1, 256))
+        with pytest.raises(BitstreamError):
+            decompress(bytes(b))
+    for cut in rng.integers(0, len(data), 30):
+        with pytest.raises(BitstreamError):
+            decompress(data[:cut])
+    decoded = 0
+    for _ in range(150):  # GEOMETRY altered under a valid CRC: its own checks
+        b = bytearray(geo)
+        mode = rng.integers(0, 3)
+        if mode == 0:
+            for j in rng.integers(0, len(b), rng.integers(1, 4)):
+                b[j] ^= int(rng.integers(1, 256))
+        elif mode == 1:
+            b = b[:int(rng.integers(0, len(b)))]
+        else:
+            b += bytes(rng.integers(0, 256, int(rng.integers(1, 5)), dtype=np.uint8))
+        try:
+            decompress(_rewrite(data, geometry=bytes(b)))
+            decoded += 1
+        except CorruptFileError:
+            pass
+    assert decoded < 150
+
+
+def test_auto_candidates_fit_the_budget_or_stay_away():
+    mesh = meshes()["torus"]
+    got = fullres_candidates(mesh, 3000, tangents=(1.0, 4.0))
+    assert [e.codec for e in got] == ["fullres"] * 2
+    assert all(e.n_bytes <= 3000 for e in got)
+    assert got[1].params["step"] < got[0].params["step"]  # t = 4 buys a finer normal step
+    assert fullres_candidates(mesh, 3000, cap=mesh.n_faces - 1) == []
+    assert fullres_candidates(mesh, 50) == []
+    with pytest.raises(BudgetError):
+        FullresCoder(mesh).fit(150, 1.0)
