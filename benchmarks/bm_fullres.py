@@ -16,6 +16,10 @@ Parts (``--parts``, default all):
   from ``benchmarks/results/rd/<mesh>__qsdrc.json``; budgets missing there are run here
   (``QSDRCSearch.run(budget)``, as ``rd.py`` does) and stored in this benchmark's file.
   BD-rate over 85–260 KB per mesh with ``benchmarks/report.py``'s :func:`bd_rate`.
+* ``auto`` — ``nmc-fullres-auto``: the candidates ``--codec auto`` gets from
+  :func:`nmc.codecs.fullres.fullres_candidates` (the input and, below 24 bits per input vertex,
+  its QSlim decimations to 70 % and 50 % of the faces, each with ``t = 2, 4, 8``), the best by
+  the search metric, re-measured with 1,000,000 samples; candidate rows as lever ``candidate``.
 * ``ablation`` — at 130 KB with the ``t`` the rd run chose: midpoint prediction, the xyz frame
   (``t = 1``), the fan frame, each fitted to the budget and measured with 1,000,000 samples.
 
@@ -114,7 +118,8 @@ def _qsdrc_runs(name: str, rf: ResultsFile) -> dict[int, Run]:
             if r.ok and r.budget in {b * 1000 for b in BUDGETS_KB}:
                 out[r.budget] = r
     for r in rf.runs:
-        if r.codec == "qsdrc" and r.lever is None and r.ok and r.budget not in out:
+        if (r.mesh == name and r.codec == "qsdrc" and r.lever is None and r.ok
+                and r.budget not in out):
             out[r.budget] = r
     return out
 
@@ -175,6 +180,51 @@ def part_rd(name: str, rf: ResultsFile, path: Path, tangents: tuple[float, ...])
                               "tangents_tried": list(tangents)}))
         rf.save(path)
         print(f"{name} {kb} KB: t = {t:g}", file=sys.stderr, flush=True)
+
+
+def part_auto(name: str, rf: ResultsFile, path: Path) -> None:
+    """``nmc-fullres-auto``: the candidates ``--codec auto`` gets (:func:`fullres_candidates`:
+    the input and, below 24 bits per vertex, its QSlim decimations to 70 % and 50 %, each with
+    t = 2, 4, 8), the best by the search metric, re-measured with 1M samples."""
+    from nmc.codecs.fullres import fullres_candidates
+    from nmc.decode import decompress
+    from nmc.metrics import ReferenceEvaluator
+
+    mesh = load_mesh_named(name)
+    search_ev = ReferenceEvaluator(mesh, samples=SEARCH_SAMPLES, seed=0)
+    ev = None
+    coders: dict = {}
+    for kb in BUDGETS_KB:
+        budget = kb * 1000
+        if rf.has(mesh=name, codec="nmc-fullres-auto", budget=budget, lever=None):
+            continue
+        ev = ev or ReferenceEvaluator(mesh, samples=SAMPLES, seed=0)
+        t0 = time.perf_counter()
+        cands = fullres_candidates(mesh, budget, coders=coders)
+        enc_s = time.perf_counter() - t0
+        rows = []
+        for enc in cands:
+            m = _metrics(search_ev, enc.mesh)
+            rows.append((m["d_pm_x1e4"] * m["d_norm_deg"], enc))
+            rf.upsert(Run(name, "nmc-fullres-auto", budget=budget, bytes=enc.n_bytes,
+                          metrics=m, timings={"load": _load()}, decoded_faces=enc.mesh.n_faces,
+                          config={**enc.params, "samples": SEARCH_SAMPLES},
+                          lever="candidate",
+                          variant=f"f{enc.params['face_fraction']:g}-t{enc.params['tangent']:g}"))
+        _, enc = min(rows, key=lambda r: r[0])
+        t1 = time.perf_counter()
+        rec = decompress(enc.data)
+        dec_s = time.perf_counter() - t1
+        rf.upsert(Run(name, "nmc-fullres-auto", budget=budget, bytes=enc.n_bytes,
+                      metrics=_metrics(ev, rec),
+                      timings={"encode_s": enc_s, "decode_s": dec_s, "load": _load()},
+                      decoded_faces=rec.n_faces,
+                      config={**enc.params, "sections": enc.sections,
+                              "chosen_tangent": enc.params["tangent"],
+                              "candidates": len(cands)}))
+        rf.save(path)
+        print(f"{name} {kb} KB auto: f = {enc.params['face_fraction']:g}, "
+              f"t = {enc.params['tangent']:g}", file=sys.stderr, flush=True)
 
 
 def part_ablation(name: str, rf: ResultsFile, path: Path, kb: int = 130) -> None:
@@ -254,38 +304,45 @@ def summary(meshes: tuple[str, ...]) -> str:
     rp = OUT / "rd.json"
     if rp.exists():
         rf = ResultsFile.load(rp)
-        lines.append("## RD against QS-DRC (d_pm x1e4 / d_norm deg, bytes; 1M samples)\n")
-        lines.append("| mesh | budget | QS-DRC | FULLRES (t) | d_pm change | d_norm change |")
-        lines.append("|---|---|---|---|---|---|")
-        bd = []
-        for name in meshes:
-            qs = _qsdrc_runs(name, rf)
-            fr = {r.budget: r for r in rf.runs if r.mesh == name and r.codec == "nmc-fullres"
-                  and r.lever is None and r.ok}
-            for b in sorted(fr):
-                f = fr[b]
-                a = qs.get(b)
-                if a is None:
-                    continue
-                lines.append(
-                    f"| {name} | {b // 1000} KB | {a.d_pm:.4f} / {a.d_norm:.4f}, {a.bytes} | "
-                    f"{f.d_pm:.4f} / {f.d_norm:.4f}, {f.bytes} "
-                    f"(t={f.config['chosen_tangent']:g}) | {100 * (f.d_pm / a.d_pm - 1):+.1f} % | "
-                    f"{100 * (f.d_norm / a.d_norm - 1):+.1f} % |")
-            ft = [fr[b] for b in sorted(fr)]
-            at = [qs[b] for b in sorted(qs)]
-            if len(ft) >= 3 and len(at) >= 3:
-                bd.append((name,
-                           bd_rate([r.bytes for r in ft], [r.d_pm for r in ft],
-                                   [r.bytes for r in at], [r.d_pm for r in at]),
-                           bd_rate([r.bytes for r in ft], [r.d_norm for r in ft],
-                                   [r.bytes for r in at], [r.d_norm for r in at])))
-        lines.append("\nBD-rate over 85–260 KB against QS-DRC (pchip, benchmarks/report.py):\n")
-        lines.append("| mesh | BD-rate d_pm | BD-rate d_norm |")
-        lines.append("|---|---|---|")
-        for name, p, n in bd:
-            fmt = (lambda v: "n/a" if v is None else f"{v:+.1f} %")
-            lines.append(f"| {name} | {fmt(p)} | {fmt(n)} |")
+        for codec in ("nmc-fullres", "nmc-fullres-auto"):
+            lines.append(f"## {codec} against QS-DRC (d_pm x1e4 / d_norm deg, bytes; 1M "
+                         "samples)\n")
+            lines.append("| mesh | budget | QS-DRC | FULLRES (faces fraction, t) | d_pm change "
+                         "| d_norm change |")
+            lines.append("|---|---|---|---|---|---|")
+            bd = []
+            for name in meshes:
+                qs = _qsdrc_runs(name, rf)
+                fr = {r.budget: r for r in rf.runs if r.mesh == name and r.codec == codec
+                      and r.lever is None and r.ok}
+                for b in sorted(fr):
+                    f, a = fr[b], qs.get(b)
+                    if a is None:
+                        continue
+                    lines.append(
+                        f"| {name} | {b // 1000} KB | {a.d_pm:.4f} / {a.d_norm:.4f}, {a.bytes} "
+                        f"| {f.d_pm:.4f} / {f.d_norm:.4f}, {f.bytes} "
+                        f"({f.config.get('face_fraction', 1.0):g}, "
+                        f"t={f.config['chosen_tangent']:g}) | "
+                        f"{100 * (f.d_pm / a.d_pm - 1):+.1f} % | "
+                        f"{100 * (f.d_norm / a.d_norm - 1):+.1f} % |")
+                ft = [fr[b] for b in sorted(fr)]
+                at = [qs[b] for b in sorted(qs)]
+                if len(ft) >= 3 and len(at) >= 3:
+                    bd.append((name,
+                               bd_rate([r.bytes for r in ft], [r.d_pm for r in ft],
+                                       [r.bytes for r in at], [r.d_pm for r in at]),
+                               bd_rate([r.bytes for r in ft], [r.d_norm for r in ft],
+                                       [r.bytes for r in at], [r.d_norm for r in at])))
+            lines.append(f"\nBD-rate of {codec} over 85–260 KB against QS-DRC (pchip, "
+                         "benchmarks/report.py):\n")
+            lines.append("| mesh | BD-rate d_pm | BD-rate d_norm |")
+            lines.append("|---|---|---|")
+            for name, p, n in bd:
+                def fmt(v):
+                    return "n/a" if v is None else f"{v:+.1f} %"
+                lines.append(f"| {name} | {fmt(p)} | {fmt(n)} |")
+            lines.append("")
         lines.append("\n## Levers (search metric for t rows, 1M samples for ablation rows)\n")
         lines.append("| mesh | budget | lever | variant | bytes | d_pm | d_norm |")
         lines.append("|---|---|---|---|---|---|---|")
@@ -299,7 +356,7 @@ def summary(meshes: tuple[str, ...]) -> str:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--meshes", default=",".join(MESHES))
-    ap.add_argument("--parts", default="quant,rd,ablation")
+    ap.add_argument("--parts", default="quant,rd,auto,ablation")
     ap.add_argument("--quant-samples", type=int, default=200_000)
     ap.add_argument("--tangents", default=",".join(f"{t:g}" for t in TANGENTS))
     ap.add_argument("--summary", action="store_true", help="print the tables and exit")
@@ -320,6 +377,9 @@ def main(argv: list[str] | None = None) -> int:
             rf = _load_file(rpath, "fullres_rd")
             rf.meta.update({"samples": SAMPLES, "search_samples": SEARCH_SAMPLES, "seed": 0})
             part_rd(name, rf, rpath, tangents)
+        if "auto" in parts:
+            rf = _load_file(rpath, "fullres_rd")
+            part_auto(name, rf, rpath)
         if "ablation" in parts:
             rf = _load_file(rpath, "fullres_rd")
             part_ablation(name, rf, rpath)

@@ -426,6 +426,11 @@ def test_auto_candidates_fit_the_budget_or_stay_away():
     assert [e.codec for e in got] == ["fullres"] * 2
     assert all(e.n_bytes <= 3000 for e in got)
     assert got[1].params["step"] < got[0].params["step"]  # t = 4 buys a finer normal step
+    low = fullres_candidates(mesh, 900, tangents=(4.0,))  # < 24 bits per vertex: decimations
+    assert [e.params["face_fraction"] for e in low] == [1.0, 0.7, 0.5]
+    assert all(e.n_bytes <= 900 for e in low)
+    assert [e.mesh.n_faces for e in low] == [mesh.n_faces, round(0.7 * mesh.n_faces),
+                                             round(0.5 * mesh.n_faces)]
     assert fullres_candidates(mesh, 3000, cap=mesh.n_faces - 1) == []
     assert fullres_candidates(mesh, 50) == []
     with pytest.raises(BudgetError):

@@ -16,6 +16,10 @@ surface (``t >= 1``), choosing ``(h, t)`` per budget by the search metric ``d_pm
   coordinates kept exactly (11 bits over a range of 2047) and checks that both decode to the
   same faces.
 * **Positions** (GEOMETRY): :func:`nmc.meshcoder.pack_residuals` of the closed-loop residuals.
+
+The format codes whatever mesh it is given; for ``--codec auto`` at low budgets the encoder also
+codes QSlim decimations of the input (:func:`fullres_candidates`), the same decimations QS-DRC
+uses, so that fewer vertices get a finer step.
 """
 
 from __future__ import annotations
@@ -63,8 +67,13 @@ _LABEL_BITS = 11
 _LABEL_RANGE = 2047.0
 #: Steps the rate search tries, log2 in the unit frame.
 STEP_RANGE_LOG2 = (-22.0, -3.0)
-#: Tangent factors ``t`` of the candidates offered to ``--codec auto``.
-AUTO_TANGENTS = (1.0, 2.0, 3.0, 4.0)
+#: Tangent factors ``t`` of the candidates offered to ``--codec auto`` (``benchmarks/bm_fullres.py``
+#: chose 4-8 at 85-260 KB on the 100k-face meshes).
+AUTO_TANGENTS = (2.0, 4.0, 8.0)
+#: Face fractions of the decimated inputs that ``--codec auto`` also codes, below
+#: :data:`DECIMATE_BELOW_BPV` bits per input vertex.
+AUTO_FRACTIONS = (0.7, 0.5)
+DECIMATE_BELOW_BPV = 24.0
 MAX_VERTICES = 1 << 26
 
 
@@ -317,22 +326,42 @@ CODEC = FullresCodec()
 
 
 def fullres_candidates(mesh: Mesh, budget: int, cap: int | None = None,
-                       tangents: tuple[float, ...] = AUTO_TANGENTS) -> list[Encoded]:
+                       tangents: tuple[float, ...] = AUTO_TANGENTS,
+                       fractions: tuple[float, ...] = AUTO_FRACTIONS,
+                       coders: dict | None = None) -> list[Encoded]:
     """FULLRES files for ``--codec auto``: one per tangent factor, each the finest that fits.
 
-    Empty when the whole mesh does not fit ``budget`` bytes or ``cap`` (a face cap) is below its
-    face count, or when Draco cannot code its faces.
+    The input is coded as it is and, below :data:`DECIMATE_BELOW_BPV` bits per input vertex,
+    also after QSlim to each of ``fractions`` of its faces (:func:`nmc.baselines.qsdrc.decimate`,
+    the decimator of QS-DRC). Empty when nothing fits ``budget`` bytes, when ``cap`` (a face cap)
+    is below the input's face count, or when Draco cannot code the faces. ``coders`` (a dict
+    the caller keeps) carries the prepared meshes over to later budgets.
     """
+    coders = {} if coders is None else coders
     if (cap is not None and mesh.n_faces > cap) or budget * 8 < mesh.n_faces:
         return []  # a face cap below the input, or under 1 bit per face: cannot fit
-    try:
-        coder = FullresCoder(mesh)
-    except (GeometryError, ConfigError, EmptyMeshError):
-        return []
+    fracs = (1.0, *fractions) if budget * 8 < DECIMATE_BELOW_BPV * mesh.n_vertices else (1.0,)
     out = []
-    for t in tangents:
-        try:
-            out.append(coder.fit(budget, t))
-        except BudgetError:
-            break
+    for frac in fracs:
+        if frac not in coders:
+            m, decimator = mesh, "none"
+            if frac < 1.0:
+                from nmc.baselines.qsdrc import decimate
+
+                d = decimate(mesh, max(4, int(round(frac * mesh.n_faces))))
+                m, decimator = d.mesh, d.decimator
+            try:
+                coders[frac] = (FullresCoder(m), decimator)
+            except (GeometryError, ConfigError, EmptyMeshError):
+                coders[frac] = (None, decimator)
+        coder, decimator = coders[frac]
+        if coder is None:
+            continue
+        for t in tangents:
+            try:
+                enc = coder.fit(budget, t)
+            except BudgetError:
+                break
+            enc.params.update(face_fraction=frac, decimator=decimator)
+            out.append(enc)
     return out
