@@ -25,7 +25,8 @@ Parts (``--parts``, default all):
 
 Output: ``benchmarks/results/fullres/quant.json`` (benchmark ``fullres_quant``) and
 ``benchmarks/results/fullres/rd.json`` (benchmark ``fullres_rd``: codec ``nmc-fullres`` runs,
-``qsdrc`` runs measured here, lever rows), in the schema of ``benchmarks/results_schema.py``;
+``qsdrc`` runs measured here, lever rows) and ``benchmarks/results/fullres/auto.json``
+(benchmark ``fullres_auto``: codec ``nmc-fullres-auto``), in the schema of ``benchmarks/results_schema.py``;
 ``timings.load`` is the 1-minute load average. Resumable: runs already in the files are skipped.
 
 Usage::
@@ -182,7 +183,7 @@ def part_rd(name: str, rf: ResultsFile, path: Path, tangents: tuple[float, ...])
         print(f"{name} {kb} KB: t = {t:g}", file=sys.stderr, flush=True)
 
 
-def part_auto(name: str, rf: ResultsFile, path: Path) -> None:
+def part_auto(name: str, rf: ResultsFile, path: Path) -> None:  # path: auto.json
     """``nmc-fullres-auto``: the candidates ``--codec auto`` gets (:func:`fullres_candidates`:
     the input and, below 24 bits per vertex, its QSlim decimations to 70 % and 50 %, each with
     t = 2, 4, 8), the best by the search metric, re-measured with 1M samples."""
@@ -304,7 +305,10 @@ def summary(meshes: tuple[str, ...]) -> str:
     rp = OUT / "rd.json"
     if rp.exists():
         rf = ResultsFile.load(rp)
-        for codec in ("nmc-fullres", "nmc-fullres-auto"):
+        af = OUT / "auto.json"
+        sources = {"nmc-fullres": rf, "nmc-fullres-auto": ResultsFile.load(af)
+                   if af.exists() else ResultsFile("fullres_auto")}
+        for codec, src in sources.items():
             lines.append(f"## {codec} against QS-DRC (d_pm x1e4 / d_norm deg, bytes; 1M "
                          "samples)\n")
             lines.append("| mesh | budget | QS-DRC | FULLRES (faces fraction, t) | d_pm change "
@@ -313,7 +317,7 @@ def summary(meshes: tuple[str, ...]) -> str:
             bd = []
             for name in meshes:
                 qs = _qsdrc_runs(name, rf)
-                fr = {r.budget: r for r in rf.runs if r.mesh == name and r.codec == codec
+                fr = {r.budget: r for r in src.runs if r.mesh == name and r.codec == codec
                       and r.lever is None and r.ok}
                 for b in sorted(fr):
                     f, a = fr[b], qs.get(b)
@@ -367,7 +371,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     parts = set(args.parts.split(","))
     tangents = tuple(float(t) for t in args.tangents.split(","))
-    qpath, rpath = OUT / "quant.json", OUT / "rd.json"
+    qpath, rpath, apath = OUT / "quant.json", OUT / "rd.json", OUT / "auto.json"
     for name in meshes:
         if "quant" in parts:
             rf = _load_file(qpath, "fullres_quant")
@@ -378,8 +382,9 @@ def main(argv: list[str] | None = None) -> int:
             rf.meta.update({"samples": SAMPLES, "search_samples": SEARCH_SAMPLES, "seed": 0})
             part_rd(name, rf, rpath, tangents)
         if "auto" in parts:
-            rf = _load_file(rpath, "fullres_rd")
-            part_auto(name, rf, rpath)
+            rf = _load_file(apath, "fullres_auto")
+            rf.meta.update({"samples": SAMPLES, "search_samples": SEARCH_SAMPLES, "seed": 0})
+            part_auto(name, rf, apath)
         if "ablation" in parts:
             rf = _load_file(rpath, "fullres_rd")
             part_ablation(name, rf, rpath)

@@ -405,6 +405,7 @@ def test_failed_candidates_have_rows_and_auto_goes_on(mesh, monkeypatch):
 
     monkeypatch.setattr(rate, "fit_wavelet_step", flaky)
     monkeypatch.setattr(registry.by_name("draco"), "encode", no_fit)
+    monkeypatch.setattr(rate, "fullres_candidates", lambda *a, **k: [])  # wavelet vs draco here
     enc = compress(mesh, CompressConfig(codec="auto", size=budget, search_samples=10_000,
                                         progress=False))
     rows = enc.candidates
@@ -432,6 +433,7 @@ def test_failed_candidates_have_rows_and_auto_goes_on(mesh, monkeypatch):
         compress(mesh, CompressConfig(codec="wavelet", size=budget, progress=False))
     monkeypatch.undo()
     monkeypatch.setattr(rate, "fit_wavelet_step", broken)
+    monkeypatch.setattr(rate, "fullres_candidates", lambda *a, **k: [])
     enc = compress(mesh, CompressConfig(codec="auto", size=4000, search_samples=10_000,
                                         progress=False))
     assert enc.codec == "draco" and sum(r["chosen"] for r in enc.candidates) == 1
