@@ -432,6 +432,6 @@ def test_auto_candidates_fit_the_budget_or_stay_away():
     assert [e.mesh.n_faces for e in low] == [mesh.n_faces, round(0.7 * mesh.n_faces),
                                              round(0.5 * mesh.n_faces)]
     assert fullres_candidates(mesh, 3000, cap=mesh.n_faces - 1) == []
-    assert fullres_candidates(mesh, 50) == []
+    assert fullres_candidates(mesh, 10 * mesh.n_vertices // 8 - 1) == []  # < 10 bits/vertex
     with pytest.raises(BudgetError):
         FullresCoder(mesh).fit(150, 1.0)

@@ -74,6 +74,9 @@ AUTO_TANGENTS = (2.0, 4.0, 8.0)
 #: :data:`DECIMATE_BELOW_BPV` bits per input vertex.
 AUTO_FRACTIONS = (0.7, 0.5)
 DECIMATE_BELOW_BPV = 24.0
+#: Fewest bits per input vertex at which ``--codec auto`` tries FULLRES at all (connectivity
+#: alone takes about 2.3; the wavelet coder wins below, docs/baselines.md).
+MIN_BPV = 10.0
 MAX_VERTICES = 1 << 26
 
 
@@ -331,15 +334,16 @@ def fullres_candidates(mesh: Mesh, budget: int, cap: int | None = None,
                        coders: dict | None = None) -> list[Encoded]:
     """FULLRES files for ``--codec auto``: one per tangent factor, each the finest that fits.
 
-    The input is coded as it is and, below :data:`DECIMATE_BELOW_BPV` bits per input vertex,
+    Nothing below :data:`MIN_BPV` bits per input vertex. The input is coded as it is and, below
+    :data:`DECIMATE_BELOW_BPV` bits per input vertex,
     also after QSlim to each of ``fractions`` of its faces (:func:`nmc.baselines.qsdrc.decimate`,
     the decimator of QS-DRC). Empty when nothing fits ``budget`` bytes, when ``cap`` (a face cap)
     is below the input's face count, or when Draco cannot code the faces. ``coders`` (a dict
     the caller keeps) carries the prepared meshes over to later budgets.
     """
     coders = {} if coders is None else coders
-    if (cap is not None and mesh.n_faces > cap) or budget * 8 < mesh.n_faces:
-        return []  # a face cap below the input, or under 1 bit per face: cannot fit
+    if (cap is not None and mesh.n_faces > cap) or budget * 8 < MIN_BPV * mesh.n_vertices:
+        return []  # a face cap below the input, or too few bits for the whole mesh
     fracs = (1.0, *fractions) if budget * 8 < DECIMATE_BELOW_BPV * mesh.n_vertices else (1.0,)
     out = []
     for frac in fracs:
