@@ -60,8 +60,13 @@ def meshes() -> dict[str, Mesh]:
     two = Mesh(np.concatenate([tv, gv * 0.8 + 3.0]), np.concatenate([tf, gf + len(tv)]))
     rng = np.random.default_rng(1)
     unref = Mesh(np.concatenate([rng.uniform(-5, 5, (7, 3)), gv]), gf + 7)
+    # two patches sharing one vertex, and a fin on one edge: Draco splits non-manifold vertices
+    sv, sf = grid(6)
+    nm_v = np.concatenate([sv, -sv[1:], [[0.1, 0.0, 0.5]]])
+    nm_f = np.concatenate([sf, np.where(sf == 0, 0, sf + len(sv) - 1),
+                           [[0, 1, 2 * len(sv) - 1]]])
     return {"torus": Mesh(tv, tf), "open": Mesh(gv, gf), "two-components": two,
-            "unreferenced": unref}
+            "unreferenced": unref, "non-manifold": Mesh(nm_v, nm_f)}
 
 
 def _canon(faces: np.ndarray) -> set[tuple[int, int, int]]:
@@ -82,7 +87,9 @@ def test_round_trip_faces_and_quantization_bound(name, t):
     enc = coder.encode(FullresParams(h, t))
     out = decompress(enc.data)
     used = np.unique(mesh.faces)
-    assert out.n_vertices == used.size and out.n_faces == mesh.n_faces
+    assert out.n_faces == mesh.n_faces
+    # unreferenced vertices are dropped; Draco may split a non-manifold vertex into copies
+    assert out.n_vertices == used.size or (name == "non-manifold" and out.n_vertices > used.size)
     # faces: decoded vertices mapped to their nearest input vertex (the error is << spacing)
     _, near = cKDTree(mesh.vertices[used]).query(out.vertices)
     assert np.unique(near).size == used.size
