@@ -126,7 +126,7 @@ def test_defect_class_through_auto(case, tmp_path):
     mesh = build(tmp_path) if case == "quads_and_polygons_obj" else build()
     enc = compress(mesh, CFG)
     assert enc.n_bytes == len(enc.data) <= BUDGET
-    assert info(enc.data)["codec"] == enc.codec in ("wavelet", "draco")
+    assert info(enc.data)["codec"] == enc.codec in ("wavelet", "draco", "fullres")
     m = assert_close(mesh, decode_elsewhere(enc.data, tmp_path), enc.n_bytes)
     print(f"{case}: {enc.codec} {enc.n_bytes} B, d_pm {m.d_pm:.2e}, hausdorff {m.hausdorff:.3f}")
 
