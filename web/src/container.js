@@ -8,7 +8,7 @@ import {
   UnsupportedVersionError,
 } from './errors.js';
 
-export const FORMAT_VERSION = [1, 2];
+export const FORMAT_VERSION = [1, 3];
 export const PREAMBLE_SIZE = 18;
 export const FRAMING_SIZE = 10;
 const MAX_HEADER_SIZE = 1 << 20;
@@ -16,10 +16,10 @@ const MAX_SECTIONS = 256;
 const MAX_KV_ENTRIES = 1024;
 const MAX_KEY_LENGTH = 255;
 
-export const CodecKind = { NEURAL_FIELD: 1, WAVELET: 2, DRACO: 3 };
-export const CODEC_NAMES = { 1: 'neural', 2: 'wavelet', 3: 'draco' };
-export const SectionId = { BASE_MESH: 1, WEIGHTS: 2, QUANT_PARAMS: 3, METADATA: 4, DISPLACEMENTS: 5 };
-export const SECTION_NAMES = { 1: 'BASE_MESH', 2: 'WEIGHTS', 3: 'QUANT_PARAMS', 4: 'METADATA', 5: 'DISPLACEMENTS' };
+export const CodecKind = { NEURAL_FIELD: 1, WAVELET: 2, DRACO: 3, FULLRES: 4 };
+export const CODEC_NAMES = { 1: 'neural', 2: 'wavelet', 3: 'draco', 4: 'fullres' };
+export const SectionId = { BASE_MESH: 1, WEIGHTS: 2, QUANT_PARAMS: 3, METADATA: 4, DISPLACEMENTS: 5, GEOMETRY: 6 };
+export const SECTION_NAMES = { 1: 'BASE_MESH', 2: 'WEIGHTS', 3: 'QUANT_PARAMS', 4: 'METADATA', 5: 'DISPLACEMENTS', 6: 'GEOMETRY' };
 export const BaseMeshCoding = { NONE: 0, DRACO: 1, RAW_F32: 2, RAW_F64: 3 };
 export const ValueType = { INT: 0, FLOAT: 1, STR: 2, BYTES: 3 };
 
@@ -63,7 +63,7 @@ export function parseHeaderBlock(block, minor) {
     extra: {},
   };
   r.pos = 45;
-  if (!(h.codec >= 1 && h.codec <= 3)) {
+  if (!(h.codec >= 1 && h.codec <= 4)) {
     throw new CorruptFileError(`header: ${h.codec} is not a valid CodecKind; the file is corrupt`);
   }
   if (h.activation > 6) {
@@ -134,11 +134,11 @@ export function readContainer(data, { verify = true, partial = false } = {}) {
   const nsec = dv.getUint16(12, true);
   const hcrc = dv.getUint32(14, true);
   if (major !== FORMAT_VERSION[0]) {
-    throw new UnsupportedVersionError(`file has format version ${major}.${minor}; this decoder reads 1.x (up to 1.2): ` +
+    throw new UnsupportedVersionError(`file has format version ${major}.${minor}; this decoder reads 1.x (up to ${FORMAT_VERSION.join('.')}): ` +
       (major > 1 ? 'use a newer decoder' : 'the file is corrupt'));
   }
   if (flags && minor <= FORMAT_VERSION[1]) {
-    throw new CorruptFileError(`preamble flags 0x${flags.toString(16).padStart(4, '0')} are set; format 1.2 defines none`);
+    throw new CorruptFileError(`preamble flags 0x${flags.toString(16).padStart(4, '0')} are set; format ${FORMAT_VERSION.join('.')} defines none`);
   }
   if (hsize > MAX_HEADER_SIZE) throw new CorruptFileError(`header size ${hsize} exceeds the limit of ${MAX_HEADER_SIZE}`);
   if (nsec > MAX_SECTIONS) throw new CorruptFileError(`section count ${nsec} exceeds the limit of ${MAX_SECTIONS}`);

@@ -1,7 +1,7 @@
 // Decoding a .nmc file (docs/format.md §8.1): the container, the base mesh (§3.1, §3.2), the
 // subdivision (§5) and the codec's displacements (§6 wavelet, §7 neural), partial decoding of a
-// prefix (§8.1 DecodePartial, §6.5) and the level of detail. Neural fields and seam closing are
-// loaded with import() only when a file needs them.
+// prefix (§8.1 DecodePartial, §6.5) and the level of detail. Neural fields, seam closing and the
+// full-resolution codec (§12) are loaded with import() only when a file needs them.
 
 import { Reader } from './bytes.js';
 import {
@@ -359,11 +359,20 @@ async function decodeSurface(c, level, state) {
   return { positions: P, faces, level, codedLevel: state.codedLevel, levelSizes: sizes.slice() };
 }
 
+/** DRACO and FULLRES files have a single level (0). */
+function singleLevel(codec) {
+  return codec === CodecKind.DRACO || codec === CodecKind.FULLRES;
+}
+
 async function decodeLevel(c, level, state) {
-  if (c.header.codec === CodecKind.DRACO) {
-    if (!(level === undefined || level === null || level === 0)) throw new ConfigError('a DRACO-coded file has a single level (0)');
-    const m = await decodeDraco(requireSection(c, SectionId.BASE_MESH));
-    return { positions: m.positions, faces: m.faces, level: 0, codedLevel: 0, levelSizes: [m.vertexCount] };
+  if (singleLevel(c.header.codec)) {
+    if (!(level === undefined || level === null || level === 0)) {
+      throw new ConfigError(`a ${c.header.codec === CodecKind.DRACO ? 'DRACO' : 'FULLRES'}-coded file has a single level (0)`);
+    }
+    let m;
+    if (c.header.codec === CodecKind.DRACO) m = await decodeDraco(requireSection(c, SectionId.BASE_MESH));
+    else m = await (await optional('./fullres.js', 'full-resolution (FULLRES) files')).decodeFullres(c);
+    return { positions: m.positions, faces: m.faces, level: 0, codedLevel: 0, levelSizes: [m.positions.length / 3] };
   }
   return decodeSurface(c, level, state);
 }
@@ -376,7 +385,7 @@ function result(c, r, complete) {
     vertexCount: r.positions.length / 3,
     faceCount: r.faces.length / 3,
     level: r.level,
-    levels: h.codec === CodecKind.DRACO ? 0 : h.subdivisions,
+    levels: singleLevel(h.codec) ? 0 : h.subdivisions,
     codedLevel: r.codedLevel,
     complete,
     codec: CODEC_NAMES[h.codec],
@@ -407,7 +416,7 @@ export async function decode(bytes, { level, maxFaces, partial = false, fill = f
   }
   const state = {};
   const h = c.header;
-  const s = h.codec === CodecKind.DRACO ? 0 : h.subdivisions;
+  const s = singleLevel(h.codec) ? 0 : h.subdivisions;
   if (partial) {
     if (level !== undefined && level !== null && !(Number.isInteger(level) && level >= 0 && level <= s)) {
       throw new ConfigError(`level must be in 0..${s} for this file, got ${level}`);
@@ -425,7 +434,7 @@ export async function decode(bytes, { level, maxFaces, partial = false, fill = f
   if (maxFaces === undefined || maxFaces === null) return result(c, await decodeLevel(c, level, state), true);
   if (!(Number.isInteger(maxFaces) && maxFaces >= 1)) throw new ConfigError(`maxFaces must be an integer >= 1, got ${maxFaces}`);
   let lev = 0;
-  if (h.codec !== CodecKind.DRACO) {
+  if (!singleLevel(h.codec)) {
     state.base = await decodeBase(c);
     const f0 = state.base.faces.length / 3;
     while (lev < h.subdivisions && f0 * 4 ** (lev + 1) <= maxFaces) lev++;
