@@ -328,3 +328,188 @@ def test_js_degenerate_base_meshes_like_the_reference(tmp_path):
         np.testing.assert_array_equal(r["faces"], ref.faces)
         assert r["vertices"].tobytes() == np.ascontiguousarray(ref.vertices).tobytes(), (
             relative_error(r["vertices"], ref.vertices))
+
+
+# --- FULLRES (docs/format.md §12) ------------------------------------------------------------
+
+
+def _fullres_files() -> dict[str, bytes]:
+    """Small FULLRES files: every mesh of tests/test_fullres.py (boundaries, two components,
+    unreferenced and non-manifold vertices) under each predictor and frame."""
+    from test_fullres import meshes
+
+    from nmc.codecs.fullres import FullresCoder, FullresParams
+
+    variants = {"gate-t1": FullresParams(2.0 ** -11), "gate-t4": FullresParams(2.0 ** -12, 4.0),
+                "midpoint": FullresParams(2.0 ** -10, 2.0, predictor="midpoint"),
+                "xyz": FullresParams(2.0 ** -12, frame="xyz"),
+                "fan": FullresParams(2.0 ** -13, 3.0, frame="fan")}
+    out = {}
+    for name, mesh in sorted(meshes().items()):
+        coder = FullresCoder(mesh)
+        for vname, p in variants.items():
+            out[f"{name}-{vname}"] = coder.encode(p, decode=False).data
+    return out
+
+
+@pytest.fixture(scope="module")
+def fullres_files() -> dict[str, bytes]:
+    return _fullres_files()
+
+
+def _assert_same(r: dict, ref, what: str) -> None:
+    assert r["ok"], f"{what}: {r.get('error')}: {r.get('message')}"
+    np.testing.assert_array_equal(r["faces"], ref.faces, err_msg=what)
+    assert r["vertices"].tobytes() == np.ascontiguousarray(ref.vertices).tobytes(), (
+        f"{what}: max error / diagonal {relative_error(r['vertices'], ref.vertices)}")
+
+
+def test_js_fullres_files_like_the_reference(fullres_files, tmp_path):
+    jobs, want = [], []
+    for name, data in fullres_files.items():
+        path = _write(tmp_path, name, data)
+        ref = _reference(data)
+        jobs += [{"path": path}, {"path": path, "level": 0},
+                 {"path": path, "maxFaces": len(ref.faces)}, {"path": path, "level": 1},
+                 {"path": path, "maxFaces": len(ref.faces) - 1}]
+        want += [(name, ref), (f"{name} level 0", ref), (f"{name} max_faces", ref),
+                 (f"{name} level 1", None), (f"{name} max_faces below", None)]
+    got = js_decode_batch(jobs, tmp_path / "js")
+    for (what, ref), r in zip(want, got, strict=True):
+        if ref is None:  # a single level (0); max_faces below the file's faces
+            assert not r["ok"] and r["error"] == "ConfigError", (what, r)
+        else:
+            _assert_same(r, ref, what)
+
+
+def _long_varint(v: int, n: int) -> bytes:
+    """``v`` (< 2^14) as an ``n``-byte LEB128 varint (over-long: trailing zero groups)."""
+    out = [(v & 0x7F) | 0x80, ((v >> 7) & 0x7F) | 0x80] + [0x80] * (n - 3) + [0]
+    return bytes(out)
+
+
+def _geometry_with_long_first_frequency(geo: bytes, n: int) -> bytes:
+    """GEOMETRY with the first class frequency written in ``n`` bytes (same value)."""
+    pos = 0
+    while geo[pos] & 0x80:  # V
+        pos += 1
+    pos += 2  # last byte of V, K
+    end = pos
+    v, sh = 0, 0
+    while True:
+        v |= (geo[end] & 0x7F) << sh
+        sh += 7
+        end += 1
+        if not geo[end - 1] & 0x80:
+            break
+    assert v < 1 << 14
+    return geo[:pos] + _long_varint(v, n) + geo[end:]
+
+
+def test_js_fullres_bad_files_raise_nmc_errors_like_the_reference(fullres_files, tmp_path):
+    """Truncations, bit flips (CRCs), header entries, the version and GEOMETRY edits under a
+    valid CRC: the JavaScript decoder raises an NmcError exactly where the reference raises one,
+    and otherwise decodes the reference's mesh."""
+    from test_fullres import _rewrite
+
+    from nmc.bitstream.container import read_container
+    from nmc.bitstream.ids import SectionId
+    from nmc.errors import NMCError
+
+    data = fullres_files["two-components-fan"]
+    geo = read_container(data).section(SectionId.GEOMETRY)
+    rng = np.random.default_rng(13)
+    cases: list[tuple[str, bytes]] = []
+    for cut in (0, 5, 17, 60, 120, len(data) // 2, len(data) - 1):
+        cases.append((f"truncated at {cut}", data[:cut]))
+    for i in range(8):
+        b = bytearray(data)
+        for j in rng.integers(0, len(b), 1 + i % 3):
+            b[j] ^= 1 << int(rng.integers(8))
+        cases.append((f"bit flips {i}", bytes(b)))
+    for bad in ({"r.h": -1.0}, {"r.h": 2.0 ** -41}, {"r.t": 0.5}, {"r.t": 1025.0},
+                {"r.frame": 3}, {"r.frame": 1}, {"r.pred": 2}, {"r.h": 3}):
+        cases.append((f"header {bad}", _rewrite(data, extra=bad)))
+    cases.append(("format 1.2", _rewrite(data, minor=2)))
+    for n in (9, 10):  # a class frequency of 9 bytes is allowed, of 10 bytes corrupt
+        cases.append((f"{n}-byte frequency", _rewrite(
+            data, geometry=_geometry_with_long_first_frequency(geo, n))))
+    for i in range(40):
+        b = bytearray(geo)
+        mode = i % 4
+        if mode == 0:
+            for j in rng.integers(0, len(b), rng.integers(1, 4)):
+                b[j] ^= int(rng.integers(1, 256))
+        elif mode == 1:
+            b = b[:int(rng.integers(0, len(b)))]
+        elif mode == 2:
+            b += bytes(rng.integers(0, 256, int(rng.integers(1, 5)), dtype=np.uint8))
+        else:  # the first bytes: V, the models
+            for j in rng.integers(0, min(len(b), 12), 1):
+                b[j] = int(rng.integers(256))
+        cases.append((f"GEOMETRY edit {i}", _rewrite(data, geometry=bytes(b))))
+    jobs = [{"path": _write(tmp_path, f"case{i}", d)} for i, (_, d) in enumerate(cases)]
+    got = js_decode_batch(jobs, tmp_path / "js")
+    decoded = refused = 0
+    for (what, d), r in zip(cases, got, strict=True):
+        try:
+            ref = _reference(d)
+        except NMCError as e:
+            assert not r["ok"] and r["nmc"], (what, type(e).__name__, r)
+            refused += 1
+            continue
+        _assert_same(r, ref, what)
+        decoded += 1
+    assert refused >= 30 and decoded >= 2  # the 9-byte frequency case decodes in both
+    names = {r["error"] for r in got if not r["ok"]}
+    assert {"TruncatedFileError", "ChecksumError", "CorruptFileError"} <= names
+
+
+_TRAVERSE_JS = """
+import { readFileSync, writeFileSync } from 'node:fs';
+const m = await import(process.argv[1]);
+const job = JSON.parse(readFileSync(process.argv[2], 'utf8'));
+const faces = Uint32Array.from(job.faces);
+const t = m.traverse(faces, job.nv);
+const P = m.positions(t, Int32Array.from(job.q), faces, job.fields);
+writeFileSync(process.argv[3], JSON.stringify({order: [...t.order], kind: [...t.kind],
+  ra: [...t.ra], rb: [...t.rb], ro: [...t.ro]}));
+writeFileSync(process.argv[3] + '.f64', new Uint8Array(P.buffer));
+"""
+
+
+@pytest.mark.parametrize("frame", [0, 1, 2])
+def test_js_traversal_and_positions_on_degenerate_faces(frame, tmp_path):
+    """web/src/fullres.js traverse() and positions() against nmc.meshcoder on faces no Draco
+    stream holds: repeated corners, repeated faces, an edge of four faces, unused vertices."""
+    from test_fullres import torus
+
+    from nmc.meshcoder import FRAMES, code_positions, traverse
+
+    rng = np.random.default_rng(frame)
+    _, f = torus(8, 6)
+    nv = 48 + 6  # the last vertices: fins, then unused
+    f = f[rng.permutation(len(f))]
+    f[::9, 1] = f[::9, 0]
+    f = np.vstack([f, f[:5], f[7:9, ::-1], [[2, 2, 2], [3, 4, 3]],
+                   [[5, 6, 48], [6, 5, 49], [5, 6, 50]]])
+    trav = traverse(f, nv)
+    q = rng.integers(-40, 41, (nv, 3))
+    q[rng.random(q.shape) < 0.3] = 0
+    h, t = 2.0 ** -6, (1.0 if frame == 1 else 2.5)
+    ref, _ = code_positions(trav, h, t, q=q, midpoint=bool(frame == 2), frame=FRAMES[frame])
+    job = tmp_path / "job.json"
+    job.write_text(json.dumps({"faces": f.reshape(-1).tolist(), "nv": nv,
+                               "q": q.reshape(-1).tolist(),
+                               "fields": {"step": h, "tangent": t, "frame": frame,
+                                          "predictor": int(frame == 2)}}))
+    out = tmp_path / "out.json"
+    subprocess.run(["node", "--input-type=module", "-e", _TRAVERSE_JS,
+                    str(WEB / "src" / "fullres.js"), str(job), str(out)],
+                   check=True, timeout=120, capture_output=True)
+    got = json.loads(out.read_text())
+    for k in ("order", "kind", "ra", "rb", "ro"):
+        np.testing.assert_array_equal(got[k], getattr(trav, k), err_msg=k)
+    assert trav.n_gate > 10 and trav.n_free > 5
+    P = np.fromfile(str(out) + ".f64", dtype="<f8").reshape(-1, 3)
+    assert P.tobytes() == np.ascontiguousarray(ref).tobytes()
