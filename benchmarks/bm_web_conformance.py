@@ -3,11 +3,13 @@
 A corpus of >= 50 ``.nmc`` files: WAVELET with Loop and midpoint subdivision in every frame,
 Draco and raw base meshes, 1–4 subdivisions, the smallest and largest rate-controlled budgets;
 the Draco codec; meshes with boundaries, many components and non-manifold input that the encoder
-splits (``seams = 1``); procedural meshes and meshes of ../shared/meshes; neural files. Each file
+splits (``seams = 1``); procedural meshes and meshes of ../shared/meshes; neural files; FULLRES
+files (format 1.3: every predictor and frame on meshes with boundaries, many components and
+non-manifold vertices, and armadillo at a budget where ``--codec auto`` offers FULLRES). Each file
 is decoded at every level (``level``) and, for progressive files, from every level prefix
 (``partial``), by :func:`nmc.decode.decompress` and by one node process (``web/bin/nmc-batch.mjs``).
-Per case: faces equal, max vertex error / bounding-box diagonal (0 = bit-identical for WAVELET
-and DRACO; docs/format.md §9 allows 1e-9, and 1e-6 for NEURAL_FIELD), or the JavaScript error
+Per case: faces equal, max vertex error / bounding-box diagonal (0 = bit-identical for WAVELET,
+DRACO and FULLRES; docs/format.md §9 allows 1e-9, and 1e-6 for NEURAL_FIELD), or the JavaScript error
 (neural files and ``seams = 1`` files need web/src/neural.js and web/src/seams.js).
 
 The corpus is cached in benchmarks/results/web_corpus/ (not in git), so reruns only decode.
@@ -143,7 +145,19 @@ def corpus_specs(shared: bool, neural: bool) -> list[dict]:
     for size, cap in ((600, None), (40_000, 0)):  # the smallest and a large budget (no face cap)
         specs.append({"name": f"sphere-rate-{size}", "mesh": "sphere", "kind": "rate",
                       "size": size, "max_faces": cap})
+    fr = lambda **k: {"kind": "fullres", **k}  # noqa: E731
+    for mname, g in (("sheet", fr(step=2.0 ** -11, tangent=1.0)),
+                     ("hemisphere", fr(step=2.0 ** -12, tangent=4.0)),
+                     ("components", fr(step=2.0 ** -10, tangent=2.0, frame="fan")),
+                     ("touching", fr(step=2.0 ** -12, tangent=3.0, predictor="midpoint")),
+                     ("fin", fr(step=2.0 ** -13, tangent=1.0, frame="xyz")),
+                     ("torus", fr(step=2.0 ** -14, tangent=8.0, frame="fan"))):
+        specs.append({"name": f"{mname}-fullres-{g.get('predictor', 'parallelogram')}-"
+                              f"{g.get('frame', 'gate')}-t{g['tangent']:g}", "mesh": mname, **g})
     if shared:
+        # 130 KB: about 21 bits per vertex, where --codec auto offers FULLRES (t = 4)
+        specs.append({"name": "armadillo-fullres-130000", "mesh": "armadillo.obj",
+                      "kind": "fullres", "size": 130_000, "tangent": 4.0})
         for mname, sizes in (("fandisk.obj", (1500, 16_000)), ("rocker-arm.obj", (16_000,)),
                              ("stanford-bunny.obj", (16_000,)), ("armadillo.obj", (16_000,))):
             for size in sizes:
@@ -192,6 +206,15 @@ def build(spec: dict, procedural: dict, remeshers: dict) -> bytes:
         h = Header(codec=CodecKind.DRACO, base_mesh_coding=BaseMeshCoding.DRACO,
                    base_mesh_bits=spec["bits"])
         return write_container(h, [(SectionId.BASE_MESH, data)])
+    if kind == "fullres":
+        from nmc.codecs.fullres import FullresCoder, FullresParams
+
+        coder = FullresCoder(r.mesh)
+        if "size" in spec:
+            return coder.fit(spec["size"], spec["tangent"], decode=False).data
+        return coder.encode(FullresParams(spec["step"], spec["tangent"],
+                                          spec.get("predictor", "parallelogram"),
+                                          spec.get("frame", "gate")), decode=False).data
     if kind == "rate":
         from nmc.rate import CompressConfig, compress
 
@@ -213,7 +236,7 @@ def cases_of(name: str, data: bytes) -> list[dict]:
     from nmc.decode import info, level_prefixes
 
     inf = info(data)
-    s = 0 if inf["codec"] == "draco" else inf["subdivisions"]
+    s = 0 if inf["codec"] in ("draco", "fullres") else inf["subdivisions"]
     cases = [{"file": name, "level": lev} for lev in range(s + 1)]
     if inf["codec"] == "wavelet":
         for lev, cut in enumerate(level_prefixes(data)[:-1]):
@@ -312,7 +335,7 @@ def main(argv: list[str] | None = None) -> int:
         "max_vertex_error": max((r["vertex_error"] for r in decoded), default=None),
         "max_vertex_error_by_codec": {
             k: max((r["vertex_error"] for r in decoded if r["codec"] == k), default=None)
-            for k in ("wavelet", "draco", "neural")},
+            for k in ("wavelet", "draco", "neural", "fullres")},
         "within_tolerance": sum(r["faces_equal"] and r["vertex_error"] <= tol.get(r["codec"], 1e-9)
                                 for r in decoded),
         "js_errors": {},
