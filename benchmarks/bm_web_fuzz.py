@@ -2,13 +2,15 @@
 reference decoder's mesh.
 
 Base files: the real encoder outputs of benchmarks/bm_fuzz_decoder.py (wavelet with a Draco and
-with a raw base mesh, a neural file, a Draco-codec file). Each case mutates one of them with
+with a raw base mesh, a neural file, a Draco-codec file) and a FULLRES file (format 1.3: a torus
+and an open patch, fan frame). Each case mutates one of them with
 ``_mutate`` of tests/test_fuzz_container.py (kinds 0-7: bit flips, truncation, random bytes,
 preamble fields, section framing, payload edits with valid CRCs, huge varints, header bytes with
 a valid CRC) or bm_fuzz_decoder's kind 8 (one typed header field set to a wrong or extreme
 value), or kind 9 here: bytes of one wavelet level segment (its context headers or rANS data)
 edited with the segment's and the section's CRCs recomputed, so the coefficient decoder itself is
-reached. One node process decodes every case (``web/bin/nmc-batch.mjs``, a worker stopped after
+reached; for the FULLRES file kind 9 edits its GEOMETRY payload instead (mostly the vertex count
+and class models at its start) with the section's CRC recomputed. One node process decodes every case (``web/bin/nmc-batch.mjs``, a worker stopped after
 ``--case-ms``). Outcomes per case:
 
 * ``js_error``: the JavaScript decoder raised an NmcError (whatever the reference does);
@@ -85,6 +87,36 @@ def _segment_edit(rng: np.random.Generator, base: bytes) -> bytes | None:
     return write_container(c.header, secs)
 
 
+def _geometry_edit(rng: np.random.Generator, base: bytes) -> bytes | None:
+    """Kind 9 of a FULLRES file: edit bytes of GEOMETRY (half the time in its first 16), with a
+    valid CRC."""
+    from nmc.bitstream import SectionId, read_container, write_container
+
+    c = read_container(base)
+    geo = c.get(SectionId.GEOMETRY)
+    if not geo:
+        return None
+    buf = bytearray(geo)
+    for _ in range(int(rng.integers(1, 4))):
+        j = int(rng.integers(min(len(buf), 16) if rng.random() < 0.5 else len(buf)))
+        if rng.random() < 0.5:
+            buf[j] ^= 1 << int(rng.integers(8))
+        else:
+            buf[j] = int(rng.integers(256))
+    secs = [(s.id, bytes(buf) if s.id == SectionId.GEOMETRY else s.payload) for s in c.sections]
+    return write_container(c.header, secs)
+
+
+def fullres_base() -> bytes:
+    """The FULLRES base file: tests/test_fullres.py's two-component mesh, fan frame, t = 2."""
+    from test_fullres import meshes
+
+    from nmc.codecs.fullres import FullresCoder, FullresParams
+
+    coder = FullresCoder(meshes()["two-components"])
+    return coder.encode(FullresParams(2.0 ** -11, 2.0, frame="fan"), decode=False).data
+
+
 def run(n_cases: int, seed: int, case_ms: int) -> dict:
     from bm_fuzz_decoder import _header_edit, base_files
     from test_fuzz_container import _mutate
@@ -99,13 +131,13 @@ def run(n_cases: int, seed: int, case_ms: int) -> dict:
     WORK.mkdir(parents=True, exist_ok=True)
     cache = WORK / "bases"
     cache.mkdir(exist_ok=True)
-    names = ["wavelet", "wavelet-raw", "neural", "draco"]
-    if all((cache / f"{n}.nmc").exists() for n in names):
-        bases = {n: (cache / f"{n}.nmc").read_bytes() for n in names}
-    else:
-        bases = base_files()
-        for n, b in bases.items():
+    names = ["wavelet", "wavelet-raw", "neural", "draco", "fullres"]
+    if not all((cache / f"{n}.nmc").exists() for n in names[:4]):
+        for n, b in base_files().items():
             (cache / f"{n}.nmc").write_bytes(b)
+    if not (cache / "fullres.nmc").exists():
+        (cache / "fullres.nmc").write_bytes(fullres_base())
+    bases = {n: (cache / f"{n}.nmc").read_bytes() for n in names}
     rng = np.random.default_rng(seed)
     cases = []
     for i in range(n_cases):
@@ -115,7 +147,7 @@ def run(n_cases: int, seed: int, case_ms: int) -> dict:
         if kind == 8:
             data = _header_edit(rng, bases[name])
         elif kind == 9:
-            data = _segment_edit(rng, bases[name])
+            data = (_geometry_edit if name == "fullres" else _segment_edit)(rng, bases[name])
         if data is None:
             kind = {8: 7, 9: 5}.get(kind, kind)
             data = _mutate(rng, bases[name], kind)
@@ -128,6 +160,7 @@ def run(n_cases: int, seed: int, case_ms: int) -> dict:
     js_s = time.perf_counter() - t0
     counts: dict[str, int] = {}
     by_kind: dict[str, dict[str, int]] = {str(k): {} for k in range(N_KINDS)}
+    by_base: dict[str, dict[str, int]] = {n: {} for n in names}
     js_errors: dict[str, int] = {}
     bugs = []
     stricter: dict[str, int] = {}
@@ -180,6 +213,7 @@ def run(n_cases: int, seed: int, case_ms: int) -> dict:
                 signal.alarm(0)
         counts[outcome] = counts.get(outcome, 0) + 1
         by_kind[str(c["kind"])][outcome] = by_kind[str(c["kind"])].get(outcome, 0) + 1
+        by_base[c["base"]][outcome] = by_base[c["base"]].get(outcome, 0) + 1
         if outcome == "BUG":
             bugs.append({"case": c["case"], "base": c["base"], "kind": c["kind"], "detail": detail,
                          "data_hex": data.hex() if len(data) < 4096 else data[:256].hex()})
@@ -189,7 +223,7 @@ def run(n_cases: int, seed: int, case_ms: int) -> dict:
         "cases": n_cases, "seed": seed, "case_ms_limit": case_ms,
         "base_bytes": {k: len(v) for k, v in bases.items()},
         "counts": dict(sorted(counts.items())), "bugs": counts.get("BUG", 0),
-        "js_errors": dict(sorted(js_errors.items())), "by_kind": by_kind,
+        "js_errors": dict(sorted(js_errors.items())), "by_kind": by_kind, "by_base": by_base,
         "js_error_reference_decodes": dict(sorted(stricter.items())),
         "js_error_reference_decodes_examples": stricter_examples,
         "js_case_ms": {"mean": float(ms.mean()), "p99": float(np.quantile(ms, 0.99)),
