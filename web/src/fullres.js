@@ -6,7 +6,7 @@
 import { Reader } from './bytes.js';
 import { BaseMeshCoding, SectionId, extraValue, requireSection } from './container.js';
 import { decodeDraco } from './draco.js';
-import { RansDecoder, slotTable } from './entropy.js';
+import { RANS_L, RansDecoder, slotTable } from './entropy.js';
 import { CorruptFileError } from './errors.js';
 
 const MAX_VERTICES = 2 ** 26;
@@ -14,8 +14,6 @@ const SMALL = 16; // magnitudes below are their own class
 const MAX_CLASSES = SMALL + 2 * (30 - 5) + 2; // 68: classes 0 … 67
 const MODEL_PRECISION = 15;
 const MAX_FREQUENCY = (1 << MODEL_PRECISION) - 1;
-const BIT_FREQ = Int32Array.of(32768, 32768);
-const BIT_CUM = Int32Array.of(0, 32768, 65536);
 
 /** §3.6 FULLRES entries, checked. */
 export function fullresFields(extra) {
@@ -33,6 +31,36 @@ export function fullresFields(extra) {
   return f;
 }
 
+/** The indices as an Int32Array (the same memory; every index is below 2^26). */
+function int32View(faces) {
+  return faces instanceof Int32Array ? faces : new Int32Array(faces.buffer, faces.byteOffset, faces.length);
+}
+
+/** Stable sort of `srt[s, e)` by `key[s, e)` (both permuted together). */
+function sortBucket(srt, key, s, e) {
+  if (e - s <= 32) { // insertion sort: buckets hold about six slots
+    for (let i = s + 1; i < e; i++) {
+      const k = key[i], v = srt[i];
+      let j = i - 1;
+      while (j >= s && key[j] > k) {
+        key[j + 1] = key[j];
+        srt[j + 1] = srt[j];
+        j--;
+      }
+      key[j + 1] = k;
+      srt[j + 1] = v;
+    }
+    return;
+  }
+  const idx = Array.from({ length: e - s }, (_, i) => s + i);
+  idx.sort((x, y) => (key[x] - key[y]) || (x - y));
+  const k2 = idx.map((i) => key[i]), v2 = idx.map((i) => srt[i]);
+  for (let i = 0; i < idx.length; i++) {
+    key[s + i] = k2[i];
+    srt[s + i] = v2[i];
+  }
+}
+
 /**
  * §12.2 traversal of `nv` vertices over `faces` (Uint32Array(3F), indices < nv).
  * @returns {{order: Int32Array, kind: Uint8Array, ra: Int32Array, rb: Int32Array,
@@ -40,39 +68,48 @@ export function fullresFields(extra) {
  *   opposite o, or the free step's reference in `ra` (-1: the origin)
  */
 export function traverse(faces, nv) {
+  faces = int32View(faces);
   const nf = faces.length / 3;
   const ne = 3 * nf;
-  // edge slots 3f + k sorted by (min end, max end, slot): two stable counting sorts
-  const lo = new Int32Array(ne), hi = new Int32Array(ne);
-  for (let f = 0; f < nf; f++) {
-    for (let k = 0; k < 3; k++) {
-      const a = faces[3 * f + k], b = faces[3 * f + (k + 1) % 3];
-      lo[3 * f + k] = a < b ? a : b;
-      hi[3 * f + k] = a < b ? b : a;
+  // edge slots 3f + k sorted by (min end, max end, slot): bucketed by the min end (stable), each
+  // bucket sorted by the max end (stable); `other` holds the max end of each sorted slot
+  const start = new Int32Array(nv + 1);
+  for (let i = 0; i < ne; i++) {
+    const a = faces[i], b = faces[i % 3 === 2 ? i - 2 : i + 1];
+    start[(a < b ? a : b) + 1]++;
+  }
+  for (let v = 0; v < nv; v++) start[v + 1] += start[v];
+  const fill = start.slice(0, nv);
+  const srt = new Int32Array(ne), other = new Int32Array(ne);
+  for (let i = 0; i < ne; i++) {
+    const a = faces[i], b = faces[i % 3 === 2 ? i - 2 : i + 1];
+    const j = fill[a < b ? a : b]++;
+    srt[j] = i;
+    other[j] = a < b ? b : a;
+  }
+  for (let v = 0; v < nv; v++) sortBucket(srt, other, start[v], start[v + 1]);
+  // per slot, the run [rs, re) of the sorted slots of its edge; nbr: their faces
+  const rs = new Int32Array(ne), re = new Int32Array(ne), nbr = new Int32Array(ne);
+  for (let v = 0; v < nv; v++) {
+    const s = start[v], e = start[v + 1];
+    let i = s;
+    while (i < e) {
+      let j = i + 1;
+      while (j < e && other[j] === other[i]) j++;
+      for (let x = i; x < j; x++) {
+        nbr[x] = (srt[x] / 3) | 0;
+        rs[srt[x]] = i;
+        re[srt[x]] = j;
+      }
+      i = j;
     }
   }
-  const countingSort = (keys, items) => {
-    const start = new Int32Array(nv + 1);
-    for (let i = 0; i < ne; i++) start[keys[items[i]] + 1]++;
-    for (let v = 0; v < nv; v++) start[v + 1] += start[v];
-    const out = new Int32Array(ne);
-    for (let i = 0; i < ne; i++) out[start[keys[items[i]]]++] = items[i];
-    return out;
-  };
-  const ident = new Int32Array(ne);
-  for (let i = 0; i < ne; i++) ident[i] = i;
-  const srt = countingSort(lo, countingSort(hi, ident));
-  // the run of equal edges around each sorted position
-  const runStart = new Int32Array(ne), runEnd = new Int32Array(ne), pos = new Int32Array(ne);
-  for (let i = 0; i < ne; i++) {
-    pos[srt[i]] = i;
-    const same = i > 0 && lo[srt[i]] === lo[srt[i - 1]] && hi[srt[i]] === hi[srt[i - 1]];
-    runStart[i] = same ? runStart[i - 1] : i;
-  }
-  for (let i = ne - 1; i >= 0; i--) {
-    const same = i < ne - 1 && lo[srt[i]] === lo[srt[i + 1]] && hi[srt[i]] === hi[srt[i + 1]];
-    runEnd[i] = same ? runEnd[i + 1] : i + 1;
-  }
+  return bfs(faces, nv, rs, re, nbr);
+}
+
+/** §12.2 step 2 and 3 over the edge runs of `traverse`. */
+function bfs(faces, nv, rs, re, nbr) {
+  const nf = faces.length / 3;
   const seen = new Uint8Array(nf), done = new Uint8Array(nv);
   const parent = new Int32Array(nf).fill(-1);
   const queue = new Int32Array(nf);
@@ -115,9 +152,9 @@ export function traverse(faces, nv) {
         last = v;
       }
       for (let k = 0; k < 3; k++) {
-        const p = pos[3 * f + k];
-        for (let i = runStart[p]; i < runEnd[p]; i++) {
-          const g2 = (srt[i] / 3) | 0;
+        const e = re[3 * f + k];
+        for (let i = rs[3 * f + k]; i < e; i++) {
+          const g2 = nbr[i];
           if (!seen[g2]) {
             seen[g2] = 1;
             parent[g2] = f;
@@ -137,6 +174,27 @@ export function traverse(faces, nv) {
     }
   }
   return { order, kind, ra, rb, ro, nGate };
+}
+
+/**
+ * `count` (<= 28) equiprobable symbols of `dec` (frequencies (32768, 32768), P = 16, §12.4) as
+ * the bits of an integer, the first most significant. Each takes exactly one bit of the data.
+ */
+function readBits(dec, count) {
+  let x = dec.x, pos = dec.pos, v = 0;
+  const d = dec.d, end = dec.end;
+  for (let j = 0; j < count; j++) {
+    const slot = x & 0xffff; // symbol slot >>> 15; x = 32768 (x >>> 16) + slot - 32768 symbol
+    v = v * 2 + (slot >>> 15);
+    x = (x >>> 16) * 32768 + (slot & 0x7fff);
+    while (x < RANS_L) {
+      if (pos >= end) throw new CorruptFileError(`${dec.what}: the data ends before its last symbol`);
+      x = (x << 8) | d[pos++];
+    }
+  }
+  dec.x = x;
+  dec.pos = pos;
+  return v;
 }
 
 /**
@@ -176,36 +234,23 @@ export function unpackResiduals(trav, payload) {
     if (m) dec.decode(n, m.freq, m.cum, MODEL_PRECISION, out, 0, m.lut);
     return out;
   });
-  // extra bits, then signs: one equiprobable bit each (each consumes exactly one bit of data)
-  let nBits = 0;
-  for (const cl of classes) {
-    for (let i = 0; i < cl.length; i++) {
-      const s = cl[i];
-      nBits += s >= SMALL ? ((s - SMALL) >> 1) + 4 : s > 0 ? 1 : 0; // extra bits + sign
-    }
-  }
-  if (nBits > 8 * (payload.length - dec.pos) + 32) {
-    throw new CorruptFileError('GEOMETRY residuals: the data ends before its last symbol');
-  }
-  const bits = new Uint8Array(nBits);
-  dec.decode(nBits, BIT_FREQ, BIT_CUM, 16, bits, 0);
-  dec.finish();
+  // extra bits, then signs (§12.4 items 2 and 3), straight into the values
   const values = classes.map((cl) => new Int32Array(cl.length));
-  let b = 0;
   classes.forEach((cl, g) => {
     const val = values[g];
     for (let i = 0; i < cl.length; i++) {
       const s = cl[i];
-      if (s < SMALL) { val[i] = s; continue; }
-      const nb = ((s - SMALL) >> 1) + 3;
-      let m = 2 + ((s - SMALL) & 1);
-      for (let j = 0; j < nb; j++) m = m * 2 + bits[b++];
-      val[i] = m;
+      if (s < SMALL) val[i] = s;
+      else {
+        const nb = ((s - SMALL) >> 1) + 3;
+        val[i] = (2 + ((s - SMALL) & 1)) * 2 ** nb + readBits(dec, nb);
+      }
     }
   });
   for (const val of values) {
-    for (let i = 0; i < val.length; i++) if (val[i] !== 0 && bits[b++]) val[i] = -val[i];
+    for (let i = 0; i < val.length; i++) if (val[i] !== 0 && readBits(dec, 1)) val[i] = -val[i];
   }
+  dec.finish();
   const q = new Int32Array(3 * nv);
   let gi = 0, fi = 0;
   const [q0, q1, q2, qf] = values;
