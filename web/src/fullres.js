@@ -74,18 +74,25 @@ export function traverse(faces, nv) {
   // edge slots 3f + k sorted by (min end, max end, slot): bucketed by the min end (stable), each
   // bucket sorted by the max end (stable); `other` holds the max end of each sorted slot
   const start = new Int32Array(nv + 1);
-  for (let i = 0; i < ne; i++) {
-    const a = faces[i], b = faces[i % 3 === 2 ? i - 2 : i + 1];
+  for (let i = 0; i < ne; i += 3) {
+    const a = faces[i], b = faces[i + 1], c = faces[i + 2];
     start[(a < b ? a : b) + 1]++;
+    start[(b < c ? b : c) + 1]++;
+    start[(c < a ? c : a) + 1]++;
   }
   for (let v = 0; v < nv; v++) start[v + 1] += start[v];
   const fill = start.slice(0, nv);
   const srt = new Int32Array(ne), other = new Int32Array(ne);
-  for (let i = 0; i < ne; i++) {
-    const a = faces[i], b = faces[i % 3 === 2 ? i - 2 : i + 1];
+  const put = (slot, a, b) => {
     const j = fill[a < b ? a : b]++;
-    srt[j] = i;
+    srt[j] = slot;
     other[j] = a < b ? b : a;
+  };
+  for (let i = 0; i < ne; i += 3) {
+    const a = faces[i], b = faces[i + 1], c = faces[i + 2];
+    put(i, a, b);
+    put(i + 1, b, c);
+    put(i + 2, c, a);
   }
   for (let v = 0; v < nv; v++) sortBucket(srt, other, start[v], start[v + 1]);
   // per slot, the run [rs, re) of the sorted slots of its edge; nbr: their faces
@@ -243,7 +250,7 @@ export function unpackResiduals(trav, payload) {
       if (s < SMALL) val[i] = s;
       else {
         const nb = ((s - SMALL) >> 1) + 3;
-        val[i] = (2 + ((s - SMALL) & 1)) * 2 ** nb + readBits(dec, nb);
+        val[i] = ((2 + ((s - SMALL) & 1)) << nb) + readBits(dec, nb); // < 2^30
       }
     }
   });
