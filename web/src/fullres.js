@@ -8,6 +8,7 @@ import { BaseMeshCoding, SectionId, extraValue, requireSection } from './contain
 import { decodeDraco } from './draco.js';
 import { RANS_L, RansDecoder, slotTable } from './entropy.js';
 import { CorruptFileError } from './errors.js';
+import { edges } from './subdivide.js';
 
 const MAX_VERTICES = 2 ** 26;
 const SMALL = 16; // magnitudes below are their own class
@@ -31,36 +32,6 @@ export function fullresFields(extra) {
   return f;
 }
 
-/** The indices as an Int32Array (the same memory; every index is below 2^26). */
-function int32View(faces) {
-  return faces instanceof Int32Array ? faces : new Int32Array(faces.buffer, faces.byteOffset, faces.length);
-}
-
-/** Stable sort of `srt[s, e)` by `key[s, e)` (both permuted together). */
-function sortBucket(srt, key, s, e) {
-  if (e - s <= 32) { // insertion sort: buckets hold about six slots
-    for (let i = s + 1; i < e; i++) {
-      const k = key[i], v = srt[i];
-      let j = i - 1;
-      while (j >= s && key[j] > k) {
-        key[j + 1] = key[j];
-        srt[j + 1] = srt[j];
-        j--;
-      }
-      key[j + 1] = k;
-      srt[j + 1] = v;
-    }
-    return;
-  }
-  const idx = Array.from({ length: e - s }, (_, i) => s + i);
-  idx.sort((x, y) => (key[x] - key[y]) || (x - y));
-  const k2 = idx.map((i) => key[i]), v2 = idx.map((i) => srt[i]);
-  for (let i = 0; i < idx.length; i++) {
-    key[s + i] = k2[i];
-    srt[s + i] = v2[i];
-  }
-}
-
 /**
  * §12.2 traversal of `nv` vertices over `faces` (Uint32Array(3F), indices < nv).
  * @returns {{order: Int32Array, kind: Uint8Array, ra: Int32Array, rb: Int32Array,
@@ -68,54 +39,24 @@ function sortBucket(srt, key, s, e) {
  *   opposite o, or the free step's reference in `ra` (-1: the origin)
  */
 export function traverse(faces, nv) {
-  faces = int32View(faces);
-  const nf = faces.length / 3;
-  const ne = 3 * nf;
-  // edge slots 3f + k sorted by (min end, max end, slot): bucketed by the min end (stable), each
-  // bucket sorted by the max end (stable); `other` holds the max end of each sorted slot
-  const start = new Int32Array(nv + 1);
-  for (let i = 0; i < ne; i += 3) {
-    const a = faces[i], b = faces[i + 1], c = faces[i + 2];
-    start[(a < b ? a : b) + 1]++;
-    start[(b < c ? b : c) + 1]++;
-    start[(c < a ? c : a) + 1]++;
-  }
-  for (let v = 0; v < nv; v++) start[v + 1] += start[v];
-  const fill = start.slice(0, nv);
-  const srt = new Int32Array(ne), other = new Int32Array(ne);
-  const put = (slot, a, b) => {
-    const j = fill[a < b ? a : b]++;
-    srt[j] = slot;
-    other[j] = a < b ? b : a;
-  };
-  for (let i = 0; i < ne; i += 3) {
-    const a = faces[i], b = faces[i + 1], c = faces[i + 2];
-    put(i, a, b);
-    put(i + 1, b, c);
-    put(i + 2, c, a);
-  }
-  for (let v = 0; v < nv; v++) sortBucket(srt, other, start[v], start[v + 1]);
-  // per slot, the run [rs, re) of the sorted slots of its edge; nbr: their faces
-  const rs = new Int32Array(ne), re = new Int32Array(ne), nbr = new Int32Array(ne);
-  for (let v = 0; v < nv; v++) {
-    const s = start[v], e = start[v + 1];
-    let i = s;
-    while (i < e) {
-      let j = i + 1;
-      while (j < e && other[j] === other[i]) j++;
-      for (let x = i; x < j; x++) {
-        nbr[x] = (srt[x] / 3) | 0;
-        rs[srt[x]] = i;
-        re[srt[x]] = j;
-      }
-      i = j;
-    }
-  }
-  return bfs(faces, nv, rs, re, nbr);
+  // the faces of each edge, increasing: §5's sorted edges, then a counting sort by edge
+  const { ne, faceEdge } = edges(faces, nv);
+  const ptr = new Int32Array(ne + 1);
+  for (let i = 0; i < faceEdge.length; i++) ptr[faceEdge[i] + 1]++;
+  for (let e = 0; e < ne; e++) ptr[e + 1] += ptr[e];
+  const fill = ptr.slice(0, ne);
+  const nbr = new Int32Array(faceEdge.length);
+  for (let i = 0; i < faceEdge.length; i++) nbr[fill[faceEdge[i]]++] = (i / 3) | 0;
+  // the same indices as Int32Array (each below 2^26): faster element reads in the search
+  const fi = faces instanceof Int32Array ? faces : new Int32Array(faces.buffer, faces.byteOffset, faces.length);
+  return bfs(fi, nv, faceEdge, ptr, nbr);
 }
 
-/** §12.2 step 2 and 3 over the edge runs of `traverse`. */
-function bfs(faces, nv, rs, re, nbr) {
+/**
+ * §12.2 steps 2 and 3. The faces across edge k of face f (corners k, k + 1: the edge opposite
+ * corner k + 2) are nbr[ptr[e] … ptr[e + 1]), e = faceEdge[3f + (k + 2) mod 3].
+ */
+function bfs(faces, nv, faceEdge, ptr, nbr) {
   const nf = faces.length / 3;
   const seen = new Uint8Array(nf), done = new Uint8Array(nv);
   const parent = new Int32Array(nf).fill(-1);
@@ -159,8 +100,8 @@ function bfs(faces, nv, rs, re, nbr) {
         last = v;
       }
       for (let k = 0; k < 3; k++) {
-        const e = re[3 * f + k];
-        for (let i = rs[3 * f + k]; i < e; i++) {
+        const e = faceEdge[3 * f + (k === 0 ? 2 : k - 1)];
+        for (let i = ptr[e], end = ptr[e + 1]; i < end; i++) {
           const g2 = nbr[i];
           if (!seen[g2]) {
             seen[g2] = 1;
