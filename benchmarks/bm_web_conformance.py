@@ -9,8 +9,8 @@ non-manifold vertices, and armadillo at a budget where ``--codec auto`` offers F
 is decoded at every level (``level``) and, for progressive files, from every level prefix
 (``partial``), by :func:`nmc.decode.decompress` and by one node process (``web/bin/nmc-batch.mjs``).
 Per case: faces equal, max vertex error / bounding-box diagonal (0 = bit-identical for WAVELET,
-DRACO and FULLRES; docs/format.md §9 allows 1e-9, and 1e-6 for NEURAL_FIELD), or the JavaScript error
-(neural files and ``seams = 1`` files need web/src/neural.js and web/src/seams.js).
+DRACO and FULLRES; docs/format.md §9 allows 1e-9, and 1e-6 for NEURAL_FIELD), or the JavaScript
+error (neural files and ``seams = 1`` files need web/src/neural.js and web/src/seams.js).
 
 The corpus is cached in benchmarks/results/web_corpus/ (not in git), so reruns only decode.
 

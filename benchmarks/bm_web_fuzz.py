@@ -10,8 +10,8 @@ a valid CRC) or bm_fuzz_decoder's kind 8 (one typed header field set to a wrong 
 value), or kind 9 here: bytes of one wavelet level segment (its context headers or rANS data)
 edited with the segment's and the section's CRCs recomputed, so the coefficient decoder itself is
 reached; for the FULLRES file kind 9 edits its GEOMETRY payload instead (mostly the vertex count
-and class models at its start) with the section's CRC recomputed. One node process decodes every case (``web/bin/nmc-batch.mjs``, a worker stopped after
-``--case-ms``). Outcomes per case:
+and class models at its start) with the section's CRC recomputed. One node process decodes every
+case (``web/bin/nmc-batch.mjs``, a worker stopped after ``--case-ms``). Outcomes per case:
 
 * ``js_error``: the JavaScript decoder raised an NmcError (whatever the reference does);
 * ``same_mesh``: it decoded, and :func:`nmc.decode.decompress` decodes the file to the same mesh

@@ -1,6 +1,7 @@
 // Full-resolution decoding (CodecKind FULLRES, docs/format.md §12): the connectivity from the
 // Draco BASE_MESH (§12.1), the face traversal (§12.2), the residual classes of GEOMETRY (§12.4)
-// and the positions by closed-loop prediction in binary64, in the order written (§12.3).
+// and the positions by closed-loop prediction in binary64, in the order written (§12.3); the
+// high-rate regime of paper §4, decoded bit-identically to nmc.codecs.fullres / nmc.meshcoder.
 // decode.js loads this module with import() only for FULLRES files.
 
 import { Reader } from './bytes.js';
