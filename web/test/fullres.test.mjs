@@ -189,3 +189,20 @@ test('GEOMETRY of every magnitude class decodes to its residuals; cut or extende
   const zero = geometry(trav, new Int32Array(q.length));
   assert.deepEqual(Array.from(unpackResiduals(trav, zero)), new Array(q.length).fill(0));
 });
+
+test('decode(), info() and levelPrefixes() of the golden FULLRES file', async () => {
+  const { readFileSync } = await import('node:fs');
+  const { decode, info, levelPrefixes, ConfigError, TruncatedFileError } = await import('../src/index.js');
+  const b = readFileSync(new URL('../../tests/golden/fullres_1_3.nmc', import.meta.url));
+  const data = new Uint8Array(b.buffer, b.byteOffset, b.byteLength);
+  const r = await decode(data);
+  assert.deepEqual([r.codec, r.version, r.level, r.levels, r.codedLevel, r.complete, r.levelSizes],
+    ['fullres', [1, 3], 0, 0, 0, true, [r.vertexCount]]);
+  const inf = info(data);
+  assert.deepEqual([inf.codec, inf.sections.map((s) => s.name).sort()], ['fullres', ['BASE_MESH', 'GEOMETRY']]);
+  assert.equal(inf.header.extra['r.frame'] !== undefined, true);
+  assert.deepEqual(levelPrefixes(data), [data.length]);
+  await assert.rejects(decode(data, { level: 1 }), ConfigError);
+  await assert.rejects(decode(data.subarray(0, data.length - 7), { partial: true }), TruncatedFileError);
+  assert.equal((await decode(data, { maxFaces: r.faceCount })).faceCount, r.faceCount);
+});
