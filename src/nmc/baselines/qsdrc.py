@@ -10,11 +10,14 @@ compression error". docs/baselines.md fixes the search used here::
 
     mesh --QSlim(target)--> coarse --Draco(bits, cl=10)--> bytes --decode--> mesh' --metric--> d_pm
 
-Decimation is ``igl.qslim`` (100% means the input itself), run in a child process whose address
-space is capped (``resource.RLIMIT_AS``): on some meshes with open boundaries and inconsistent
-winding ``igl.qslim`` allocates without bound. When the child fails (out of memory, error,
-timeout, or an output that misses the target) that target falls back to
-``fast_simplification.simplify``.
+Decimation is ``igl.qslim`` (100% means the input itself), run in one child process per search
+(every target of the grid in one call, each from the input) whose address space is capped
+(``resource.RLIMIT_AS``): on some meshes with open boundaries and inconsistent winding
+``igl.qslim`` allocates without bound. When igl.qslim fails on an input (out of memory, error,
+timeout) it is not called again for that input: that target and every later one fall back to
+``fast_simplification.simplify``; an output that misses its target falls back for that target
+only. ``QSDRCConfig.qslim_in_process`` runs igl.qslim in this process instead (no cap, no
+timeout: small inputs).
 
 Pruning. For one decimated mesh Draco bytes grow with the bits, so each target's row of bits is
 walked from the fewest up and stops at the first configuration that does not fit; only fitting
@@ -25,6 +28,10 @@ sized, none is skipped. Decimations,
 Draco bytes and search metrics are cached per (target, bits) in a :class:`QSDRCSearch`, so several
 budgets on one mesh share the work. The search metric uses ``search_samples`` samples per
 direction; the chosen configuration is then measured with the full ``samples``.
+
+Reduced grid (``QSDRCSearch.run(..., grid="top")``): every target is still sized, but only the
+most bits that fit of each target are evaluated (one decimated mesh loses less to quantization at
+more bits), about one evaluation per target instead of one per fitting configuration.
 """
 
 from __future__ import annotations
@@ -59,6 +66,7 @@ __all__ = [
     "QSDRCResult",
     "QSDRCSearch",
     "decimate",
+    "decimate_targets",
     "run_qsdrc",
 ]
 
@@ -97,6 +105,8 @@ class QSDRCConfig:
     """Address-space cap of the igl.qslim child process (0: no cap)."""
     qslim_timeout_s: float = 900.0
     """Wall-clock limit of one igl.qslim call before falling back."""
+    qslim_in_process: bool = False
+    """Run igl.qslim in this process (no memory cap, no timeout, no child start-up)."""
     fallback_agg: int = 2
     """``agg`` (aggressiveness, 0-10) of fast_simplification when igl.qslim fails; 2 is closest
     to QSlim in d_pm on the bunny (docs/ecosystem.md §4). Raised step by step when it stops short
@@ -135,9 +145,10 @@ import igl
 d = np.load(sys.argv[1])
 V = np.asfortranarray(d["vertices"], dtype=np.float64)
 F = np.asfortranarray(d["faces"].astype(np.int32))
-out = igl.qslim(V, F, int(d["target"]))
-np.savez(sys.argv[2], vertices=np.ascontiguousarray(out[0], dtype=np.float64),
-         faces=np.ascontiguousarray(out[1], dtype=np.int64))
+for i, t in enumerate(d["targets"]):
+    out = igl.qslim(V, F, int(t))
+    np.savez(f"{sys.argv[2]}{i}.npz", vertices=np.ascontiguousarray(out[0], dtype=np.float64),
+             faces=np.ascontiguousarray(out[1], dtype=np.int64))
 """
 
 
@@ -180,32 +191,144 @@ def qslim_obstacle(mesh: Mesh) -> str:
     return ""
 
 
+def _missed(out: Mesh, target_faces: int) -> str:
+    """Why an igl.qslim output misses its target, or ``""``."""
+    if out.n_faces == 0 or out.n_faces > 1.05 * target_faces + 4:
+        return f"igl.qslim returned {out.n_faces} faces for a target of {target_faces}"
+    return ""
+
+
 def _qslim_child(
-    mesh: Mesh, target_faces: int, memory_limit_bytes: int, timeout_s: float
-) -> tuple[Mesh | None, str]:
-    """igl.qslim in a capped child process; (mesh, "") or (None, reason)."""
+    mesh: Mesh, target_faces: int | list[int], memory_limit_bytes: int, timeout_s: float
+) -> tuple[list[Mesh | None], str]:
+    """igl.qslim to each target in one capped child process.
+
+    Returns ``(outputs, failure)``: one entry per target, in order (None for a target the child
+    did not reach, or whose output misses the target), and why the child failed (``""`` when it
+    ran through). A single ``int`` target gives ``(mesh or None, reason)`` as before.
+    """
+    single = isinstance(target_faces, (int, np.integer))
+    targets = [int(target_faces)] if single else [int(t) for t in target_faces]
+    outs: list[Mesh | None] = [None] * len(targets)
+    failure = ""
     with tempfile.TemporaryDirectory(prefix="nmc-qslim-") as tmp:
-        src, dst = Path(tmp) / "in.npz", Path(tmp) / "out.npz"
-        np.savez(src, vertices=mesh.vertices, faces=mesh.faces, target=np.int64(target_faces))
+        src, dst = Path(tmp) / "in.npz", Path(tmp) / "out"
+        np.savez(src, vertices=mesh.vertices, faces=mesh.faces,
+                 targets=np.asarray(targets, dtype=np.int64))
         env = dict(os.environ, OMP_NUM_THREADS=os.environ.get("OMP_NUM_THREADS", "1"))
+        limit = timeout_s * len(targets)
         try:
             proc = subprocess.run(
                 [sys.executable, "-c", _QSLIM_CHILD, str(src), str(dst), str(memory_limit_bytes)],
                 capture_output=True,
                 text=True,
-                timeout=timeout_s,
+                timeout=limit,
                 env=env,
             )
+            if proc.returncode != 0:
+                tail = (proc.stderr or "").strip().splitlines()[-1:] or [f"exit {proc.returncode}"]
+                failure = f"igl.qslim failed ({tail[0]})"
         except subprocess.TimeoutExpired:
-            return None, f"igl.qslim took longer than {timeout_s:.0f} s"
-        if proc.returncode != 0 or not dst.exists():
-            tail = (proc.stderr or "").strip().splitlines()[-1:] or [f"exit {proc.returncode}"]
-            return None, f"igl.qslim failed ({tail[0]})"
-        with np.load(dst) as d:
-            out = Mesh(d["vertices"], d["faces"])
-    if out.n_faces == 0 or out.n_faces > 1.05 * target_faces + 4:
-        return None, f"igl.qslim returned {out.n_faces} faces for a target of {target_faces}"
-    return out, ""
+            failure = f"igl.qslim took longer than {limit:.0f} s"
+        missed = ""
+        for i, t in enumerate(targets):
+            path = Path(f"{dst}{i}.npz")
+            if path.exists():
+                with np.load(path) as d:
+                    out = Mesh(d["vertices"], d["faces"])
+                missed = _missed(out, t)
+                outs[i] = None if missed else out
+    if single:
+        return outs[0], failure or missed
+    return outs, failure
+
+
+def _qslim_here(mesh: Mesh, targets: list[int]) -> tuple[list[Mesh | None], str]:
+    """igl.qslim to each target in this process; stops at the first failure (then its reason)."""
+    import igl
+
+    v = np.asfortranarray(mesh.vertices, dtype=np.float64)
+    f = np.asfortranarray(np.asarray(mesh.faces).astype(np.int32))
+    outs: list[Mesh | None] = [None] * len(targets)
+    for i, t in enumerate(targets):
+        try:
+            res = igl.qslim(v, f, int(t))
+        except (MemoryError, RuntimeError, ValueError) as e:
+            return outs, f"igl.qslim failed ({type(e).__name__}: {e})"
+        out = Mesh(np.asarray(res[0], dtype=np.float64), np.asarray(res[1], dtype=np.int64))
+        outs[i] = None if _missed(out, int(t)) else out
+    return outs, ""
+
+
+def _fallback(mesh: Mesh, target_faces: int, fallback_agg: int, why: str,
+              t0: float) -> Decimation:
+    """fast_simplification to ``target_faces`` (aggressiveness raised until it gets there)."""
+    import fast_simplification
+
+    # a low aggressiveness can stop short of the target: raise it until the target is reached
+    for agg in range(int(fallback_agg), 11):
+        pts, tri = fast_simplification.simplify(
+            mesh.vertices,
+            mesh.faces,
+            target_reduction=1.0 - target_faces / mesh.n_faces,
+            agg=agg,
+        )
+        if len(tri) <= 1.05 * target_faces + 4:
+            break
+    if agg != fallback_agg:
+        why += f"; fast_simplification needed agg={agg} to reach the target"
+    return Decimation(
+        target_faces, Mesh(pts, tri), "fast_simplification", time.perf_counter() - t0, why
+    )
+
+
+def decimate_targets(
+    mesh: Mesh,
+    targets: list[int],
+    *,
+    memory_limit_bytes: int = 8 * 1024**3,
+    timeout_s: float = 900.0,
+    fallback_agg: int = 2,
+    in_process: bool = False,
+) -> tuple[dict[int, Decimation], str]:
+    """:func:`decimate` to every target, igl.qslim called once for all of them.
+
+    Returns ``({target: Decimation}, failure)``. When igl.qslim fails on ``mesh`` (``failure``
+    says why), the target it failed on and every later one use the fallback without calling
+    igl.qslim again; targets it finished keep their QSlim meshes.
+    """
+    t0 = time.perf_counter()
+    out: dict[int, Decimation] = {}
+    todo = sorted({int(t) for t in targets if int(t) < mesh.n_faces}, reverse=True)
+    for t in targets:
+        if int(t) >= mesh.n_faces:
+            out[int(t)] = Decimation(mesh.n_faces, mesh, "none", 0.0)
+    if any(t < 1 for t in todo):
+        raise ConfigError(f"target_faces must be >= 1, got {min(todo)}")
+    failure = qslim_obstacle(mesh) if todo else ""
+    if failure:
+        log.info("%s; fast_simplification decimates to every target", failure)
+        meshes: list[Mesh | None] = [None] * len(todo)
+    elif todo and in_process:
+        meshes, failure = _qslim_here(mesh, todo)
+    elif todo:
+        meshes, failure = _qslim_child(mesh, todo, memory_limit_bytes, timeout_s)
+    if failure and not qslim_obstacle_known(failure):
+        log.warning("%s; fast_simplification decimates the targets igl.qslim did not reach",
+                    failure)
+    per = (time.perf_counter() - t0) / max(1, len(todo))
+    for t, m in zip(todo, meshes if todo else []):
+        if m is not None:
+            out[t] = Decimation(t, m, "qslim", per)
+        else:
+            why = failure or f"igl.qslim missed the target of {t} faces"
+            out[t] = _fallback(mesh, t, fallback_agg, why, time.perf_counter())
+    return out, failure
+
+
+def qslim_obstacle_known(why: str) -> bool:
+    """Whether ``why`` is a reason :func:`qslim_obstacle` gives (logged once, at INFO)."""
+    return why.endswith("which igl.qslim cannot decimate")
 
 
 def decimate(
@@ -248,23 +371,7 @@ def decimate(
         if out is not None:
             return Decimation(target_faces, out, "qslim", time.perf_counter() - t0)
         log.warning("%s; falling back to fast_simplification for %d faces", why, target_faces)
-    import fast_simplification
-
-    # a low aggressiveness can stop short of the target: raise it until the target is reached
-    for agg in range(int(fallback_agg), 11):
-        pts, tri = fast_simplification.simplify(
-            mesh.vertices,
-            mesh.faces,
-            target_reduction=1.0 - target_faces / mesh.n_faces,
-            agg=agg,
-        )
-        if len(tri) <= 1.05 * target_faces + 4:
-            break
-    if agg != fallback_agg:
-        why += f"; fast_simplification needed agg={agg} to reach the target"
-    return Decimation(
-        target_faces, Mesh(pts, tri), "fast_simplification", time.perf_counter() - t0, why
-    )
+    return _fallback(mesh, target_faces, fallback_agg, why, t0)
 
 
 # --- search -----------------------------------------------------------------------------------
@@ -361,6 +468,8 @@ class QSDRCSearch:
         self.targets: tuple[int, ...] = tuple(sorted(by_target))
         self.fraction_of: dict[int, float] = by_target
         self._decimations: dict[int, Decimation] = {}
+        self.qslim_failure = ""
+        """Why igl.qslim failed on this mesh (``""``: it did not); then it is not called again."""
         self._data: dict[tuple[int, int], bytes] = {}
         self._search: dict[tuple[int, int], Metrics] = {}
         self._search_eval: ReferenceEvaluator | None = None
@@ -372,13 +481,20 @@ class QSDRCSearch:
         """The decimated mesh for one target (computed once)."""
         if target_faces not in self._decimations:
             c = self.config
-            self._decimations[target_faces] = decimate(
-                self.mesh,
-                target_faces,
-                memory_limit_bytes=c.memory_limit_bytes,
-                timeout_s=c.qslim_timeout_s,
-                fallback_agg=c.fallback_agg,
-            )
+            todo = [t for t in self.targets if t not in self._decimations]
+            if target_faces not in todo:
+                todo.append(target_faces)
+            if self.qslim_failure:  # igl.qslim failed on this mesh once: never again
+                for t in todo:
+                    self._decimations[t] = _fallback(self.mesh, t, c.fallback_agg,
+                                                     self.qslim_failure, time.perf_counter())
+            else:
+                decs, failure = decimate_targets(
+                    self.mesh, todo, memory_limit_bytes=c.memory_limit_bytes,
+                    timeout_s=c.qslim_timeout_s, fallback_agg=c.fallback_agg,
+                    in_process=c.qslim_in_process)
+                self.qslim_failure = failure
+                self._decimations.update(decs)
         return self._decimations[target_faces]
 
     def data(self, target_faces: int, bits: int) -> bytes:
@@ -459,8 +575,11 @@ class QSDRCSearch:
         t = min(self.targets, key=lambda t: (len(self.data(t, b)), t))
         return self.grid_point(t, b)
 
-    def run(self, budget_bytes: int | str) -> QSDRCResult:
+    def run(self, budget_bytes: int | str, grid: str = "full") -> QSDRCResult:
         """The lowest-d_pm configuration that fits ``budget_bytes``.
+
+        ``grid="full"`` evaluates every fitting configuration, ``"top"`` only the most bits
+        that fit of each target (the reduced grid of the module docstring).
 
         Raises
         ------
@@ -469,6 +588,8 @@ class QSDRCSearch:
         """
         t0 = time.perf_counter()
         budget = parse_size(budget_bytes)
+        if grid not in ("full", "top"):
+            raise ConfigError(f"grid must be 'full' or 'top', got {grid!r}")
         c = self.config
         total = len(self.targets) * len(c.bits)
         with tqdm(
@@ -483,6 +604,9 @@ class QSDRCSearch:
                     f"smallest, {s.faces} faces at {s.bits} bits, takes {s.n_bytes} bytes; "
                     f"give a budget of at least {s.n_bytes} bytes"
                 )
+            if grid == "top":
+                most = {t: b for t, b in fits}  # fits are in increasing bits per target
+                fits = sorted(most.items())
             points = []
             for key in fits:
                 points.append(self.grid_point(*key, evaluate=True))

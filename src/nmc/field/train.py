@@ -52,6 +52,7 @@ __all__ = [
     "Trainer",
     "fit",
     "predict",
+    "free_cores",
     "resolve_device",
     "target_normals",
 ]
@@ -219,6 +220,30 @@ class FitResult:
     train_config: TrainConfig
     seed: int
     extra: dict = field(default_factory=dict)
+
+
+def free_cores(load: float | None = None, cores: int | None = None) -> int:
+    """Training threads when none are given: the cores this process may use that are free.
+
+    Rule: ``max(1, min(cores, floor(cores - load + 0.5)))``, where ``cores`` is the number of
+    cores this process may run on (``os.sched_getaffinity``, else ``os.cpu_count``) and ``load``
+    the one-minute load average (``os.getloadavg``; 0 where it is unavailable). So never more
+    threads than free cores, and one thread on a saturated machine, where OpenMP workers would
+    wait on each other (``benchmarks/bm_field_speed.py``). ``load`` and ``cores`` may be given
+    (tests).
+    """
+    if cores is None:
+        try:
+            cores = len(os.sched_getaffinity(0))
+        except (AttributeError, OSError):  # not every platform has an affinity mask
+            cores = os.cpu_count() or 1
+    if load is None:
+        try:
+            load = os.getloadavg()[0]
+        except (AttributeError, OSError):
+            load = 0.0
+    cores = max(1, int(cores))
+    return max(1, min(cores, int(math.floor(cores - float(load) + 0.5))))
 
 
 def resolve_device(device: str) -> torch.device:
@@ -449,7 +474,7 @@ class Trainer:
             raise ConfigError(
                 f"to_epoch must lie in [{self.epoch}, epochs={cfg.epochs}], got {to_epoch}")
         dev = self.device
-        threads = cfg.num_threads or os.cpu_count() or 1
+        threads = cfg.num_threads or free_cores()
         old_threads = torch.get_num_threads()
         if dev.type == "cpu" and threads != old_threads:
             torch.set_num_threads(threads)
