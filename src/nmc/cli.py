@@ -107,7 +107,11 @@ def _compress_config(args: argparse.Namespace, progress: bool):
     """The :class:`~nmc.rate.CompressConfig` of ``compress`` and ``compress-batch``."""
     from nmc.rate import CompressConfig
 
-    size = _size(args.size, minimum=256)
+    sizes = _sizes(args.size)
+    if len(sizes) > 1 and not getattr(args, "multi_size", False):
+        raise ConfigError(f"--size {args.size}: compress-batch takes one budget; run it once per "
+                          "budget, or use nmc compress with several sizes and -o NAME_{size}.nmc")
+    size = sizes[0] if sizes else None
     if size is None and args.preset is None:
         raise ConfigError("give a byte budget (--size, e.g. 32KB) or a --preset")
     if args.preset is not None:
@@ -133,7 +137,14 @@ def _compress_config(args: argparse.Namespace, progress: bool):
                           base_coding=args.base_coding, base_bits=args.base_bits,
                           weight_bits=args.weight_bits,
                           threads=args.threads, max_faces=_max_faces(args.max_faces),
-                          progress=progress)
+                          progress=progress, effort=args.effort)
+
+
+def _sizes(text: str | None) -> list[int]:
+    """The budgets of ``--size`` (one, or several separated by commas)."""
+    if text is None:
+        return []
+    return [_size(t.strip(), minimum=256) for t in text.split(",")]
 
 
 def _print_json(obj) -> None:
@@ -214,7 +225,11 @@ def cmd_compress(args: argparse.Namespace) -> int:
     from nmc.rate import compress
     from nmc.units import format_size
 
+    args.multi_size = True
     cfg = _compress_config(args, progress=not args.json)
+    sizes = _sizes(args.size)
+    if len(sizes) > 1 or "{size}" in args.output:
+        return _compress_sizes(args, cfg, sizes)
     if args.output == STDIO and args.json:
         raise ConfigError("-o - and --json both write to standard output; choose one")
     out = args.outs.claim(args.output, force=args.force, inputs=[args.mesh])
@@ -234,6 +249,34 @@ def cmd_compress(args: argparse.Namespace) -> int:
         _say(args, f"wrote {name}: {format_size(enc.n_bytes)} ({enc.n_bytes} bytes; "
              f"{sections}), codec {enc.codec}, decodes to {enc.mesh.n_faces} faces, "
              f"{enc.seconds:.1f} s", out.path is None)
+    return 0
+
+
+def _compress_sizes(args: argparse.Namespace, cfg, sizes: list[int]) -> int:
+    """``compress`` at several budgets, one file each (``{size}`` in ``-o``), work shared."""
+    from nmc.rate import compress_sizes
+    from nmc.units import format_size
+
+    if "{size}" not in args.output or not sizes:
+        raise ConfigError(f"--size {args.size} gives {len(sizes)} budgets: -o needs the {{size}} "
+                          f"placeholder, one file per budget, e.g. -o out_{{size}}.nmc"
+                          if sizes else "-o {size}: give --size with one or more budgets")
+    if len(set(sizes)) < len(sizes):
+        raise ConfigError(f"--size {args.size} names a budget twice; give each once")
+    names = [args.output.replace("{size}", t.strip().replace(" ", ""))
+             for t in args.size.split(",")]
+    outs = [args.outs.claim(n, force=args.force, inputs=[args.mesh]) for n in names]
+    mesh = load_input(args.mesh, args.outs, args.input_format)
+    rows = []
+    for out, n, enc in zip(outs, sizes, compress_sizes(mesh, cfg, sizes)):
+        name = args.outs.write_bytes(out, enc.data)
+        rows.append({"output": name, "budget": n, "bytes": enc.n_bytes,
+                     "codec": enc.codec, "decoded_faces": enc.mesh.n_faces,
+                     "seconds": enc.seconds, "params": enc.params, "candidates": enc.candidates})
+        _say(args, f"wrote {name}: {format_size(enc.n_bytes)} ({enc.n_bytes} bytes), codec "
+             f"{enc.codec}, {enc.seconds:.1f} s")
+    if args.json:
+        _print_json(rows)
     return 0
 
 
@@ -422,7 +465,13 @@ def _add_force(sp: argparse.ArgumentParser, what: str = "the output") -> None:
 def _add_compress_options(sp: argparse.ArgumentParser, per_file: str = "") -> None:
     sp.add_argument("--size", default=None,
                     help=f"byte budget{per_file}, e.g. 32KB (1 KB = 1000 bytes, at least 256 "
-                         "bytes); required unless --preset is given (default: none)")
+                         "bytes); required unless --preset is given (default: none)"
+                         + ("" if per_file else "; several, e.g. 8KB,16KB,32KB, write one file "
+                            "each: -o then needs {size}, e.g. out_{size}.nmc"))
+    sp.add_argument("--effort", default="default", choices=["fast", "default", "best"],
+                    help="search effort: fast (one configuration, seconds), default (the "
+                         "configurations a model ranks first), best (the whole search) "
+                         "(default: default)")
     sp.add_argument("--preset", default=None, metavar="NAME",
                     help="a fixed neural configuration: " + ", ".join(PRESET_NAMES)
                          + ". It selects the neural codec: with --codec auto the neural field "
@@ -445,8 +494,7 @@ def _add_compress_options(sp: argparse.ArgumentParser, per_file: str = "") -> No
     sp.add_argument("--weight-bits", type=int, default=8,
                     help="neural weight bits, 4 to 8 (default: 8)")
     sp.add_argument("--threads", type=int, default=None,
-                    help="neural training CPU threads, at least 1 (default: all cores; 1 is "
-                         "faster on a busy machine)")
+                    help="neural training CPU threads, at least 1 (default: the free cores)")
     sp.add_argument("--max-faces", default=None, metavar="N",
                     help="most faces the file may decode to; 0 or none: no cap (default: twice "
                          "the input's faces; a --preset is held to an explicit cap only)")

@@ -6,6 +6,9 @@ progress is wanted; otherwise a disabled bar that draws nothing, so a redirected
 no carriage returns. In that case (and unless quiet) the stage is logged instead: one ``INFO``
 line on the ``nmc.progress`` logger when the bar closes, with its count and duration.
 
+:func:`stage` is the bar of a search: each :meth:`Stage.step` names the candidate now tried, in
+the bar's postfix on a terminal, else as one ``INFO`` line per candidate.
+
 :func:`set_quiet` (the CLI's ``-q``) turns both the bars and the stage lines off.
 """
 
@@ -19,7 +22,7 @@ from typing import Any
 
 from tqdm.auto import tqdm
 
-__all__ = ["progress_bar", "set_quiet", "is_quiet", "bars_enabled"]
+__all__ = ["Stage", "progress_bar", "set_quiet", "is_quiet", "bars_enabled", "stage"]
 
 log = logging.getLogger(__name__)
 
@@ -103,3 +106,45 @@ def progress_bar(iterable: Iterable | None = None, total: float | None = None, *
     if bars_enabled():
         return tqdm(iterable, total=total, desc=desc, **kwargs)
     return _StageBar(iterable, total=total, desc=desc, disable=True, **kwargs)
+
+
+class Stage:
+    """One search stage: a bar on a terminal, else one log line per candidate (see :func:`stage`)."""
+
+    def __init__(self, desc: str, total: int, disable: bool = False) -> None:
+        self.desc = desc
+        self.total = total
+        self.done = 0
+        self.off = disable or _QUIET
+        self._bar = (tqdm(total=total, desc=desc, unit="cand", leave=False)
+                     if not self.off and bars_enabled() else None)
+        self._t0 = time.perf_counter()
+
+    def step(self, name: str) -> None:
+        """The candidate ``name`` is tried now."""
+        if self.off:
+            return
+        if self._bar is not None:
+            if self.done:
+                self._bar.update(1)
+            self._bar.set_postfix_str(name)
+        else:
+            log.info("%s: %s (%d/%d)", self.desc, name, self.done + 1, self.total)
+        self.done += 1
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.update(1)
+            self._bar.close()
+            self._bar = None
+
+    def __enter__(self) -> Stage:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def stage(desc: str, total: int, *, disable: bool = False) -> Stage:
+    """A :class:`Stage` of ``total`` candidates named ``desc`` (``disable``: silent)."""
+    return Stage(desc, total, disable)

@@ -22,6 +22,12 @@ Every searched candidate decodes to at most ``max_faces`` faces (default twice t
 the candidate lists pick ``s`` within the cap and a decimated base mesh that would exceed it is not
 coded. Without the cap the finer remeshes decode to 3-8 times the input's faces.
 
+How much of this search runs is the ``effort`` (:mod:`nmc.effort`): ``best`` is the search above
+as it stands, ``default`` tries the candidates an RD model ranks first with the step from a rate
+model and QS-DRC only where it can win, ``fast`` one configuration. :func:`compress_sizes` codes
+several budgets of one input, sharing its preparation, decimations, search metric and QS-DRC
+search.
+
 Across all candidates the lowest product ``d_pm * d_norm`` wins: both errors count, each by its
 relative change (a candidate 10 % lower in d_pm and more than 10 % higher in d_norm loses).
 
@@ -38,8 +44,11 @@ dataclasses only; it reads no header and no bitstream. The codecs call the stage
 
 from __future__ import annotations
 
+import contextvars
 import logging
 import math
+import os
+import sys
 import time
 from dataclasses import dataclass, replace
 
@@ -51,6 +60,7 @@ from nmc.codecs.draco import DracoParams
 from nmc.codecs.neural import NeuralParams
 from nmc.codecs.registry import by_name, names
 from nmc.codecs.wavelet import WaveletParams
+from nmc.effort import EFFORTS, EffortPlan, fit_step, plan_for, qsdrc_can_win, rank_candidates
 from nmc.errors import BudgetError, ConfigError, GeometryError, NMCError
 from nmc.mesh.core import Mesh
 from nmc.remesh import Remesher
@@ -62,6 +72,7 @@ __all__ = [
     "CODECS",
     "CompressConfig",
     "compress",
+    "compress_sizes",
     "field_parameters",
     "fit_wavelet_step",
     "neural_params_for",
@@ -104,14 +115,18 @@ class CompressConfig:
     weight_bits: int = 8
     """Neural weight bit width (4–8)."""
     threads: int | None = None
-    """torch CPU threads for training (None: all cores; one is faster on a busy machine)."""
+    """torch CPU threads for training (None: the free cores, :func:`nmc.field.train.free_cores`)."""
     max_faces: int | None = None
     """Most faces the file may decode to (None: :data:`MAX_FACES_RATIO` times the input's face
     count; 0: no cap). The search tries no configuration that decodes to more; a ``preset``
     (its own V and s) is held to an explicit cap only."""
     progress: bool = True
+    effort: str = "default"
+    """How much of the search runs: ``"fast"``, ``"default"`` or ``"best"`` (:mod:`nmc.effort`)."""
 
     def __post_init__(self) -> None:
+        if self.effort not in EFFORTS:
+            raise ConfigError(f"effort must be one of {', '.join(EFFORTS)}, got {self.effort!r}")
         if self.codec not in CODECS:
             raise ConfigError(f"codec must be one of {', '.join(CODECS)}, got {self.codec!r}")
         if self.size is None and self.preset is None:
@@ -149,14 +164,41 @@ MAX_FACES_RATIO = 2.0
 
 
 class _Scorer:
-    def __init__(self, mesh: Mesh, samples: int, seed: int) -> None:
-        from nmc.metrics import ReferenceEvaluator
+    """The search metric of one input, at ``samples`` per direction (evaluator built once).
 
-        self.ev = ReferenceEvaluator(mesh, samples=samples, seed=seed)
+    ``screen`` (fewer samples, or None) is the metric candidates are first ranked by; the best
+    of them are scored again with ``samples`` (:meth:`_Candidates.rescore`). One scorer serves
+    every budget of :func:`compress_sizes`.
+    """
+
+    def __init__(self, mesh: Mesh, samples: int, seed: int, screen: int | None = None) -> None:
+        self.mesh, self.samples, self.seed = mesh, samples, seed
+        self.screen = screen if screen is not None and screen < samples else None
+        self._ev: dict[int, object] = {}
+
+    def evaluator(self, samples: int):
+        if samples not in self._ev:
+            from nmc.metrics import ReferenceEvaluator
+
+            self._ev[samples] = ReferenceEvaluator(self.mesh, samples=samples, seed=self.seed)
+        return self._ev[samples]
+
+    def with_screen(self, screen: int | None) -> _Scorer:
+        """This scorer (its evaluators shared) screening with ``screen`` samples."""
+        other = _Scorer(self.mesh, self.samples, self.seed, screen)
+        other._ev = self._ev
+        return other
+
+    def full(self, enc: Encoded) -> tuple[float, float]:
+        """(d_pm x 1e4, d_norm in degrees) of a candidate's reconstruction, ``samples``."""
+        m = self.evaluator(self.samples).evaluate(enc.mesh)
+        return float(m.d_pm * 1e4), float(m.d_norm_deg)
 
     def __call__(self, enc: Encoded) -> tuple[float, float]:
-        """(d_pm x 1e4, d_norm in degrees) of a candidate's reconstruction."""
-        m = self.ev.evaluate(enc.mesh)
+        """The screening score (the full one when there is no screen)."""
+        if self.screen is None:
+            return self.full(enc)
+        m = self.evaluator(self.screen).evaluate(enc.mesh)
         return float(m.d_pm * 1e4), float(m.d_norm_deg)
 
 
@@ -185,24 +227,55 @@ class _Candidates:
     of the files, so the chosen row is marked by identity, never by matching values.
     """
 
-    def __init__(self, score: _Scorer | None) -> None:
+    def __init__(self, score: _Scorer | None, keep: int | None = None) -> None:
         self.score = score
+        self.keep = keep
         self.rows: list[dict] = []
         self.found: list[tuple[Encoded, tuple[float, float], int]] = []
+        self.finalists: list[int] | None = None
 
     def add(self, enc: Encoded) -> tuple[Encoded, tuple[float, float], int]:
         e = self.score(enc) if self.score is not None else (float("nan"), float("nan"))
         entry = (enc, e, len(self.rows))
         self.rows.append(_row(enc, e))
         self.found.append(entry)
+        if self.keep is not None:
+            self._free()
         return entry
+
+    def _free(self) -> None:
+        """Drop the reconstructions (and files) of candidates out of the best ``keep``."""
+        ranked = sorted(self.found, key=lambda f: (f[1][0] * f[1][1], f[1][0]))
+        for enc, _, _ in ranked[self.keep:]:
+            if enc.mesh.n_faces:
+                enc.mesh = Mesh(np.zeros((0, 3)), np.zeros((0, 3), np.int64))
+
+    def rescore(self, n: int) -> None:
+        """Score the best ``n`` screened files again with the full metric; choose among them."""
+        if not self.found or n <= 0 or self.score is None or self.score.screen is None:
+            return
+        ranked = sorted(self.found, key=lambda f: (f[1][0] * f[1][1], f[1][0]))[:n]
+        self.finalists = []
+        for k, (enc, screen, index) in enumerate(self.found):
+            if all(index != r[2] for r in ranked):
+                continue
+            full = self.score.full(enc)
+            self.found[k] = (enc, full, index)
+            self.rows[index].update(screen_d_pm_x1e4=screen[0], screen_d_norm_deg=screen[1],
+                                    search_d_pm_x1e4=full[0], search_d_norm_deg=full[1])
+            self.finalists.append(index)
 
     def fail(self, codec: str, error: Exception | str, **desc) -> None:
         self.rows.append({"codec": codec, **desc, "error": str(error)})
 
     def choose(self) -> Encoded:
-        """The best file, with every row marked ``chosen`` (True for its row only)."""
-        enc, _, index = _pick(self.found)
+        """The best file, with every row marked ``chosen`` (True for its row only).
+
+        After :meth:`rescore`, the best of the rescored files.
+        """
+        pool = self.found if self.finalists is None else [
+            f for f in self.found if f[2] in self.finalists]
+        enc, _, index = _pick(pool)
         for i, r in enumerate(self.rows):
             r["chosen"] = i == index
         enc.candidates = self.rows
@@ -284,37 +357,71 @@ def decoded_faces(base_faces: int, subdivisions: int) -> int:
 RETRY_BASE_BITS = (12, 14)
 
 
+@dataclass
+class _StepModel:
+    """How :func:`fit_wavelet_step` finds the step inside one ``compress`` call (its effort).
+
+    ``plan`` None bisects; otherwise the rate model :func:`nmc.effort.fit_step` runs at the
+    plan's tolerance, starting from the step and slope of the previous candidate.
+    """
+
+    plan: EffortPlan | None = None
+    step: float | None = None
+    slope: float | None = None
+    sizings: int = 0
+
+
+_STEP_MODEL: contextvars.ContextVar[_StepModel] = contextvars.ContextVar("nmc_step_model")
+
+
 def fit_wavelet_step(remesher: Remesher, params: WaveletParams, budget: int) -> Encoded | None:
-    """Bisect the quantization step for the largest file within ``budget`` (None if none fits)."""
+    """The step of the largest file within ``budget``, that file decoded (None if none fits).
+
+    Outside :func:`compress` (and with ``effort="best"``) the step is bisected in log2 between
+    2^-20 and 2^-2 (13 sizings); with ``effort`` ``default`` or ``fast`` it comes from the rate
+    model of :mod:`nmc.effort` (a few sizings). Sizes come from a
+    :class:`~nmc.codecs.wavelet.StepSizer` (the transform is computed once per candidate).
+    """
     codec = by_name("wavelet")
-    remesher.remesh(params.coarse_vertices, params.subdivisions, params.base_coding,
-                    params.base_bits, params.targets,
-                    params.wavelet.scheme)  # remeshing errors are real errors
+    model = _STEP_MODEL.get(_StepModel())
+    sizer = codec.sizer(remesher, params)  # remeshing errors are real errors
 
     def size_at(step: float) -> int | None:
         try:
-            p = replace(params, wavelet=replace(params.wavelet, step=step))
-            return codec.encode(remesher, p, decode=False).n_bytes
+            return sizer(step)
         except ConfigError:  # a step so fine that a coefficient overflows the coder
             return None
 
-    lo, hi = -20.0, -2.0  # log2 of the step, in the unit frame
-    s_hi = size_at(2.0**hi)
-    if s_hi is None or s_hi > budget:
-        return None
-    for _ in range(12):
-        mid = 0.5 * (lo + hi)
-        s = size_at(2.0**mid)
-        if s is not None and s <= budget:
-            hi = mid
-        else:
-            lo = mid
-    return codec.encode(remesher, replace(params, wavelet=replace(params.wavelet,
-                                                                   step=2.0**hi)))
+    if model.plan is not None and model.plan.rate_model:
+        kw = {} if model.step is None else {"first_step": model.step, "slope": model.slope}
+        res = fit_step(size_at, budget, sizer.fixed_bytes, tol=model.plan.step_tol,
+                       max_sizings=model.plan.max_sizings, **kw)
+        model.sizings += res.sizings
+        if res.step is None:
+            return None
+        model.step, model.slope = res.step, res.slope
+        step = res.step
+    else:
+        lo, hi = -20.0, -2.0  # log2 of the step, in the unit frame
+        s_hi = size_at(2.0**hi)
+        if s_hi is None or s_hi > budget:
+            return None
+        for _ in range(12):
+            mid = 0.5 * (lo + hi)
+            s = size_at(2.0**mid)
+            if s is not None and s <= budget:
+                hi = mid
+            else:
+                lo = mid
+        model.sizings += sizer.calls
+        step = 2.0**hi
+    del sizer  # the coefficients: not needed for the file itself
+    return codec.encode(remesher, replace(params, wavelet=replace(params.wavelet, step=step)))
 
 
 def _search_wavelet(remesher: Remesher, budget: int, cfg: CompressConfig,
-                    table: _Candidates, cap: int | None = None) -> list[GeometryError]:
+                    table: _Candidates, cap: int | None = None,
+                    plan: EffortPlan | None = None) -> list[GeometryError]:
     """Add every wavelet candidate to ``table``; return the errors of those that failed.
 
     Each (V, s) of :func:`_wavelet_candidates` on the Loop subdivision, then the best of those
@@ -324,7 +431,14 @@ def _search_wavelet(remesher: Remesher, budget: int, cfg: CompressConfig,
     grid is tried again with :data:`RETRY_BASE_BITS`. With a face cap ``cap``, a candidate
     whose decimated base mesh subdivided ``s`` times has more faces is not coded (a row with
     its ``decoded_faces`` and the reason).
+
+    ``plan`` (:func:`nmc.effort.plan_for`; None: ``best``) keeps the ``top_k`` candidates the RD
+    model ranks first, and with ``midpoint="first"`` tries the midpoint subdivision of the first
+    one right after it instead of a retry of the best.
     """
+    from nmc.progress import stage
+
+    plan = plan or plan_for("best")
     errors: list[GeometryError] = []
     params_of: dict[int, WaveletParams] = {}
     bits = cfg.base_bits if cfg.base_bits is not None else SEARCH_BASE_BITS
@@ -355,13 +469,34 @@ def _search_wavelet(remesher: Remesher, budget: int, cfg: CompressConfig,
             return
 
     m = remesher.mesh
-    for v, s in _wavelet_candidates(m.n_vertices, budget, m.n_faces, cap):
-        attempt(WaveletParams(v, s, cfg.base_coding, bits))
-    wavelet = [f for f in table.found if f[2] in params_of]
-    if wavelet:
-        best = params_of[_pick(wavelet)[2]]
-        attempt(replace(best, wavelet=WaveletConfig(scheme="midpoint")))
+    pairs = _wavelet_candidates(m.n_vertices, budget, m.n_faces, cap)
+    if plan.top_k is not None:
+        ratio = m.n_faces / max(1, m.n_vertices)
+        pairs = rank_candidates(pairs, budget, m.n_faces,
+                                lambda v, s: expected_faces(v, s, ratio),
+                                BASE_BYTES_PER_VERTEX)[:plan.top_k]
+    first_midpoint = plan.midpoint == "first"
+    total = len(pairs) * (2 if first_midpoint else 1) + (0 if first_midpoint else 1)
+    with stage(f"wavelet {_kb(budget)}", total, disable=not cfg.progress) as bar:
+        for v, s in pairs:
+            bar.step(f"V={v} s={s} loop")
+            attempt(WaveletParams(v, s, cfg.base_coding, bits))
+            if first_midpoint:
+                bar.step(f"V={v} s={s} midpoint")
+                attempt(WaveletParams(v, s, cfg.base_coding, bits,
+                                      wavelet=WaveletConfig(scheme="midpoint")))
+        wavelet = [f for f in table.found if f[2] in params_of]
+        if wavelet and not first_midpoint:
+            best = params_of[_pick(wavelet)[2]]
+            bar.step(f"V={best.coarse_vertices} s={best.subdivisions} midpoint")
+            attempt(replace(best, wavelet=WaveletConfig(scheme="midpoint")))
     return errors
+
+
+def _kb(n: int) -> str:
+    from nmc.units import format_size
+
+    return format_size(n)
 
 
 def _cap_message(faces: int, cap: int) -> str:
@@ -516,6 +651,10 @@ def _draco_within(enc: Encoded, cap: int | None) -> Encoded:
 
 
 def _cuda() -> bool:
+    """Whether CUDA is available; on Linux without an NVIDIA driver, known without torch."""
+    if sys.platform.startswith("linux") and not any(
+            os.path.exists(p) for p in ("/proc/driver/nvidia", "/dev/nvidiactl", "/dev/dxg")):
+        return False  # no driver: importing torch (seconds) cannot find a device either
     try:
         import torch
 
@@ -525,12 +664,13 @@ def _cuda() -> bool:
 
 
 def compress(mesh: Mesh, cfg: CompressConfig, *, remesher: Remesher | None = None,
-             qsdrc=None) -> Encoded:
+             qsdrc=None, scorer: _Scorer | None = None) -> Encoded:
     """Compress ``mesh`` under ``cfg`` (see the module docstring).
 
-    ``remesher`` (a :class:`~nmc.remesh.Remesher` of ``mesh``) and ``qsdrc`` (a
-    :func:`~nmc.codecs.draco.qsdrc_search` of it) carry decimations over from earlier calls, e.g.
-    when one mesh is compressed at several budgets.
+    ``remesher`` (a :class:`~nmc.remesh.Remesher` of ``mesh``), ``qsdrc`` (a
+    :func:`~nmc.codecs.draco.qsdrc_search` of it) and ``scorer`` (the search metric) carry work
+    over from earlier calls, e.g. when one mesh is compressed at several budgets
+    (:func:`compress_sizes`).
 
     Returns
     -------
@@ -549,6 +689,7 @@ def compress(mesh: Mesh, cfg: CompressConfig, *, remesher: Remesher | None = Non
     t0 = time.perf_counter()
     remesher = remesher or Remesher(mesh, progress=cfg.progress)
     cap = cfg.face_cap(remesher.mesh.n_faces)
+    plan = plan_for(cfg.effort)
     if cfg.codec == "neural" or (cfg.codec == "auto" and cfg.preset is not None):
         enc = _neural(remesher, cfg, cap)
         enc.candidates = [_row(enc, (float("nan"), float("nan")))]
@@ -562,16 +703,31 @@ def compress(mesh: Mesh, cfg: CompressConfig, *, remesher: Remesher | None = Non
         enc.candidates = [_row(enc, (float("nan"), float("nan")))]
         enc.seconds = time.perf_counter() - t0
         return enc
-    table = _Candidates(_Scorer(remesher.mesh, cfg.search_samples, cfg.seed))
-    errors: list[NMCError] = list(_search_wavelet(remesher, cfg.size, cfg, table, cap))
+    if scorer is None or (scorer.samples, scorer.seed) != (cfg.search_samples, cfg.seed):
+        scorer = _Scorer(remesher.mesh, cfg.search_samples, cfg.seed)
+    table = _Candidates(scorer.with_screen(plan.screen_samples), keep=max(1, plan.rescore))
+    model = _StepModel(plan if plan.rate_model else None)
+    token = _STEP_MODEL.set(model)
+    try:
+        errors: list[NMCError] = list(_search_wavelet(remesher, cfg.size, cfg, table, cap,
+                                                      plan))
+    finally:
+        _STEP_MODEL.reset(token)
     if cfg.codec == "auto":
-        try:
-            table.add(_draco_within(draco.encode(remesher, draco_params, search=qsdrc), cap))
-        except BudgetError as e:
-            table.fail("draco", e, fits=False)
-        except NMCError as e:
-            table.fail("draco", e)
-            errors.append(e)
+        n = remesher.mesh.n_vertices
+        if plan.qsdrc == "always" or qsdrc_can_win(cfg.size, n):
+            grid = {} if plan.qsdrc_grid == "full" else {"grid": plan.qsdrc_grid}
+            try:
+                table.add(_draco_within(draco.encode(remesher, draco_params, search=qsdrc,
+                                                     **grid), cap))
+            except BudgetError as e:
+                table.fail("draco", e, fits=False)
+            except NMCError as e:
+                table.fail("draco", e)
+                errors.append(e)
+        else:
+            table.fail("draco", f"not tried: {cfg.size} bytes is under "
+                       f"{_QSDRC_WHY} ({n} input vertices; effort {cfg.effort})", skipped=True)
         use_neural = cfg.neural_in_auto if cfg.neural_in_auto is not None else _cuda()
         if use_neural:
             try:
@@ -581,6 +737,7 @@ def compress(mesh: Mesh, cfg: CompressConfig, *, remesher: Remesher | None = Non
             except GeometryError as e:
                 table.fail("neural", e)
                 errors.append(e)
+    table.rescore(plan.rescore)
     remesher.clear_remeshes()  # a remesher shared across budgets keeps only its decimations
     if not table.found:
         if errors:
@@ -590,5 +747,34 @@ def compress(mesh: Mesh, cfg: CompressConfig, *, remesher: Remesher | None = Non
             "displacements is larger; give a larger --size"
         )
     enc = table.choose()
+    enc.params = {**enc.params, "effort": cfg.effort, "step_sizings": model.sizings}
     enc.seconds = time.perf_counter() - t0
     return enc
+
+
+_QSDRC_WHY = "the budget from which QS-DRC can win (nmc.effort.QSDRC_MIN_BYTES_PER_VERTEX)"
+
+
+def compress_sizes(mesh: Mesh, cfg: CompressConfig, sizes: list[int]) -> list[Encoded]:
+    """``compress`` at every budget of ``sizes`` (``cfg.size`` ignored), sharing the work.
+
+    One :class:`~nmc.remesh.Remesher` (input preparation and every decimation, cached by coarse
+    size), one search metric (the input's samples and distance tree) and one QS-DRC search (its
+    decimations and Draco sizes) serve every budget. Returns one :class:`Encoded` per budget, in
+    the order given; a budget nothing fits raises as :func:`compress` does.
+    """
+    if not sizes:
+        raise ConfigError("give at least one budget")
+    remesher = Remesher(mesh, progress=cfg.progress)
+    scorer = _Scorer(remesher.mesh, cfg.search_samples, cfg.seed)
+    search = None
+    if cfg.codec in ("auto", "draco"):
+        from nmc.codecs.draco import qsdrc_search
+
+        search = qsdrc_search(remesher.mesh, seed=cfg.seed, search_samples=cfg.search_samples,
+                              progress=cfg.progress)
+    out = []
+    for size in sizes:
+        out.append(compress(mesh, replace(cfg, size=int(size)), remesher=remesher,
+                            qsdrc=search, scorer=scorer))
+    return out

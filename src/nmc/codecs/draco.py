@@ -53,23 +53,25 @@ class DracoCodec(Codec):
     name = "draco"
 
     def encode(self, remesher: Any, params: DracoParams, *, progress: bool = False,
-               search: Any = None) -> Encoded:
+               search: Any = None, grid: str = "full") -> Encoded:
         """Run the QS-DRC grid on ``remesher.mesh`` (the input in its units) for the budget.
 
         ``search`` (from :func:`qsdrc_search`) reuses decimations and scores across budgets.
-        Raises :class:`~nmc.errors.BudgetError` when no configuration fits.
+        Raises :class:`~nmc.errors.BudgetError` when no configuration fits. ``grid="top"``: the
+        reduced grid of :meth:`~nmc.baselines.QSDRCSearch.run`.
         """
-        return self.encode_mesh(remesher.mesh, params, progress=progress, search=search)
+        return self.encode_mesh(remesher.mesh, params, progress=progress, search=search,
+                                grid=grid)
 
     def encode_mesh(self, mesh: Mesh, params: DracoParams, *, progress: bool = False,
-                    search: Any = None) -> Encoded:
+                    search: Any = None, grid: str = "full") -> Encoded:
         """:meth:`encode` on a mesh given directly (no remesher needed)."""
         t0 = time.perf_counter()
         overhead = len(write_container(_header(0), [(SectionId.BASE_MESH, b"")]))
         if search is None:
             search = qsdrc_search(mesh, seed=params.seed, search_samples=params.search_samples,
                                   progress=progress)
-        res = search.run(params.budget_bytes - overhead)
+        res = search.run(params.budget_bytes - overhead, grid=grid)
         sections = [(SectionId.BASE_MESH, res.data)]
         desc = {"codec": self.name, "faces": res.faces, "vertices": res.vertices,
                 "bits": res.bits, "target_fraction": res.target_fraction,

@@ -37,7 +37,7 @@ from nmc.errors import ConfigError, CorruptFileError, TruncatedFileError
 from nmc.subdivide import Subdivision
 from nmc.wavelet import WaveletConfig
 
-__all__ = ["WaveletCodec", "WaveletFields", "WaveletParams", "encode_wavelet"]
+__all__ = ["StepSizer", "WaveletCodec", "WaveletFields", "WaveletParams", "encode_wavelet"]
 
 
 @dataclass(frozen=True)
@@ -122,6 +122,10 @@ class WaveletCodec(SurfaceCodec):
         }
         return self.finish(header, sections, desc, t0, decode)
 
+    def sizer(self, remesher: Any, params: WaveletParams) -> StepSizer:
+        """A :class:`StepSizer` of ``params``' remesh: file bytes at any step, transform once."""
+        return StepSizer(remesher, params)
+
     def header_fields(self, header: Header) -> WaveletFields:
         fields = super().header_fields(header)
         fields.config()  # impossible values are a corrupt header, before any payload is read
@@ -199,6 +203,62 @@ class WaveletCodec(SurfaceCodec):
 
     def info(self, header: Header) -> dict[str, Any]:
         return {"wavelet": asdict(self.header_fields(header).config())}
+
+
+class StepSizer:
+    """The size of the wavelet file of one configuration as a function of the quantization step.
+
+    Rate control sizes many steps of one remesh; the frame, the lifting transform, the header
+    and the base mesh do not depend on the step, so they are computed once here and each call
+    only quantizes and range-codes. ``sizer(step)`` equals ``encode(remesher, params with that
+    step, decode=False).n_bytes`` byte for byte.
+
+    Attributes
+    ----------
+    coefficients : (N, C) float64
+        Lifted coefficients of the remesh's displacements.
+    fixed_bytes : int
+        Bytes of the file with an empty DISPLACEMENTS payload (header, base mesh, framing).
+    calls : int
+        Steps sized so far.
+    """
+
+    def __init__(self, remesher: Any, params: WaveletParams) -> None:
+        from nmc.wavelet import frame_basis, lifting_forward
+
+        w = params.wavelet
+        self.params = params
+        rm = remesher.remesh(params.coarse_vertices, params.subdivisions, params.base_coding,
+                             params.base_bits, params.targets, w.scheme)
+        self._sub = rm.subdivision
+        basis = frame_basis(rm.subdivision, w.frame)
+        comp = np.einsum("ncd,nd->nc", basis, np.asarray(rm.displacements, dtype=np.float64))
+        self.coefficients = lifting_forward(comp, rm.subdivision, w.predict, w.update)
+        self._head = base_header(rm, remesher, CODEC.kind)
+        self._split = int(remesher.split)
+        self._base = rm.coded.data
+        self.fixed_bytes = self._size(w, b"")
+        self.calls = 0
+
+    def _size(self, w: WaveletConfig, stream: bytes) -> int:
+        from nmc.bitstream.container import write_container
+
+        header = Header(**self._head, extra=WaveletFields.of(w, self._split).to_extra())
+        return len(write_container(header, [(SectionId.BASE_MESH, self._base),
+                                            (SectionId.DISPLACEMENTS, stream)]))
+
+    def __call__(self, step: float) -> int:
+        """File bytes at ``step`` (ConfigError when a coefficient overflows the coder)."""
+        from dataclasses import replace
+
+        from nmc.wavelet import encode_coefficients, quantize, steps
+
+        self.calls += 1
+        w = replace(self.params.wavelet, step=float(step))
+        sub = self._sub
+        st = np.repeat(steps(w, sub.levels), np.diff((0, *sub.level_sizes)), axis=0)
+        q = quantize(self.coefficients, st, w.deadzone)
+        return self._size(w, encode_coefficients(q, sub.level_sizes))
 
 
 #: The codec instance (also in :mod:`nmc.codecs.registry`).
