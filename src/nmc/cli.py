@@ -240,7 +240,8 @@ def cmd_compress(args: argparse.Namespace) -> int:
     enc = compress(mesh, cfg)
     name = args.outs.write_bytes(out, enc.data)
     if args.json:
-        _print_json({"output": name, "bytes": enc.n_bytes, "codec": enc.codec,
+        _print_json({"output": name, "budget": cfg.size, "input_faces": mesh.n_faces,
+                     "bytes": enc.n_bytes, "codec": enc.codec,
                      "decoded_faces": enc.mesh.n_faces, "seconds": enc.seconds,
                      "sections": enc.sections, "params": enc.params,
                      "candidates": enc.candidates})
@@ -270,7 +271,8 @@ def _compress_sizes(args: argparse.Namespace, cfg, sizes: list[int]) -> int:
     rows = []
     for out, n, enc in zip(outs, sizes, compress_sizes(mesh, cfg, sizes)):
         name = args.outs.write_bytes(out, enc.data)
-        rows.append({"output": name, "budget": n, "bytes": enc.n_bytes,
+        rows.append({"output": name, "budget": n, "input_faces": mesh.n_faces,
+                     "bytes": enc.n_bytes,
                      "codec": enc.codec, "decoded_faces": enc.mesh.n_faces,
                      "seconds": enc.seconds, "params": enc.params, "candidates": enc.candidates})
         _say(args, f"wrote {name}: {format_size(enc.n_bytes)} ({enc.n_bytes} bytes), codec "

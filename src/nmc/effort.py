@@ -109,8 +109,8 @@ class EffortPlan:
 
 _PLANS = {
     "best": EffortPlan("best", None, False, 0.0, 13, None, 0, "best", "always", "full"),
-    "default": EffortPlan("default", 3, True, 0.004, 8, 30_000, 2, "best", "gate", "top"),
-    "fast": EffortPlan("fast", 1, True, 0.02, 4, 30_000, 0, "first", "gate", "top"),
+    "default": EffortPlan("default", 3, True, 0.003, 10, 30_000, 2, "best", "gate", "top"),
+    "fast": EffortPlan("fast", 1, True, 0.01, 6, 30_000, 0, "first", "gate", "top"),
 }
 
 
@@ -192,7 +192,9 @@ def fit_step(size_at: Callable[[float], int | None], budget: int, fixed: int = 0
     lo_l2, hi_l2 = RATE_LOG2_RANGE
     target = budget * (1.0 - 0.5 * tol)
     fit_x = fit_n = None  # finest step known to fit, and its bytes
-    over_x = None  # coarsest step known not to fit
+    over_x = over_n = None  # coarsest step known not to fit, and its bytes (None: too fine)
+    last_side = ""
+    same_side = 0
     pts: list[tuple[float, float]] = []  # (log step, log(bytes - fixed)) of sized steps
     n = 0
     x = math.log(first_step if first_step else RATE_FIRST_STEP)
@@ -201,13 +203,16 @@ def fit_step(size_at: Callable[[float], int | None], budget: int, fixed: int = 0
         x = min(max(x, lo_l2 * math.log(2)), hi_l2 * math.log(2))
         size = size_at(math.exp(x))
         n += 1
-        if size is not None and size <= budget:
+        side = "fit" if size is not None and size <= budget else "over"
+        same_side = same_side + 1 if side == last_side else 0
+        last_side = side
+        if side == "fit":
             if fit_x is None or x < fit_x:
                 fit_x, fit_n = x, size
-            if size >= (1.0 - tol) * budget:
-                break
+            if size >= (1.0 - tol) * budget or x <= lo_l2 * math.log(2) + 1e-12:
+                break  # full enough, or the finest step there is
         elif over_x is None or x > over_x:
-            over_x = x
+            over_x, over_n = x, size
         if size is not None and size > fixed:
             pts.append((x, math.log(size - fixed)))
         if len(pts) >= 2 and abs(pts[-1][0] - pts[-2][0]) > 1e-9:
@@ -221,16 +226,24 @@ def fit_step(size_at: Callable[[float], int | None], budget: int, fixed: int = 0
         else:
             want = math.log(max(1.0, target - fixed))
             nxt = pts[-1][0] + (want - pts[-1][1]) / b
-        # keep inside the bracket (fit_x: fits, over_x: does not); else bisect it in log space
+        # inside a bracket (fit_x: fits, over_x: does not): regula falsi between its ends in
+        # log-log, bisection when it leaves the bracket or one end has moved twice in a row
         if fit_x is not None and over_x is not None:
-            if not over_x < nxt < fit_x:
-                nxt = 0.5 * (over_x + fit_x)
             if fit_x - over_x < 1e-4:
                 break
-        elif fit_x is not None and nxt >= fit_x:
-            nxt = fit_x - math.log(1.5)
-        elif over_x is not None and nxt <= over_x:
-            nxt = over_x + math.log(1.5)
+            if over_n is not None and fit_n > fixed and over_n > fit_n:
+                y0, y1 = math.log(over_n - fixed), math.log(fit_n - fixed)
+                want = math.log(max(1.0, target - fixed))
+                nxt = over_x + (fit_x - over_x) * (want - y0) / (y1 - y0)
+            if not over_x < nxt < fit_x or same_side >= 1:
+                nxt = 0.5 * (over_x + fit_x)
+        else:  # no bracket yet: a second move to the same side overshoots, to get one
+            if same_side >= 1:
+                nxt = x + 2.0 * (nxt - x)
+            if fit_x is not None and nxt >= fit_x:
+                nxt = fit_x - math.log(1.5)
+            elif over_x is not None and nxt <= over_x:
+                nxt = over_x + math.log(1.5)
         if x >= hi_l2 * math.log(2) and (size is None or size > budget):
             break  # even the coarsest step does not fit
         x = nxt

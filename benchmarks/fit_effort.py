@@ -1,0 +1,90 @@
+"""Fit the RD model of ``nmc compress --effort`` (the constants of :mod:`nmc.effort`).
+
+Input: candidate tables of the whole wavelet search, one JSON per mesh and budget, written by::
+
+    nmc compress MESH --size B --codec wavelet --effort best --json -o OUT.nmc > TABLE.json
+
+(for armadillo, horse, lucy, nefertiti and igea at 8, 16 and 32 KB). For every Loop candidate
+the score is ``search_d_pm_x1e4 * search_d_norm_deg``; its regret is ``log(score / best score of
+its budget)``. The four constants (best base share, its weight, the density threshold and its
+weight) are chosen on a grid to minimise the mean regret of the model's first candidate (what
+``fast`` codes) plus the mean regret of the best of its first three (what ``default`` codes);
+ties go to the smaller least-squares error of the predicted regrets.
+
+Usage::
+
+    python benchmarks/fit_effort.py TABLE.json [...]          # prints the constants and regrets
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import sys
+from pathlib import Path
+
+
+def load(paths: list[str]) -> list[dict]:
+    """One entry per table: budget, input faces, and (V, decoded faces, regret) per candidate."""
+    runs = []
+    for p in paths:
+        d = json.loads(Path(p).read_text())
+        cands = [c for c in d["candidates"] if "error" not in c and c.get("scheme") == "loop"]
+        if not cands:
+            continue
+        best = min(c["search_d_pm_x1e4"] * c["search_d_norm_deg"] for c in cands)
+        budget = int(d.get("budget") or round(max(c["bytes"] for c in cands), -3))
+        faces = int(d["input_faces"]) if "input_faces" in d else None
+        runs.append({"name": Path(p).stem, "budget": budget, "input_faces": faces,
+                     "cands": [(c["coarse_vertices"], c["decoded_faces"],
+                                math.log(c["search_d_pm_x1e4"] * c["search_d_norm_deg"] / best))
+                               for c in cands]})
+    return runs
+
+
+def penalty(v, faces, budget, input_faces, k):
+    frac, wf, dens, wd = k
+    f = 4.0 * v / budget
+    return wf * math.log(f / frac) ** 2 + wd * max(0.0, math.log(dens * input_faces / faces))
+
+
+def evaluate(runs: list[dict], k) -> tuple[float, float, float]:
+    r1 = r3 = sq = 0.0
+    for r in runs:
+        ranked = sorted(r["cands"], key=lambda c: penalty(c[0], c[1], r["budget"],
+                                                          r["input_faces"], k))
+        r1 += ranked[0][2]
+        r3 += min(c[2] for c in ranked[:3])
+        sq += sum((penalty(c[0], c[1], r["budget"], r["input_faces"], k) - c[2]) ** 2
+                  for c in r["cands"])
+    n = max(1, len(runs))
+    return r1 / n, r3 / n, sq / n
+
+
+def main(argv: list[str]) -> int:
+    runs = load(argv)
+    for r in runs:
+        if r["input_faces"] is None:
+            raise SystemExit(f"{r['name']}: the table lacks input_faces; add it (the input's "
+                             "face count) to the JSON")
+    grid = itertools.product((0.3, 0.35, 0.4, 0.45, 0.5, 0.55, 0.6, 0.7),
+                             (0.0, 0.05, 0.1, 0.2, 0.3, 0.5, 0.8),
+                             (0.6, 0.8, 1.0, 1.2, 1.4, 1.6),
+                             (0.0, 0.1, 0.2, 0.35, 0.5, 0.8, 1.2))
+    scored = sorted((evaluate(runs, k), k) for k in grid)
+    best = min(scored, key=lambda s: (s[0][0] + s[0][1], s[0][2]))
+    (r1, r3, sq), k = best
+    print(json.dumps({"RD_BEST_FRACTION": k[0], "RD_FRACTION_WEIGHT": k[1], "RD_DENSITY": k[2],
+                      "RD_DENSITY_WEIGHT": k[3], "mean_regret_first": r1,
+                      "mean_regret_best_of_3": r3, "runs": len(runs)}, indent=1))
+    for r in runs:
+        ranked = sorted(r["cands"], key=lambda c: penalty(c[0], c[1], r["budget"],
+                                                          r["input_faces"], k))
+        print(f"{r['name']:>22}: first V={ranked[0][0]} regret {ranked[0][2]:.3f}, best of 3 "
+              f"{min(c[2] for c in ranked[:3]):.3f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
