@@ -50,6 +50,8 @@ def penalty(v, faces, budget, input_faces, k):
 
 
 def evaluate(runs: list[dict], k) -> tuple[float, float, float]:
+    """(mean regret of the first candidate, of the best of the first three, mean squared error
+    of the predicted regrets)."""
     r1 = r3 = sq = 0.0
     for r in runs:
         ranked = sorted(r["cands"], key=lambda c: penalty(c[0], c[1], r["budget"],
@@ -68,16 +70,30 @@ def main(argv: list[str]) -> int:
         if r["input_faces"] is None:
             raise SystemExit(f"{r['name']}: the table lacks input_faces; add it (the input's "
                              "face count) to the JSON")
-    grid = itertools.product((0.3, 0.35, 0.4, 0.45, 0.5, 0.55, 0.6, 0.7),
-                             (0.0, 0.05, 0.1, 0.2, 0.3, 0.5, 0.8),
-                             (0.6, 0.8, 1.0, 1.2, 1.4, 1.6),
-                             (0.0, 0.1, 0.2, 0.35, 0.5, 0.8, 1.2))
-    scored = sorted((evaluate(runs, k), k) for k in grid)
-    best = min(scored, key=lambda s: (s[0][0] + s[0][1], s[0][2]))
-    (r1, r3, sq), k = best
+    grid = list(itertools.product((0.3, 0.35, 0.4, 0.45, 0.5, 0.55, 0.6, 0.7),
+                                  (0.0, 0.05, 0.1, 0.2, 0.3, 0.5, 0.8),
+                                  (0.6, 0.8, 1.0, 1.2, 1.4, 1.6),
+                                  (0.0, 0.1, 0.2, 0.35, 0.5, 0.8, 1.2)))
+
+    def fit(sub: list[dict]):
+        scored = [(evaluate(sub, k), k) for k in grid]
+        return min(scored, key=lambda s: (s[0][0] + s[0][1], s[0][2], s[1]))
+
+    (r1, r3, sq), k = fit(runs)
+    # leave one mesh out: fit on the others, regret on the one left out
+    meshes = sorted({r["name"].rsplit("_", 1)[0] for r in runs})
+    held = []
+    for m in meshes:
+        train = [r for r in runs if r["name"].rsplit("_", 1)[0] != m]
+        test = [r for r in runs if r["name"].rsplit("_", 1)[0] == m]
+        if train and test:
+            held.append(evaluate(test, fit(train)[1])[:2])
     print(json.dumps({"RD_BEST_FRACTION": k[0], "RD_FRACTION_WEIGHT": k[1], "RD_DENSITY": k[2],
                       "RD_DENSITY_WEIGHT": k[3], "mean_regret_first": r1,
-                      "mean_regret_best_of_3": r3, "runs": len(runs)}, indent=1))
+                      "mean_regret_best_of_3": r3, "runs": len(runs),
+                      "held_out_mean_regret_first": sum(h[0] for h in held) / max(1, len(held)),
+                      "held_out_mean_regret_best_of_3": sum(h[1] for h in held)
+                      / max(1, len(held))}, indent=1))
     for r in runs:
         ranked = sorted(r["cands"], key=lambda c: penalty(c[0], c[1], r["budget"],
                                                           r["input_faces"], k))

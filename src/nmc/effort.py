@@ -11,9 +11,8 @@ byte budget. Three efforts trade encoder time against that search (``--effort``)
   best tried, the step from the rate model (:func:`fit_step`, a few sizings), candidates screened
   with fewer samples and the best two scored again with ``search_samples``, the midpoint retry of
   the best, QS-DRC only where it can win (:func:`qsdrc_can_win`) and then on its reduced grid.
-* ``fast`` — the RD model's first candidate on the Loop and the midpoint subdivisions (one
-  decimation, one SSP remesh), the step from the rate model at a looser tolerance, QS-DRC as in
-  ``default``.
+* ``fast`` — the RD model's first two candidates (Loop), the step from the rate model at a
+  looser tolerance, no midpoint retry, QS-DRC as in ``default``.
 
 Rate model. For one remesh the displacement bytes follow a power law of the step,
 ``log(bytes - fixed) = a + b log(step)`` (``b`` near :data:`RATE_SLOPE`): from one sizing at a
@@ -29,10 +28,16 @@ the distance of the base mesh's share of the budget ``f = BASE_BYTES_PER_VERTEX 
     log(score / best) ~ RD_FRACTION_WEIGHT * log(f / RD_BEST_FRACTION)**2
                         + RD_DENSITY_WEIGHT * max(0, log(RD_DENSITY * F_in / F_decoded))
 
-The constants were fitted by ``benchmarks/fit_effort.py`` (least squares over a grid of the two
-centres) on the candidate tables of ``nmc compress MESH --size B --codec wavelet --effort best
---json`` for armadillo, horse, lucy, nefertiti and igea at 8, 16 and 32 KB (each candidate's
-``search_d_pm_x1e4 * search_d_norm_deg``, Loop candidates only).
+The constants were fitted by ``python benchmarks/fit_effort.py TABLE.json ...`` (a grid over the
+four constants, minimising the mean regret of the first candidate plus that of the best of the
+first three) on the candidate tables of ``nmc compress MESH --size B --codec wavelet --effort best
+--json`` (the search of the release before ``--effort``, which ``best`` keeps) for armadillo,
+horse, lucy, nefertiti and igea at 8, 16 and 32 KB: each Loop candidate's ``search_d_pm_x1e4 *
+search_d_norm_deg`` against the best of its budget. On those 15 tables the mean regret (log of
+the score ratio) is 0.019 for the first candidate, 0.007 for the best of the first two (max
+0.053, armadillo 16 KB, where a deeper remesh of a smaller base wins) and 0 for the best of the
+first three; fitted on four meshes and measured on the fifth, 0.045 and 0.003 (first, best of
+three).
 """
 
 from __future__ import annotations
@@ -66,13 +71,13 @@ RATE_FIRST_STEP = 2.0**-9
 RATE_LOG2_RANGE = (-20.0, -2.0)
 
 #: Base-mesh share of the budget the RD model prefers (fitted, see the module docstring).
-RD_BEST_FRACTION = 0.5
+RD_BEST_FRACTION = 0.55
 #: Weight of the squared log-distance from that share.
-RD_FRACTION_WEIGHT = 0.25
+RD_FRACTION_WEIGHT = 0.2
 #: Decoded faces, relative to the input's, below which a candidate loses detail.
-RD_DENSITY = 1.2
+RD_DENSITY = 1.0
 #: Weight of the log-shortfall of the decoded faces.
-RD_DENSITY_WEIGHT = 0.35
+RD_DENSITY_WEIGHT = 0.5
 
 #: Budget per input vertex from which QS-DRC is tried (``default`` and ``fast``). On the RD
 #: meshes (benchmarks/results/rd, armadillo, horse, lucy, nefertiti, igea, dragon) QS-DRC's
@@ -98,9 +103,8 @@ class EffortPlan:
     """Samples per direction that screen candidates (None: ``search_samples`` for all)."""
     rescore: int
     """Best screened candidates scored again with ``search_samples`` (0: none)."""
-    midpoint: str
-    """``"best"``: the midpoint retry of the best Loop candidate; ``"first"``: the midpoint
-    subdivision of the first candidate, tried with it."""
+    midpoint: bool
+    """Try the best Loop candidate once more on the midpoint subdivision."""
     qsdrc: str
     """``"always"`` or ``"gate"`` (:func:`qsdrc_can_win`)."""
     qsdrc_grid: str
@@ -108,9 +112,9 @@ class EffortPlan:
 
 
 _PLANS = {
-    "best": EffortPlan("best", None, False, 0.0, 13, None, 0, "best", "always", "full"),
-    "default": EffortPlan("default", 3, True, 0.003, 10, 30_000, 2, "best", "gate", "top"),
-    "fast": EffortPlan("fast", 1, True, 0.01, 6, 30_000, 0, "first", "gate", "top"),
+    "best": EffortPlan("best", None, False, 0.0, 13, None, 0, True, "always", "full"),
+    "default": EffortPlan("default", 3, True, 0.003, 10, 30_000, 2, True, "gate", "top"),
+    "fast": EffortPlan("fast", 2, True, 0.01, 6, 30_000, 0, False, "gate", "top"),
 }
 
 

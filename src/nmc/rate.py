@@ -433,8 +433,7 @@ def _search_wavelet(remesher: Remesher, budget: int, cfg: CompressConfig,
     its ``decoded_faces`` and the reason).
 
     ``plan`` (:func:`nmc.effort.plan_for`; None: ``best``) keeps the ``top_k`` candidates the RD
-    model ranks first, and with ``midpoint="first"`` tries the midpoint subdivision of the first
-    one right after it instead of a retry of the best.
+    model ranks first, and makes the midpoint retry optional.
     """
     from nmc.progress import stage
 
@@ -475,18 +474,13 @@ def _search_wavelet(remesher: Remesher, budget: int, cfg: CompressConfig,
         pairs = rank_candidates(pairs, budget, m.n_faces,
                                 lambda v, s: expected_faces(v, s, ratio),
                                 BASE_BYTES_PER_VERTEX)[:plan.top_k]
-    first_midpoint = plan.midpoint == "first"
-    total = len(pairs) * (2 if first_midpoint else 1) + (0 if first_midpoint else 1)
+    total = len(pairs) + int(plan.midpoint)
     with stage(f"wavelet {_kb(budget)}", total, disable=not cfg.progress) as bar:
         for v, s in pairs:
             bar.step(f"V={v} s={s} loop")
             attempt(WaveletParams(v, s, cfg.base_coding, bits))
-            if first_midpoint:
-                bar.step(f"V={v} s={s} midpoint")
-                attempt(WaveletParams(v, s, cfg.base_coding, bits,
-                                      wavelet=WaveletConfig(scheme="midpoint")))
         wavelet = [f for f in table.found if f[2] in params_of]
-        if wavelet and not first_midpoint:
+        if wavelet and plan.midpoint:
             best = params_of[_pick(wavelet)[2]]
             bar.step(f"V={best.coarse_vertices} s={best.subdivisions} midpoint")
             attempt(replace(best, wavelet=WaveletConfig(scheme="midpoint")))

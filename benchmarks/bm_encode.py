@@ -1,0 +1,190 @@
+"""Encoder time, memory and quality of ``nmc compress --effort`` against QS-DRC and the old search.
+
+Per mesh and budget, each variant runs as its own child process (so its peak memory is its own):
+
+* ``qsdrc``: ``python -m nmc baseline qsdrc MESH --size B -o X.drc``;
+* ``fast``, ``default``, ``best``: ``python -m nmc compress MESH --size B --effort E -o F.nmc``;
+* ``today`` (with ``--today-src DIR``): ``python -m nmc compress MESH --size B -o F.nmc`` with
+  ``PYTHONPATH=DIR``, the ``src/`` of a checkout of the release before ``--effort`` (whose search
+  is ``--effort best``'s, with its slower stages).
+
+For each: wall time of the child and its peak resident memory (``ru_maxrss`` of ``os.wait4``: the
+child and every process it waited for, e.g. the igl.qslim child), the one-minute load average
+before it started, and then ``python -m nmc eval MESH OUT`` (``--samples`` per direction; the
+paper's 1M by default) for d_pm and d_norm. The summary (``meta.summary``) has, per mesh: the
+times of fast and default relative to qsdrc and to today (or best), fast's d_pm relative to
+default's, and the BD-rate of default and fast against today (or best) over the budgets, on d_pm
+and on d_norm (``report.bd_rate``, pchip; needs three budgets).
+
+Usage::
+
+    python benchmarks/bm_encode.py --meshes armadillo --budgets 8,16,32 --today-src ../main/src
+    python benchmarks/bm_encode.py --meshes armadillo,igea --budgets 16 --variants fast,default
+
+Writes ``benchmarks/results/encode.json`` (``benchmarks/results_schema.py``; rows are upserted,
+so runs add up) and prints a table. The machine's load changes every time: compare the times of
+one mesh and budget, measured one after the other.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
+    os.environ.setdefault(_v, "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "benchmarks"))
+from results_schema import ResultsFile, Run  # noqa: E402
+
+SHARED = REPO.parent / "shared" / "meshes"
+OUT = REPO / "benchmarks" / "results" / "encode.json"
+EXTS = (".obj", ".ply", ".drc", ".off", ".stl", ".glb")
+VARIANTS = ("qsdrc", "fast", "default", "best", "today")
+
+
+def mesh_path(name: str) -> Path:
+    for ext in EXTS:
+        p = SHARED / f"{name}{ext}"
+        if p.exists():
+            return p
+    raise SystemExit(f"no mesh called {name!r} in {SHARED}")
+
+
+def run_child(cmd: list[str], env: dict[str, str]) -> tuple[int, float, float, str]:
+    """(exit status, wall seconds, peak RSS in MB of the child and its children, stdout)."""
+    t0 = time.perf_counter()
+    with tempfile.TemporaryFile() as out, tempfile.TemporaryFile() as err:
+        proc = subprocess.Popen(cmd, stdout=out, stderr=err, env=env)
+        _, status, usage = os.wait4(proc.pid, 0)
+        proc.returncode = os.waitstatus_to_exitcode(status)
+        wall = time.perf_counter() - t0
+        out.seek(0)
+        err.seek(0)
+        text, tail = out.read().decode(), err.read().decode()
+    if proc.returncode != 0:
+        text = tail.strip().splitlines()[-1] if tail.strip() else f"exit {proc.returncode}"
+    return proc.returncode, wall, usage.ru_maxrss / 1024.0, text
+
+
+def measure(mesh: str, budget: int, variant: str, args, workdir: Path) -> Run:
+    src = mesh_path(mesh)
+    env = dict(os.environ)
+    py = [sys.executable, "-m", "nmc"]
+    if variant == "qsdrc":
+        out = workdir / f"{mesh}_{budget}_{variant}.drc"
+        cmd = [*py, "baseline", "qsdrc", str(src), "--size", str(budget), "-o", str(out),
+               "--force", "--json"]
+        codec = "qsdrc"
+    else:
+        out = workdir / f"{mesh}_{budget}_{variant}.nmc"
+        cmd = [*py, "compress", str(src), "--size", str(budget), "-o", str(out), "--force",
+               "--json"]
+        if variant == "today":
+            env["PYTHONPATH"] = str(Path(args.today_src).resolve())
+        else:
+            cmd += ["--effort", variant]
+        codec = "nmc"
+    load = os.getloadavg()[0]
+    rc, wall, peak, text = run_child(cmd, env)
+    timings = {"encode_s": wall, "peak_mb": peak, "load": load}
+    if rc != 0:
+        return Run(mesh, codec, budget, timings=timings, variant=variant, error=text[-300:])
+    info = json.loads(text)
+    config = {k: info.get(k) for k in ("codec", "params", "candidates", "faces", "bits")
+              if k in info}
+    ev = subprocess.run([*py, "eval", str(src), str(out), "--json", "--samples",
+                         str(args.samples)], capture_output=True, text=True, env=dict(os.environ))
+    if ev.returncode != 0:
+        return Run(mesh, codec, budget, bytes=out.stat().st_size, timings=timings,
+                   variant=variant, config=config, error=f"eval: {ev.stderr.strip()[-300:]}")
+    m = json.loads(ev.stdout)
+    metrics = {k: m[k] for k in ("d_pm_x1e4", "d_norm_deg", "hausdorff_x1e4")}
+    return Run(mesh, codec, budget, bytes=out.stat().st_size, metrics=metrics, timings=timings,
+               decoded_faces=info.get("decoded_faces", info.get("faces")), config=config,
+               variant=variant)
+
+
+def summary(doc: ResultsFile, mesh: str) -> dict:
+    """Time ratios, fast's d_pm against default's and BD-rates, from the stored runs."""
+    from report import bd_rate
+
+    runs = {(r.variant, r.budget): r for r in doc.runs if r.mesh == mesh and r.ok}
+    ref = "today" if any(v == "today" for v, _ in runs) else "best"
+    out: dict = {"reference": ref, "budgets": {}}
+    for b in sorted({b for _, b in runs}):
+        row = {}
+        t = {v: runs[(v, b)].timings["encode_s"] for v in VARIANTS if (v, b) in runs}
+        for v in ("fast", "default"):
+            if v in t and "qsdrc" in t:
+                row[f"{v}_over_qsdrc_time"] = t[v] / t["qsdrc"]
+            if v in t and ref in t:
+                row[f"{v}_over_{ref}_time"] = t[v] / t[ref]
+        if ("fast", b) in runs and ("default", b) in runs:
+            row["fast_over_default_d_pm"] = runs[("fast", b)].d_pm / runs[("default", b)].d_pm
+        for v in ("fast", "default", "best", "today"):
+            if (v, b) in runs and (ref, b) in runs and v != ref:
+                row[f"{v}_over_{ref}_d_pm"] = runs[(v, b)].d_pm / runs[(ref, b)].d_pm
+        out["budgets"][str(b)] = row
+    for v in ("fast", "default", "best"):
+        if v == ref:
+            continue
+        test = [runs[k] for k in sorted(runs) if k[0] == v]
+        anchor = [runs[k] for k in sorted(runs) if k[0] == ref]
+        for key in ("d_pm_x1e4", "d_norm_deg"):
+            out[f"bd_rate_{v}_vs_{ref}_{key}"] = bd_rate(
+                [r.bytes for r in test], [r.metrics[key] for r in test],
+                [r.bytes for r in anchor], [r.metrics[key] for r in anchor])
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--meshes", default="armadillo", help="comma-separated mesh names")
+    ap.add_argument("--budgets", default="8,16,32", help="comma-separated budgets in KB")
+    ap.add_argument("--variants", default="qsdrc,fast,default,best",
+                    help=f"comma-separated, of {', '.join(VARIANTS)} (today needs --today-src)")
+    ap.add_argument("--today-src", default=None,
+                    help="src/ of a checkout of the release before --effort (adds 'today')")
+    ap.add_argument("--samples", type=int, default=1_000_000,
+                    help="metric samples per direction of nmc eval (default: 1000000)")
+    ap.add_argument("--out", type=Path, default=OUT)
+    args = ap.parse_args(argv)
+    variants = [v for v in args.variants.split(",") if v]
+    if args.today_src and "today" not in variants:
+        variants.append("today")
+    bad = [v for v in variants if v not in VARIANTS]
+    if bad or ("today" in variants and not args.today_src):
+        raise SystemExit(f"unknown variants {bad}" if bad else "today needs --today-src DIR")
+    doc = (ResultsFile.load(args.out) if args.out.exists()
+           else ResultsFile(benchmark="encode", runs=[], meta={}))
+    doc.meta.update(samples=args.samples, cpus=os.cpu_count(),
+                    command="python benchmarks/bm_encode.py " + " ".join(argv or sys.argv[1:]))
+    meshes = [m for m in args.meshes.split(",") if m]
+    with tempfile.TemporaryDirectory(prefix="nmc-bm-encode-") as tmp:
+        for mesh in meshes:
+            for kb in [int(b) for b in args.budgets.split(",") if b]:
+                for v in variants:
+                    run = measure(mesh, kb * 1000, v, args, Path(tmp))
+                    doc.upsert(run)
+                    doc.meta.setdefault("summary", {})[mesh] = summary(doc, mesh)
+                    doc.save(args.out)
+                    t = run.timings
+                    print(f"{mesh:>12} {kb:>4} KB {v:>8}: {t['encode_s']:7.1f} s "
+                          f"{t['peak_mb']:7.0f} MB load {t['load']:4.1f}  "
+                          + (f"{run.bytes} B d_pm {run.d_pm:.3f} d_norm {run.d_norm:.2f}"
+                             if run.ok else f"error {run.error}"), flush=True)
+    print(json.dumps(doc.meta.get("summary", {}), indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
