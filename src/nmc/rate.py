@@ -479,6 +479,10 @@ def _search_wavelet(remesher: Remesher, budget: int, cfg: CompressConfig,
         for v, s in pairs:
             bar.step(f"V={v} s={s} loop")
             attempt(WaveletParams(v, s, cfg.base_coding, bits))
+            done = [f for f in table.found if f[2] in params_of]
+            if done:  # only the best remesh is needed again (its midpoint twin)
+                lead = params_of[_pick(done)[2]]
+                remesher.keep_only(lead.coarse_vertices, lead.subdivisions)
         wavelet = [f for f in table.found if f[2] in params_of]
         if wavelet and plan.midpoint:
             best = params_of[_pick(wavelet)[2]]

@@ -292,6 +292,11 @@ class Remesher:
         """Forget the cached remeshes (large: subdivisions and targets); decimations stay."""
         self._remeshes.clear()
 
+    def keep_only(self, coarse_vertices: int, subdivisions: int) -> None:
+        """Forget the cached remeshes of every other (coarse size, depth); decimations stay."""
+        for key in [k for k in self._remeshes if k[:2] != (coarse_vertices, subdivisions)]:
+            del self._remeshes[key]
+
     def remesh(self, coarse_vertices: int, subdivisions: int, base_coding: str | None = "draco",
                base_bits: int = 11, targets: str = "ssp", scheme: str = "midpoint") -> Remesh:
         """Decimate, code the base mesh, subdivide the decoded base and map every vertex.
