@@ -16,9 +16,18 @@ times of fast and default relative to qsdrc and to today (or best), fast's d_pm 
 default's, and the BD-rate of default and fast against today (or best) over the budgets, on d_pm
 and on d_norm (``report.bd_rate``, pchip; needs three budgets).
 
+``--levers`` measures the levers one by one on the first mesh at the first budget, in this
+process (``meta.levers``): the step of one wavelet candidate by bisection with full encodes (the
+former path), by bisection on a :class:`~nmc.codecs.wavelet.StepSizer` and by the rate model
+(seconds, sizings, bytes); one candidate's search metric at the screening and at the full sample
+count; the QS-DRC search on its full and its reduced grid, and igl.qslim in one child per target
+against one child for all; and the several-budget run (``compress --size 8KB,16KB,32KB``) against
+one ``compress`` per budget (wall time of the child processes).
+
 Usage::
 
     python benchmarks/bm_encode.py --meshes armadillo --budgets 8,16,32 --today-src ../main/src
+    python benchmarks/bm_encode.py --meshes armadillo --budgets 16 --levers
     python benchmarks/bm_encode.py --meshes armadillo,igea --budgets 16 --variants fast,default
 
 Writes ``benchmarks/results/encode.json`` (``benchmarks/results_schema.py``; rows are upserted,
@@ -43,20 +52,11 @@ from pathlib import Path  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "benchmarks"))
+from bm_decode import mesh_path  # noqa: E402
 from results_schema import ResultsFile, Run  # noqa: E402
 
-SHARED = REPO.parent / "shared" / "meshes"
 OUT = REPO / "benchmarks" / "results" / "encode.json"
-EXTS = (".obj", ".ply", ".drc", ".off", ".stl", ".glb")
 VARIANTS = ("qsdrc", "fast", "default", "best", "today")
-
-
-def mesh_path(name: str) -> Path:
-    for ext in EXTS:
-        p = SHARED / f"{name}{ext}"
-        if p.exists():
-            return p
-    raise SystemExit(f"no mesh called {name!r} in {SHARED}")
 
 
 def run_child(cmd: list[str], env: dict[str, str]) -> tuple[int, float, float, str]:
@@ -146,6 +146,91 @@ def summary(doc: ResultsFile, mesh: str) -> dict:
     return out
 
 
+def _timed(fn):
+    t0 = time.perf_counter()
+    out = fn()
+    return out, time.perf_counter() - t0
+
+
+def levers(mesh: str, budget: int, samples: int) -> dict:
+    """Each lever alone (see the module docstring); seconds in this process."""
+    from dataclasses import replace
+
+    from nmc.baselines.qsdrc import QSDRCConfig, QSDRCSearch, decimate
+    from nmc.codecs.wavelet import CODEC, WaveletParams
+    from nmc.effort import fit_step, plan_for
+    from nmc.mesh.io import load_mesh
+    from nmc.metrics import ReferenceEvaluator
+    from nmc.remesh import Remesher
+
+    m = load_mesh(mesh_path(mesh))
+    rm = Remesher(m)
+    out: dict = {"mesh": mesh, "budget": budget, "load": os.getloadavg()[0]}
+    p = WaveletParams(int(0.55 * budget / 4), 2, "draco", 10)
+    rm.remesh(p.coarse_vertices, p.subdivisions, p.base_coding, p.base_bits, p.targets,
+              p.wavelet.scheme)
+
+    def bisect(size_at):
+        lo, hi, n = -20.0, -2.0, 0
+        for _ in range(13):
+            mid = 0.5 * (lo + hi) if n else hi
+            n += 1
+            if size_at(2.0**mid) <= budget:
+                hi = mid
+            else:
+                lo = mid
+        return 2.0**hi, n
+
+    def full(step):
+        return CODEC.encode(rm, replace(p, wavelet=replace(p.wavelet, step=step)),
+                            decode=False).n_bytes
+
+    (step, n), t = _timed(lambda: bisect(full))
+    out["step_bisect_full_encodes"] = {"seconds": t, "sizings": n, "bytes": full(step)}
+    sizer = CODEC.sizer(rm, p)
+    (step, n), t = _timed(lambda: bisect(sizer))
+    out["step_bisect_sizer"] = {"seconds": t, "sizings": n, "bytes": sizer(step)}
+    for eff in ("default", "fast"):
+        pl = plan_for(eff)
+        sizer = CODEC.sizer(rm, p)
+        res, t = _timed(lambda: fit_step(sizer, budget, sizer.fixed_bytes, tol=pl.step_tol,
+                                         max_sizings=pl.max_sizings))
+        out[f"step_rate_model_{eff}"] = {"seconds": t, "sizings": res.sizings,
+                                         "bytes": res.n_bytes}
+    enc = CODEC.encode(rm, replace(p, wavelet=replace(p.wavelet, step=step)))
+    for n_s in (plan_for("default").screen_samples, 100_000):
+        ev, tb = _timed(lambda: ReferenceEvaluator(rm.mesh, samples=n_s, seed=0))
+        met, te = _timed(lambda: ev.evaluate(enc.mesh))
+        out[f"score_{n_s}"] = {"build_s": tb, "evaluate_s": te, "d_pm_x1e4": met.d_pm * 1e4}
+    cfg = QSDRCConfig(search_samples=100_000, samples=100_000)
+    search = QSDRCSearch(m, cfg, progress=False)
+    _, t_dec = _timed(lambda: search.decimation(search.targets[0]))
+    res, t_full = _timed(lambda: search.run(budget))
+    search2 = QSDRCSearch(m, cfg, progress=False)
+    search2._decimations = dict(search._decimations)
+    res2, t_top = _timed(lambda: search2.run(budget, grid="top"))
+    out["qsdrc_full_grid"] = {"seconds": t_full, "evaluated": len(res.evaluated),
+                              "d_pm_x1e4": res.d_pm * 1e4}
+    out["qsdrc_top_grid"] = {"seconds": t_top, "evaluated": len(res2.evaluated),
+                             "d_pm_x1e4": res2.d_pm * 1e4}
+    out["qslim_one_child_all_targets_s"] = t_dec
+    _, t_each = _timed(lambda: [decimate(search.mesh, t) for t in search.targets
+                                if t < search.mesh.n_faces])
+    out["qslim_one_child_per_target_s"] = t_each
+    src = mesh_path(mesh)
+    py = [sys.executable, "-m", "nmc", "compress", str(src), "--force", "-q"]
+    kb = [8, 16, 32]
+    with tempfile.TemporaryDirectory() as tmp:
+        _, t_multi, peak, _ = run_child([*py, "--size", ",".join(f"{k}KB" for k in kb), "-o",
+                                         f"{tmp}/m_{{size}}.nmc"], dict(os.environ))
+        t_sep = sum(run_child([*py, "--size", f"{k}KB", "-o", f"{tmp}/s{k}.nmc"],
+                              dict(os.environ))[1] for k in kb)
+    out["sizes_8_16_32_one_run_s"] = t_multi
+    out["sizes_8_16_32_one_run_peak_mb"] = peak
+    out["sizes_8_16_32_three_runs_s"] = t_sep
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--meshes", default="armadillo", help="comma-separated mesh names")
@@ -157,6 +242,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--samples", type=int, default=1_000_000,
                     help="metric samples per direction of nmc eval (default: 1000000)")
     ap.add_argument("--out", type=Path, default=OUT)
+    ap.add_argument("--levers", action="store_true",
+                    help="measure the levers one by one instead (first mesh, first budget)")
     args = ap.parse_args(argv)
     variants = [v for v in args.variants.split(",") if v]
     if args.today_src and "today" not in variants:
@@ -169,6 +256,13 @@ def main(argv: list[str] | None = None) -> int:
     doc.meta.update(samples=args.samples, cpus=os.cpu_count(),
                     command="python benchmarks/bm_encode.py " + " ".join(argv or sys.argv[1:]))
     meshes = [m for m in args.meshes.split(",") if m]
+    if args.levers:
+        kb = int(args.budgets.split(",")[0])
+        doc.meta.setdefault("levers", {})[f"{meshes[0]}_{kb}KB"] = levers(meshes[0], kb * 1000,
+                                                                           args.samples)
+        doc.save(args.out)
+        print(json.dumps(doc.meta["levers"], indent=1))
+        return 0
     with tempfile.TemporaryDirectory(prefix="nmc-bm-encode-") as tmp:
         for mesh in meshes:
             for kb in [int(b) for b in args.budgets.split(",") if b]:

@@ -715,6 +715,10 @@ def compress(mesh: Mesh, cfg: CompressConfig, *, remesher: Remesher | None = Non
         n = remesher.mesh.n_vertices
         if plan.qsdrc == "always" or qsdrc_can_win(cfg.size, n):
             grid = {} if plan.qsdrc_grid == "full" else {"grid": plan.qsdrc_grid}
+            from nmc.progress import stage
+
+            with stage(f"QS-DRC {_kb(cfg.size)}", 1, disable=not cfg.progress) as bar:
+                bar.step(f"{plan.qsdrc_grid} grid")
             try:
                 table.add(_draco_within(draco.encode(remesher, draco_params, search=qsdrc,
                                                      **grid), cap))
