@@ -24,9 +24,9 @@ coded. Without the cap the finer remeshes decode to 3-8 times the input's faces.
 
 How much of this search runs is the ``effort`` (:mod:`nmc.effort`): ``best`` is the search above
 as it stands, ``default`` tries the candidates an RD model ranks first with the step from a rate
-model and QS-DRC only where it can win, ``fast`` one configuration. :func:`compress_sizes` codes
-several budgets of one input, sharing its preparation, decimations, search metric and QS-DRC
-search.
+model and QS-DRC only where it can win, ``fast`` the two the model ranks first.
+:func:`compress_sizes` codes several budgets of one input, sharing its preparation,
+decimations, search metric and QS-DRC search.
 
 Across all candidates the lowest product ``d_pm * d_norm`` wins: both errors count, each by its
 relative change (a candidate 10 % lower in d_pm and more than 10 % higher in d_norm loses).
@@ -244,7 +244,7 @@ class _Candidates:
         return entry
 
     def _free(self) -> None:
-        """Drop the reconstructions (and files) of candidates out of the best ``keep``."""
+        """Drop the reconstructions of the candidates out of the best ``keep`` (memory)."""
         ranked = sorted(self.found, key=lambda f: (f[1][0] * f[1][1], f[1][0]))
         for enc, _, _ in ranked[self.keep:]:
             if enc.mesh.n_faces:
