@@ -210,9 +210,9 @@ def levers(mesh: str, budget: int, samples: int) -> dict:
     search2._decimations = dict(search._decimations)
     res2, t_top = _timed(lambda: search2.run(budget, grid="top"))
     out["qsdrc_full_grid"] = {"seconds": t_full, "evaluated": len(res.evaluated),
-                              "d_pm_x1e4": res.d_pm * 1e4}
+                              "d_pm_x1e4": res.d_pm_x1e4}
     out["qsdrc_top_grid"] = {"seconds": t_top, "evaluated": len(res2.evaluated),
-                             "d_pm_x1e4": res2.d_pm * 1e4}
+                             "d_pm_x1e4": res2.d_pm_x1e4}
     out["qslim_one_child_all_targets_s"] = t_dec
     _, t_each = _timed(lambda: [decimate(search.mesh, t) for t in search.targets
                                 if t < search.mesh.n_faces])
