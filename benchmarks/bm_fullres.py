@@ -26,7 +26,8 @@ Parts (``--parts``, default all):
 Output: ``benchmarks/results/fullres/quant.json`` (benchmark ``fullres_quant``) and
 ``benchmarks/results/fullres/rd.json`` (benchmark ``fullres_rd``: codec ``nmc-fullres`` runs,
 ``qsdrc`` runs measured here, lever rows) and ``benchmarks/results/fullres/auto.json``
-(benchmark ``fullres_auto``: codec ``nmc-fullres-auto``), in the schema of ``benchmarks/results_schema.py``;
+(benchmark ``fullres_auto``: codec ``nmc-fullres-auto``), in the schema of
+``benchmarks/results_schema.py``;
 ``timings.load`` is the 1-minute load average. Resumable: runs already in the files are skipped.
 
 Usage::

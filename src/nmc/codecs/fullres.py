@@ -49,7 +49,14 @@ from nmc.errors import (
     NMCError,
 )
 from nmc.mesh.core import Frame, Mesh, bbox_frame
-from nmc.meshcoder import FRAMES, Traversal, code_positions, pack_residuals, traverse, unpack_residuals
+from nmc.meshcoder import (
+    FRAMES,
+    Traversal,
+    code_positions,
+    pack_residuals,
+    traverse,
+    unpack_residuals,
+)
 
 __all__ = [
     "CONNECTIVITY_BITS",
