@@ -285,8 +285,14 @@ def test_lever_table_can_show_bytes():
 RESULTS_DIR = REPO / "benchmarks" / "results"
 
 
+#: Caches of benchmark inputs under results/ (not in git, not results).
+CACHES = ("web_corpus", "rd/meshes")
+
+
 def _result_files() -> list[Path]:
-    return sorted(RESULTS_DIR.rglob("*.json"))
+    return sorted(p for p in RESULTS_DIR.rglob("*.json")
+                  if not any(p.relative_to(RESULTS_DIR).as_posix().startswith(c + "/")
+                             for c in CACHES))
 
 
 @pytest.mark.parametrize("path", _result_files(), ids=lambda p: str(p.relative_to(RESULTS_DIR)))
