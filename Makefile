@@ -14,7 +14,7 @@ WEB_STAMP := web/node_modules/.nmc-installed
 # The node test files (node --test on the folder would also run the helper scripts beside them).
 WEB_TESTS = $$(find test -name '*.test.mjs' -o -name '*.test.js' | sort)
 
-.PHONY: demo setup test test-python test-web lint bench-quick clean
+.PHONY: demo setup test test-python test-web lint clean
 
 $(STAMP): pyproject.toml requirements.lock
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -33,10 +33,18 @@ setup: $(STAMP) $(WEB_STAMP)
 demo: $(STAMP)
 	$(VENV)/bin/nmc demo
 
-# The Python suite, then the node tests (in this order, also under make -j).
-test: $(STAMP) $(WEB_STAMP)
+# web/node_modules first (the Python suite also runs the JavaScript decoder), then the Python
+# suite, then the node tests. Without npm the JavaScript tests are skipped with a message.
+test: $(STAMP)
+	@if command -v $(NPM) >/dev/null && command -v $(NODE) >/dev/null; then \
+		$(MAKE) --no-print-directory $(WEB_STAMP); \
+	else \
+		echo "make test: node/npm not found: the JavaScript and browser tests are skipped (install Node.js >= 18)" >&2; \
+	fi
 	$(PY) -m pytest -q
-	cd web && NMC_PYTHON="$(abspath $(PY))" $(NODE) --test $(WEB_TESTS)
+	@if [ -f $(WEB_STAMP) ] && command -v $(NODE) >/dev/null; then \
+		cd web && NMC_PYTHON="$(abspath $(PY))" $(NODE) --test $(WEB_TESTS); \
+	fi
 
 test-python: $(STAMP)
 	$(PY) -m pytest -q

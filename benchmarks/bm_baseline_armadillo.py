@@ -1,4 +1,4 @@
-"""QS-DRC on armadillo at the budgets of docs/baselines.md, measured against the reference row.
+"""QS-DRC on armadillo at the budgets of ../shared/docs/baselines.md, against its reference row.
 
 Usage: .venv/bin/python benchmarks/bm_baseline_armadillo.py [--samples 1000000]
        [--search-samples 100000] [--budgets 8KB,16KB,...]
@@ -28,7 +28,7 @@ SHARED = Path(__file__).resolve().parents[2] / "shared"
 RESULTS = Path(__file__).resolve().parent / "results"
 TOLERANCE = 0.10
 
-# docs/baselines.md, "armadillo (100k), measured": d_pm x1e4 and d_norm (degrees)
+# ../shared/docs/baselines.md, "armadillo (100k), measured": d_pm x1e4 and d_norm (degrees)
 REFERENCE = {
     "8KB": (12.90, 12.4),
     "16KB": (6.74, 9.7),

@@ -1,12 +1,14 @@
 """NGF reference points for the rate–distortion comparison (paper §4, Table 1, "NGF" columns).
 
 Neural Geometry Fields (Sivaram et al. 2024) need CUDA to train, but their pretrained models can be
-decoded on a CPU. Two of the shipped models describe meshes we have (docs/baselines.md, "NGF"):
+decoded on a CPU. Two of the shipped models describe meshes we have
+(../shared/docs/baselines.md, "NGF"):
 
 * ``armadillo.bin`` ↔ ``armadillo.obj`` (same axes);
 * ``nefertiti.bin`` ↔ ``nefertiti.obj`` with NGF (x, y, z) = reference (−x, z, y).
 
-Decoding follows the stream layout and recipe of docs/baselines.md: every quad patch is sampled on
+Decoding follows the stream layout and recipe of ../shared/docs/baselines.md: every quad patch is
+sampled on
 a 16×16 (u, v) grid, corner positions and features are blended bilinearly, the blended features and
 a sin/cos encoding of the blended position go through a 68→64→64→64→3 MLP (LeakyReLU 0.01), and the
 output displaces the blended position. Grid quads are split along their shorter diagonal and the
@@ -70,7 +72,8 @@ AXES: dict[str, tuple[tuple[int, int, int], tuple[float, float, float]]] = {
     "nefertiti": ((0, 2, 1), (-1.0, 1.0, 1.0)),
 }
 
-#: numbers that docs/baselines.md gives for these models (d_pm x1e4, unoriented d_norm degrees)
+#: numbers that ../shared/docs/baselines.md gives for these models (d_pm x1e4, unoriented
+#: d_norm degrees)
 DOC_NUMBERS = {"armadillo": (6.50, 6.1), "nefertiti": (4.14, 3.6)}
 
 
@@ -118,7 +121,7 @@ class NGFModel:
 
 
 def read_ngf(data: bytes) -> NGFModel:
-    """Parse an NGF stream (layout in the module docstring of docs/baselines.md, "NGF").
+    """Parse an NGF stream (layout in ../shared/docs/baselines.md, "NGF").
 
     Parameters
     ----------
@@ -191,7 +194,7 @@ def _grid_faces(res: int) -> np.ndarray:
 
 def decode_ngf(model: NGFModel, resolution: int = 16, frequencies: int = 8,
                merge_tol: float = 1e-6, chunk: int = 200_000) -> Mesh:
-    """Decode an NGF model into a triangle mesh (recipe in docs/baselines.md, "NGF").
+    """Decode an NGF model into a triangle mesh (recipe in ../shared/docs/baselines.md, "NGF").
 
     Parameters
     ----------

@@ -66,7 +66,7 @@ def test_every_effort_fits_the_budget_and_decodes(mesh, remesher, effort):
     n_all = len([r for r in compress(mesh, _cfg(budget, effort="best"),
                                      remesher=remesher).candidates if "error" not in r])
     if effort == "fast":
-        assert len(tried) <= 2
+        assert len(tried) <= plan_for("fast").top_k < n_all
     elif effort == "default":
         assert n_all >= 5 and len(tried) <= plan_for("default").top_k + 1 < n_all
     else:

@@ -27,6 +27,10 @@ def node_available() -> str | None:
     """Why the JavaScript decoder cannot run here, or None when it can."""
     if shutil.which("node") is None:
         return "node is not on PATH (the JavaScript decoder needs node >= 18)"
+    version = subprocess.run(["node", "--version"], capture_output=True, text=True,
+                             timeout=30).stdout.strip()
+    if int(version.lstrip("v").split(".")[0] or 0) < 18:
+        return f"node {version} is too old (the JavaScript decoder needs node >= 18)"
     if not (WEB / "node_modules" / "draco3d").is_dir():
         return "web/node_modules is absent: run `npm ci` in web/"
     return None

@@ -478,7 +478,7 @@ def _add_compress_options(sp: argparse.ArgumentParser, per_file: str = "") -> No
                          + ("" if per_file else "; several, e.g. 8KB,16KB,32KB, write one file "
                             "each: -o then needs {size}, e.g. out_{size}.nmc"))
     sp.add_argument("--effort", default="default", choices=["fast", "default", "best"],
-                    help="search effort: fast (two configurations, seconds), default (the "
+                    help="search effort: fast (three configurations, seconds), default (the "
                          "configurations a model ranks first), best (the whole search) "
                          "(default: default)")
     sp.add_argument("--preset", default=None, metavar="NAME",

@@ -11,7 +11,7 @@ byte budget. Three efforts trade encoder time against that search (``--effort``)
   best tried, the step from the rate model (:func:`fit_step`, a few sizings), candidates screened
   with fewer samples and the best two scored again with ``search_samples``, the midpoint retry of
   the best, QS-DRC only where it can win (:func:`qsdrc_can_win`) and then on its reduced grid.
-* ``fast`` — the RD model's first two candidates (Loop), the step from the rate model at a
+* ``fast`` — the RD model's first three candidates (Loop), the step from the rate model at a
   looser tolerance, no midpoint retry, QS-DRC as in ``default``.
 
 Rate model. For one remesh the displacement bytes follow a power law of the step,
@@ -114,7 +114,7 @@ class EffortPlan:
 _PLANS = {
     "best": EffortPlan("best", None, False, 0.0, 13, None, 0, True, "always", "full"),
     "default": EffortPlan("default", 3, True, 0.003, 10, 30_000, 2, True, "gate", "top"),
-    "fast": EffortPlan("fast", 2, True, 0.01, 6, 30_000, 0, False, "gate", "top"),
+    "fast": EffortPlan("fast", 3, True, 0.01, 6, 30_000, 0, False, "gate", "top"),
 }
 
 

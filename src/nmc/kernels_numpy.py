@@ -12,8 +12,8 @@ lifting). Float results are bit-identical because every sum is taken in the kern
 * ragged row sums (Loop's even rows) run column rank by column rank, each row from 0.0;
 * element-wise expressions are written in the kernel's operation order.
 
-The rANS decoder is a plain Python loop (one table lookup per symbol): a few hundred
-thousand symbols per second, enough for the files this back end is chosen for.
+The rANS decoder is a plain Python loop (one table lookup per symbol): about a million symbols
+per second, enough for the files this back end is chosen for.
 """
 
 from __future__ import annotations

@@ -8,7 +8,7 @@ The paper (§4, "To evaluate the quality of a surface's reconstruction") measure
   at its closest point, averaged over both directions;
 
 with every mesh normalized so that the largest side of its bounding box is 1. This module follows
-the project's exact definition (docs/baselines.md):
+the project's exact definition:
 
 * **Frame.** Both meshes are mapped into the frame of the *original*: the bounding box of the
   vertices that the original's faces use is centred and scaled to largest side 1

@@ -1,7 +1,7 @@
 """Byte sizes as people write them: ``85KB``, ``1.5MB``, ``64KiB``, ``4000``.
 
-Decimal prefixes are powers of 1000 (1 KB = 1000 bytes, as in the paper's tables and
-docs/baselines.md); binary prefixes (KiB, MiB, GiB) are powers of 1024.
+Decimal prefixes are powers of 1000 (1 KB = 1000 bytes, as in the paper's tables);
+binary prefixes (KiB, MiB, GiB) are powers of 1024.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Baseline codecs that nmc is measured against (docs/baselines.md).
+"""Baseline codecs that nmc is measured against (paper §4, "Baselines").
 
 * :class:`DracoCodec`: Draco on the full mesh.
 * :class:`QSDRCCodec` / :func:`run_qsdrc`: QSlim + Draco with a grid search (paper §4).

@@ -2,7 +2,7 @@
 
 The paper compares against "QS-DRC": simplify with QSlim, then code the simplified mesh with
 Draco, with a grid search over the decimation target and the quantization bits "that minimize the
-compression error". docs/baselines.md fixes the search used here::
+compression error". The search used here::
 
     target faces  100%, 70%, 50%, 35%, 25%, 18%, 12%, 9%, 6%, 4.5%, 3%, 2%, 1.4%, 1% of the input
     bits          8 .. 16                   Draco compression level 10

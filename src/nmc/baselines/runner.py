@@ -1,7 +1,7 @@
 """One entry point for every baseline: ``run_baseline("qsdrc" | "draco", mesh, ...)`` (paper §4).
 
 The paper (§4, "Baselines") measures nmc against QS-DRC (QSlim + Draco, grid-searched) and the
-project adds Draco on the full mesh (docs/baselines.md, "Draco alone"). Both are reported the
+project adds Draco on the full mesh ("Draco alone"). Both are reported the
 same way: the exact bytes that would be sent, the decoded mesh's face count, the Draco
 quantization bits, and d_pm / d_norm / Hausdorff from :mod:`nmc.metrics` against the input.
 

@@ -82,7 +82,7 @@ AUTO_TANGENTS = (2.0, 4.0, 8.0)
 AUTO_FRACTIONS = (0.7, 0.5)
 DECIMATE_BELOW_BPV = 24.0
 #: Fewest bits per input vertex at which ``--codec auto`` tries FULLRES at all (connectivity
-#: alone takes about 2.3; the wavelet coder wins below, docs/baselines.md).
+#: alone takes about 2.3; the wavelet coder wins below, benchmarks/results/rd).
 MIN_BPV = 10.0
 MAX_VERTICES = 1 << 26
 
