@@ -113,8 +113,8 @@ def run_demo(quick: bool = False, output_dir: Path = Path("demo-output"), seed: 
     labels = ["original"] + [f"{c} {recon[(c, budget)][1]} B, d_pm {recon[(c, budget)][2]:.2f}"
                              for c in ("nmc", "qs-drc")]
     save_png(png, render_side_by_side(panels, labels, size=400))
-    stream.write("\nencode s of QS-DRC counts only what the nmc search had not already done; "
-                 "nmc's auto search includes the same QS-DRC grid.\n")
+    stream.write("\nencode s: nmc's search at the default effort (it tries QS-DRC itself only "
+                 "from 1 byte per input vertex), and the QS-DRC grid search on its own.\n")
     stream.write(f"files in {output_dir}/ (render: {png.name}); 1 KB = 1000 bytes; "
                  f"metric: {samples} samples each way, d_pm and Hausdorff x1e4 of the "
                  "bounding-box side\n")
