@@ -51,17 +51,9 @@ def bumpy_sphere(level: int = 3, seed: float = 0.0):
 
 
 def torus(nu: int = 40, nv: int = 24):
-    u, w = np.meshgrid(np.linspace(0, 2 * np.pi, nu, endpoint=False),
-                       np.linspace(0, 2 * np.pi, nv, endpoint=False), indexing="ij")
-    r = 0.35 + 0.05 * np.sin(5 * u)
-    v = np.stack([(1 + r * np.cos(w)) * np.cos(u), (1 + r * np.cos(w)) * np.sin(u),
-                  r * np.sin(w)], -1).reshape(-1, 3)
-    i, j = np.meshgrid(np.arange(nu), np.arange(nv), indexing="ij")
-    a, b = i * nv + j, ((i + 1) % nu) * nv + j
-    c, d = ((i + 1) % nu) * nv + (j + 1) % nv, i * nv + (j + 1) % nv
-    f = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3),
-                        np.stack([a, c, d], -1).reshape(-1, 3)])
-    return v, f
+    from conftest import torus as rippled_torus
+
+    return rippled_torus(nu, nv, twist=0)
 
 
 def wavy_sheet(n: int = 30):

@@ -24,6 +24,25 @@ def shared():
     return shared_path
 
 
+def torus(nu: int = 24, nv: int = 16, twist: int = 3) -> tuple[np.ndarray, np.ndarray]:
+    """A closed rippled torus: (nu * nv, 3) float64 vertices, (2 nu nv, 3) int64 faces.
+
+    The tube radius is ``0.35 + 0.05 sin(5 u) cos(twist v)`` (``twist = 0``: rings only).
+    """
+    u = 2 * np.pi * np.arange(nu) / nu
+    v = 2 * np.pi * np.arange(nv) / nv
+    uu, vv = np.meshgrid(u, v, indexing="ij")
+    r = 0.35 + 0.05 * np.sin(5 * uu) * np.cos(twist * vv)
+    pts = np.stack([(1 + r * np.cos(vv)) * np.cos(uu), (1 + r * np.cos(vv)) * np.sin(uu),
+                    r * np.sin(vv)], -1).reshape(-1, 3)
+    i, j = np.meshgrid(np.arange(nu), np.arange(nv), indexing="ij")
+    a, b = i * nv + j, ((i + 1) % nu) * nv + j
+    c, d = ((i + 1) % nu) * nv + (j + 1) % nv, i * nv + (j + 1) % nv
+    f = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3),
+                        np.stack([a, c, d], -1).reshape(-1, 3)])
+    return pts, f.astype(np.int64)
+
+
 def icosphere(subdivisions: int = 2) -> tuple[np.ndarray, np.ndarray]:
     """A closed unit icosphere, (V, 3) float64 and (F, 3) int64, built without any library."""
     t = (1.0 + 5 ** 0.5) / 2.0

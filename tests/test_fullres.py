@@ -13,6 +13,7 @@ import zlib
 
 import numpy as np
 import pytest
+from conftest import torus
 from scipy.spatial import cKDTree
 
 from nmc.bitstream.container import read_container, read_header, write_container
@@ -22,21 +23,6 @@ from nmc.decode import decompress
 from nmc.errors import BitstreamError, BudgetError, ConfigError, CorruptFileError
 from nmc.mesh.core import Mesh, bbox_frame
 from nmc.meshcoder import KIND_GATE, pack_residuals, traverse, unpack_residuals
-
-
-def torus(nu: int = 24, nv: int = 16) -> tuple[np.ndarray, np.ndarray]:
-    u = 2 * np.pi * np.arange(nu) / nu
-    v = 2 * np.pi * np.arange(nv) / nv
-    uu, vv = np.meshgrid(u, v, indexing="ij")
-    r = 0.35 + 0.05 * np.sin(5 * uu) * np.cos(3 * vv)
-    pts = np.stack([(1 + r * np.cos(vv)) * np.cos(uu), (1 + r * np.cos(vv)) * np.sin(uu),
-                    r * np.sin(vv)], -1).reshape(-1, 3)
-    i, j = np.meshgrid(np.arange(nu), np.arange(nv), indexing="ij")
-    a, b = i * nv + j, ((i + 1) % nu) * nv + j
-    c, d = ((i + 1) % nu) * nv + (j + 1) % nv, i * nv + (j + 1) % nv
-    f = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3),
-                        np.stack([a, c, d], -1).reshape(-1, 3)])
-    return pts, f.astype(np.int64)
 
 
 def grid(n: int = 12, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
