@@ -61,11 +61,9 @@ def wavy_sheet(n: int = 30):
     x, y = np.meshgrid(np.linspace(-1, 1, n), np.linspace(-1, 1, n), indexing="ij")
     z = 0.15 * np.sin(3 * x) * np.cos(2 * y)
     v = np.stack([x, y, z], -1).reshape(-1, 3)
-    i, j = np.meshgrid(np.arange(n - 1), np.arange(n - 1), indexing="ij")
-    a, b, c, d = i * n + j, (i + 1) * n + j, (i + 1) * n + j + 1, i * n + j + 1
-    f = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3),
-                        np.stack([a, c, d], -1).reshape(-1, 3)])
-    return v, f
+    from nmc.example import grid_faces
+
+    return v, grid_faces(n, n)
 
 
 def hemisphere():

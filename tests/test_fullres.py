@@ -21,6 +21,7 @@ from nmc.bitstream.ids import CodecKind, SectionId
 from nmc.codecs.fullres import FullresCoder, FullresParams, fullres_candidates
 from nmc.decode import decompress
 from nmc.errors import BitstreamError, BudgetError, ConfigError, CorruptFileError
+from nmc.example import grid_faces
 from nmc.mesh.core import Mesh, bbox_frame
 from nmc.meshcoder import KIND_GATE, pack_residuals, traverse, unpack_residuals
 
@@ -33,11 +34,7 @@ def grid(n: int = 12, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     y = y + rng.uniform(-0.02, 0.02, y.shape)
     z = 0.1 * np.sin(4 * x) * np.cos(3 * y)
     pts = np.stack([x, y, z], -1).reshape(-1, 3)
-    i, j = np.meshgrid(np.arange(n - 1), np.arange(n - 1), indexing="ij")
-    a, b, c, d = i * n + j, (i + 1) * n + j, (i + 1) * n + j + 1, i * n + j + 1
-    f = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3),
-                        np.stack([a, c, d], -1).reshape(-1, 3)])
-    return pts, f.astype(np.int64)
+    return pts, grid_faces(n, n)
 
 
 def meshes() -> dict[str, Mesh]:

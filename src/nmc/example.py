@@ -33,6 +33,22 @@ def _relief(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     return broad + ridges + ripples + bumps
 
 
+def grid_faces(nu: int, nv: int, closed: bool = False) -> np.ndarray:
+    """Triangles of an ``nu x nv`` vertex grid (vertex ``i * nv + j``), two per cell.
+
+    ``closed``: the grid wraps in both directions (a torus, ``2 nu nv`` faces); otherwise it is
+    an open patch of ``2 (nu - 1)(nv - 1)`` faces. Cell ``(i, j)`` with corners ``a = (i, j)``,
+    ``b = (i+1, j)``, ``c = (i+1, j+1)``, ``d = (i, j+1)`` gives ``(a, b, c)``, listed for all cells
+    first, then ``(a, c, d)``: (F, 3) int64.
+    """
+    cu, cv = (nu, nv) if closed else (nu - 1, nv - 1)
+    i, j = np.meshgrid(np.arange(cu), np.arange(cv), indexing="ij")
+    i1, j1 = (i + 1) % nu, (j + 1) % nv
+    a, b, c, d = i * nv + j, i1 * nv + j, i1 * nv + j1, i * nv + j1
+    return np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3),
+                           np.stack([a, c, d], -1).reshape(-1, 3)]).astype(np.int64)
+
+
 def example_mesh(resolution: str = "default") -> Mesh:
     """The built-in example: a torus with multi-scale relief.
 
@@ -63,13 +79,4 @@ def example_mesh(resolution: str = "default") -> Mesh:
     y = (ring + r * cv) * su
     z = r * sv
     vertices = np.stack([x, y, z], axis=-1).reshape(-1, 3)
-
-    i, j = np.meshgrid(np.arange(nu), np.arange(nv), indexing="ij")
-    a = i * nv + j
-    b = ((i + 1) % nu) * nv + j
-    c = ((i + 1) % nu) * nv + (j + 1) % nv
-    d = i * nv + (j + 1) % nv
-    faces = np.concatenate(
-        [np.stack([a, b, c], -1).reshape(-1, 3), np.stack([a, c, d], -1).reshape(-1, 3)]
-    )
-    return Mesh(vertices, faces)
+    return Mesh(vertices, grid_faces(nu, nv, closed=True))

@@ -62,14 +62,9 @@ def bumpy_torus(nu: int = 48, nv: int = 32) -> tuple[np.ndarray, np.ndarray]:
     y = (1.0 + r * np.cos(vv)) * np.sin(uu)
     z = r * np.sin(vv)
     verts = np.stack([x, y, z], axis=-1).reshape(-1, 3)
-    i, j = np.meshgrid(np.arange(nu), np.arange(nv), indexing="ij")
-    a = i * nv + j
-    b = ((i + 1) % nu) * nv + j
-    c = ((i + 1) % nu) * nv + (j + 1) % nv
-    d = i * nv + (j + 1) % nv
-    faces = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3),
-                            np.stack([a, c, d], -1).reshape(-1, 3)])
-    return verts, faces.astype(np.int64)
+    from nmc.example import grid_faces
+
+    return verts, grid_faces(nu, nv, closed=True)
 
 
 def _codec():
