@@ -497,12 +497,25 @@ def encode_displacements(displacements: np.ndarray, sub: Subdivision,
         The displacements the decoder will reconstruct from ``data``.
     """
     basis = frame_basis(sub, cfg.frame)  # (N, C, 3)
-    comp = np.einsum("ncd,nd->nc", basis, np.asarray(displacements, dtype=np.float64))
-    coeffs = lifting_forward(comp, sub, cfg.predict, cfg.update)
-    st = np.repeat(steps(cfg, sub.levels), np.diff((0, *sub.level_sizes)), axis=0)
-    q = quantize(coeffs, st, cfg.deadzone)
+    q = quantize_levels(forward_coefficients(displacements, sub, cfg, basis), sub, cfg)
     data = encode_coefficients(q, sub.level_sizes)
     return data, reconstruct(q, sub, cfg, basis)
+
+
+def forward_coefficients(displacements: np.ndarray, sub: Subdivision, cfg: WaveletConfig,
+                         basis: np.ndarray | None = None) -> np.ndarray:
+    """Lifted coefficients (N, C) of displacements (N, 3) in the frame of ``cfg`` (``basis``
+    (N, C, 3): :func:`frame_basis`, computed when not given); they do not depend on the step."""
+    if basis is None:
+        basis = frame_basis(sub, cfg.frame)
+    comp = np.einsum("ncd,nd->nc", basis, np.asarray(displacements, dtype=np.float64))
+    return lifting_forward(comp, sub, cfg.predict, cfg.update)
+
+
+def quantize_levels(coeffs: np.ndarray, sub: Subdivision, cfg: WaveletConfig) -> np.ndarray:
+    """Integer coefficients (N, C) of ``coeffs``: each level's step (:func:`steps`), dead zone."""
+    st = np.repeat(steps(cfg, sub.levels), np.diff((0, *sub.level_sizes)), axis=0)
+    return quantize(coeffs, st, cfg.deadzone)
 
 
 def reconstruct(q: np.ndarray, sub: Subdivision, cfg: WaveletConfig,

@@ -225,16 +225,14 @@ class StepSizer:
     """
 
     def __init__(self, remesher: Any, params: WaveletParams) -> None:
-        from nmc.wavelet import frame_basis, lifting_forward
+        from nmc.wavelet import forward_coefficients
 
         w = params.wavelet
         self.params = params
         rm = remesher.remesh(params.coarse_vertices, params.subdivisions, params.base_coding,
                              params.base_bits, params.targets, w.scheme)
         self._sub = rm.subdivision
-        basis = frame_basis(rm.subdivision, w.frame)
-        comp = np.einsum("ncd,nd->nc", basis, np.asarray(rm.displacements, dtype=np.float64))
-        self.coefficients = lifting_forward(comp, rm.subdivision, w.predict, w.update)
+        self.coefficients = forward_coefficients(rm.displacements, rm.subdivision, w)
         self._head = base_header(rm, remesher, CODEC.kind)
         self._split = int(remesher.split)
         self._base = rm.coded.data
@@ -252,14 +250,12 @@ class StepSizer:
         """File bytes at ``step`` (ConfigError when a coefficient overflows the coder)."""
         from dataclasses import replace
 
-        from nmc.wavelet import encode_coefficients, quantize, steps
+        from nmc.wavelet import encode_coefficients, quantize_levels
 
         self.calls += 1
         w = replace(self.params.wavelet, step=float(step))
-        sub = self._sub
-        st = np.repeat(steps(w, sub.levels), np.diff((0, *sub.level_sizes)), axis=0)
-        q = quantize(self.coefficients, st, w.deadzone)
-        return self._size(w, encode_coefficients(q, sub.level_sizes))
+        q = quantize_levels(self.coefficients, self._sub, w)
+        return self._size(w, encode_coefficients(q, self._sub.level_sizes))
 
 
 #: The codec instance (also in :mod:`nmc.codecs.registry`).

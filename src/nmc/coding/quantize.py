@@ -59,6 +59,7 @@ MAX_NDIM = 8
 #: bound no binary32 sum of the network can overflow, whatever the summation order.
 MAX_WEIGHT = 2.0 ** 32
 
+
 def _check_bits(bits: int) -> int:
     if isinstance(bits, bool) or not isinstance(bits, int | np.integer):
         raise ConfigError(f"bits must be an integer, got {bits!r}")
