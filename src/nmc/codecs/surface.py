@@ -25,7 +25,7 @@ from nmc.bitstream.ids import BaseMeshCoding, CodecKind, SectionId
 from nmc.codecs.base import Codec, ExtraKey, HeaderFields
 from nmc.errors import ConfigError, CorruptFileError, NMCError
 from nmc.mesh.core import Frame, Mesh
-from nmc.subdivide import Subdivision, subdivide
+from nmc.subdivide import Subdivision, level_faces, subdivide
 
 __all__ = [
     "MAX_DECODED_VERTICES",
@@ -192,7 +192,7 @@ class SurfaceCodec(Codec):
                                                         activation_bits)
             if not np.isfinite(pts).all():
                 raise CorruptFileError("the decoded vertices are not finite")
-            faces = sub.faces if level == s else subdivide(v, f, level).faces
+            faces = level_faces(sub)[level]  # the finest faces' corners, level by level
         if fields.seams == 1:
             pts, faces = close_seams(pts, faces)
         frame = Frame(center=np.asarray(h.center, dtype=np.float64), scale=h.scale)
