@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from nmc.basemesh import decode_draco
 from nmc.bitstream.container import Container, Header
 from nmc.bitstream.ids import (
     BaseMeshCoding,
@@ -40,13 +41,13 @@ from nmc.bitstream.ids import (
     SectionId,
 )
 from nmc.codecs.base import Codec, Encoded, ExtraKey, HeaderFields
+from nmc.codecs.surface import decode_base
 from nmc.errors import (
     BudgetError,
     ConfigError,
     CorruptFileError,
     EmptyMeshError,
     GeometryError,
-    NMCError,
 )
 from nmc.mesh.core import Frame, Mesh, bbox_frame
 from nmc.meshcoder import (
@@ -163,18 +164,6 @@ def _draco(points: np.ndarray, faces: np.ndarray, bits: int, rng: float) -> byte
                                 quantization_origin=np.zeros(3, np.float32)))
 
 
-def _draco_decode(data: bytes) -> tuple[int, np.ndarray, np.ndarray]:
-    """(vertex count, faces (F, 3) int64, points (V, 3) float64) of a Draco mesh bitstream."""
-    import DracoPy
-
-    out = DracoPy.decode(bytes(data))
-    faces = getattr(out, "faces", None)
-    if faces is None or len(faces) == 0:
-        raise CorruptFileError("BASE_MESH holds a point cloud, not a triangle mesh")
-    pts = np.asarray(out.points, dtype=np.float64).reshape(-1, 3)
-    return pts.shape[0], np.asarray(faces, dtype=np.int64).reshape(-1, 3), pts
-
-
 @dataclass(frozen=True)
 class _Prepared:
     frame: Frame
@@ -208,8 +197,9 @@ class FullresCoder:
             labelled = _draco(pts, mesh.faces, _LABEL_BITS, _LABEL_RANGE)
         except Exception as e:  # noqa: BLE001 - DracoPy rejects some meshes
             raise GeometryError(f"Draco cannot code this mesh's faces: {e}") from e
-        nv, faces, _ = _draco_decode(conn)
-        nv2, faces2, lab = _draco_decode(labelled)
+        pts1, faces = decode_draco(conn)
+        lab, faces2 = decode_draco(labelled)
+        nv, nv2 = len(pts1), len(lab)
         if nv != nv2 or not np.array_equal(faces, faces2):
             raise GeometryError("Draco's connectivity order depends on the positions here; "
                                 "this mesh cannot be coded at full resolution")
@@ -313,14 +303,10 @@ class FullresCodec(Codec):
         f.check()
         if h.base_mesh_coding != BaseMeshCoding.DRACO:
             raise CorruptFileError("a FULLRES file's BASE_MESH must be Draco-coded")
-        try:
-            nv, faces, _ = _draco_decode(container.section(SectionId.BASE_MESH))
-        except NMCError:
-            raise
-        except Exception as e:  # noqa: BLE001 - third-party decoder on untrusted bytes
-            raise CorruptFileError(f"BASE_MESH does not decode: {e}") from e
-        if nv > MAX_VERTICES or faces.min() < 0 or faces.max() >= nv:
-            raise CorruptFileError("BASE_MESH: impossible vertex count or face index")
+        pts, faces = decode_base(container, h)  # checked: faces, finite points, indices < V
+        nv = len(pts)
+        if nv > MAX_VERTICES:
+            raise CorruptFileError(f"BASE_MESH: {nv} vertices; the format allows {MAX_VERTICES}")
         trav = traverse(faces, nv)
         q = unpack_residuals(trav, container.section(SectionId.GEOMETRY))
         P, _ = code_positions(trav, f.step, f.tangent, q=q,
