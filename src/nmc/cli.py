@@ -467,6 +467,18 @@ def _add_output_format(sp: argparse.ArgumentParser) -> None:
                          "with -o - (standard output)")
 
 
+def _add_mesh_input(sp: argparse.ArgumentParser) -> None:
+    sp.add_argument("mesh", help="input mesh (- reads standard input, with --input-format)")
+
+
+def _add_nmc_input(sp: argparse.ArgumentParser) -> None:
+    sp.add_argument("input", help=".nmc file (- reads standard input)")
+
+
+def _add_json(sp: argparse.ArgumentParser, what: str = "the result") -> None:
+    sp.add_argument("--json", action="store_true", help=f"print {what} as JSON")
+
+
 def _add_force(sp: argparse.ArgumentParser, what: str = "the output") -> None:
     sp.add_argument("--force", action="store_true", help=f"overwrite {what} if it exists")
 
@@ -535,7 +547,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp = add("inspect", cmd_inspect, "report a mesh's counts, defects and topology",
              "example:\n  nmc inspect bunny.obj --json")
     sp.add_argument("mesh", help="mesh file (.obj .ply .off .stl .glb .gltf .drc)")
-    sp.add_argument("--json", action="store_true", help="print JSON instead of text")
+    _add_json(sp, "the report")
 
     sp = add("eval", cmd_eval, "distortion of a reconstruction against the original (d_pm, "
              "d_norm, Hausdorff; original's bounding box scaled to largest side 1)",
@@ -547,14 +559,13 @@ def build_parser() -> argparse.ArgumentParser:
                     help="area-uniform samples per direction (default: 1000000)")
     sp.add_argument("--seed", type=int, default=0, help="sampling seed (default: 0)")
     _add_input_format(sp)
-    sp.add_argument("--json", action="store_true",
-                    help="print {d_pm_x1e4, d_norm_deg, hausdorff_x1e4} as JSON")
+    _add_json(sp, "{d_pm_x1e4, d_norm_deg, hausdorff_x1e4}")
 
     sp = add("baseline", cmd_baseline, "compress with a classical baseline (qsdrc: QSlim + Draco "
              "with a grid search for the lowest d_pm within the budget; draco: Draco alone)",
              "example:\n  nmc baseline qsdrc armadillo.obj --size 85KB -o arm.drc --json")
     sp.add_argument("codec", choices=["qsdrc", "draco"], help="baseline codec")
-    sp.add_argument("mesh", help="input mesh (- reads standard input, with --input-format)")
+    _add_mesh_input(sp)
     sp.add_argument("--size", default=None,
                     help="byte budget, e.g. 85KB (1 KB = 1000 bytes); required for qsdrc "
                          "(default: none)")
@@ -567,7 +578,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--seed", type=int, default=0, help="sampling seed (default: 0)")
     _add_input_format(sp)
     _add_force(sp)
-    sp.add_argument("--json", action="store_true", help="print the result as JSON")
+    _add_json(sp)
 
     sp = add("compress", cmd_compress, "compress a mesh to an .nmc file",
              "examples:\n  nmc compress armadillo.obj -o arm.nmc --size 32KB\n"
@@ -578,12 +589,12 @@ def build_parser() -> argparse.ArgumentParser:
              "and keeps the lowest d_pm x d_norm (each error by its relative change).\n"
              "A --preset always means the neural codec.\n"
              "1 KB = 1000 bytes.")
-    sp.add_argument("mesh", help="input mesh (- reads standard input, with --input-format)")
+    _add_mesh_input(sp)
     sp.add_argument("-o", "--output", required=True, help="output .nmc file (- : standard output)")
     _add_compress_options(sp)
     _add_input_format(sp)
     _add_force(sp)
-    sp.add_argument("--json", action="store_true", help="print the result as JSON")
+    _add_json(sp)
 
     sp = add("compress-batch", cmd_compress_batch, "compress many meshes (a folder, a glob or "
              "files) to OUTDIR/<name>.nmc; resumable, one line per file, a summary at the end",
@@ -602,12 +613,12 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--no-resume", action="store_true",
                     help="recompress files whose output is already done")
     _add_force(sp, "outputs that this batch's manifest does not record")
-    sp.add_argument("--json", action="store_true", help="print the per-file results as JSON")
+    _add_json(sp, "the per-file results")
 
     sp = add("decompress", cmd_decompress, "reconstruct a mesh from an .nmc file",
              "examples:\n  nmc decompress arm.nmc -o arm.ply [--level 1]\n"
              "  nmc decompress - -o - --format ply < arm.nmc > arm.ply")
-    sp.add_argument("input", help=".nmc file (- reads standard input)")
+    _add_nmc_input(sp)
     sp.add_argument("-o", "--output", required=True,
                     help="output mesh (.ply .obj .off .stl .glb .drc; - : standard output, "
                          "with --format)")
@@ -627,14 +638,14 @@ def build_parser() -> argparse.ArgumentParser:
     sp = add("info", cmd_info, "show an .nmc file's header and bytes per section (every "
              "section's checksum is verified; nothing is decoded)",
              "example:\n  nmc info arm.nmc --json")
-    sp.add_argument("input", help=".nmc file (- reads standard input)")
-    sp.add_argument("--json", action="store_true", help="print JSON")
+    _add_nmc_input(sp)
+    _add_json(sp, "the header and sections")
 
     sp = add("remesh", cmd_remesh, "write the SSP ground-truth remesh (subdivided coarse mesh "
              "with every vertex at its SSP image on the original)",
              "example:\n  nmc remesh armadillo.obj --coarse-vertices 2000 --subdivisions 2 "
              "-o gt.ply")
-    sp.add_argument("mesh", help="input mesh (- reads standard input, with --input-format)")
+    _add_mesh_input(sp)
     sp.add_argument("--coarse-vertices", type=int, required=True,
                     help="coarse vertex count, at least 4")
     sp.add_argument("--subdivisions", type=int, required=True,

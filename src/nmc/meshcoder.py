@@ -232,6 +232,7 @@ def _code(order, kind, ra, rb, ro, target, q, encode, h, ht, midpoint, frame, fa
     st = np.empty(3)
     pred = np.empty(3)
     nrm = np.empty(3)
+    fan = np.empty(3)
     for i in range(nv):
         v = order[i]
         for r in range(3):
@@ -255,17 +256,16 @@ def _code(order, kind, ra, rb, ro, target, q, encode, h, ht, midpoint, frame, fa
                 e0 = P[b, 0] - P[a, 0]
                 e1 = P[b, 1] - P[a, 1]
                 e2 = P[b, 2] - P[a, 2]
-                d0 = P[o, 0] - P[a, 0]
-                d1 = P[o, 1] - P[a, 1]
-                d2 = P[o, 2] - P[a, 2]
-                nrm[0] = e1 * d2 - e2 * d1
-                nrm[1] = e2 * d0 - e0 * d2
-                nrm[2] = e0 * d1 - e1 * d0
+                for c in range(3):  # nrm = (b - a) x (o - a)
+                    c1 = (c + 1) % 3
+                    c2 = (c + 2) % 3
+                    nrm[c] = ((P[b, c1] - P[a, c1]) * (P[o, c2] - P[a, c2])
+                              - (P[b, c2] - P[a, c2]) * (P[o, c1] - P[a, c1]))
                 if frame == 2:
                     # the decoded fan of a, then of b (faces without a): sum of face normals
-                    f0 = 0.0
-                    f1 = 0.0
-                    f2 = 0.0
+                    fan[0] = 0.0
+                    fan[1] = 0.0
+                    fan[2] = 0.0
                     for side in range(2):
                         w = a if side == 0 else b
                         for j in range(vf_ptr[w], vf_ptr[w + 1]):
@@ -277,19 +277,15 @@ def _code(order, kind, ra, rb, ro, target, q, encode, h, ht, midpoint, frame, fa
                                 continue
                             if step_of[x] >= i or step_of[y] >= i or step_of[z] >= i:
                                 continue
-                            u0 = P[y, 0] - P[x, 0]
-                            u1 = P[y, 1] - P[x, 1]
-                            u2 = P[y, 2] - P[x, 2]
-                            w0 = P[z, 0] - P[x, 0]
-                            w1 = P[z, 1] - P[x, 1]
-                            w2 = P[z, 2] - P[x, 2]
-                            f0 += u1 * w2 - u2 * w1
-                            f1 += u2 * w0 - u0 * w2
-                            f2 += u0 * w1 - u1 * w0
-                    if (f0 * f0 + f1 * f1) + f2 * f2 > 0.0:
-                        nrm[0] = f0
-                        nrm[1] = f1
-                        nrm[2] = f2
+                            for c in range(3):  # fan += (y - x) x (z - x)
+                                c1 = (c + 1) % 3
+                                c2 = (c + 2) % 3
+                                fan[c] += ((P[y, c1] - P[x, c1]) * (P[z, c2] - P[x, c2])
+                                           - (P[y, c2] - P[x, c2]) * (P[z, c1] - P[x, c1]))
+                    if (fan[0] * fan[0] + fan[1] * fan[1]) + fan[2] * fan[2] > 0.0:
+                        nrm[0] = fan[0]
+                        nrm[1] = fan[1]
+                        nrm[2] = fan[2]
                 nn = (nrm[0] * nrm[0] + nrm[1] * nrm[1]) + nrm[2] * nrm[2]
                 if nn > 0.0:
                     ln = np.sqrt(nn)

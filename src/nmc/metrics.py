@@ -324,15 +324,7 @@ class ReferenceEvaluator:
         )
 
 
-def evaluate(
-    original: Mesh,
-    recon: Mesh,
-    *,
-    samples: int = 1_000_000,
-    seed: int = 0,
-    oriented: bool = True,
-    chunk: int = DEFAULT_CHUNK,
-) -> Metrics:
+def evaluate(original: Mesh, recon: Mesh, **options) -> Metrics:
     """Two-sided d_pm, d_norm and Hausdorff distance of ``recon`` against ``original``.
 
     Parameters
@@ -341,20 +333,15 @@ def evaluate(
         Defines the frame (bounding box of its used vertices scaled to largest side 1).
     recon : Mesh
         Any triangle mesh; vertex count and order are irrelevant.
-    samples : int
-        Area-uniform samples per direction (the paper uses 1,000,000).
-    seed : int
-        Seed of the original's samples; the reconstruction's use ``seed + 1``.
-    oriented : bool
-        ``True``: angles between oriented face normals, in [0°, 180°]. ``False``: the
-        unoriented angle ``arccos|n_a . n_b|`` in [0°, 90°].
-    chunk : int
-        Closest-point queries per AABB call (bounds memory).
+    **options
+        ``samples`` (per direction, area-uniform; the paper uses 1,000,000), ``seed`` (of the
+        original's samples; the reconstruction's use ``seed + 1``), ``oriented`` (``True``:
+        angles between oriented face normals, in [0°, 180°]; ``False``: the unoriented angle
+        ``arccos|n_a . n_b|`` in [0°, 90°]) and ``chunk`` (closest-point queries per AABB call,
+        bounding memory), as :class:`ReferenceEvaluator` takes them.
 
     Returns
     -------
     Metrics
     """
-    return ReferenceEvaluator(
-        original, samples=samples, seed=seed, oriented=oriented, chunk=chunk
-    ).evaluate(recon)
+    return ReferenceEvaluator(original, **options).evaluate(recon)

@@ -33,7 +33,7 @@ from nmc.basemesh import CodedBaseMesh, code_base_mesh
 from nmc.decimate.query import coarse_to_fine, fine_points
 from nmc.decimate.ssp import Decimation, SSPConfig, decimate
 from nmc.errors import ConfigError, GeometryError
-from nmc.mesh.core import Frame, Mesh
+from nmc.mesh.core import Mesh
 from nmc.prepare import Prepared, prepare_input
 from nmc.subdivide import Subdivision, edge_lengths, one_ring, subdivide
 
@@ -245,39 +245,26 @@ class Remesher:
     cost : {"qslim", "midpoint"}
         Decimation cost (:func:`nmc.decimate.decimate`).
     config : SSPConfig, optional
+
+    Attributes
+    ----------
+    prepared : Prepared
+        The validated input; ``mesh`` (its own units), ``frame``, ``unit`` (the manifold input in
+        the unit frame: what is decimated), ``split`` (whether non-manifold edges or vertices
+        were split: the decoder then closes the seams) and ``manifold_info`` are its fields.
     """
 
     def __init__(self, mesh: Mesh | Prepared, progress: bool = False, *, cost: str = "qslim",
                  config: SSPConfig | None = None) -> None:
         self.prepared = prepare_input(mesh)
+        p = self.prepared
+        self.mesh, self.frame, self.unit = p.mesh, p.frame, p.unit
+        self.split, self.manifold_info = p.split, p.manifold_info
         self.progress = progress
         self.cost = cost
         self.config = config
         self._decimations: dict[int, tuple[Any, float]] = {}
         self._remeshes: dict[tuple, Remesh] = {}
-
-    @property
-    def mesh(self) -> Mesh:
-        """The input, in its own units."""
-        return self.prepared.mesh
-
-    @property
-    def frame(self) -> Frame:
-        return self.prepared.frame
-
-    @property
-    def unit(self) -> Mesh:
-        """The manifold input in the unit frame (what is decimated)."""
-        return self.prepared.unit
-
-    @property
-    def split(self) -> bool:
-        """Whether non-manifold edges or vertices were split: the decoder then closes the seams."""
-        return self.prepared.split
-
-    @property
-    def manifold_info(self):
-        return self.prepared.manifold_info
 
     def decimation(self, coarse_vertices: int):
         """``(Decimation, seconds)``: the SSP decimation to ``coarse_vertices`` (cached)."""

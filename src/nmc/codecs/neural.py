@@ -22,15 +22,8 @@ import numpy as np
 
 from nmc.bitstream.container import Container, Header
 from nmc.bitstream.ids import ActivationId, CodecKind, SectionId
+from nmc.codecs import surface
 from nmc.codecs.base import Encoded, ExtraKey
-from nmc.codecs.surface import (
-    SEAMS,
-    RemeshParams,
-    SurfaceCodec,
-    SurfaceFields,
-    base_header,
-    remesh_params,
-)
 from nmc.errors import ConfigError, CorruptFileError
 from nmc.subdivide import Subdivision, edge_lengths, one_ring
 
@@ -58,7 +51,7 @@ DECODE_CHUNK = 1 << 16
 
 
 @dataclass(frozen=True)
-class NeuralParams(RemeshParams):
+class NeuralParams(surface.RemeshParams):
     """One neural-field configuration (paper §4 hyper-parameters plus nmc's coding choices)."""
 
     coarse_vertices: int = 2000
@@ -73,7 +66,7 @@ class NeuralParams(RemeshParams):
 
 
 @dataclass(frozen=True, kw_only=True)
-class NeuralFields(SurfaceFields):
+class NeuralFields(surface.SurfaceFields):
     """The field's normalization (:class:`nmc.field.Normalization`) in the header."""
 
     cx: float
@@ -82,7 +75,7 @@ class NeuralFields(SurfaceFields):
     scale: float
     edge_scale: float
     out_scale: float
-    KEYS = (SEAMS, ExtraKey("cx", "f.cx", float), ExtraKey("cy", "f.cy", float),
+    KEYS = (surface.SEAMS, ExtraKey("cx", "f.cx", float), ExtraKey("cy", "f.cy", float),
             ExtraKey("cz", "f.cz", float), ExtraKey("scale", "f.s", float),
             ExtraKey("edge_scale", "f.e", float), ExtraKey("out_scale", "f.o", float))
 
@@ -172,7 +165,7 @@ def _forward_dynamic_quant(model, gamma, graph, rows, bits: int):
             h.remove()
 
 
-class NeuralCodec(SurfaceCodec):
+class NeuralCodec(surface.SurfaceCodec):
     """Base mesh + subdivision + a quantized neural displacement field."""
 
     kind = CodecKind.NEURAL_FIELD
@@ -212,7 +205,7 @@ class NeuralCodec(SurfaceCodec):
         extra_prune(model, params.extra_density)
         qparams, weights = encode_tensors(quantize_model(model, params.weight_bits))
         header = Header(
-            **base_header(rm, remesher, self.kind),
+            **surface.base_header(rm, remesher, self.kind),
             pe_frequencies=fcfg.frequencies,
             layers=fcfg.hidden_layers,
             width=fcfg.width,
@@ -224,7 +217,7 @@ class NeuralCodec(SurfaceCodec):
         sections = [(SectionId.BASE_MESH, rm.coded.data), (SectionId.QUANT_PARAMS, qparams),
                     (SectionId.WEIGHTS, weights)]
         desc = {
-            **remesh_params(self.name, params, rm),
+            **surface.remesh_params(self.name, params, rm),
             "weight_bits": params.weight_bits,
             "field": asdict(fcfg),
             "train": dict(asdict(tcfg)),

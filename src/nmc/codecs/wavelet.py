@@ -24,15 +24,8 @@ import numpy as np
 
 from nmc.bitstream.container import Container, Header
 from nmc.bitstream.ids import CodecKind, SectionId, WaveletFrameId, WaveletSchemeId
+from nmc.codecs import surface
 from nmc.codecs.base import Encoded, ExtraKey
-from nmc.codecs.surface import (
-    SEAMS,
-    RemeshParams,
-    SurfaceCodec,
-    SurfaceFields,
-    base_header,
-    remesh_params,
-)
 from nmc.errors import ConfigError, CorruptFileError, TruncatedFileError
 from nmc.subdivide import Subdivision
 from nmc.wavelet import WaveletConfig
@@ -41,7 +34,7 @@ __all__ = ["StepSizer", "WaveletCodec", "WaveletFields", "WaveletParams", "encod
 
 
 @dataclass(frozen=True)
-class WaveletParams(RemeshParams):
+class WaveletParams(surface.RemeshParams):
     """One explicit-coder configuration."""
 
     wavelet: WaveletConfig = field(default_factory=WaveletConfig)
@@ -51,7 +44,7 @@ class WaveletParams(RemeshParams):
 
 
 @dataclass(frozen=True, kw_only=True)
-class WaveletFields(SurfaceFields):
+class WaveletFields(surface.SurfaceFields):
     """A :class:`~nmc.wavelet.WaveletConfig` in the header."""
 
     step: float
@@ -62,8 +55,8 @@ class WaveletFields(SurfaceFields):
     update: float
     deadzone: float
     scheme: WaveletSchemeId = WaveletSchemeId.MIDPOINT
-    KEYS = (SEAMS, ExtraKey("step", "w.step", float), ExtraKey("level_factor", "w.lf", float),
-            ExtraKey("tangent_factor", "w.tf", float),
+    KEYS = (surface.SEAMS, ExtraKey("step", "w.step", float),
+            ExtraKey("level_factor", "w.lf", float), ExtraKey("tangent_factor", "w.tf", float),
             ExtraKey("frame", "w.frame", WaveletFrameId, what="wavelet frame"),
             ExtraKey("predict", "w.p", float), ExtraKey("update", "w.u", float),
             ExtraKey("deadzone", "w.dz", float),
@@ -91,7 +84,7 @@ class WaveletFields(SurfaceFields):
                 f"header holds an impossible wavelet configuration: {e}") from e
 
 
-class WaveletCodec(SurfaceCodec):
+class WaveletCodec(surface.SurfaceCodec):
     """Base mesh + subdivision + lifting-wavelet coded displacements."""
 
     numpy_kernels = True
@@ -112,11 +105,11 @@ class WaveletCodec(SurfaceCodec):
         rm = remesher.remesh(params.coarse_vertices, params.subdivisions, params.base_coding,
                              params.base_bits, params.targets, w.scheme)
         stream, _ = encode_displacements(rm.displacements, rm.subdivision, w)
-        header = Header(**base_header(rm, remesher, self.kind),
+        header = Header(**surface.base_header(rm, remesher, self.kind),
                         extra=WaveletFields.of(w, int(remesher.split)).to_extra())
         sections = [(SectionId.BASE_MESH, rm.coded.data), (SectionId.DISPLACEMENTS, stream)]
         desc = {
-            **remesh_params(self.name, params, rm),
+            **surface.remesh_params(self.name, params, rm),
             "wavelet": asdict(w),
             "targets": params.targets,
             "decimate_seconds": rm.decimate_seconds,
@@ -233,7 +226,7 @@ class StepSizer:
                              params.base_bits, params.targets, w.scheme)
         self._sub = rm.subdivision
         self.coefficients = forward_coefficients(rm.displacements, rm.subdivision, w)
-        self._head = base_header(rm, remesher, CODEC.kind)
+        self._head = surface.base_header(rm, remesher, CODEC.kind)
         self._split = int(remesher.split)
         self._base = rm.coded.data
         self.fixed_bytes = self._size(w, b"")

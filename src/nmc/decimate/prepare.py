@@ -27,6 +27,8 @@ from nmc.decimate.qslim import (
     edge_flaps,
 )
 from nmc.errors import EmptyMeshError, MeshError, NonManifoldError
+from nmc.mesh.core import Mesh
+from nmc.mesh.inspect import clean_mesh
 
 log = logging.getLogger(__name__)
 
@@ -64,23 +66,8 @@ def clean_for_decimation(vertices: np.ndarray, faces: np.ndarray):
     referenced[f.ravel()] = True
     if not np.all(np.isfinite(v[referenced])):
         raise MeshError("vertex coordinates contain NaN or infinity; fix the input mesh")
-    ok = (f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 2] != f[:, 0])
-    keep = np.flatnonzero(ok)
-    srt = np.sort(f[keep], axis=1)
-    n = np.int64(len(v))
-    if len(v) < 2**21:  # one int64 key per face: (a n + b) n + c < 2^63
-        _, first = np.unique((srt[:, 0] * n + srt[:, 1]) * n + srt[:, 2], return_index=True)
-    else:
-        _, first = np.unique(srt, axis=0, return_index=True)
-    keep = keep[np.sort(first)]
-    fk = f[keep]
-    used = np.zeros(len(v), dtype=bool)
-    used[fk.ravel()] = True
-    vids = np.flatnonzero(used)
-    remap = np.full(len(v), -1, dtype=np.int64)
-    remap[vids] = np.arange(len(vids))
-    return v[vids].copy(), remap[fk], vids.astype(np.int64), keep.astype(np.int64)
-
+    out, report = clean_mesh(Mesh(v, f), area_rel_tol=None)
+    return out.vertices, out.faces, report.kept_vertices, report.kept_faces
 
 
 def split_nonmanifold_vertices(faces: np.ndarray, n_vertices: int

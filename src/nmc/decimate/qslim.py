@@ -88,26 +88,22 @@ def check_manifold(faces: np.ndarray, n_vertices: int, max_report: int = 5,
     src = np.concatenate([f[:, 0], f[:, 1], f[:, 2]])
     dst = np.concatenate([f[:, 1], f[:, 2], f[:, 0]])
     n = np.int64(n_vertices)
-    key = np.minimum(src, dst) * n + np.maximum(src, dst)
-    uniq, inv, counts = np.unique(key, return_inverse=True, return_counts=True)
-    bad = np.flatnonzero(counts > 2)
-    if len(bad):
-        pairs = [(int(ids[k // n]), int(ids[k % n])) for k in uniq[bad[:max_report]]]
-        raise NonManifoldError(
-            f"the mesh has {len(bad)} non-manifold edges (shared by more than two faces), e.g. "
-            f"input vertex pairs {pairs}; SSP decimation needs an edge-manifold mesh: split those "
-            "edges or remove the extra faces first"
-        )
-    directed = src * n + dst
-    ud, dcounts = np.unique(directed, return_counts=True)
-    dup = np.flatnonzero(dcounts > 1)
-    if len(dup):
-        pairs = [(int(ids[k // n]), int(ids[k % n])) for k in ud[dup[:max_report]]]
-        raise NonManifoldError(
-            f"the mesh has {len(dup)} edges used twice in the same direction (inconsistent "
-            f"orientation or a non-orientable surface), e.g. {pairs}; orient the faces "
-            "consistently first"
-        )
+
+    checks = (
+        (np.minimum(src, dst) * n + np.maximum(src, dst), 2,
+         "non-manifold edges (shared by more than two faces), e.g. input vertex pairs {}; SSP "
+         "decimation needs an edge-manifold mesh: split those edges or remove the extra faces "
+         "first"),
+        (src * n + dst, 1,
+         "edges used twice in the same direction (inconsistent orientation or a non-orientable "
+         "surface), e.g. {}; orient the faces consistently first"),
+    )
+    for keys, most, problem in checks:
+        uniq, counts = np.unique(keys, return_counts=True)
+        bad = uniq[counts > most]
+        if len(bad):
+            pairs = [(int(ids[k // n]), int(ids[k % n])) for k in bad[:max_report]]
+            raise NonManifoldError(f"the mesh has {len(bad)} " + problem.format(pairs))
 
 
 def edge_flaps(faces: np.ndarray, n_vertices: int):

@@ -186,7 +186,7 @@ def _degenerate_masks(vertices, faces, area_rel_tol):
     """(repeated-index mask, zero-area mask), each (F,) bool."""
     a, b, c = faces[:, 0], faces[:, 1], faces[:, 2]
     rep = (a == b) | (b == c) | (a == c)
-    bb = _bbox_diag(vertices, faces)
+    bb = None if area_rel_tol is None else _bbox_diag(vertices, faces)
     if bb is None or len(faces) == 0:
         return rep, np.zeros(len(faces), dtype=bool)
     d2 = float(np.sum((bb[1] - bb[0]) ** 2))
@@ -342,6 +342,13 @@ def inspect_mesh(mesh: Mesh, *, area_rel_tol: float = DEGENERATE_AREA_REL_TOL) -
 # ---------------------------------------------------------------------------------------------
 
 
+def size_change(before: Mesh, after: Mesh) -> dict[str, int]:
+    """``n_vertices_in``, ``n_faces_in``, ``n_vertices_out``, ``n_faces_out``: the counts that
+    every repair report starts with."""
+    return {"n_vertices_in": before.n_vertices, "n_faces_in": before.n_faces,
+            "n_vertices_out": after.n_vertices, "n_faces_out": after.n_faces}
+
+
 def clean_mesh(
     mesh: Mesh,
     *,
@@ -349,7 +356,7 @@ def clean_mesh(
     remove_degenerate: bool = True,
     remove_duplicate_faces: bool = True,
     merge_duplicate_vertices: bool = False,
-    area_rel_tol: float = DEGENERATE_AREA_REL_TOL,
+    area_rel_tol: float | None = DEGENERATE_AREA_REL_TOL,
 ) -> tuple[Mesh, CleanReport]:
     """Remove what :func:`inspect_mesh` flags as removable, keeping the order of the rest.
 
@@ -363,8 +370,9 @@ def clean_mesh(
     mesh : Mesh
     remove_unreferenced, remove_degenerate, remove_duplicate_faces, merge_duplicate_vertices : bool
         Enable each step.
-    area_rel_tol : float
-        Zero-area tolerance (see the module docstring).
+    area_rel_tol : float or None
+        Zero-area tolerance (see the module docstring); ``None``: only faces with a repeated
+        vertex index are degenerate.
 
     Returns
     -------
@@ -415,10 +423,7 @@ def clean_mesh(
 
     out = Mesh(V[kept_vertices], new_index[Fm[kept_faces]])
     report = CleanReport(
-        n_vertices_in=nv,
-        n_faces_in=nf,
-        n_vertices_out=out.n_vertices,
-        n_faces_out=out.n_faces,
+        **size_change(mesh, out),
         n_merged_vertices=n_merged,
         n_removed_unreferenced=n_unref,
         n_removed_degenerate=n_degen,

@@ -35,7 +35,7 @@ import numpy as np
 
 from nmc.errors import ConfigError
 from nmc.mesh.core import Mesh
-from nmc.mesh.inspect import DEGENERATE_AREA_REL_TOL, clean_mesh
+from nmc.mesh.inspect import DEGENERATE_AREA_REL_TOL, clean_mesh, size_change
 from nmc.mesh.manifold import ManifoldConfig, ManifoldInfo, make_manifold
 
 __all__ = ["RepairConfig", "RepairReport", "repair"]
@@ -162,10 +162,7 @@ def repair(mesh: Mesh, config: RepairConfig | None = None) -> tuple[Mesh, Repair
     used = np.zeros(work.n_vertices, dtype=bool)
     used[work.faces[sm.face_source].ravel()] = True
     report = RepairReport(
-        n_vertices_in=nv_in,
-        n_faces_in=nf_in,
-        n_vertices_out=out.n_vertices,
-        n_faces_out=out.n_faces,
+        **size_change(mesh, out),
         n_merged_vertices=n_merged,
         n_removed_zero_area=n_zero,
         n_removed_unreferenced=int(work.n_vertices - np.count_nonzero(used)),
