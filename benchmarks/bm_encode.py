@@ -27,6 +27,8 @@ one ``compress`` per budget (wall time of the child processes).
 Usage::
 
     python benchmarks/bm_encode.py --meshes armadillo --budgets 8,16,32 --today-src ../main/src
+    python benchmarks/bm_encode.py --meshes stanford_dragon --variants default,today \\
+        --today-src ../release/src --max-faces none      # the searches alone, no face cap
     python benchmarks/bm_encode.py --meshes armadillo --budgets 16 --levers
     python benchmarks/bm_encode.py --meshes armadillo,igea --budgets 16 --variants fast,default
 
@@ -92,6 +94,8 @@ def measure(mesh: str, budget: int, variant: str, args, workdir: Path) -> Run:
             env["PYTHONPATH"] = str(Path(args.today_src).resolve())
         else:
             cmd += ["--effort", variant]
+            if args.max_faces != "default":
+                cmd += ["--max-faces", args.max_faces]
         codec = "nmc"
     load = os.getloadavg()[0]
     rc, wall, peak, text = run_child(cmd, env)
@@ -108,6 +112,9 @@ def measure(mesh: str, budget: int, variant: str, args, workdir: Path) -> Run:
                    variant=variant, config=config, error=f"eval: {ev.stderr.strip()[-300:]}")
     m = json.loads(ev.stdout)
     metrics = {k: m[k] for k in ("d_pm_x1e4", "d_norm_deg", "hausdorff_x1e4")}
+    if variant != "qsdrc":
+        config["max_faces"] = "none (the release had no cap)" if variant == "today" \
+            else args.max_faces
     return Run(mesh, codec, budget, bytes=out.stat().st_size, metrics=metrics, timings=timings,
                decoded_faces=info.get("decoded_faces", info.get("faces")), config=config,
                variant=variant)
@@ -241,6 +248,10 @@ def main(argv: list[str] | None = None) -> int:
                     help="src/ of a checkout of the release before --effort (adds 'today')")
     ap.add_argument("--samples", type=int, default=1_000_000,
                     help="metric samples per direction of nmc eval (default: 1000000)")
+    ap.add_argument("--max-faces", default="default",
+                    help="decoded-face cap of the effort variants: 'default' (the encoder's, 2x "
+                         "the input's faces), 'none' (the release before --effort had no cap: "
+                         "compare searches without it) or N")
     ap.add_argument("--out", type=Path, default=OUT)
     ap.add_argument("--levers", action="store_true",
                     help="measure the levers one by one instead (first mesh, first budget)")

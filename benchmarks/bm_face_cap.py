@@ -11,11 +11,13 @@ or more.
 Usage::
 
     python benchmarks/bm_face_cap.py                       # armadillo at 8, 16, 32 KB
-    python benchmarks/bm_face_cap.py --mesh stanford-bunny --budgets 8,16
+    python benchmarks/bm_face_cap.py --meshes lucy,horse,igea,nefertiti,stanford_dragon
+    python benchmarks/bm_face_cap.py --meshes stanford-bunny --budgets 8,16
 
-Writes ``benchmarks/results/face_cap.json`` (:mod:`results_schema`: one run per budget and
-variant, ``variant`` ``"cap"`` or ``"no cap"``) and prints a Markdown table. Each encode takes
-1-3 minutes on a busy 2-core machine.
+Writes ``benchmarks/results/face_cap.json`` (:mod:`results_schema`: one run per mesh, budget and
+variant, ``variant`` ``"cap"`` or ``"no cap"``; runs are upserted, so runs of other meshes stay;
+``meta.meshes`` has each mesh's counts and BD-rates) and prints a Markdown table per mesh. Each
+encode takes 10-100 s on a 2-core machine (the 871k-face dragon the most).
 """
 
 from __future__ import annotations
@@ -55,8 +57,9 @@ def table(runs) -> str:
     return "\n".join(lines)
 
 
-def changes(runs) -> tuple[list[str], float | None]:
-    """Per-budget relative changes (cap against no cap) and the d_pm BD-rate (None: < 3)."""
+def changes(runs) -> tuple[list[str], dict[str, float | None]]:
+    """Per-budget relative changes (cap against no cap) and the BD-rates of the cap on d_pm and
+    d_norm (None: fewer than three budgets, or curves that do not overlap)."""
     from report import bd_rate
 
     by = {(r.budget, r.variant): r for r in runs}
@@ -67,25 +70,43 @@ def changes(runs) -> tuple[list[str], float | None]:
         lines.append(f"{b // 1000} KB: d_pm {100 * (c.d_pm / n.d_pm - 1):+.1f} %, d_norm "
                      f"{100 * (c.d_norm / n.d_norm - 1):+.1f} %, faces {n.decoded_faces:,} -> "
                      f"{c.decoded_faces:,}")
-    if len(budgets) < 3:
-        return lines, None
-    cap = [by[(b, "cap")] for b in budgets]
-    free = [by[(b, "no cap")] for b in budgets]
-    bd = bd_rate([r.bytes for r in cap], [r.d_pm for r in cap],
-                 [r.bytes for r in free], [r.d_pm for r in free])
+    bd: dict[str, float | None] = {"d_pm": None, "d_norm": None}
+    if len(budgets) >= 3:
+        cap = [by[(b, "cap")] for b in budgets]
+        free = [by[(b, "no cap")] for b in budgets]
+        for metric in bd:
+            bd[metric] = bd_rate([r.bytes for r in cap], [getattr(r, metric) for r in cap],
+                                 [r.bytes for r in free], [getattr(r, metric) for r in free])
     return lines, bd
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--mesh", default="armadillo", help="name in ../shared/meshes (.obj/.ply)")
+    ap.add_argument("--meshes", "--mesh", default="armadillo",
+                    help="comma-separated names in ../shared/meshes (default: armadillo)")
     ap.add_argument("--budgets", default="8,16,32", help="comma-separated budgets in KB")
     ap.add_argument("--samples", type=int, default=200_000,
                     help="metric samples per direction (default: 200000)")
     ap.add_argument("--out", default=str(OUT))
     args = ap.parse_args()
     sys.path[:0] = [str(REPO / "src"), str(HERE)]
-    from results_schema import ResultsFile, Run
+    from bm_decode import mesh_path
+    from results_schema import ResultsFile
+
+    out = Path(args.out)
+    doc = ResultsFile.load(out) if out.exists() else ResultsFile("face_cap")
+    if "mesh" in doc.meta:  # the one-mesh layout of earlier runs
+        name = doc.meta.pop("mesh")
+        doc.meta["meshes"] = {name: {k: doc.meta.pop(k) for k in ("vertices", "faces")
+                                     if k in doc.meta}}
+    doc.meta.update(samples=args.samples, cpus=os.cpu_count())
+    for name in [m for m in args.meshes.split(",") if m]:
+        measure_mesh(name, mesh_path(name), args, doc, out)
+
+
+def measure_mesh(name: str, path: Path, args, doc, out: Path) -> None:
+    """Compress ``name`` with and without the cap at every budget; upsert the runs into ``doc``."""
+    from results_schema import Run
 
     from nmc.codecs.draco import qsdrc_search
     from nmc.mesh.io import load_mesh
@@ -93,13 +114,10 @@ def main() -> None:
     from nmc.rate import CompressConfig, compress
     from nmc.remesh import Remesher
 
-    path = next((SHARED / f"{args.mesh}{e}" for e in (".obj", ".ply", ".drc")
-                 if (SHARED / f"{args.mesh}{e}").exists()), None)
-    if path is None:
-        raise SystemExit(f"no mesh called {args.mesh!r} in {SHARED}")
     mesh = load_mesh(path)
+    info = doc.meta.setdefault("meshes", {}).setdefault(name, {})
+    info.update(vertices=mesh.n_vertices, faces=mesh.n_faces)
     remesher, search = Remesher(mesh), qsdrc_search(mesh)
-    runs = []
     for kb in [int(b) for b in args.budgets.split(",") if b]:
         for variant, cap in VARIANTS.items():
             t0 = time.perf_counter()
@@ -107,23 +125,24 @@ def main() -> None:
                            remesher=remesher, qsdrc=search)
             encode_s = time.perf_counter() - t0
             m = evaluate(mesh, enc.mesh, samples=args.samples, seed=0)
-            run = Run(args.mesh, "nmc", budget=kb * 1000, bytes=enc.n_bytes,
+            run = Run(name, "nmc", budget=kb * 1000, bytes=enc.n_bytes,
                       metrics=m.to_json_dict(),
                       timings={"encode_s": encode_s, "load": os.getloadavg()[0]},
                       decoded_faces=enc.mesh.n_faces, config=chosen(enc), variant=variant)
-            runs.append(run)
-            print(f"{kb} KB {variant}: {enc.n_bytes} bytes, {enc.mesh.n_faces} faces, d_pm "
-                  f"{run.d_pm:.3f}, d_norm {run.d_norm:.3f} ({encode_s:.0f} s)", flush=True)
-            ResultsFile("face_cap", runs, {
-                "mesh": args.mesh, "vertices": mesh.n_vertices, "faces": mesh.n_faces,
-                "samples": args.samples, "cpus": os.cpu_count()}).save(Path(args.out))
+            doc.upsert(run)
+            print(f"{name} {kb} KB {variant}: {enc.n_bytes} bytes, {enc.mesh.n_faces} faces, "
+                  f"d_pm {run.d_pm:.3f}, d_norm {run.d_norm:.3f} ({encode_s:.0f} s)", flush=True)
+            doc.save(out)
+    runs = sorted((r for r in doc.runs if r.mesh == name), key=lambda r: (r.budget, r.variant))
     print(table(runs))
     lines, bd = changes(runs)
+    info["bd_rate_cap_percent"] = bd
+    info["cap_faces"] = 2 * mesh.n_faces
+    doc.save(out)
     print("\n".join(lines))
-    if bd is not None:
-        print(f"BD-rate (d_pm) of the cap against no cap: {bd:+.1f} %")
-    elif len({r.budget for r in runs}) >= 3:
-        print("BD-rate (d_pm): the two curves' d_pm ranges do not overlap enough")
+    for metric, v in bd.items():
+        print(f"BD-rate ({metric}) of the cap against no cap: "
+              + ("the curves do not overlap enough" if v is None else f"{v:+.1f} %"))
 
 
 if __name__ == "__main__":

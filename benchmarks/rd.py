@@ -19,7 +19,7 @@ Usage::
     python benchmarks/rd.py                       # default meshes x 8,16,32,85,130 KB
     python benchmarks/rd.py --quick               # armadillo at 8 and 16 KB (<= 20 min)
     python benchmarks/rd.py --meshes armadillo,igea --budgets 8,16 --codecs nmc,qsdrc
-    python benchmarks/rd.py --max-faces default   # with the encoder's default decoded-face cap
+    python benchmarks/rd.py --max-faces none      # without the encoder's decoded-face cap
     python benchmarks/report.py                   # tables, BD-rate, plots, README section
 """
 
@@ -144,9 +144,9 @@ def main(argv=None) -> int:
     ap.add_argument("--samples", type=int, default=1_000_000)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--quick", action="store_true", help="armadillo at 8 and 16 KB")
-    ap.add_argument("--max-faces", default="none",
-                    help="decoded-face cap of nmc's search: 'none' (default; the stored tables "
-                         "were measured without it), 'default' (2x the input's faces) or N")
+    ap.add_argument("--max-faces", default="default",
+                    help="decoded-face cap of nmc's search: 'default' (the encoder's: 2x the "
+                         "input's faces; the stored tables use it), 'none' or N")
     ap.add_argument("--results", default=None,
                     help="results folder (default: benchmarks/results/rd)")
     ap.add_argument("--child", nargs=3, metavar=("MESH", "CODEC", "BUDGETS"),
@@ -207,6 +207,8 @@ def main(argv=None) -> int:
                 rec = Run.from_dict(msg["run"])
                 kb = rec.budget // 1000
                 doc.meta.update(msg["mesh"])
+                if codec != "qsdrc":
+                    doc.meta["max_faces"] = args.max_faces
                 doc.upsert(rec)
                 doc.runs.sort(key=lambda r: r.budget)
                 doc.save(path)

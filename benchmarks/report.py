@@ -629,14 +629,64 @@ def _weight_bits_table(doc: ResultsFile) -> str:
     return "\n".join(lines)
 
 
+#: The FULLRES benchmark's result file (``benchmarks/bm_fullres.py``), beside ``ablation/``.
+FULLRES_RD_FILE = Path("fullres") / "rd.json"
+
+_FULLRES_LEVERS = {"frame-fan": ("frame", "fan frame (normal of the decoded fan)"),
+                   "frame-xyz": ("frame", "xyz residuals, one step (no frame)"),
+                   "midpoint": ("predictor", "midpoint of the gate edge, not parallelogram"),
+                   "t1": ("tangent step", "t = 1 (the same step along the surface)")}
+
+
+def _fullres_lever_table(doc: ResultsFile) -> str:
+    """FULLRES's lever rows at the budget they were run at, against the configuration kept.
+
+    The reference of each mesh is the file ``bm_fullres.py`` codes with the kept levers (gate
+    frame, parallelogram, the t it chose) at that budget.
+    """
+    abl = [r for r in doc.runs if r.lever == "ablation"]
+    if not abl:
+        return ""
+    cols = sorted({(r.mesh, int(r.budget)) for r in abl})
+    ref = {(r.mesh, int(r.budget)): r for r in doc.runs
+           if r.lever is None and r.codec == "nmc-fullres"}
+    head = ["lever", "variant", *[f"{m} @ {_kb(b)}" for m, b in cols], "mean Δ d_pm / d_norm"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+
+    def row(lever: str, variant: str, runs: dict, with_delta: bool) -> str:
+        out, dp, dn = [lever, variant], [], []
+        for c in cols:
+            r, base = runs.get(c), ref.get(c)
+            if r is None or r.d_pm is None:
+                out.append("")
+                continue
+            txt = f"{r.d_pm:.4f} / {r.d_norm:.3f}°"
+            if with_delta and base is not None:
+                dp.append(100 * (r.d_pm / base.d_pm - 1))
+                dn.append(100 * (r.d_norm / base.d_norm - 1))
+                txt += f" ({dp[-1]:+.1f} % / {dn[-1]:+.1f} %)"
+            out.append(txt)
+        out.append(f"{sum(dp) / len(dp):+.1f} % / {sum(dn) / len(dn):+.1f} %" if dp else "")
+        return "| " + " | ".join(out) + " |"
+
+    lines.append(row("reference", "FULLRES as kept (gate frame, parallelogram, chosen t)", ref,
+                     False))
+    for variant, (lever, what) in _FULLRES_LEVERS.items():
+        runs = {(r.mesh, int(r.budget)): r for r in abl if r.variant == variant}
+        if runs:
+            lines.append(row(lever, what, runs, True))
+    return "\n".join(lines)
+
+
 def ablation_section(folder: Path) -> str:
     """The "Ablations" section from the files in ``folder``.
 
     Reads ``levers.json`` (``benchmarks/bm_ablation.py``), ``neural_levers.json`` (its
     reference = the row whose variant starts with "baseline"),
     ``wavelet_<mesh>_<budget>KB.json`` (``benchmarks/bm_wavelet_ablation.py``),
-    ``subdivision.json`` (``benchmarks/bm_subdivision.py``) and ``weight_bits_armadillo.json``
-    (``benchmarks/bm_weight_bits.py``), all through ``benchmarks/results_schema.py``; missing or
+    ``subdivision.json`` (``benchmarks/bm_subdivision.py``), ``weight_bits_armadillo.json``
+    (``benchmarks/bm_weight_bits.py``) and ``../fullres/rd.json`` (``benchmarks/bm_fullres.py``'s
+    lever rows), all through ``benchmarks/results_schema.py``; missing or
     unreadable files are left out, and with none
     of them the section is empty (``""``).
     """
@@ -710,6 +760,21 @@ def ablation_section(folder: Path) -> str:
             "adds.",
             "",
             _weight_bits_table(wb),
+            "",
+        ]
+    fr = _read_results(folder.parent / FULLRES_RD_FILE)
+    table = _fullres_lever_table(fr) if fr else ""
+    if table:
+        parts += [
+            "Full-resolution codec (FULLRES) levers (`benchmarks/bm_fullres.py`, "
+            f"`{_rel(folder.parent / FULLRES_RD_FILE, REPO)}`, {fr.meta.get('samples', 0):,} "
+            "samples per direction): one lever changed at a time, the step refitted to the same "
+            "budget. Cells: d_pm ×1e4 / d_norm °, in parentheses the changes against the kept "
+            "configuration. The fan frame is 1 % lower in d_pm on average and equal in d_norm "
+            "(nefertiti -6 %, lucy +2 %): not a clear win, and its coder walks every decoded "
+            "fan, so the gate frame was kept.",
+            "",
+            table,
             "",
         ]
     if not parts:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from conftest import icosphere
 
-from nmc.decimate import SSPConfig, clean_for_decimation, decimate
+from nmc.decimate import SSPConfig, clean_for_decimation, decimate, decimate_ladder
 from nmc.decimate import qslim as Q
 from nmc.errors import ConfigError, NonManifoldError
 
@@ -289,3 +289,28 @@ def test_non_manifold_error_names_input_vertices():
     bad = np.vstack([f + 1, [[e[0], e[1], len(v) + 1]]])
     with pytest.raises(NonManifoldError, match=rf"\({min(e)}, {max(e)}\)"):
         decimate(v2, bad, target_vertices=10)
+
+
+@pytest.mark.parametrize("make", [lambda: torus(40, 20), lambda: grid(14, hole=True)])
+def test_ladder_equals_one_run_per_count(make):
+    """One greedy run paused at each count leaves what a separate run to that count leaves."""
+    v, f = make()
+    counts = [len(v) // 2, len(v) // 4, 30]
+    ladder = decimate_ladder(v, f, counts)
+    assert sorted(ladder) == sorted(counts)
+    for n in counts:
+        alone = decimate(v, f, target_vertices=n)
+        got = ladder[n]
+        assert len(got.vertices) <= n and got.reached == alone.reached
+        for name, want in vars(alone).items():
+            if isinstance(want, np.ndarray):
+                assert np.array_equal(getattr(got, name), want), (n, name)
+        assert got.rejections == alone.rejections
+
+
+def test_ladder_needs_a_count():
+    v, f = torus()
+    with pytest.raises(ConfigError, match="at least one"):
+        decimate_ladder(v, f, [])
+    with pytest.raises(ConfigError, match="at least 4"):
+        decimate_ladder(v, f, [100, 3])

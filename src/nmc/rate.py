@@ -468,13 +468,8 @@ def _search_wavelet(remesher: Remesher, budget: int, cfg: CompressConfig,
                 params_of[table.add(enc)[2]] = p
             return
 
-    m = remesher.mesh
-    pairs = _wavelet_candidates(m.n_vertices, budget, m.n_faces, cap)
-    if plan.top_k is not None:
-        ratio = m.n_faces / max(1, m.n_vertices)
-        pairs = rank_candidates(pairs, budget, m.n_faces,
-                                lambda v, s: expected_faces(v, s, ratio),
-                                BASE_BYTES_PER_VERTEX)[:plan.top_k]
+    pairs = _wavelet_pairs(remesher.mesh, budget, cap, plan)
+    remesher.prefetch(v for v, _ in pairs)  # one decimation run for every coarse size
     total = len(pairs) + int(plan.midpoint)
     with stage(f"wavelet {_kb(budget)}", total, disable=not cfg.progress) as bar:
         for v, s in pairs:
@@ -490,6 +485,19 @@ def _search_wavelet(remesher: Remesher, budget: int, cfg: CompressConfig,
             bar.step(f"V={best.coarse_vertices} s={best.subdivisions} midpoint")
             attempt(replace(best, wavelet=WaveletConfig(scheme="midpoint")))
     return errors
+
+
+def _wavelet_pairs(m: Mesh, budget: int, cap: int | None, plan: EffortPlan
+                   ) -> list[tuple[int, int]]:
+    """The (V, s) pairs the wavelet search codes for ``m`` at ``budget``: every candidate of
+    :func:`_wavelet_candidates`, or the plan's ``top_k`` the RD model ranks first."""
+    pairs = _wavelet_candidates(m.n_vertices, budget, m.n_faces, cap)
+    if plan.top_k is not None:
+        ratio = m.n_faces / max(1, m.n_vertices)
+        pairs = rank_candidates(pairs, budget, m.n_faces,
+                                lambda v, s: expected_faces(v, s, ratio),
+                                BASE_BYTES_PER_VERTEX)[:plan.top_k]
+    return pairs
 
 
 def _kb(n: int) -> str:
@@ -763,9 +771,10 @@ _QSDRC_WHY = "the budget from which QS-DRC can win (nmc.effort.QSDRC_MIN_BYTES_P
 def compress_sizes(mesh: Mesh, cfg: CompressConfig, sizes: list[int]) -> list[Encoded]:
     """``compress`` at every budget of ``sizes`` (``cfg.size`` ignored), sharing the work.
 
-    One :class:`~nmc.remesh.Remesher` (input preparation and every decimation, cached by coarse
-    size), one search metric (the input's samples and distance tree) and one QS-DRC search (its
-    decimations and Draco sizes) serve every budget. Returns one :class:`Encoded` per budget, in
+    One :class:`~nmc.remesh.Remesher` (input preparation, and the decimations to every coarse
+    size any budget's candidates use, made in one run of the greedy loop), one search metric
+    (the input's samples and distance tree) and one QS-DRC search (its decimations and Draco
+    sizes) serve every budget. Returns one :class:`Encoded` per budget, in
     the order given; a budget nothing fits raises as :func:`compress` does.
     """
     if not sizes:
@@ -778,6 +787,11 @@ def compress_sizes(mesh: Mesh, cfg: CompressConfig, sizes: list[int]) -> list[En
 
         search = qsdrc_search(remesher.mesh, seed=cfg.seed, search_samples=cfg.search_samples,
                               progress=cfg.progress)
+    if cfg.codec == "wavelet" or (cfg.codec == "auto" and cfg.preset is None):
+        # every budget's coarse sizes in one decimation run
+        plan, cap = plan_for(cfg.effort), cfg.face_cap(remesher.mesh.n_faces)
+        remesher.prefetch(v for size in sizes
+                          for v, _ in _wavelet_pairs(remesher.mesh, int(size), cap, plan))
     out = []
     for size in sizes:
         out.append(compress(mesh, replace(cfg, size=int(size)), remesher=remesher,

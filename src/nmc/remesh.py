@@ -31,7 +31,7 @@ import numpy as np
 
 from nmc.basemesh import CodedBaseMesh, code_base_mesh
 from nmc.decimate.query import coarse_to_fine, fine_points
-from nmc.decimate.ssp import Decimation, SSPConfig, decimate
+from nmc.decimate.ssp import Decimation, SSPConfig, decimate, decimate_ladder
 from nmc.errors import ConfigError, GeometryError
 from nmc.mesh.core import Mesh
 from nmc.prepare import Prepared, prepare_input
@@ -75,7 +75,8 @@ class Remesh:
     coarse_vertices, subdivisions : int
         The configuration (requested coarse size, s).
     decimate_seconds : float
-        Time of the SSP decimation this remesh was built from (0 when not measured).
+        Seconds of the SSP decimation run this remesh was built from (one run may make several
+        coarse sizes, :meth:`Remesher.prefetch`; 0 when not measured).
     """
 
     coarse: Mesh
@@ -234,7 +235,8 @@ class Remesher:
 
     The input goes through :func:`nmc.prepare.prepare_input` once. Decimation is the expensive
     step; it is run once per coarse vertex count and shared by every subdivision level and
-    base-mesh quantization tried on it.
+    base-mesh quantization tried on it, and :meth:`prefetch` makes several counts in one run of
+    the greedy loop (each larger count is a state the run to the smallest passes through).
 
     Parameters
     ----------
@@ -268,12 +270,22 @@ class Remesher:
 
     def decimation(self, coarse_vertices: int):
         """``(Decimation, seconds)``: the SSP decimation to ``coarse_vertices`` (cached)."""
-        if coarse_vertices not in self._decimations:
-            t0 = time.perf_counter()
-            dec = decimate(self.unit.vertices, self.unit.faces, target_vertices=coarse_vertices,
-                           cost=self.cost, config=self.config, progress=self.progress)
-            self._decimations[coarse_vertices] = (dec, time.perf_counter() - t0)
+        self.prefetch([coarse_vertices])
         return self._decimations[coarse_vertices]
+
+    def prefetch(self, counts) -> None:
+        """Decimate to every coarse vertex count in ``counts`` not cached yet, in one run of the
+        greedy loop (:func:`nmc.decimate.decimate_ladder`); each is cached with the run's
+        seconds."""
+        todo = sorted({int(c) for c in counts} - set(self._decimations))
+        if not todo:
+            return
+        t0 = time.perf_counter()
+        decs = decimate_ladder(self.unit.vertices, self.unit.faces, todo, cost=self.cost,
+                               config=self.config, progress=self.progress)
+        seconds = time.perf_counter() - t0
+        for n, dec in decs.items():
+            self._decimations[n] = (dec, seconds)
 
     def clear_remeshes(self) -> None:
         """Forget the cached remeshes (large: subdivisions and targets); decimations stay."""

@@ -4,6 +4,7 @@ Public API::
 
     decimate(vertices, faces, *, target_vertices=None, target_faces=None, cost="qslim",
              config=SSPConfig(), progress=False, callback=None) -> Decimation
+    decimate_ladder(vertices, faces, counts, ...) -> {count: Decimation}   one run, every count
     coarse_to_fine(dec, coarse_face, barycentric) -> MappedPoints
     fine_to_coarse(dec, fine_face, barycentric) -> MappedPoints
     record_uv_areas(dec) -> (pre, post)       signed UV areas of every record's faces
@@ -23,6 +24,7 @@ from nmc.decimate.ssp import (
     SSPConfig,
     clean_for_decimation,
     decimate,
+    decimate_ladder,
     record_uv_areas,
     split_nonmanifold_vertices,
     warmup,
@@ -37,6 +39,7 @@ __all__ = [
     "coarse_points",
     "coarse_to_fine",
     "decimate",
+    "decimate_ladder",
     "fine_points",
     "fine_to_coarse",
     "record_uv_areas",

@@ -613,8 +613,15 @@ def _record_buffers(n_records: int, do_ssp: bool) -> RecordBuffers:
 
 def run_collapses(x: np.ndarray, conn, n_faces: int, q: np.ndarray, settings: LoopSettings, *,
                   progress: bool = False, callback=None, t0: float | None = None,
-                  quiet: bool = False) -> LoopResult:
+                  quiet: bool = False, stops: tuple[int, ...] = (),
+                  on_stop=None) -> LoopResult:
     """Run the greedy loop to its target on a closed working mesh.
+
+    The loop is deterministic and its target only decides when it ends, so pausing it at a
+    larger vertex count and going on leaves exactly what a run to that count leaves: with
+    ``stops`` (vertex counts above ``settings.target_vertices``; vertex targets only),
+    ``on_stop(count, LoopResult)`` receives that state at each count, largest first, and the
+    loop then goes on to the next one.
 
     Parameters
     ----------
@@ -635,6 +642,9 @@ def run_collapses(x: np.ndarray, conn, n_faces: int, q: np.ndarray, settings: Lo
         ``time.perf_counter()`` at the start of the caller's setup, for ``timings["setup_s"]``.
     quiet : bool
         Do not log a warning when the loop stalls before its target.
+    stops : tuple of int
+        Vertex counts at which ``on_stop`` sees the loop's state (faces and positions copied).
+    on_stop : callable, optional
     """
     global _COMPILED
     t0 = time.perf_counter() if t0 is None else t0
@@ -669,24 +679,34 @@ def run_collapses(x: np.ndarray, conn, n_faces: int, q: np.ndarray, settings: Lo
     t_loop = 0.0
     t_compile = 0.0
     first = True
-    while st["status"] == STATUS_RUNNING:
-        if do_ssp:
-            rec = _reserve(rec, state, chunk, settings.max_patch)
-        before = int(st["vertices_left"])
-        ts = time.perf_counter()
-        cold = first and not _COMPILED
-        _run(mesh, queue, state, rej, rec, settings, 1 if cold else chunk)
-        dt = time.perf_counter() - ts
-        if cold:
-            t_compile = dt
-        else:
-            t_loop += dt
-        first = False
-        _COMPILED = True
-        if bar is not None:
-            bar.update(before - int(st["vertices_left"]))
-        if callback is not None:
-            callback(nv - int(st["vertices_left"]), expected)
+    if stops and (tv < 0 or tf >= 0 or min(stops) <= tv):
+        raise ValueError("stops need a vertex target below every stop")
+    for stop in [*sorted(set(stops), reverse=True), None]:
+        leg = settings if stop is None else settings._replace(target_vertices=stop)
+        if st["status"] == STATUS_REACHED:  # a stop was reached: go on to this leg's target
+            st["status"] = STATUS_RUNNING
+        while st["status"] == STATUS_RUNNING:
+            if do_ssp:
+                rec = _reserve(rec, state, chunk, settings.max_patch)
+            before = int(st["vertices_left"])
+            ts = time.perf_counter()
+            cold = first and not _COMPILED
+            _run(mesh, queue, state, rej, rec, leg, 1 if cold else chunk)
+            dt = time.perf_counter() - ts
+            if cold:
+                t_compile = dt
+            else:
+                t_loop += dt
+            first = False
+            _COMPILED = True
+            if bar is not None:
+                bar.update(before - int(st["vertices_left"]))
+            if callback is not None:
+                callback(nv - int(st["vertices_left"]), expected)
+        if stop is not None:
+            on_stop(stop, _result(rec, st, rej.copy(), mesh.faces.copy(), mesh.x.copy(),
+                                  {"setup_s": t_setup + t_init, "compile_s": t_compile,
+                                   "loop_s": t_loop, "attempts": int(st["attempts"])}))
     if bar is not None:
         bar.close()
     if st["status"] == STATUS_STALLED and not quiet:
@@ -697,6 +717,12 @@ def run_collapses(x: np.ndarray, conn, n_faces: int, q: np.ndarray, settings: Lo
         )
     timings = {"setup_s": t_setup + t_init, "compile_s": t_compile, "loop_s": t_loop,
                "attempts": int(st["attempts"])}
+    return _result(rec, st, rej, mesh.faces, mesh.x, timings)
+
+
+def _result(rec, st, rej, faces, x, timings) -> LoopResult:
+    """The loop's state as a :class:`LoopResult` (records written so far stay unchanged: later
+    collapses only append, and a grown buffer is a new array)."""
     return LoopResult(records=rec, n_records=int(st["n_records"]), n_labels=int(st["n_labels"]),
                       n_record_faces=int(st["n_record_faces"]), status=int(st["status"]),
-                      rejections=rej, faces=mesh.faces, x=mesh.x, timings=timings)
+                      rejections=rej, faces=faces, x=x, timings=timings)

@@ -64,6 +64,7 @@ __all__ = [
     "SSPConfig",
     "clean_for_decimation",
     "decimate",
+    "decimate_ladder",
     "record_uv_areas",
     "split_nonmanifold_vertices",
     "warmup",
@@ -247,11 +248,47 @@ def decimate(vertices: np.ndarray, faces: np.ndarray, *, target_vertices: int | 
     ConfigError
         For an unknown cost or a missing/invalid target.
     """
+    if target_vertices is None and target_faces is None:
+        raise ConfigError("give target_vertices or target_faces")
+    return _decimate(vertices, faces, target_vertices, target_faces, (), cost, config, progress,
+                     callback)[0]
+
+
+def decimate_ladder(vertices: np.ndarray, faces: np.ndarray, counts, *, cost: str = "qslim",
+                    config: SSPConfig | None = None, progress: bool = False,
+                    callback=None) -> dict[int, Decimation]:
+    """The decimations to several vertex counts from one run of the greedy loop.
+
+    The loop passes every larger count on its way to the smallest, and its target only decides
+    where it ends, so each result is exactly ``decimate(..., target_vertices=count)`` (same
+    coarse mesh, records and maps), at the cost of one decimation.
+
+    Parameters
+    ----------
+    vertices, faces, cost, config, progress, callback
+        As :func:`decimate`.
+    counts : iterable of int
+        Target vertex counts (at least 4 each).
+
+    Returns
+    -------
+    dict[int, Decimation]
+        One per distinct count.
+    """
+    counts = sorted({int(c) for c in counts})
+    if not counts:
+        raise ConfigError("give at least one vertex count")
+    decs = _decimate(vertices, faces, counts[0], None, tuple(counts[1:]), cost, config,
+                     progress, callback)
+    return dict(zip(counts, decs, strict=True))
+
+
+def _decimate(vertices, faces, target_vertices, target_faces, stops, cost, config, progress,
+              callback) -> list[Decimation]:
+    """The decimation to the target, then one per vertex count in ``stops``, ascending."""
     cfg = config or SSPConfig()
     if cost not in _COSTS:
         raise ConfigError(f"cost must be one of {sorted(_COSTS)}, got {cost!r}")
-    if target_vertices is None and target_faces is None:
-        raise ConfigError("give target_vertices or target_faces")
     t0 = time.perf_counter()
     v, f, vids, fids = clean_for_decimation(vertices, faces)
     tv = -1 if target_vertices is None else int(target_vertices)
@@ -265,13 +302,21 @@ def decimate(vertices: np.ndarray, faces: np.ndarray, *, target_vertices: int | 
                    split_vertices=cfg.split_nonmanifold_vertices,
                    weld=settings if cfg.weld_coincident else None)
     v, f = prep.vertices, prep.faces
-    nv, nf = len(v), len(f)
     diag = float(np.linalg.norm(v.max(axis=0) - v.min(axis=0)))
     w = cfg.regularizer * (diag * diag if cfg.regularizer_relative and diag > 0 else 1.0)
-    q = vertex_quadrics(v, prep.conn.closed, nf, w)
+    q = vertex_quadrics(v, prep.conn.closed, len(f), w)
     x = np.vstack([v, np.full((1, 3), np.inf)])
-    res = run_collapses(x, prep.conn, nf, q, settings, progress=progress, callback=callback,
-                        t0=t0)
+    at_stop: dict[int, Decimation] = {}
+    res = run_collapses(x, prep.conn, len(f), q, settings, progress=progress, callback=callback,
+                        t0=t0, stops=stops,
+                        on_stop=lambda n, r: at_stop.__setitem__(n, _result(r, prep, cost)))
+    return [_result(res, prep, cost), *(at_stop[n] for n in sorted(at_stop))]
+
+
+def _result(res, prep, cost: str) -> Decimation:
+    """The :class:`Decimation` of the loop state ``res`` on the prepared mesh ``prep``."""
+    v, f = prep.vertices, prep.faces
+    nv, nf = len(v), len(f)
     # Coarse mesh.
     alive = np.flatnonzero(res.faces[:nf, 0] >= 0)
     cf_lab = res.faces[alive]
