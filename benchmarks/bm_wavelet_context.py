@@ -56,13 +56,14 @@ def adaptive_bits(symbols: np.ndarray, contexts: np.ndarray, increment: int) -> 
     bits = 0.0
     for c in np.unique(contexts):
         s = symbols[contexts == c]
-        counts = np.ones(k, dtype=np.float64)
-        total = float(k)
-        # Sequential by nature; the loop is over one context's symbols of one file.
-        for x in s.tolist():
-            bits -= np.log2(counts[x] / total)
-            counts[x] += increment
-            total += increment
+        # Before coding the i-th symbol x of this context, x has been seen r_i times (its rank
+        # among the earlier equal symbols) and i symbols in all.
+        order = np.argsort(s, kind="stable")
+        start = np.searchsorted(s[order], s[order], side="left")
+        rank = np.empty(len(s), dtype=np.float64)
+        rank[order] = np.arange(len(s)) - start
+        i = np.arange(len(s), dtype=np.float64)
+        bits -= float(np.sum(np.log2((1.0 + increment * rank) / (k + increment * i))))
     return bits
 
 
@@ -127,10 +128,9 @@ def main() -> None:
             enc = compress(mesh, CompressConfig(size=kb * 1000, codec="wavelet", effort="fast",
                                                 progress=False), remesher=remesher)
             p = enc.params
-            row = next(r for r in enc.candidates if r.get("chosen"))
             w = WaveletConfig(**p["wavelet"])
-            v, levels = int(row["coarse_vertices"]), int(p["subdivisions"])
-            rm = remesher.remesh(v, levels, p["base_mesh_coding"], p["base_mesh_bits"], "normal",
+            v, levels = int(p["coarse_vertices"]), int(p["subdivisions"])
+            rm = remesher.remesh(v, levels, p["base_coding"], p["base_bits"], p["targets"],
                                  w.scheme)
             sub = rm.subdivision
             q = quantize_levels(forward_coefficients(rm.displacements, sub, w), sub, w)

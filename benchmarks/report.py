@@ -418,11 +418,16 @@ def rd_table(series: Sequence[Series], *, with_bytes: bool = True) -> str:
     return "\n".join(lines)
 
 
+def _small(x: float, decimals: int) -> str:
+    """``x`` with ``decimals`` decimals, or two significant digits where that would show 0."""
+    return f"{x:.{decimals}f}" if abs(x) >= 10.0 ** -decimals or x == 0 else f"{x:.2g}"
+
+
 def _cell(run: Run, *, bold: bool = False, with_bytes: bool = True, at: bool = False) -> str:
-    pm = f"{run.d_pm:.2f}"
+    pm = _small(run.d_pm, 2)
     if bold:
         pm = f"**{pm}**"
-    txt = f"{pm} / {run.d_norm:.1f}°"
+    txt = f"{pm} / {_small(run.d_norm, 1)}°"
     if at:
         return f"{txt} @ {run.bytes:,} B"
     if run.over_budget:
@@ -678,6 +683,21 @@ def _fullres_lever_table(doc: ResultsFile) -> str:
     return "\n".join(lines)
 
 
+CONTEXT_FILE = "wavelet_context.json"
+
+
+def _context_table(doc: ResultsFile) -> str:
+    """Runs of ``benchmarks/bm_wavelet_context.py``: the coefficient bytes of each model."""
+    lines = ["| mesh @ budget | file bytes | coefficients: static (today) | adaptive | "
+             "adaptive + parent context | file change |", "|---|---:|---:|---:|---:|---:|"]
+    for r in sorted(doc.runs, key=lambda r: (r.mesh, r.budget)):
+        c = r.config
+        lines.append(f"| {r.mesh} @ {_kb(r.budget)} | {r.bytes:,} | {c['static']:,} | "
+                     f"{c['adaptive']:,} | {c['adaptive_parents']:,} | "
+                     f"{c['file_change_percent']:+.1f} % |")
+    return "\n".join(lines)
+
+
 def ablation_section(folder: Path) -> str:
     """The "Ablations" section from the files in ``folder``.
 
@@ -685,8 +705,9 @@ def ablation_section(folder: Path) -> str:
     reference = the row whose variant starts with "baseline"),
     ``wavelet_<mesh>_<budget>KB.json`` (``benchmarks/bm_wavelet_ablation.py``),
     ``subdivision.json`` (``benchmarks/bm_subdivision.py``), ``weight_bits_armadillo.json``
-    (``benchmarks/bm_weight_bits.py``) and ``../fullres/rd.json`` (``benchmarks/bm_fullres.py``'s
-    lever rows), all through ``benchmarks/results_schema.py``; missing or
+    (``benchmarks/bm_weight_bits.py``), ``wavelet_context.json``
+    (``benchmarks/bm_wavelet_context.py``) and ``../fullres/rd.json`` (the lever rows of
+    ``benchmarks/bm_fullres.py``), all through ``benchmarks/results_schema.py``; missing or
     unreadable files are left out, and with none
     of them the section is empty (``""``).
     """
@@ -760,6 +781,21 @@ def ablation_section(folder: Path) -> str:
             "adds.",
             "",
             _weight_bits_table(wb),
+            "",
+        ]
+    ctx = _read_results(folder / CONTEXT_FILE)
+    if ctx and ctx.runs:
+        parts += [
+            "Context-adaptive models for the wavelet coefficients, estimated "
+            f"(`benchmarks/bm_wavelet_context.py`, `{_rel(folder / CONTEXT_FILE, REPO)}`): the "
+            "quantized coefficients of the file `--codec wavelet --effort fast` writes, their "
+            "bytes in today's stream (one static zero-probability + geometric model per level "
+            "and component), and their ideal code length under adaptive frequency tables "
+            f"(count increment {ctx.meta.get('increment', '?')}) per level, and per level and "
+            "parent context (the magnitudes of the two vertices whose edge the vertex splits). "
+            "Not built: the gain is too small to pay for a new format version.",
+            "",
+            _context_table(ctx),
             "",
         ]
     fr = _read_results(folder.parent / FULLRES_RD_FILE)

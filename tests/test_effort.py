@@ -140,18 +140,18 @@ def test_several_budgets_share_the_work_and_each_fits(mesh, monkeypatch):
     import nmc.remesh as remesh
 
     calls = {"decimate": [], "evaluator": 0}
-    real_dec = remesh.decimate
+    real_dec = remesh.decimate_ladder
     real_ev = metrics.ReferenceEvaluator.__init__
 
-    def counting_decimate(*a, **kw):
-        calls["decimate"].append(kw.get("target_vertices"))
-        return real_dec(*a, **kw)
+    def counting_decimate(vertices, faces, counts, **kw):
+        calls["decimate"].append(sorted(counts))
+        return real_dec(vertices, faces, counts, **kw)
 
     def counting_ev(self, *a, **kw):
         calls["evaluator"] += 1
         return real_ev(self, *a, **kw)
 
-    monkeypatch.setattr(remesh, "decimate", counting_decimate)
+    monkeypatch.setattr(remesh, "decimate_ladder", counting_decimate)
     monkeypatch.setattr(metrics.ReferenceEvaluator, "__init__", counting_ev)
     sizes = [2500, 4000]
     encs = compress_sizes(mesh, _cfg(sizes[0], effort="default"), sizes)
@@ -159,10 +159,9 @@ def test_several_budgets_share_the_work_and_each_fits(mesh, monkeypatch):
     for enc, size in zip(encs, sizes):
         assert enc.n_bytes <= size
         assert decompress(enc.data).n_faces == enc.mesh.n_faces
-    # every coarse size decimated once, whichever budget asked for it first
-    assert len(calls["decimate"]) == len(set(calls["decimate"]))
+    # one decimation run, before either budget, for every coarse size they try
     tried = {r["coarse_vertices"] for e in encs for r in e.candidates if "error" not in r}
-    assert set(calls["decimate"]) == tried
+    assert len(calls["decimate"]) == 1 and set(calls["decimate"][0]) >= tried
     # one search metric for both budgets (5000 samples: no screening), not one per budget
     assert calls["evaluator"] == 1
 

@@ -182,3 +182,27 @@ def test_bad_input_is_refused_by_the_input_path():
     assert p.frame.apply(v).tobytes() == p.unit.vertices.tobytes()
     with pytest.raises(InvalidFaceIndexError, match="face indices"):
         prepare_input(Mesh(v, f + 1))
+
+
+def test_prefetch_makes_every_count_in_one_run(monkeypatch):
+    """Remesher.prefetch decimates once for all counts; each equals its own decimation."""
+    import nmc.remesh as remesh_mod
+    from nmc.decimate import decimate
+    from nmc.remesh import Remesher
+
+    v, f = torus(40, 20)
+    runs = []
+    real = remesh_mod.decimate_ladder
+    monkeypatch.setattr(remesh_mod, "decimate_ladder",
+                        lambda *a, **k: runs.append(a[2]) or real(*a, **k))
+    rem = Remesher(Mesh(v, f))
+    rem.prefetch([200, 60, 120])
+    rem.prefetch([60, 200])  # cached: no second run
+    assert runs == [[60, 120, 200]]
+    for n in (60, 120, 200):
+        want = decimate(rem.unit.vertices, rem.unit.faces, target_vertices=n)
+        got = rem.decimation(n)[0]
+        assert np.array_equal(got.vertices, want.vertices)
+        assert np.array_equal(got.faces, want.faces)
+        assert np.array_equal(got.labels, want.labels)
+    assert runs == [[60, 120, 200]]

@@ -373,5 +373,5 @@ def test_report_reads_the_stored_rd_results():
     raw = json.loads((rd / "armadillo__nmc.json").read_text())
     arm = next(s for s in series if (s.mesh, s.codec) == ("armadillo", "nmc"))
     assert [(r.budget, r.bytes, r.d_pm) for r in arm.runs] == sorted(
-        (r["budget"], r["bytes"], r["d_pm_x1e4"]) for r in raw["runs"])
+        (r["budget"], r["bytes"], r.get("metrics", r)["d_pm_x1e4"]) for r in raw["runs"])
     assert "armadillo" in report.rd_table(series)

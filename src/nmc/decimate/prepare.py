@@ -39,20 +39,11 @@ Connectivity = namedtuple("Connectivity", "closed edges emap ef ei")
 def clean_for_decimation(vertices: np.ndarray, faces: np.ndarray):
     """Drop degenerate (repeated index) and duplicate faces and unreferenced vertices.
 
-    Parameters
-    ----------
-    vertices : (V, 3) float
-    faces : (F, 3) int
-
-    Returns
-    -------
-    vertices : (V', 3) float64
-    faces : (F', 3) int64
-        Renumbered; vertex and face order of the input are kept.
-    vertex_ids : (V',) int64
-        Input index of each kept vertex.
-    face_ids : (F',) int64
-        Input index of each kept face (the first of a duplicate group).
+    ``vertices`` (V, 3) and ``faces`` (F, 3) are checked (non-empty, indices in range, finite
+    referenced coordinates), then cleaned by :func:`nmc.mesh.inspect.clean_mesh` with index-only
+    degeneracy. Returns ``(vertices (V', 3) float64, faces (F', 3) int64, vertex_ids (V',),
+    face_ids (F',))``: the kept vertices and the renumbered faces, in input order, and the input
+    index of each (a duplicate group keeps its first face).
     """
     v = np.ascontiguousarray(vertices, dtype=np.float64).reshape(-1, 3)
     f = np.ascontiguousarray(faces, dtype=np.int64).reshape(-1, 3)
