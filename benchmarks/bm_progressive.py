@@ -39,14 +39,7 @@ from nmc.coding.rangecoder import RansEncoder
 from nmc.decode import decompress, decompress_partial, level_prefixes
 from nmc.metrics import ReferenceEvaluator
 from nmc.units import parse_size
-from nmc.wavelet import (
-    _CTX,
-    _SIGN_FREQ,
-    COEFF_PRECISION,
-    _context_params,
-    decode_coefficients,
-    model_frequencies,
-)
+from nmc.wavelet import code_contexts, decode_coefficients
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
@@ -63,14 +56,7 @@ def single_stream_bytes(q: np.ndarray, level_sizes: tuple[int, ...]) -> int:
     enc, head = RansEncoder(), 0
     bounds = (0, *level_sizes)
     for lev in range(len(level_sizes)):
-        for c in range(q.shape[1]):
-            x = q[bounds[lev]:bounds[lev + 1], c]
-            flags, p0, ratio, max_mag = _context_params(x, 65536)
-            head += _CTX.size
-            if flags & 1:
-                continue
-            enc.encode(np.abs(x), model_frequencies(p0, ratio, max_mag), COEFF_PRECISION)
-            enc.encode((x[x != 0] < 0).astype(np.int64), _SIGN_FREQ, COEFF_PRECISION)
+        head += len(code_contexts(enc, q[bounds[lev]:bounds[lev + 1]]))
     return head + len(enc.finish())
 
 

@@ -280,12 +280,10 @@ def _contexts(q: np.ndarray, level_sizes: tuple[int, ...]):
 _LEVEL = struct.Struct("<II")
 
 
-def _encode_level(x: np.ndarray) -> bytes:
-    """One level's segment: context headers, then its rANS stream; ``x`` is (n, C) int64."""
-    from nmc.coding.rangecoder import RansEncoder
-
+def code_contexts(enc, x: np.ndarray) -> bytes:
+    """Code the columns of ``x`` (n, C) int64, one context each, into the rANS encoder ``enc``
+    (each column's magnitudes, then the signs of its non-zeros); return their context headers."""
     header = bytearray()
-    enc = RansEncoder()
     for c in range(x.shape[1]):
         flags, p0, ratio, max_mag = _context_params(x[:, c], 65536)
         header += _CTX.pack(flags, p0, ratio, max_mag)
@@ -293,7 +291,16 @@ def _encode_level(x: np.ndarray) -> bytes:
             continue
         enc.encode(np.abs(x[:, c]), model_frequencies(p0, ratio, max_mag), COEFF_PRECISION)
         enc.encode((x[x[:, c] != 0, c] < 0).astype(np.int64), _SIGN_FREQ, COEFF_PRECISION)
-    return bytes(header) + enc.finish()
+    return bytes(header)
+
+
+def _encode_level(x: np.ndarray) -> bytes:
+    """One level's segment: context headers, then its rANS stream; ``x`` is (n, C) int64."""
+    from nmc.coding.rangecoder import RansEncoder
+
+    enc = RansEncoder()
+    header = code_contexts(enc, x)
+    return header + enc.finish()
 
 
 def encode_coefficients(q: np.ndarray, level_sizes: tuple[int, ...]) -> bytes:
