@@ -262,8 +262,7 @@ def main(argv: list[str] | None = None) -> int:
     bad = [v for v in variants if v not in VARIANTS]
     if bad or ("today" in variants and not args.today_src):
         raise SystemExit(f"unknown variants {bad}" if bad else "today needs --today-src DIR")
-    doc = (ResultsFile.load(args.out) if args.out.exists()
-           else ResultsFile(benchmark="encode", runs=[], meta={}))
+    doc = ResultsFile.open(args.out, "encode")
     doc.meta.update(samples=args.samples, cpus=os.cpu_count(),
                     command="python benchmarks/bm_encode.py " + " ".join(argv or sys.argv[1:]))
     meshes = [m for m in args.meshes.split(",") if m]

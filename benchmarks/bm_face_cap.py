@@ -94,7 +94,7 @@ def main() -> None:
     from results_schema import ResultsFile
 
     out = Path(args.out)
-    doc = ResultsFile.load(out) if out.exists() else ResultsFile("face_cap")
+    doc = ResultsFile.open(out, "face_cap")
     if "mesh" in doc.meta:  # the one-mesh layout of earlier runs
         name = doc.meta.pop("mesh")
         doc.meta["meshes"] = {name: {k: doc.meta.pop(k) for k in ("vertices", "faces")

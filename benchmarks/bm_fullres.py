@@ -65,7 +65,7 @@ SAMPLES = 1_000_000
 
 
 def _load_file(path: Path, benchmark: str) -> ResultsFile:
-    return ResultsFile.load(path) if path.exists() else ResultsFile(benchmark, [], {})
+    return ResultsFile.open(path, benchmark)
 
 
 def _metrics(ev, mesh) -> dict:

@@ -117,7 +117,7 @@ def main() -> None:
     from nmc.wavelet import WaveletConfig, forward_coefficients, quantize_levels
 
     out = Path(args.out)
-    doc = ResultsFile.load(out) if out.exists() else ResultsFile("wavelet_context")
+    doc = ResultsFile.open(out, "wavelet_context")
     doc.meta.update(increment=args.increment)
     lines = ["| mesh @ budget | file B | coefficients B: static | adaptive | adaptive + parents "
              "| file change |", "|---|---:|---:|---:|---:|---:|"]

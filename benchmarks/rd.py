@@ -183,8 +183,8 @@ def main(argv=None) -> int:
             continue
         for codec in codecs:
             path = result_file(name, codec)
-            doc = ResultsFile.load(path) if path.exists() else ResultsFile(
-                "rd", [], {"mesh": name, "codec": codec, "samples": args.samples})
+            doc = ResultsFile.open(path, "rd",
+                                   {"mesh": name, "codec": codec, "samples": args.samples})
             done = {r.budget for r in doc.runs if r.ok}
             todo = [kb * 1000 for kb in budgets if kb * 1000 not in done]
             for kb in budgets:

@@ -243,6 +243,12 @@ class ResultsFile:
         return _upgrade(doc, name)
 
     @classmethod
+    def open(cls, path: Path, benchmark: str, meta: dict | None = None) -> ResultsFile:
+        """The runs stored at ``path`` (to add to), or a new empty file of ``benchmark``."""
+        path = Path(path)
+        return cls.load(path) if path.exists() else cls(benchmark, [], dict(meta or {}))
+
+    @classmethod
     def load(cls, path: Path) -> ResultsFile:
         """Read ``path`` (any shape :meth:`from_dict` knows)."""
         path = Path(path)
