@@ -127,7 +127,7 @@ def main(argv: list[str] | None = None) -> int:
     runs: list[Run] = []
     tmp = args.work or Path(tempfile.mkdtemp(prefix="bm_progressive_"))
     tmp.mkdir(parents=True, exist_ok=True)
-    data, secs, params = compress_cli(args.mesh, budget, tmp / "full.nmc")
+    data, secs, full_params = compress_cli(args.mesh, budget, tmp / "full.nmc")
     prefixes = level_prefixes(data)
     print(f"{name}: {len(data)} bytes at --size {args.size} ({secs:.0f} s); level prefixes "
           f"{prefixes}", flush=True)
@@ -139,7 +139,7 @@ def main(argv: list[str] | None = None) -> int:
         m = metrics(ev, mesh)
         m_full = metrics(ev, decompress(data, level=lev))  # the level of the whole file
         config = {"level": lev, "source_bytes": len(data), "source_budget": budget,
-                  "full_file_level_metrics": m_full, "source_params": params}
+                  "full_file_level_metrics": m_full, "source_params": full_params}
         runs.append(Run(mesh=name, codec="nmc-wavelet-prefix", budget=n, bytes=n, metrics=m,
                         timings={"decode_s": dec_s}, decoded_faces=mesh.n_faces, config=config,
                         variant=f"level {lev}"))
@@ -156,7 +156,7 @@ def main(argv: list[str] | None = None) -> int:
               f"{m_fill['d_norm_deg']:.2f})", flush=True)
     for n in prefixes:
         if n == len(data):  # the whole file is the single-rate file of its own size
-            single, secs = data, 0.0
+            single, secs, params = data, 0.0, full_params
         else:
             try:
                 single, secs, params = compress_cli(args.mesh, n, tmp / f"single_{n}.nmc")

@@ -7,7 +7,9 @@ the schema of ``benchmarks/results_schema.py`` (``benchmark: "rd"``; ``meta``: `
 ``faces`` of the original, metric ``samples``; one :class:`Run` per budget, failed budgets with
 their ``error``).
 
-The run is resumable: a (mesh, codec, budget) already measured in its JSON is skipped. Codecs:
+The run is resumable: a (mesh, codec, budget) already measured in its JSON with the same
+``--max-faces`` (each nmc run's ``config.max_faces``) is skipped; one measured with another cap
+is measured again and replaced. Codecs:
 
 * ``nmc``          ``compress(--codec auto)``: rate control over the wavelet coder and Draco
 * ``nmc-wavelet``  the explicit wavelet coder alone
@@ -117,6 +119,8 @@ class Runner:
             config = {k: v for k, v in enc.params.items() if not k.startswith("_")}
             config["chosen_codec"] = enc.codec
             config["candidates"] = enc.candidates
+            config["max_faces"] = "none" if self.max_faces == 0 else (
+                "default" if self.max_faces is None else self.max_faces)
             t1 = time.perf_counter()
             recon = decompress(data)
         dec_s = time.perf_counter() - t1
@@ -185,7 +189,8 @@ def main(argv=None) -> int:
             path = result_file(name, codec)
             doc = ResultsFile.open(path, "rd",
                                    {"mesh": name, "codec": codec, "samples": args.samples})
-            done = {r.budget for r in doc.runs if r.ok}
+            done = {r.budget for r in doc.runs if r.ok and (
+                codec == "qsdrc" or str(r.config.get("max_faces", "none")) == args.max_faces)}
             todo = [kb * 1000 for kb in budgets if kb * 1000 not in done]
             for kb in budgets:
                 if kb * 1000 in done:
@@ -207,8 +212,6 @@ def main(argv=None) -> int:
                 rec = Run.from_dict(msg["run"])
                 kb = rec.budget // 1000
                 doc.meta.update(msg["mesh"])
-                if codec != "qsdrc":
-                    doc.meta["max_faces"] = args.max_faces
                 doc.upsert(rec)
                 doc.runs.sort(key=lambda r: r.budget)
                 doc.save(path)

@@ -347,8 +347,8 @@ def wins_line(series: Sequence[Series], codec: str = "nmc") -> str:
         return f"No (mesh, budget) has both {codec} and QS-DRC results yet."
 
     def fmt(items: list[Outcome]) -> str:
-        return ", ".join(f"{o.mesh} @ {_kb(o.budget)} ({o.nmc:.2f} vs {o.qsdrc:.2f})"
-                         for o in items) or "none"
+        return ", ".join(f"{o.mesh} @ {_kb(o.budget)} ({_small(o.nmc, 2)} vs "
+                         f"{_small(o.qsdrc, 2)})" for o in items) or "none"
 
     wins = [o for o in res if o.result == "win"]
     losses = [o for o in res if o.result == "loss"]
@@ -419,8 +419,11 @@ def rd_table(series: Sequence[Series], *, with_bytes: bool = True) -> str:
 
 
 def _small(x: float, decimals: int) -> str:
-    """``x`` with ``decimals`` decimals, or two significant digits where that would show 0."""
-    return f"{x:.{decimals}f}" if abs(x) >= 10.0 ** -decimals or x == 0 else f"{x:.2g}"
+    """``x`` with ``decimals`` decimals, or with as many as two significant digits need where
+    fewer than two would show (0.0019, not 0.00); always fixed-point."""
+    if x == 0 or not math.isfinite(x) or abs(x) >= 10.0 ** (1 - decimals):
+        return f"{x:.{decimals}f}"
+    return f"{x:.{max(decimals, 1 - math.floor(math.log10(abs(x))))}f}"
 
 
 def _cell(run: Run, *, bold: bool = False, with_bytes: bool = True, at: bool = False) -> str:
@@ -719,9 +722,11 @@ def ablation_section(folder: Path) -> str:
         parts += [
             "Leave-one-out rows from nmc's wavelet configuration (`benchmarks/bm_ablation.py`, "
             f"`{_rel(folder / LEVERS_FILE, REPO)}`): each row changes one lever of the "
-            "configuration `--codec auto` chose in `rd/<mesh>__nmc.json` (its V, s and base bits "
-            "unless the lever is that choice), refits the quantization step to the same byte "
-            "budget, decodes the file and measures it with the rd metric"
+            "configuration `--codec auto` chose in the RD runs before the decoded-face cap (the "
+            "full search without a cap; its V, s and base bits unless the lever is that choice; "
+            "the reference row is that configuration, not today's RD table), refits the "
+            "quantization step to the same byte budget, decodes the file and measures it with "
+            "the rd metric"
             + (f" ({n:,} samples per direction)" if n else "") + ". Cells: d_pm ×1e4 / "
             f"d_norm °, in parentheses the change of d_pm against {LEVERS_REFERENCE}; last "
             "column: mean of those changes. The control row re-encodes the auto "

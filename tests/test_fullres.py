@@ -425,3 +425,20 @@ def test_auto_candidates_fit_the_budget_or_stay_away():
     assert fullres_candidates(mesh, 10 * mesh.n_vertices // 8 - 1) == []  # < 10 bits/vertex
     with pytest.raises(BudgetError):
         FullresCoder(mesh).fit(150, 1.0)
+
+
+def test_codec_fullres_chooses_among_fullres_files_only():
+    from nmc.decode import decompress
+    from nmc.errors import BudgetError
+    from nmc.example import example_mesh
+    from nmc.rate import CompressConfig, compress
+
+    mesh = example_mesh("small")
+    enc = compress(mesh, CompressConfig(codec="fullres", size=12_000, progress=False,
+                                        search_samples=5000))
+    assert enc.codec == "fullres" and enc.n_bytes <= 12_000
+    assert {r["codec"] for r in enc.candidates} == {"fullres"}
+    out = decompress(enc.data)
+    assert out.n_faces == mesh.n_faces  # the input's own connectivity
+    with pytest.raises(BudgetError, match="bits per input vertex"):
+        compress(mesh, CompressConfig(codec="fullres", size=2_000, progress=False))

@@ -498,8 +498,10 @@ def _add_compress_options(sp: argparse.ArgumentParser, per_file: str = "") -> No
                          + ". It selects the neural codec: with --codec auto the neural field "
                            "is trained (minutes on a CPU); with --size its pruning fits the "
                            "budget (default: none)")
-    sp.add_argument("--codec", default="auto", choices=["auto", "neural", "wavelet", "draco"],
-                    help="displacement coder (default: auto; neural when --preset is given)")
+    sp.add_argument("--codec", default="auto",
+                    choices=["auto", "neural", "wavelet", "draco", "fullres"],
+                    help="coder (default: auto; neural when --preset is given; fullres: the "
+                         "input's own faces, from 10 bits per input vertex)")
     sp.add_argument("--with-neural", action="store_true",
                     help="auto: also train the neural field (minutes on a CPU)")
     sp.add_argument("--epochs", type=int, default=None,

@@ -57,8 +57,9 @@ import numpy as np
 from nmc.basemesh import BaseMeshBitsError
 from nmc.codecs.base import Encoded
 from nmc.codecs.draco import DracoParams
+from nmc.codecs.fullres import MIN_BPV as FULLRES_MIN_BPV
 from nmc.codecs.fullres import fullres_candidates
-from nmc.codecs.neural import NeuralParams
+from nmc.codecs.neural import NeuralParams, bits_per_parameter, field_parameters
 from nmc.codecs.registry import by_name, names
 from nmc.codecs.wavelet import WaveletParams
 from nmc.effort import EFFORTS, EffortPlan, fit_step, plan_for, qsdrc_can_win, rank_candidates
@@ -530,23 +531,6 @@ def _over_cap(remesher: Remesher, params, cap: int | None, table: _Candidates,
 # --- neural -----------------------------------------------------------------------------------
 
 
-def field_parameters(hidden_layers: int, width: int, ring_layers: int, frequencies: int) -> int:
-    """Parameter count of a :class:`~nmc.field.DisplacementField` (all stored tensors)."""
-    k, d, g, l_ = width, 6 * frequencies, ring_layers, hidden_layers
-    main = (d * k + k) + (l_ - 1) * (k * k + k) + 2 * k * l_
-    aux = 0 if g == 0 else (d * k + k) + (g - 1) * (k * k + k) + 2 * k * (g - 1)
-    return main + aux + 3 * k + 3
-
-
-def bits_per_parameter(weight_bits: int) -> float:
-    """Coded bits per stored parameter at density 0.5: the size model of :func:`neural_params_for`.
-
-    Measured on trained armadillo fields: 5.07 (paper-85KB, 3500 epochs) and 5.2 (the 32 KB
-    network, 72 epochs) at 8 bits; each bit fewer saves about 0.55 (4.1 at 6 bits, 3.0 at 4).
-    """
-    return 5.2 - 0.55 * (8 - weight_bits)
-
-
 def neural_params_for(budget: int, n_vertices: int, cfg: CompressConfig,
                       n_faces: int | None = None, max_faces: int | None = None) -> NeuralParams:
     """A neural configuration whose expected file size is slightly above ``budget``.
@@ -716,10 +700,19 @@ def compress(mesh: Mesh, cfg: CompressConfig, *, remesher: Remesher | None = Non
     model = _StepModel(plan if plan.rate_model else None)
     token = _STEP_MODEL.set(model)
     try:
-        errors: list[NMCError] = list(_search_wavelet(remesher, cfg.size, cfg, table, cap,
-                                                      plan))
+        errors: list[NMCError] = [] if cfg.codec == "fullres" else list(
+            _search_wavelet(remesher, cfg.size, cfg, table, cap, plan))
     finally:
         _STEP_MODEL.reset(token)
+    if cfg.codec == "fullres":  # the whole mesh (or its decimations): the best that fits
+        for enc in fullres_candidates(remesher.mesh, cfg.size, cap):
+            table.add(enc)
+        if not table.found:
+            raise BudgetError(
+                f"--codec fullres needs at least {FULLRES_MIN_BPV:g} bits per input vertex "
+                f"({math.ceil(FULLRES_MIN_BPV * remesher.mesh.n_vertices / 8)} bytes for this "
+                f"mesh) and a face cap of at least its {remesher.mesh.n_faces} faces; give a "
+                "larger --size or another --codec")
     if cfg.codec == "auto":
         n = remesher.mesh.n_vertices
         if plan.qsdrc == "always" or qsdrc_can_win(cfg.size, n):

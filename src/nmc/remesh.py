@@ -270,8 +270,9 @@ class Remesher:
 
     def decimation(self, coarse_vertices: int):
         """``(Decimation, seconds)``: the SSP decimation to ``coarse_vertices`` (cached)."""
-        self.prefetch([coarse_vertices])
-        return self._decimations[coarse_vertices]
+        n = int(coarse_vertices)
+        self.prefetch([n])
+        return self._decimations[n]
 
     def prefetch(self, counts) -> None:
         """Decimate to every coarse vertex count in ``counts`` not cached yet, in one run of the

@@ -286,3 +286,21 @@ CODEC = NeuralCodec()
 def encode_neural(remesher: Any, params: NeuralParams, **kw: Any) -> Encoded:
     """:meth:`NeuralCodec.encode` (see there)."""
     return CODEC.encode(remesher, params, **kw)
+
+
+def field_parameters(hidden_layers: int, width: int, ring_layers: int, frequencies: int) -> int:
+    """Parameter count of a :class:`~nmc.field.DisplacementField` (all stored tensors)."""
+    k, d, g, l_ = width, 6 * frequencies, ring_layers, hidden_layers
+    main = (d * k + k) + (l_ - 1) * (k * k + k) + 2 * k * l_
+    aux = 0 if g == 0 else (d * k + k) + (g - 1) * (k * k + k) + 2 * k * (g - 1)
+    return main + aux + 3 * k + 3
+
+
+def bits_per_parameter(weight_bits: int) -> float:
+    """Coded bits per stored parameter at density 0.5 (the size model of
+    :func:`nmc.rate.neural_params_for`).
+
+    Measured on trained armadillo fields: 5.07 (paper-85KB, 3500 epochs) and 5.2 (the 32 KB
+    network, 72 epochs) at 8 bits; each bit fewer saves about 0.55 (4.1 at 6 bits, 3.0 at 4).
+    """
+    return 5.2 - 0.55 * (8 - weight_bits)

@@ -647,6 +647,9 @@ def run_collapses(x: np.ndarray, conn, n_faces: int, q: np.ndarray, settings: Lo
     on_stop : callable, optional
     """
     global _COMPILED
+    if stops and (settings.target_vertices < 0 or settings.target_faces >= 0
+                  or min(stops) <= settings.target_vertices or on_stop is None):
+        raise ValueError("stops need on_stop and a vertex target below every stop")
     t0 = time.perf_counter() if t0 is None else t0
     nv = len(x) - 1
     nf = n_faces
@@ -679,8 +682,6 @@ def run_collapses(x: np.ndarray, conn, n_faces: int, q: np.ndarray, settings: Lo
     t_loop = 0.0
     t_compile = 0.0
     first = True
-    if stops and (tv < 0 or tf >= 0 or min(stops) <= tv):
-        raise ValueError("stops need a vertex target below every stop")
     for stop in [*sorted(set(stops), reverse=True), None]:
         leg = settings if stop is None else settings._replace(target_vertices=stop)
         if st["status"] == STATUS_REACHED:  # a stop was reached: go on to this leg's target
