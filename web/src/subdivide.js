@@ -36,46 +36,7 @@ export function edges(f, n) {
   const faceEdge = new Int32Array(nc);
   const ea = new Int32Array(nc);
   const eb = new Int32Array(nc);
-  let ne = 0;
-  let keys = null;
-  for (let lo = 0; lo < n; lo++) {
-    const s = start[lo], e = start[lo + 1];
-    if (e - s > 24) {
-      // large bucket: sort packed keys hi * nc + slot (< 2^53 by the decoder's limits)
-      const m = e - s;
-      if (keys === null || keys.length < m) keys = new Float64Array(Math.max(m, 64));
-      const kk = keys.subarray(0, m);
-      for (let p = 0; p < m; p++) kk[p] = hi[s + p] * nc + slot[s + p];
-      kk.sort();
-      for (let p = 0; p < m; p++) {
-        const h = Math.floor(kk[p] / nc);
-        hi[s + p] = h;
-        slot[s + p] = kk[p] - h * nc;
-      }
-    } else {
-      for (let p = s + 1; p < e; p++) {
-        const h = hi[p], sl = slot[p];
-        let q = p - 1;
-        while (q >= s && hi[q] > h) {
-          hi[q + 1] = hi[q];
-          slot[q + 1] = slot[q];
-          q--;
-        }
-        hi[q + 1] = h;
-        slot[q + 1] = sl;
-      }
-    }
-    let prev = -1;
-    for (let p = s; p < e; p++) {
-      if (hi[p] !== prev) {
-        prev = hi[p];
-        ea[ne] = lo;
-        eb[ne] = prev;
-        ne++;
-      }
-      faceEdge[slot[p]] = ne - 1;
-    }
-  }
+  const ne = numberBuckets(start, n, hi, slot, 0, ea, eb, 0, faceEdge);
   return { ne, ea: ea.subarray(0, ne), eb: eb.subarray(0, ne), faceEdge };
 }
 
@@ -130,41 +91,7 @@ export function edgesOfSplit(f, n, ed) {
     p = bfill[key(mab, mbc)]++; hi[p] = mab < mbc ? mbc : mab; slot[p] = i + 2;
   }
   const bid = new Int32Array(nb3);
-  let ne = na;
-  let keys = null;
-  for (let lo = 0; lo < pe; lo++) {
-    const s0 = bstart[lo], s1 = bstart[lo + 1];
-    if (s1 - s0 > 24) {
-      const m = s1 - s0;
-      if (keys === null || keys.length < m) keys = new Float64Array(Math.max(m, 64));
-      const kk = keys.subarray(0, m);
-      for (let q = 0; q < m; q++) kk[q] = hi[s0 + q] * nb3 + slot[s0 + q];
-      kk.sort();
-      for (let q = 0; q < m; q++) {
-        const h = Math.floor(kk[q] / nb3);
-        hi[s0 + q] = h;
-        slot[s0 + q] = kk[q] - h * nb3;
-      }
-    } else {
-      for (let q = s0 + 1; q < s1; q++) {
-        const h = hi[q], sl = slot[q];
-        let t = q - 1;
-        while (t >= s0 && hi[t] > h) { hi[t + 1] = hi[t]; slot[t + 1] = slot[t]; t--; }
-        hi[t + 1] = h;
-        slot[t + 1] = sl;
-      }
-    }
-    let prev = -1;
-    for (let q = s0; q < s1; q++) {
-      if (hi[q] !== prev) {
-        prev = hi[q];
-        ea[ne] = n + lo;
-        eb[ne] = n + prev;
-        ne++;
-      }
-      bid[slot[q]] = ne - 1;
-    }
-  }
+  const ne = numberBuckets(bstart, pe, hi, slot, n, ea, eb, na, bid);
   // the edge opposite each corner of the child faces 4i .. 4i+3 (see split())
   const faceEdge = new Int32Array(12 * nf);
   for (let i = 0, t = 0, o = 0; i < nf; i++, t += 3, o += 12) {
@@ -185,6 +112,50 @@ export function edgesOfSplit(f, n, ed) {
     faceEdge[o + 11] = b2;
   }
   return { ne, ea: ea.subarray(0, ne), eb: eb.subarray(0, ne), faceEdge };
+}
+
+/**
+ * Sort each bucket start[lo] .. start[lo + 1] - 1 of (hi, slot) pairs by hi, then slot, and
+ * number its distinct upper ends: edge (off + lo, off + hi) gets the next id from `ne` on
+ * (written to ea, eb), and edgeOf[slot] that id. Returns the edge count after the last bucket.
+ */
+function numberBuckets(start, nBuckets, hi, slot, off, ea, eb, ne, edgeOf) {
+  const w = hi.length; // packed keys hi * w + slot stay below 2^53 by the decoder's limits
+  let keys = null;
+  for (let lo = 0; lo < nBuckets; lo++) {
+    const s = start[lo], e = start[lo + 1];
+    if (e - s > 24) {
+      const m = e - s;
+      if (keys === null || keys.length < m) keys = new Float64Array(Math.max(m, 64));
+      const kk = keys.subarray(0, m);
+      for (let p = 0; p < m; p++) kk[p] = hi[s + p] * w + slot[s + p];
+      kk.sort();
+      for (let p = 0; p < m; p++) {
+        const h = Math.floor(kk[p] / w);
+        hi[s + p] = h;
+        slot[s + p] = kk[p] - h * w;
+      }
+    } else {
+      for (let p = s + 1; p < e; p++) {
+        const h = hi[p], sl = slot[p];
+        let q = p - 1;
+        while (q >= s && hi[q] > h) { hi[q + 1] = hi[q]; slot[q + 1] = slot[q]; q--; }
+        hi[q + 1] = h;
+        slot[q + 1] = sl;
+      }
+    }
+    let prev = -1;
+    for (let p = s; p < e; p++) {
+      if (hi[p] !== prev) {
+        prev = hi[p];
+        ea[ne] = off + lo;
+        eb[ne] = off + prev;
+        ne++;
+      }
+      edgeOf[slot[p]] = ne - 1;
+    }
+  }
+  return ne;
 }
 
 /** Faces after a 1-to-4 split (§5 step 3); new vertex of edge e is n + e. */
