@@ -1,10 +1,15 @@
 """Fit the RD model of ``nmc compress --effort`` (the constants of :mod:`nmc.effort`).
 
-Input: candidate tables of the whole wavelet search, one JSON per mesh and budget, written by::
+Input: candidate tables of the whole wavelet search without a face cap, one JSON per mesh and
+budget, as written by::
 
-    nmc compress MESH --size B --codec wavelet --effort best --json -o OUT.nmc > TABLE.json
+    nmc compress MESH --size 8KB,16KB,32KB --codec wavelet --effort best --max-faces none \
+        --json -o OUT_{size}.nmc > TABLES.json
 
-(for armadillo, horse, lucy, nefertiti and igea at 8, 16 and 32 KB). For every Loop candidate
+``--make DIR`` runs that for the six RD meshes (armadillo, horse, lucy, nefertiti, igea, the
+dragon; about 40 minutes here), one table per mesh and budget in ``DIR`` (existing ones are
+kept), and fits on them; the stored tables are ``benchmarks/results/effort_tables``. For every
+Loop candidate
 the score is ``search_d_pm_x1e4 * search_d_norm_deg``; its regret is ``log(score / best score of
 its budget)``. The four constants (best base share, its weight, the density threshold and its
 weight) are chosen on a grid to minimise the mean regret of the model's first candidate (what
@@ -14,6 +19,7 @@ ties go to the smaller least-squares error of the predicted regrets.
 Usage::
 
     python benchmarks/fit_effort.py TABLE.json [...]          # prints the constants and regrets
+    python benchmarks/fit_effort.py --make benchmarks/results/effort_tables
 """
 
 from __future__ import annotations
@@ -21,8 +27,40 @@ from __future__ import annotations
 import itertools
 import json
 import math
+import subprocess
 import sys
+import tempfile
 from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED = REPO.parent / "shared" / "meshes"
+MESHES = ("armadillo", "horse", "lucy", "nefertiti", "igea", "stanford_dragon")
+BUDGETS_KB = (8, 16, 32)
+
+
+def make_tables(folder: Path) -> list[str]:
+    """Write ``MESH_BKB.json`` tables into ``folder`` (one ``nmc compress`` run per mesh, every
+    budget at once); return every table path of the folder."""
+    folder.mkdir(parents=True, exist_ok=True)
+    for m in MESHES:
+        if all((folder / f"{m}_{b}KB.json").exists() for b in BUDGETS_KB):
+            continue
+        src = SHARED / f"{m}.obj"
+        if not src.exists():
+            raise SystemExit(f"{src} is missing: --make needs ../shared/meshes")
+        sizes = ",".join(f"{b}KB" for b in BUDGETS_KB)
+        print(f"{m}: nmc compress --size {sizes} --effort best --max-faces none", flush=True)
+        with tempfile.TemporaryDirectory() as tmp:
+            out = subprocess.run(
+                [sys.executable, "-m", "nmc", "compress", str(src), "--size", sizes,
+                 "--codec", "wavelet", "--effort", "best", "--max-faces", "none", "--json",
+                 "-o", str(Path(tmp) / "out_{size}.nmc")],
+                check=True, capture_output=True, text=True).stdout
+        for row in json.loads(out):
+            row.pop("output", None)
+            (folder / f"{m}_{row['budget'] // 1000}KB.json").write_text(
+                json.dumps(row, indent=1) + "\n")
+    return sorted(str(p) for p in folder.glob("*_*KB.json"))
 
 
 def load(paths: list[str]) -> list[dict]:
@@ -65,6 +103,10 @@ def evaluate(runs: list[dict], k) -> tuple[float, float, float]:
 
 
 def main(argv: list[str]) -> int:
+    if argv[:1] == ["--make"]:
+        if len(argv) != 2:
+            raise SystemExit("usage: fit_effort.py --make DIR")
+        argv = make_tables(Path(argv[1]))
     runs = load(argv)
     for r in runs:
         if r["input_faces"] is None:

@@ -60,22 +60,18 @@ MIME = {
 
 @dataclass(frozen=True)
 class ViewConfig:
-    """What ``nmc view`` serves.
-
-    Attributes
-    ----------
-    file : the ``.nmc`` file.
-    original : the original mesh (any format :func:`nmc.mesh.io.load_mesh` reads), or None.
-    port : TCP port on 127.0.0.1; 0 lets the system choose a free one.
-    throttle : most bytes per second when sending the ``.nmc`` file; None: as fast as possible.
-    web_root : the ``web/`` folder to serve; None: the one of this source checkout.
-    """
+    """What ``nmc view`` serves."""
 
     file: Path
+    """The ``.nmc`` file."""
     original: Path | None = None
+    """The original mesh (any format :func:`nmc.mesh.io.load_mesh` reads), or None."""
     port: int = 0
+    """TCP port on 127.0.0.1; 0 lets the system choose a free one."""
     throttle: int | None = None
+    """Most bytes per second when sending the ``.nmc`` file; None: as fast as possible."""
     web_root: Path | None = None
+    """The ``web/`` folder to serve; None: the one of this source checkout."""
 
 
 def find_web_root(explicit: Path | None = None) -> Path:

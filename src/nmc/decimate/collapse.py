@@ -230,26 +230,21 @@ def _write_record(patch, new_slot, phi, loc, pre, state, rec):
     ``loc[:k]`` are the global labels of the local vertices, ``pre[:n_pre]`` the pre face ids.
     """
     st = state[0]
-    lf = patch.faces
-    labels = rec.labels
-    uv = rec.uv
-    face_ids = rec.face_ids
-    face_local = rec.face_local
     r = st.n_records
     o = st.n_labels
     for t in range(patch.k):
-        labels[o + t] = loc[t]
-        uv[o + t, 0] = phi[2 * t]
-        uv[o + t, 1] = phi[2 * t + 1]
+        rec.labels[o + t] = loc[t]
+        rec.uv[o + t, 0] = phi[2 * t]
+        rec.uv[o + t, 1] = phi[2 * t + 1]
     rec.new_uv[r, 0] = phi[2 * new_slot]
     rec.new_uv[r, 1] = phi[2 * new_slot + 1]
     rec.b[r, 0] = patch.b0
     rec.b[r, 1] = patch.b1
     of = st.n_record_faces
     for t in range(patch.n_pre):
-        face_ids[of + t] = pre[t]
+        rec.face_ids[of + t] = pre[t]
         for c in range(3):
-            face_local[of + t, c] = lf[t, c]
+            rec.face_local[of + t, c] = patch.faces[t, c]
     st.n_records = r + 1
     st.n_labels = o + patch.k
     st.n_record_faces = of + patch.n_pre

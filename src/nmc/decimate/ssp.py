@@ -73,50 +73,36 @@ __all__ = [
 
 @dataclass(frozen=True)
 class SSPConfig:
-    """Thresholds of the SSP collapse (defaults follow the reference method, §4.5 of the spec).
-
-    Attributes
-    ----------
-    boundary_quality : float
-        Minimum 3D quality ``4 sqrt(3) A / sum(l^2)`` of post faces for collapses touching a
-        boundary. 0.3 stalls long thin bordered parts; 0.1-0.2 goes further.
-    uv_min_area : float
-        Minimum UV cross product (twice the area) of every pre and post face; the collapsed edge
-        has UV length 1.
-    angle_tol : float
-        Allowed excess of the UV angle sum at b0, b1 and the new vertex over 2 pi.
-    uv_min_quality : float
-        Minimum UV triangle quality of every pre and post face.
-    regularizer : float
-        Weight of the per-vertex quadric pull ``w |x - X_v|^2``.
-    regularizer_relative : bool
-        If true, ``w = regularizer * diag^2`` (diag = bounding-box diagonal), which makes the
-        placement scale-invariant; the reference method uses the absolute 1e-10.
-    max_patch : int
-        Largest patch (vertices or faces) a collapse may have; larger ones are rejected.
-    ssp : bool
-        If false, run plain decimation without flattening or records (for tests and timing).
-    weld_coincident : bool
-        Before decimating, collapse edges whose endpoints coincide exactly (as left by position
-        quantization, e.g. Draco), wherever the link condition allows. Such edges make the
-        conformal flattening singular, so no SSP collapse could ever remove them. The welded mesh
-        has the same point set as the input; ``Decimation.fine_*`` describe it.
-    split_nonmanifold_vertices : bool
-        Give every fan of a non-manifold vertex (two boundary loops or two closed fans meeting at
-        one vertex) its own copy of the vertex instead of refusing the mesh. Non-manifold edges
-        are always refused.
-    """
+    """Thresholds of the SSP collapse (defaults follow the reference method, §4.5 of the spec)."""
 
     boundary_quality: float = 0.3
+    """Minimum 3D quality ``4 sqrt(3) A / sum(l^2)`` of post faces for collapses touching a
+    boundary. 0.3 stalls long thin bordered parts; 0.1-0.2 goes further."""
     uv_min_area: float = 1e-10
+    """Minimum UV cross product (twice the area) of every pre and post face; the collapsed edge
+    has UV length 1."""
     angle_tol: float = 1e-10
+    """Allowed excess of the UV angle sum at b0, b1 and the new vertex over 2 pi."""
     uv_min_quality: float = 0.01
+    """Minimum UV triangle quality of every pre and post face."""
     regularizer: float = 1e-10
+    """Weight of the per-vertex quadric pull ``w |x - X_v|^2``."""
     regularizer_relative: bool = True
+    """If true, ``w = regularizer * diag^2`` (diag = bounding-box diagonal), which makes the
+    placement scale-invariant; the reference method uses the absolute 1e-10."""
     max_patch: int = 120
+    """Largest patch (vertices or faces) a collapse may have; larger ones are rejected."""
     ssp: bool = True
+    """If false, run plain decimation without flattening or records (for tests and timing)."""
     weld_coincident: bool = True
+    """Before decimating, collapse edges whose endpoints coincide exactly (as left by position
+    quantization, e.g. Draco), wherever the link condition allows. Such edges make the conformal
+    flattening singular, so no SSP collapse could ever remove them. The welded mesh has the same
+    point set as the input; ``Decimation.fine_*`` describe it."""
     split_nonmanifold_vertices: bool = True
+    """Give every fan of a non-manifold vertex (two boundary loops or two closed fans meeting at
+    one vertex) its own copy of the vertex instead of refusing the mesh. Non-manifold edges are
+    always refused."""
 
 
 @dataclass

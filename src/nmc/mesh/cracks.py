@@ -48,25 +48,18 @@ __all__ = ["CrackConfig", "CrackReport", "boundary_vertices", "close_cracks", "c
 
 @dataclass(frozen=True)
 class CrackConfig:
-    """Options of :func:`close_cracks`.
-
-    Attributes
-    ----------
-    iterations : int
-        Snapping rounds; a crack between two moving borders shrinks by about half per round when
-        the borders are not parallel, and closes in one round when they are.
-    exclude_rings : int
-        Faces touching this many rings around a vertex are its own sheet and never targets (1:
-        faces with a vertex in the one-ring).
-    stitch : bool
-        After snapping, fan each border face whose edge now lies on a foreign sheet, with a new
-        vertex wherever the edge passes from one face of the sheet to the next, so that the
-        border follows the sheet exactly (no gap over rough sheets).
-    """
+    """Options of :func:`close_cracks`."""
 
     iterations: int = 4
+    """Snapping rounds; a crack between two moving borders shrinks by about half per round when
+    the borders are not parallel, and closes in one round when they are."""
     exclude_rings: int = 1
+    """Faces touching this many rings around a vertex are its own sheet and never targets (1:
+    faces with a vertex in the one-ring)."""
     stitch: bool = True
+    """After snapping, fan each border face whose edge now lies on a foreign sheet, with a new
+    vertex wherever the edge passes from one face of the sheet to the next, so that the border
+    follows the sheet exactly (no gap over rough sheets)."""
 
 
 @dataclass

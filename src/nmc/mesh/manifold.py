@@ -46,6 +46,7 @@ here.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 from numba import njit
@@ -84,25 +85,17 @@ __all__ = [
 
 @dataclass(frozen=True)
 class ManifoldConfig:
-    """Options of :func:`split_nonmanifold`.
-
-    Attributes
-    ----------
-    drop_duplicate_faces : bool
-        Drop faces whose vertex set repeats an earlier face (else each copy gets its own fan).
-    orient : bool
-        Make the winding consistent per component (flip the minority).
-    non_orientable : {"split", "raise"}
-        What to do with a non-orientable component: cut it along the conflicting edges, or raise
-        :class:`~nmc.errors.NonManifoldError`.
-    max_fix_rounds : int
-        Rounds of the fallback that detaches faces still sharing an output edge with a pair.
-    """
+    """Options of :func:`split_nonmanifold`."""
 
     drop_duplicate_faces: bool = True
+    """Drop faces whose vertex set repeats an earlier face (else each copy gets its own fan)."""
     orient: bool = True
-    non_orientable: str = "split"
+    """Make the winding consistent per component (flip the minority)."""
+    non_orientable: Literal["split", "raise"] = "split"
+    """What to do with a non-orientable component: cut it along the conflicting edges, or raise
+    :class:`~nmc.errors.NonManifoldError`."""
     max_fix_rounds: int = 16
+    """Rounds of the fallback that detaches faces still sharing an output edge with a pair."""
 
 
 @dataclass

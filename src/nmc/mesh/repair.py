@@ -43,24 +43,16 @@ __all__ = ["RepairConfig", "RepairReport", "repair"]
 
 @dataclass(frozen=True)
 class RepairConfig:
-    """Options of :func:`repair` (the defaults are what ``nmc compress`` does).
-
-    Attributes
-    ----------
-    merge_duplicate_vertices : bool
-        Step 1: merge vertices with bit-identical positions (``-0.0 == 0.0``).
-    remove_zero_area_faces : bool
-        Step 2: drop faces with ``|(b - a) x (c - a)| <= area_rel_tol * bbox_diagonal**2``.
-    area_rel_tol : float
-        Tolerance of step 2.
-    manifold : ManifoldConfig
-        Options of steps 3-5.
-    """
+    """Options of :func:`repair` (the defaults are what ``nmc compress`` does)."""
 
     merge_duplicate_vertices: bool = False
+    """Step 1: merge vertices with bit-identical positions (``-0.0 == 0.0``)."""
     remove_zero_area_faces: bool = False
+    """Step 2: drop faces with ``|(b - a) x (c - a)| <= area_rel_tol * bbox_diagonal**2``."""
     area_rel_tol: float = DEGENERATE_AREA_REL_TOL
+    """Tolerance of step 2."""
     manifold: ManifoldConfig = field(default_factory=ManifoldConfig)
+    """Options of steps 3-5."""
 
 
 @dataclass
