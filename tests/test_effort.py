@@ -6,6 +6,7 @@ of the step, the decoder's own reading of each file, call counts, the free-core 
 
 from __future__ import annotations
 
+import json
 import math
 import subprocess
 import sys
@@ -184,6 +185,16 @@ def test_cli_several_sizes_write_one_file_each(tmp_path, mesh):
     r = subprocess.run([*env_py, "compress", str(src), "--size", "2500,4KB", "-o",
                         str(tmp_path / "o.nmc")], capture_output=True, text=True)
     assert r.returncode != 0 and "{size}" in r.stderr
+    # --json: standard output is one JSON list (status lines go to stderr)
+    r = subprocess.run([*env_py, "compress", str(src), "--size", "2500,4KB", "--codec",
+                        "wavelet", "--effort", "fast", "-o", str(tmp_path / "j_{size}.nmc"),
+                        "--json"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    rows = json.loads(r.stdout)
+    assert [row["budget"] for row in rows] == [2500, 4000]
+    assert [row["bytes"] for row in rows] == [
+        len((tmp_path / n).read_bytes()) for n in ("j_2500.nmc", "j_4KB.nmc")]
+    assert "wrote" in r.stderr
 
 
 def test_qslim_failure_is_detected_once(monkeypatch):

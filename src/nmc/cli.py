@@ -276,7 +276,7 @@ def _compress_sizes(args: argparse.Namespace, cfg, sizes: list[int]) -> int:
                      "codec": enc.codec, "decoded_faces": enc.mesh.n_faces,
                      "seconds": enc.seconds, "params": enc.params, "candidates": enc.candidates})
         _say(args, f"wrote {name}: {format_size(enc.n_bytes)} ({enc.n_bytes} bytes), codec "
-             f"{enc.codec}, {enc.seconds:.1f} s")
+             f"{enc.codec}, {enc.seconds:.1f} s", args.json)
     if args.json:
         _print_json(rows)
     return 0
