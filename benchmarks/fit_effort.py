@@ -45,9 +45,9 @@ def make_tables(folder: Path) -> list[str]:
     for m in MESHES:
         if all((folder / f"{m}_{b}KB.json").exists() for b in BUDGETS_KB):
             continue
-        src = SHARED / f"{m}.obj"
-        if not src.exists():
-            raise SystemExit(f"{src} is missing: --make needs ../shared/meshes")
+        src = next(iter(sorted(SHARED.glob(f"{m}.*"))), None)
+        if src is None:
+            raise SystemExit(f"{SHARED / m}.* is missing: --make needs ../shared/meshes")
         sizes = ",".join(f"{b}KB" for b in BUDGETS_KB)
         print(f"{m}: nmc compress --size {sizes} --effort best --max-faces none", flush=True)
         with tempfile.TemporaryDirectory() as tmp:
