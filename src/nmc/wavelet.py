@@ -3,8 +3,9 @@
 An alternative to the neural field for the same data, in the manner of MPEG V-DMC: the per-vertex
 displacements of the subdivided base mesh are transformed with linear lifting (predict each new
 vertex from the mean of its two parents, update the parents with a fraction of the detail),
-quantized with a dead-zone quantizer whose step grows towards the finer levels, and range coded
-with a two-parameter model per (level, component) context.
+quantized with a step that grows towards the finer levels (rate-distortion optimized: each
+coefficient takes the integer of least squared error plus weighted bits, :func:`quantize_rdo`),
+and range coded with a two-parameter model per (level, component) context.
 
 The subdivision the displacements are relative to is midpoint (flat inside each coarse face, as for
 the neural field) or Loop (smooth, the default: coefficients that quantize to zero then leave a
@@ -50,11 +51,18 @@ FRAMES = ("normal", "local", "xyz")
 
 #: Largest quantized magnitude a context may hold.
 MAX_MAGNITUDE = 65535
+#: Rate weight of the RD-optimized quantizer (:func:`quantize_rdo`; squared error in units of
+#: the step against bits). Measured with ``benchmarks/bm_quantizer.py``
+#: (``benchmarks/results/ablation/quantizer.json``): 0.05-0.15 are within 1 % of each other on
+#: d_pm x d_norm, and all beat the dead-zone quantizer (offset 1/3, 0.42 or plain rounding).
+RDO_WEIGHT = 0.1
+#: Passes of :func:`quantize_rdo`, each with the context models of the previous one.
+RDO_ROUNDS = 3
 
 
 @dataclass(frozen=True)
 class WaveletConfig:
-    """Parameters of the explicit coder (all stored in the file)."""
+    """Parameters of the explicit coder (all but ``rdo`` stored in the file)."""
 
     step: float = 1e-3
     """Quantization step of the level-0 normal component, in the unit frame (box side 1)."""
@@ -69,7 +77,11 @@ class WaveletConfig:
     update: float = 0.125
     """Lifting update weight (0 disables the update step)."""
     deadzone: float = 1.0 / 3.0
-    """Rounding offset of the dead-zone quantizer (0.5 = plain rounding)."""
+    """Rounding offset of the dead-zone quantizer (0.5 = plain rounding), used when ``rdo`` is
+    0."""
+    rdo: float = RDO_WEIGHT
+    """Rate weight of the RD-optimized quantizer (:func:`quantize_rdo`); 0: the dead-zone
+    quantizer. Encoder only: the decoder needs the integers, not how they were chosen."""
     scheme: str = "loop"
     """Subdivision position rule the displacements are taken from (:data:`nmc.subdivide.SCHEMES`):
     ``"loop"`` (smooth; measured better, ``benchmarks/bm_wavelet_ablation.py``) or ``"midpoint"``
@@ -84,6 +96,8 @@ class WaveletConfig:
             raise ConfigError("step, level_factor and tangent_factor must be > 0")
         if not 0 <= self.deadzone <= 0.5:
             raise ConfigError(f"deadzone must be in [0, 0.5], got {self.deadzone}")
+        if not 0 <= self.rdo < 10:
+            raise ConfigError(f"rdo must be in [0, 10), got {self.rdo}")
 
     @property
     def components(self) -> int:
@@ -200,6 +214,55 @@ def steps(cfg: WaveletConfig, levels: int) -> np.ndarray:
 def quantize(x: np.ndarray, step: float | np.ndarray, deadzone: float) -> np.ndarray:
     """Dead-zone quantizer ``sign(x) * floor(|x| / step + deadzone)`` (int64)."""
     return (np.sign(x) * np.floor(np.abs(x) / step + deadzone)).astype(np.int64)
+
+
+def rate_bits(k: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Estimated bits of magnitudes ``k`` under the geometric model fitted to integers ``q``.
+
+    ``P(0) = p0``, ``P(m) = (1 - p0) (1 - r) r^(m - 1)`` for ``m >= 1`` with ``p0`` and ``r``
+    as :func:`_context_params` fits them (without the fixed-point rounding and the truncation at
+    the largest magnitude), plus one bit of sign for ``m >= 1``.
+    """
+    mag = np.abs(q)
+    p0 = float(np.clip(np.mean(mag == 0), 1e-6, 1.0 - 1e-6)) if len(q) else 0.5
+    nz = mag[mag > 0]
+    excess = float(np.mean(nz - 1)) if len(nz) else 0.0
+    r = min(max(excess / (1.0 + excess), 1e-6), 1.0 - 1e-6)
+    one = 1.0 - np.log2(1.0 - p0) - np.log2(1.0 - r)
+    return np.where(k == 0, -np.log2(p0), one - (k - 1) * np.log2(r))
+
+
+def quantize_rdo(x: np.ndarray, level_sizes: tuple[int, ...], weight: float,
+                 rounds: int = RDO_ROUNDS) -> np.ndarray:
+    """Rate-distortion optimized integers (N, C) int64 of coefficients ``x`` (N, C) given in
+    units of their step.
+
+    Every coefficient takes, of ``0``, ``floor(|x|)`` and ``floor(|x|) + 1``, the magnitude ``k``
+    of least ``(|x| - k)^2 + weight * bits(k)``, with :func:`rate_bits` of its context (level,
+    component, as coded) and the sign of ``x``. The first pass takes the models of plain
+    rounding, each later pass those of the previous pass. Isolated small coefficients, whose
+    ones cost many bits in a context of zeros, go to zero; in busy contexts rounding stays near
+    plain.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    u = np.abs(x)
+    fl = np.floor(u)
+    q = np.floor(u + 0.5)
+    if not len(x) or fl.max() >= MAX_MAGNITUDE:  # too fine for the coder: it reports that
+        return (np.sign(x) * q).astype(np.int64)
+    fl = fl.astype(np.int64)
+    q = q.astype(np.int64)
+    bounds = (0, *level_sizes)
+    for lev in range(len(level_sizes)):
+        for c in range(x.shape[1]):
+            sl = slice(bounds[lev], bounds[lev + 1])
+            uu, f = u[sl, c], fl[sl, c]
+            cands = np.stack([np.zeros_like(f), f, f + 1])
+            err = (uu[None, :] - cands) ** 2
+            for _ in range(rounds):
+                cost = err + weight * rate_bits(cands, q[sl, c])
+                q[sl, c] = np.take_along_axis(cands, np.argmin(cost, axis=0)[None, :], 0)[0]
+    return np.where(x < 0, -q, q)
 
 
 # --- entropy coding -------------------------------------------------------------------------------
@@ -520,9 +583,12 @@ def forward_coefficients(displacements: np.ndarray, sub: Subdivision, cfg: Wavel
 
 
 def quantize_levels(coeffs: np.ndarray, sub: Subdivision, cfg: WaveletConfig) -> np.ndarray:
-    """Integer coefficients (N, C) of ``coeffs``: each level's step (:func:`steps`), dead zone."""
+    """Integer coefficients (N, C) of ``coeffs`` (N, C) at each level's step (:func:`steps`):
+    :func:`quantize_rdo` with ``cfg.rdo``, or the dead zone where ``cfg.rdo`` is 0."""
     st = np.repeat(steps(cfg, sub.levels), np.diff((0, *sub.level_sizes)), axis=0)
-    return quantize(coeffs, st, cfg.deadzone)
+    if cfg.rdo == 0:
+        return quantize(coeffs, st, cfg.deadzone)
+    return quantize_rdo(coeffs / st, sub.level_sizes, cfg.rdo)
 
 
 def reconstruct(q: np.ndarray, sub: Subdivision, cfg: WaveletConfig,
