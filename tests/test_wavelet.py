@@ -22,6 +22,8 @@ from nmc.wavelet import (
     lifting_forward,
     lifting_inverse,
     quantize,
+    quantize_rdo,
+    rate_bits,
     steps,
     vertex_normals,
 )
@@ -65,6 +67,59 @@ def test_quantizer_bounds():
     q = quantize(x, 0.1, 1 / 3)
     assert np.all(np.abs(x - 0.1 * q) < 2 / 3 * 0.1 + 1e-12)
     np.testing.assert_array_equal(quantize(-x, 0.1, 1 / 3), -q)
+
+
+def _rdo_brute_force(u, q_model, weight):
+    """Magnitude of least (u - k)^2 + weight * bits(k) over every k in 0..ceil(u) + 3, bits from
+    the geometric model of ``q_model`` written out here (independent of nmc.wavelet)."""
+    mag = np.abs(q_model)
+    p0 = np.mean(mag == 0)
+    excess = np.mean(mag[mag > 0] - 1)
+    r = excess / (1 + excess)
+    out = np.empty(len(u), dtype=np.int64)
+    for i, x in enumerate(u):
+        best = None
+        for k in range(int(np.ceil(x)) + 4):
+            if k == 0:
+                bits = -np.log2(p0)
+            else:
+                bits = -np.log2((1 - p0) * (1 - r) * r ** (k - 1)) + 1
+            cost = (x - k) ** 2 + weight * bits
+            if best is None or cost < best[0] - 1e-12:
+                best = (cost, k)
+        out[i] = best[1]
+    return out
+
+
+@pytest.mark.parametrize("weight", [0.05, 0.3, 1.0])
+def test_rdo_quantizer_one_pass_is_the_brute_force_optimum(weight):
+    rng = np.random.default_rng(5)
+    x = rng.laplace(scale=1.5, size=(400, 1)) * (rng.random((400, 1)) > 0.5)
+    q = quantize_rdo(x, (400,), weight, rounds=1)
+    plain = np.floor(np.abs(x[:, 0]) + 0.5)  # the first pass takes plain rounding's model
+    np.testing.assert_array_equal(np.abs(q[:, 0]), _rdo_brute_force(np.abs(x[:, 0]), plain,
+                                                                     weight))
+    np.testing.assert_array_equal(np.sign(q[q != 0]), np.sign(x[q != 0]))
+
+
+def test_rdo_quantizer_trades_error_for_bits():
+    rng = np.random.default_rng(6)
+    sizes = (300, 1200, 4800)
+    x = rng.laplace(scale=[[2.0, 0.6]], size=(4800, 2))
+    plain = np.floor(np.abs(x) + 0.5) * np.sign(x)
+    np.testing.assert_array_equal(quantize_rdo(x, sizes, 0.0), plain)
+    prev_bytes, prev_err = len(encode_coefficients(plain.astype(np.int64), sizes)), 0.0
+    for w in (0.1, 0.4, 1.5):
+        q = quantize_rdo(x, sizes, w)
+        n_bytes, err = len(encode_coefficients(q, sizes)), float(np.sum((x - q) ** 2))
+        assert n_bytes < prev_bytes and err > prev_err  # each larger weight: fewer bytes
+        f = np.floor(np.abs(x))
+        assert np.all((q == 0) | (np.abs(q) == f) | (np.abs(q) == f + 1))  # 0, floor or ceil
+        prev_bytes, prev_err = n_bytes, err
+    k = np.arange(6)
+    bits = rate_bits(k, np.array([0, 0, 0, 1, 2]))  # p0 = 0.6, r = 1/3
+    np.testing.assert_allclose(bits, [-np.log2(0.6),
+                                      *(1 - np.log2(0.4 * (2 / 3) / 3.0 ** (k[1:] - 1)))])
 
 
 def test_entropy_round_trip_and_near_ideal():

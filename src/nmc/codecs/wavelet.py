@@ -3,11 +3,12 @@
 Encoder::
 
     remesh (decoded base mesh, Loop or midpoint subdivision, normal or SSP targets; nmc.remesh)
-      --lifting transform + dead-zone quantizer + range coder (nmc.wavelet)--> DISPLACEMENTS,
+      --lifting transform + RD-optimized quantizer + range coder (nmc.wavelet)--> DISPLACEMENTS,
       BASE_MESH
 
-Every parameter of :class:`nmc.wavelet.WaveletConfig` goes in the header (:class:`WaveletFields`);
-the decoder inverts the transform on the subdivided decoded base mesh.
+Every parameter of :class:`nmc.wavelet.WaveletConfig` but the encoder's ``rdo`` goes in the
+header (:class:`WaveletFields`); the decoder inverts the transform on the subdivided decoded base
+mesh.
 
 Format-1.2 files are progressive by prefix (docs/format.md §3.5, §6.5): BASE_MESH comes first and
 DISPLACEMENTS last, its coefficients one CRC-checked segment per level, coarse to fine, so a
