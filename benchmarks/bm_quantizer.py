@@ -6,7 +6,7 @@ For every variant the quantization step is bisected for the largest file within 
 (:func:`nmc.rate.fit_wavelet_step`), the file decoded and scored with 1,000,000 samples per
 direction (seed 0, the metric of ``rd.py``). Variants:
 
-* ``dead zone 1/3``, ``0.42``, ``0.5`` (plain rounding): :func:`nmc.wavelet.quantize` with that
+* ``dead zone 1/3`` and ``0.5`` (plain rounding): :func:`nmc.wavelet.quantize` with that
   rounding offset (``WaveletConfig(rdo=0, deadzone=...)``; 1/3 was the default before RDO);
 * ``RDO w``: :func:`nmc.wavelet.quantize_rdo` with rate weight ``w``
   (:data:`nmc.wavelet.RDO_WEIGHT` is the default).
@@ -45,10 +45,9 @@ OUT = HERE / "results" / "ablation" / "quantizer.json"
 MESHES = ("armadillo", "horse", "igea", "lucy", "nefertiti")
 SAMPLES = 1_000_000
 #: (name, rdo weight, dead-zone offset)
-VARIANTS = (("dead zone 1/3", 0.0, 1.0 / 3.0), ("dead zone 0.42", 0.0, 0.42),
-            ("dead zone 0.5 (plain rounding)", 0.0, 0.5), ("RDO 0.05", 0.05, 1.0 / 3.0),
-            ("RDO 0.1", 0.1, 1.0 / 3.0), ("RDO 0.15", 0.15, 1.0 / 3.0),
-            ("RDO 0.2", 0.2, 1.0 / 3.0))
+VARIANTS = (("dead zone 1/3", 0.0, 1.0 / 3.0), ("dead zone 0.5 (plain rounding)", 0.0, 0.5),
+            ("RDO 0.05", 0.05, 1.0 / 3.0), ("RDO 0.1", 0.1, 1.0 / 3.0),
+            ("RDO 0.15", 0.15, 1.0 / 3.0))
 
 
 def rd_cell(mesh: str, budget: int) -> tuple[int, int] | None:
