@@ -100,11 +100,14 @@ def measure(mesh: str, budget: int, variant: str, args, workdir: Path) -> Run:
     load = os.getloadavg()[0]
     rc, wall, peak, text = run_child(cmd, env)
     timings = {"encode_s": wall, "peak_mb": peak, "load": load}
+    cap = {} if variant == "qsdrc" else {
+        "max_faces": "none (the release had no cap)" if variant == "today" else args.max_faces}
     if rc != 0:
-        return Run(mesh, codec, budget, timings=timings, variant=variant, error=text[-300:])
+        return Run(mesh, codec, budget, timings=timings, variant=variant, config=cap,
+                   error=text[-300:])
     info = json.loads(text)
     config = {k: info.get(k) for k in ("codec", "params", "candidates", "faces", "bits")
-              if k in info}
+              if k in info} | cap
     ev = subprocess.run([*py, "eval", str(src), str(out), "--json", "--samples",
                          str(args.samples)], capture_output=True, text=True, env=dict(os.environ))
     if ev.returncode != 0:
@@ -112,31 +115,57 @@ def measure(mesh: str, budget: int, variant: str, args, workdir: Path) -> Run:
                    variant=variant, config=config, error=f"eval: {ev.stderr.strip()[-300:]}")
     m = json.loads(ev.stdout)
     metrics = {k: m[k] for k in ("d_pm_x1e4", "d_norm_deg", "hausdorff_x1e4")}
-    if variant != "qsdrc":
-        config["max_faces"] = "none (the release had no cap)" if variant == "today" \
-            else args.max_faces
     return Run(mesh, codec, budget, bytes=out.stat().st_size, metrics=metrics, timings=timings,
                decoded_faces=info.get("decoded_faces", info.get("faces")), config=config,
                variant=variant)
 
 
+def face_cap(run: Run) -> str:
+    """``"default"``, ``"none"`` or N: the face cap a run was encoded under (QS-DRC: default;
+    today: none, the release had no cap)."""
+    if run.variant == "today":
+        return "none"
+    cap = str(run.config.get("max_faces", "default"))
+    return "none" if cap.startswith("none") else cap
+
+
+def identity(run: Run) -> tuple:
+    """What a new run replaces: the same variant, mesh, budget and face cap."""
+    return run.variant, run.mesh, run.budget, face_cap(run)
+
+
 def summary(doc: ResultsFile, mesh: str) -> dict:
-    """Time ratios, fast's d_pm against default's and BD-rates, from the stored runs."""
+    """Time ratios, fast's d_pm against default's and BD-rates, from the stored runs.
+
+    Runs are compared under the same face cap: fast, default and QS-DRC under the encoder's
+    default cap; default and best against today (which had none) under none where such runs
+    exist (``--max-faces none``), else under the default cap.
+    """
     from report import bd_rate
 
-    runs = {(r.variant, r.budget): r for r in doc.runs if r.mesh == mesh and r.ok}
-    ref = "today" if any(v == "today" for v, _ in runs) else "best"
+    mine = [r for r in doc.runs if r.mesh == mesh and r.ok]
+    capped = {(r.variant, r.budget): r for r in mine if face_cap(r) == "default"}
+    uncapped = {(r.variant, r.budget): r for r in mine if face_cap(r) == "none"}
+    ref = "today" if any(v == "today" for v, _ in uncapped) else "best"
+    runs = dict(capped)
+    for (v, b), r in uncapped.items():  # against today: the uncapped runs where there are
+        if v in ("default", "best", "today") and (ref == "today" or (v, b) not in runs):
+            runs[(v, b)] = r
+    fast_ref = {(v, b): r for (v, b), r in capped.items() if v in ("fast", "default", "qsdrc")}
     out: dict = {"reference": ref, "budgets": {}}
     for b in sorted({b for _, b in runs}):
         row = {}
         t = {v: runs[(v, b)].timings["encode_s"] for v in VARIANTS if (v, b) in runs}
+        tc = {v: fast_ref[(v, b)].timings["encode_s"] for v in ("fast", "default", "qsdrc")
+              if (v, b) in fast_ref}
         for v in ("fast", "default"):
-            if v in t and "qsdrc" in t:
-                row[f"{v}_over_qsdrc_time"] = t[v] / t["qsdrc"]
+            if v in tc and "qsdrc" in tc:
+                row[f"{v}_over_qsdrc_time"] = tc[v] / tc["qsdrc"]
             if v in t and ref in t:
                 row[f"{v}_over_{ref}_time"] = t[v] / t[ref]
-        if ("fast", b) in runs and ("default", b) in runs:
-            row["fast_over_default_d_pm"] = runs[("fast", b)].d_pm / runs[("default", b)].d_pm
+        if ("fast", b) in fast_ref and ("default", b) in fast_ref:
+            row["fast_over_default_d_pm"] = (fast_ref[("fast", b)].d_pm
+                                             / fast_ref[("default", b)].d_pm)
         for v in ("fast", "default", "best", "today"):
             if (v, b) in runs and (ref, b) in runs and v != ref:
                 row[f"{v}_over_{ref}_d_pm"] = runs[(v, b)].d_pm / runs[(ref, b)].d_pm
@@ -278,7 +307,7 @@ def main(argv: list[str] | None = None) -> int:
             for kb in [int(b) for b in args.budgets.split(",") if b]:
                 for v in variants:
                     run = measure(mesh, kb * 1000, v, args, Path(tmp))
-                    doc.upsert(run)
+                    doc.upsert(run, key=identity)
                     doc.meta.setdefault("summary", {})[mesh] = summary(doc, mesh)
                     doc.save(args.out)
                     t = run.timings
