@@ -701,6 +701,45 @@ def _context_table(doc: ResultsFile) -> str:
     return "\n".join(lines)
 
 
+QUANTIZER_FILE = "quantizer.json"
+
+
+def _quantizer_table(doc: ResultsFile) -> str:
+    """Runs of ``benchmarks/bm_quantizer.py``: d_pm / d_norm of each quantizer per cell, and
+    the mean change of d_pm, d_norm and their product against the first variant."""
+    variants = list(dict.fromkeys(r.variant for r in doc.runs))
+    ref_name = variants[0]
+    cells = sorted({(r.mesh, r.budget) for r in doc.runs})
+    by = {(r.mesh, r.budget, r.variant): r for r in doc.runs if r.ok}
+    lines = ["| mesh @ budget (V, s) | " + " | ".join(variants) + " |",
+             "|---|" + "---|" * len(variants)]
+    change = {v: [] for v in variants}
+    for m, b in cells:
+        ref = by.get((m, b, ref_name))
+        any_run = next((by[(m, b, v)] for v in variants if (m, b, v) in by), None)
+        if any_run is None:
+            continue
+        c = any_run.config
+        out = []
+        for v in variants:
+            r = by.get((m, b, v))
+            out.append(f"{r.d_pm:.3f} / {r.d_norm:.2f}°" if r else "")
+            if r and ref:
+                change[v].append((r.d_pm / ref.d_pm, r.d_norm / ref.d_norm,
+                                  r.d_pm * r.d_norm / (ref.d_pm * ref.d_norm)))
+        lines.append(f"| {m} @ {_kb(b)} ({c.get('coarse_vertices')}, "
+                     f"{c.get('subdivisions')}) | " + " | ".join(out) + " |")
+
+    def mean(v: str, k: int) -> str:
+        xs = [x[k] for x in change[v]]
+        return f"{100 * (sum(xs) / len(xs) - 1):+.1f} %" if xs else ""
+
+    lines.append("| mean change d_pm / d_norm / product | "
+                 + " | ".join(f"{mean(v, 0)} / {mean(v, 1)} / {mean(v, 2)}" for v in variants)
+                 + " |")
+    return "\n".join(lines)
+
+
 def ablation_section(folder: Path) -> str:
     """The "Ablations" section from the files in ``folder``.
 
@@ -709,7 +748,8 @@ def ablation_section(folder: Path) -> str:
     ``wavelet_<mesh>_<budget>KB.json`` (``benchmarks/bm_wavelet_ablation.py``),
     ``subdivision.json`` (``benchmarks/bm_subdivision.py``), ``weight_bits_armadillo.json``
     (``benchmarks/bm_weight_bits.py``), ``wavelet_context.json``
-    (``benchmarks/bm_wavelet_context.py``) and ``../fullres/rd.json`` (the lever rows of
+    (``benchmarks/bm_wavelet_context.py``), ``quantizer.json`` (``benchmarks/bm_quantizer.py``)
+    and ``../fullres/rd.json`` (the lever rows of
     ``benchmarks/bm_fullres.py``), all through ``benchmarks/results_schema.py``; missing or
     unreadable files are left out, and with none
     of them the section is empty (``""``).
@@ -801,6 +841,18 @@ def ablation_section(folder: Path) -> str:
             "Not built: the gain is too small to pay for a new format version.",
             "",
             _context_table(ctx),
+            "",
+        ]
+    qz = _read_results(folder / QUANTIZER_FILE)
+    if qz and qz.runs:
+        parts += [
+            "The wavelet coder's quantizer (`benchmarks/bm_quantizer.py`, "
+            f"`{_rel(folder / QUANTIZER_FILE, REPO)}`, {qz.meta.get('samples', 0):,} samples per "
+            "direction): each cell is the (V, s) the RD table chose there, the step bisected to "
+            "the budget for every variant. Cells: d_pm ×1e4 / d_norm °; last row: mean change "
+            "against the dead zone 1/3 (the quantizer before RDO). Kept: RDO with weight 0.1.",
+            "",
+            _quantizer_table(qz),
             "",
         ]
     fr = _read_results(folder.parent / FULLRES_RD_FILE)

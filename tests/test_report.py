@@ -261,6 +261,22 @@ def test_ablation_section_renders_the_subdivision_table(tmp_path):
     assert "| toy @ 16 KB (200, 3) | loop | 15,990 | 4.00 | 7.5 |" in text
 
 
+def test_ablation_section_renders_the_quantizer_table(tmp_path):
+    doc = schema.ResultsFile("quantizer", meta={"samples": 1000})
+    for mesh, pm, dn in (("a", 4.0, 8.0), ("b", 2.0, 4.0)):
+        for variant, f_pm, f_dn in (("dead zone 1/3", 1.0, 1.0), ("RDO 0.1", 0.9, 1.05)):
+            doc.runs.append(schema.Run(
+                mesh=mesh, codec="nmc-wavelet", budget=16000, bytes=15990,
+                metrics={"d_pm_x1e4": pm * f_pm, "d_norm_deg": dn * f_dn},
+                config={"coarse_vertices": 100, "subdivisions": 3}, lever="quantizer",
+                variant=variant))
+    doc.save(tmp_path / "quantizer.json")
+    text = report.ablation_section(tmp_path)
+    assert "| a @ 16 KB (100, 3) | 4.000 / 8.00° | 3.600 / 8.40° |" in text
+    # product 0.9 * 1.05 = 0.945 in both cells
+    assert "| +0.0 % / +0.0 % / +0.0 % | -10.0 % / +5.0 % / -5.5 % |" in text
+
+
 def test_ablation_section_skipped_without_files(results, tmp_path):
     assert report.ablation_section(tmp_path / "nowhere") == ""
     (tmp_path / "ablation").mkdir()
