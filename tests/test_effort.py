@@ -10,6 +10,7 @@ import json
 import math
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -24,6 +25,8 @@ from nmc.mesh.core import Mesh
 from nmc.rate import CompressConfig, compress, compress_sizes, fit_wavelet_step
 from nmc.remesh import Remesher
 from nmc.wavelet import WaveletConfig
+
+TABLES = Path(__file__).resolve().parents[1] / "benchmarks" / "results" / "effort_tables"
 
 
 def bumpy(level: int = 3) -> Mesh:
@@ -134,6 +137,28 @@ def test_rank_puts_the_model_optimum_first():
     assert sorted(order) == sorted(pairs)
     # a base taking half the budget (1000 vertices x 4 bytes) at full density comes first
     assert order[0] == (1000, 3)
+
+
+def test_rd_model_ranks_the_stored_search_tables():
+    """On the whole-search tables the constants were fitted on (benchmarks/fit_effort.py), the
+    best of the model's first three Loop candidates is within 3 % of the best candidate's search
+    score on every table, and within 1 % on average; the first alone within 13 % / 3 %."""
+    paths = sorted(TABLES.glob("*_*KB.json"))
+    assert len(paths) >= 15, f"the search tables are missing from {TABLES}"
+    first, best3 = [], []
+    for p in paths:
+        t = json.loads(p.read_text())
+        loop = [c for c in t["candidates"] if "error" not in c and c.get("scheme") == "loop"]
+        score = {(c["coarse_vertices"], c["subdivisions"]):
+                 c["search_d_pm_x1e4"] * c["search_d_norm_deg"] for c in loop}
+        faces = {(c["coarse_vertices"], c["subdivisions"]): c["decoded_faces"] for c in loop}
+        order = rank_candidates(list(score), t["budget"], t["input_faces"],
+                                lambda v, s: faces[(v, s)])
+        best = min(score.values())
+        first.append(math.log(score[order[0]] / best))
+        best3.append(min(math.log(score[c] / best) for c in order[:3]))
+    assert max(best3) < math.log(1.03) and np.mean(best3) < math.log(1.01)
+    assert max(first) < math.log(1.13) and np.mean(first) < math.log(1.03)
 
 
 def test_several_budgets_share_the_work_and_each_fits(mesh, monkeypatch):

@@ -28,16 +28,19 @@ the distance of the base mesh's share of the budget ``f = BASE_BYTES_PER_VERTEX 
     log(score / best) ~ RD_FRACTION_WEIGHT * log(f / RD_BEST_FRACTION)**2
                         + RD_DENSITY_WEIGHT * max(0, log(RD_DENSITY * F_in / F_decoded))
 
-The constants were fitted by ``python benchmarks/fit_effort.py TABLE.json ...`` (a grid over the
-four constants, minimising the mean regret of the first candidate plus that of the best of the
-first three) on the candidate tables of ``nmc compress MESH --size B --codec wavelet --effort best
---json`` (the search of the release before ``--effort``, which ``best`` keeps) for armadillo,
-horse, lucy, nefertiti and igea at 8, 16 and 32 KB: each Loop candidate's ``search_d_pm_x1e4 *
-search_d_norm_deg`` against the best of its budget. On those 15 tables the mean regret (log of
-the score ratio) is 0.019 for the first candidate, 0.007 for the best of the first two (max
-0.053, armadillo 16 KB, where a deeper remesh of a smaller base wins) and 0 for the best of the
-first three; fitted on four meshes and measured on the fifth, 0.045 and 0.003 (first, best of
-three).
+The constants were fitted by ``python benchmarks/fit_effort.py --make
+benchmarks/results/effort_tables`` (a grid over the four constants, minimising the mean regret of
+the first candidate plus that of the best of the first three) on the candidate tables of ``nmc
+compress MESH --size 8KB,16KB,32KB --codec wavelet --effort best --max-faces none --json`` (the
+whole search of the release before ``--effort``, which ``best`` keeps, without a face cap) for
+armadillo, horse, lucy, nefertiti, igea and the dragon: each Loop candidate's ``search_d_pm_x1e4
+* search_d_norm_deg`` against the best of its budget. On those 18 tables the mean regret (log of
+the score ratio) is 0.022 for the first candidate (max 0.108, lucy 16 KB) and 0.003 for the best
+of the first three (max 0.024, lucy 16 KB); fitted on five meshes and measured on the sixth,
+0.022 and 0.014. The constants fitted before the dragon and the uncapped tables were in
+(``RD_BEST_FRACTION`` 0.55, weight 0.2, density 1.0, weight 0.5) score 0.071 and 0.011 on the
+same tables: they left igea's deeper remeshes (1600 and 3200 vertices at s = 4) out of the
+first three.
 """
 
 from __future__ import annotations
@@ -71,13 +74,13 @@ RATE_FIRST_STEP = 2.0**-9
 RATE_LOG2_RANGE = (-20.0, -2.0)
 
 #: Base-mesh share of the budget the RD model prefers (fitted, see the module docstring).
-RD_BEST_FRACTION = 0.55
+RD_BEST_FRACTION = 0.5
 #: Weight of the squared log-distance from that share.
-RD_FRACTION_WEIGHT = 0.2
+RD_FRACTION_WEIGHT = 0.3
 #: Decoded faces, relative to the input's, below which a candidate loses detail.
-RD_DENSITY = 1.0
+RD_DENSITY = 1.6
 #: Weight of the log-shortfall of the decoded faces.
-RD_DENSITY_WEIGHT = 0.5
+RD_DENSITY_WEIGHT = 0.8
 
 #: Budget per input vertex from which QS-DRC is tried (``default`` and ``fast``). On the RD
 #: meshes (benchmarks/results/rd, armadillo, horse, lucy, nefertiti, igea, dragon) QS-DRC's
