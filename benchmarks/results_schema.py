@@ -14,7 +14,8 @@ A run is one mesh coded by one codec (or one variant of it) at one budget, decod
 ablation levers, neural levers, wavelet ablation, subdivision, weight bits, paper reproduction,
 QS-DRC baseline, storage, field training variants) and upgrades them in memory, so old files keep
 working without being rewritten. Files that are not codec runs (timings, fuzzing, remeshing
-quality) are listed in :data:`NOT_RUN_FILES`; loading one raises :class:`NotRunResultsError`.
+quality) are listed in :data:`NOT_RUN_FILES` (whole folders in :data:`NOT_RUN_FOLDERS`); loading
+one raises :class:`NotRunResultsError`.
 """
 
 from __future__ import annotations
@@ -50,6 +51,12 @@ NOT_RUN_FILES = {
     "web_decode.json": "JavaScript decode throughput against draco3d "
                        "(benchmarks/bm_web_decode.mjs)",
     "web_fuzz.json": "JavaScript decoder fuzzing counts (benchmarks/bm_web_fuzz.py)",
+}
+
+#: Folders of ``benchmarks/results`` whose files are not codec runs, with what they hold.
+NOT_RUN_FOLDERS = {
+    "effort_tables": "whole-search candidate tables of nmc compress --json, the input of "
+                     "benchmarks/fit_effort.py",
 }
 
 
@@ -254,6 +261,9 @@ class ResultsFile:
         path = Path(path)
         if path.name in NOT_RUN_FILES and path.parent.name == "results":
             raise NotRunResultsError(f"{path} holds {NOT_RUN_FILES[path.name]}, not codec runs")
+        if path.parent.name in NOT_RUN_FOLDERS and path.parent.parent.name == "results":
+            raise NotRunResultsError(f"{path} holds {NOT_RUN_FOLDERS[path.parent.name]}, not "
+                                     "codec runs")
         return cls.from_dict(json.loads(path.read_text()), path.name)
 
 

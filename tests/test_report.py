@@ -314,7 +314,7 @@ def _result_files() -> list[Path]:
 @pytest.mark.parametrize("path", _result_files(), ids=lambda p: str(p.relative_to(RESULTS_DIR)))
 def test_every_results_file_loads_through_the_schema(path):
     rel = str(path.relative_to(RESULTS_DIR))
-    if rel in schema.NOT_RUN_FILES:
+    if rel in schema.NOT_RUN_FILES or path.parent.name in schema.NOT_RUN_FOLDERS:
         with pytest.raises(schema.NotRunResultsError, match="not codec runs"):
             schema.ResultsFile.load(path)
         return
