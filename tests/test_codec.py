@@ -315,6 +315,7 @@ def test_wavelet_scheme_is_recorded_and_decoded(remesher, tmp_path):
         enc = _encode_wavelet(remesher, WaveletParams(80, 2, wavelet=WaveletConfig(
             step=2e-4, scheme=scheme)))
         assert info(enc.data)["wavelet"]["scheme"] == scheme
+        assert "rdo" not in info(enc.data)["wavelet"]  # the encoder's, not in the file
         files[scheme] = enc.data
     meshes, _ = decode_fresh(tmp_path, files)
     for scheme, out in meshes.items():

@@ -197,7 +197,10 @@ class WaveletCodec(surface.SurfaceCodec):
         return [offset + pos + size for pos, size, _ in table]
 
     def info(self, header: Header) -> dict[str, Any]:
-        return {"wavelet": asdict(self.header_fields(header).config())}
+        """The header's coder configuration (``rdo``, the encoder's, is not in the file)."""
+        w = asdict(self.header_fields(header).config())
+        del w["rdo"]
+        return {"wavelet": w}
 
 
 class StepSizer:
