@@ -11,10 +11,13 @@ Per mesh and budget, each variant runs as its own child process (so its peak mem
 For each: wall time of the child and its peak resident memory (``ru_maxrss`` of ``os.wait4``: the
 child and every process it waited for, e.g. the igl.qslim child), the one-minute load average
 before it started, and then ``python -m nmc eval MESH OUT`` (``--samples`` per direction; the
-paper's 1M by default) for d_pm and d_norm. The summary (``meta.summary``) has, per mesh: the
-times of fast and default relative to qsdrc and to today (or best), fast's d_pm relative to
-default's, and the BD-rate of default and fast against today (or best) over the budgets, on d_pm
-and on d_norm (``report.bd_rate``, pchip; needs three budgets).
+paper's 1M by default) for d_pm and d_norm. A run's face cap (``--max-faces``; today had none)
+is part of its identity. The summary (``meta.summary``, :func:`summary`) has, per mesh and
+under one cap at a time: the times of fast and default relative to qsdrc (default cap) and to
+today (no cap; or to best under the default cap when there is no today), fast's d_pm relative
+to default's, default against best under the default cap (the search alone), and the BD-rate of
+the variants against today (or best) over the budgets, on d_pm and on d_norm
+(``report.bd_rate``, pchip; needs three budgets).
 
 ``--levers`` measures the levers one by one on the first mesh at the first budget, in this
 process (``meta.levers``): the step of one wavelet candidate by bisection with full encodes (the
@@ -137,9 +140,9 @@ def identity(run: Run) -> tuple:
 def summary(doc: ResultsFile, mesh: str) -> dict:
     """Time ratios, fast's d_pm against default's and BD-rates, from the stored runs.
 
-    Runs are compared under the same face cap: fast, default and QS-DRC under the encoder's
-    default cap; default and best against today (which had none) under none where such runs
-    exist (``--max-faces none``), else under the default cap.
+    Runs are compared only under the same face cap: fast, default and QS-DRC under the
+    encoder's default cap; the variants against today (which had none) under none
+    (``--max-faces none`` runs), against best (without today) under the default cap.
     """
     from report import bd_rate
 
@@ -147,34 +150,33 @@ def summary(doc: ResultsFile, mesh: str) -> dict:
     capped = {(r.variant, r.budget): r for r in mine if face_cap(r) == "default"}
     uncapped = {(r.variant, r.budget): r for r in mine if face_cap(r) == "none"}
     ref = "today" if any(v == "today" for v, _ in uncapped) else "best"
-    runs = dict(capped)
-    for (v, b), r in uncapped.items():  # against today: the uncapped runs where there are
-        if v in ("default", "best", "today") and (ref == "today" or (v, b) not in runs):
-            runs[(v, b)] = r
-    fast_ref = {(v, b): r for (v, b), r in capped.items() if v in ("fast", "default", "qsdrc")}
+    same = uncapped if ref == "today" else capped  # runs compared with the reference
     out: dict = {"reference": ref, "budgets": {}}
-    for b in sorted({b for _, b in runs}):
+    for b in sorted({r.budget for r in mine if r.budget is not None}):
         row = {}
-        t = {v: runs[(v, b)].timings["encode_s"] for v in VARIANTS if (v, b) in runs}
-        tc = {v: fast_ref[(v, b)].timings["encode_s"] for v in ("fast", "default", "qsdrc")
-              if (v, b) in fast_ref}
         for v in ("fast", "default"):
-            if v in tc and "qsdrc" in tc:
-                row[f"{v}_over_qsdrc_time"] = tc[v] / tc["qsdrc"]
-            if v in t and ref in t:
-                row[f"{v}_over_{ref}_time"] = t[v] / t[ref]
-        if ("fast", b) in fast_ref and ("default", b) in fast_ref:
-            row["fast_over_default_d_pm"] = (fast_ref[("fast", b)].d_pm
-                                             / fast_ref[("default", b)].d_pm)
-        for v in ("fast", "default", "best", "today"):
-            if (v, b) in runs and (ref, b) in runs and v != ref:
-                row[f"{v}_over_{ref}_d_pm"] = runs[(v, b)].d_pm / runs[(ref, b)].d_pm
+            if (v, b) in capped and ("qsdrc", b) in capped:
+                row[f"{v}_over_qsdrc_time"] = (capped[(v, b)].timings["encode_s"]
+                                               / capped[("qsdrc", b)].timings["encode_s"])
+            if (v, b) in same and (ref, b) in same:
+                row[f"{v}_over_{ref}_time"] = (same[(v, b)].timings["encode_s"]
+                                               / same[(ref, b)].timings["encode_s"])
+        if ("fast", b) in capped and ("default", b) in capped:
+            row["fast_over_default_d_pm"] = capped[("fast", b)].d_pm / capped[("default", b)].d_pm
+        for v in ("fast", "default", "best"):
+            if (v, b) in same and (ref, b) in same and v != ref:
+                row[f"{v}_over_{ref}_d_pm"] = same[(v, b)].d_pm / same[(ref, b)].d_pm
+        if ref == "today" and ("default", b) in capped and ("best", b) in capped:
+            # the search alone: the same code and cap, default's candidates against all
+            d, e = capped[("default", b)], capped[("best", b)]
+            row["default_over_best_time"] = d.timings["encode_s"] / e.timings["encode_s"]
+            row["default_over_best_d_pm"] = d.d_pm / e.d_pm
         out["budgets"][str(b)] = row
+    anchor = [same[k] for k in sorted(same) if k[0] == ref]
     for v in ("fast", "default", "best"):
-        if v == ref:
+        test = [same[k] for k in sorted(same) if k[0] == v]
+        if v == ref or not test:
             continue
-        test = [runs[k] for k in sorted(runs) if k[0] == v]
-        anchor = [runs[k] for k in sorted(runs) if k[0] == ref]
         for key in ("d_pm_x1e4", "d_norm_deg"):
             out[f"bd_rate_{v}_vs_{ref}_{key}"] = bd_rate(
                 [r.bytes for r in test], [r.metrics[key] for r in test],

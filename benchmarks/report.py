@@ -278,16 +278,17 @@ class BDRow:
 
 
 def bd_table(series: Sequence[Series], method: str = "pchip",
-             max_budget: int | None = None) -> list[BDRow]:
+             max_budget: int | None = None, min_budget: int | None = None) -> list[BDRow]:
     """BD-rate of every nmc codec against QS-DRC, per mesh that has both.
 
-    ``max_budget`` (bytes) keeps only the runs whose requested budget is at most that, on both
-    curves (the dense-mesh goal is stated over 8–85 KB).
+    ``min_budget`` and ``max_budget`` (bytes) keep only the runs whose requested budget is in
+    that range, on both curves (the goals are stated over 8–85, 8–32 and 85–260 KB).
     """
     rows = []
 
     def runs(s: Series) -> list[Run]:
-        return [r for r in s.runs if max_budget is None or r.budget <= max_budget]
+        return [r for r in s.runs if (max_budget is None or r.budget <= max_budget)
+                and (min_budget is None or r.budget >= min_budget)]
 
     for mesh in _meshes(series):
         anchor = _find(series, mesh, ANCHOR)
@@ -514,9 +515,11 @@ def runtime_table(series: Sequence[Series]) -> str:
 
 # --- ablations --------------------------------------------------------------------------------
 
-#: Files of ``benchmarks/results/ablation`` rendered by :func:`ablation_section`.
 #: Largest budget of the second BD-rate table (the dense-mesh goal's range, 8–85 KB).
 BD_GOAL_BUDGET = 85_000
+#: Further budget ranges (bytes) with their own BD-rate table: the low and the high rates.
+BD_RANGES = ((8_000, 32_000, "the low rates"), (85_000, 260_000, "the paper's budgets"))
+#: Files of ``benchmarks/results/ablation`` rendered by :func:`ablation_section`.
 LEVERS_FILE = "levers.json"
 NEURAL_LEVERS_FILE = "neural_levers.json"
 WEIGHT_BITS_FILE = "weight_bits_armadillo.json"
@@ -1006,6 +1009,9 @@ def build_report(series: Sequence[Series], *, method: str = "pchip",
         "",
         bd_markdown(bd_table(series, method, BD_GOAL_BUDGET), method),
         "",
+        *(line for lo, hi, what in BD_RANGES for line in (
+            f"Over {_kb(lo)}–{_kb(hi)} only ({what}):", "",
+            bd_markdown(bd_table(series, method, hi, lo), method), "")),
         *([abl, ""] if abl else []),
         "## nmc against QS-DRC per budget",
         "",

@@ -147,6 +147,8 @@ def test_bd_table_and_runtime(results):
     capped = report.bd_table(series, max_budget=16_000)
     assert (capped[0].points, capped[0].anchor_points) == (2, 2)
     assert capped[0].d_pm != rows[0].d_pm
+    upper = report.bd_table(series, min_budget=16_000)
+    assert (upper[0].points, upper[0].anchor_points) == (3, 3)  # 16, 32 and 64 KB
     rt = report.runtime_table(series)
     assert "| toy | NGF | 1 | n/a | 0.100 | 100 |" in rt
     assert "| toy | nmc | 4 | 60.0 |" in rt
