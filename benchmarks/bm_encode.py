@@ -31,7 +31,7 @@ Usage::
 
     python benchmarks/bm_encode.py --meshes armadillo --budgets 8,16,32 --today-src ../main/src
     python benchmarks/bm_encode.py --meshes stanford_dragon --variants default,today \\
-        --today-src ../release/src --max-faces none      # the searches alone, no face cap
+        --today-src ../release/src --max-faces none      # no face cap, as the release had
     python benchmarks/bm_encode.py --meshes armadillo --budgets 16 --levers
     python benchmarks/bm_encode.py --meshes armadillo,igea --budgets 16 --variants fast,default
 

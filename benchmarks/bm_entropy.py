@@ -116,6 +116,7 @@ def real_symbols(path: Path, epochs: int, cache: Path) -> dict[str, np.ndarray]:
         comp = np.einsum("ncd,nd->nc", frame_basis(sub, cfg.frame), rm.displacements)
         coeffs = lifting_forward(comp, sub, cfg.predict, cfg.update)
         st = np.repeat(steps(cfg, sub.levels), np.diff((0, *sub.level_sizes)), axis=0)
+        # the dead-zone quantizer (the coder's default before RDO), as when the table was made
         out[f"wavelet-{scheme}-{step:g}"] = quantize(coeffs, st, cfg.deadzone)
         out[f"sizes-{scheme}-{step:g}"] = np.asarray(sub.level_sizes)
     p = get_preset("fast", epochs=epochs)

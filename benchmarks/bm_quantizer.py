@@ -1,7 +1,9 @@
 """The wavelet coder's quantizer: dead zone against rate-distortion optimized (RDO), same bytes.
 
 Each cell is one remesh ``(V, s)`` of one mesh at one budget: the configuration the stored RD
-table (``benchmarks/results/rd/<mesh>__nmc.json``) chose there, or ``--cells`` given by hand.
+table (``benchmarks/results/rd/<mesh>__nmc.json``) held there when the cell was first measured
+(each run records it; the stored cells are those of the dead-zone encoder's table), or
+``--cells`` given by hand.
 For every variant the quantization step is bisected for the largest file within the budget
 (:func:`nmc.rate.fit_wavelet_step`), the file decoded and scored with 1,000,000 samples per
 direction (seed 0, the metric of ``rd.py``). Variants:

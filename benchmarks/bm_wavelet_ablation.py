@@ -6,7 +6,8 @@ variant the quantization step is bisected so the file is the largest within the 
 
 Variants: the subdivision the displacements add to (Loop, the default, or the paper's midpoint),
 the displacement parametrization (frame ``normal`` / ``local`` / ``xyz``, targets
-``ssp`` / ``normal``), the lifting update step on/off, the dead-zone rounding offset, the per-level
+``ssp`` / ``normal``), the lifting update step on/off, the quantizer (the RD-optimized default
+against the dead zone 1/3 and plain rounding; more cells in ``bm_quantizer.py``), the per-level
 step growth, and the base-mesh bits.
 
 Usage: python benchmarks/bm_wavelet_ablation.py [--mesh armadillo] [--budget 16] [--coarse 1000]
@@ -63,8 +64,9 @@ def main() -> None:
                                                       wavelet=replace(w, frame="local")),
         "SSP targets, xyz frame": replace(base, targets="ssp", wavelet=replace(w, frame="xyz")),
         "no lifting update": replace(base, wavelet=replace(w, update=0.0)),
-        "plain rounding (no dead zone)": replace(base, wavelet=replace(w, deadzone=0.5)),
-        "dead zone 0.42 (between)": replace(base, wavelet=replace(w, deadzone=0.42)),
+        "dead-zone quantizer 1/3 instead of RDO": replace(
+            base, wavelet=replace(w, rdo=0.0, deadzone=1.0 / 3.0)),
+        "plain rounding instead of RDO": replace(base, wavelet=replace(w, rdo=0.0, deadzone=0.5)),
         "level factor 1.5": replace(base, wavelet=replace(w, level_factor=1.5)),
         "level factor 3": replace(base, wavelet=replace(w, level_factor=3.0)),
         "base mesh 12 bits": replace(base, base_bits=12),

@@ -51,11 +51,13 @@ def make_tables(folder: Path) -> list[str]:
         sizes = ",".join(f"{b}KB" for b in BUDGETS_KB)
         print(f"{m}: nmc compress --size {sizes} --effort best --max-faces none", flush=True)
         with tempfile.TemporaryDirectory() as tmp:
-            out = subprocess.run(
+            proc = subprocess.run(
                 [sys.executable, "-m", "nmc", "compress", str(src), "--size", sizes,
                  "--codec", "wavelet", "--effort", "best", "--max-faces", "none", "--json",
-                 "-o", str(Path(tmp) / "out_{size}.nmc")],
-                check=True, capture_output=True, text=True).stdout
+                 "-o", str(Path(tmp) / "out_{size}.nmc")], capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise SystemExit(f"{m}: nmc compress failed:\n{proc.stderr.strip()}")
+        out = proc.stdout
         for row in json.loads(out):
             row.pop("output", None)
             (folder / f"{m}_{row['budget'] // 1000}KB.json").write_text(
@@ -102,6 +104,21 @@ def evaluate(runs: list[dict], k) -> tuple[float, float, float]:
     return r1 / n, r3 / n, sq / n
 
 
+#: The grid of (best base share, its weight, density threshold, its weight) searched.
+GRID = list(itertools.product((0.3, 0.35, 0.4, 0.45, 0.5, 0.55, 0.6, 0.7),
+                              (0.0, 0.05, 0.1, 0.2, 0.3, 0.5, 0.8),
+                              (0.6, 0.8, 1.0, 1.2, 1.4, 1.6),
+                              (0.0, 0.1, 0.2, 0.35, 0.5, 0.8, 1.2)))
+
+
+def fit(runs: list[dict]) -> tuple[tuple[float, float, float], tuple]:
+    """((mean regret first, of the best of three, squared error), constants) of the grid point
+    with the least regret first + best of three (ties: squared error, then the smaller
+    constants)."""
+    scored = [(evaluate(runs, k), k) for k in GRID]
+    return min(scored, key=lambda s: (s[0][0] + s[0][1], s[0][2], s[1]))
+
+
 def main(argv: list[str]) -> int:
     if argv[:1] == ["--make"]:
         if len(argv) != 2:
@@ -112,15 +129,6 @@ def main(argv: list[str]) -> int:
         if r["input_faces"] is None:
             raise SystemExit(f"{r['name']}: the table lacks input_faces; add it (the input's "
                              "face count) to the JSON")
-    grid = list(itertools.product((0.3, 0.35, 0.4, 0.45, 0.5, 0.55, 0.6, 0.7),
-                                  (0.0, 0.05, 0.1, 0.2, 0.3, 0.5, 0.8),
-                                  (0.6, 0.8, 1.0, 1.2, 1.4, 1.6),
-                                  (0.0, 0.1, 0.2, 0.35, 0.5, 0.8, 1.2)))
-
-    def fit(sub: list[dict]):
-        scored = [(evaluate(sub, k), k) for k in grid]
-        return min(scored, key=lambda s: (s[0][0] + s[0][1], s[0][2], s[1]))
-
     (r1, r3, sq), k = fit(runs)
     # leave one mesh out: fit on the others, regret on the one left out
     meshes = sorted({r["name"].rsplit("_", 1)[0] for r in runs})

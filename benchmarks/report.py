@@ -705,13 +705,17 @@ def _context_table(doc: ResultsFile) -> str:
 
 
 QUANTIZER_FILE = "quantizer.json"
+#: The variant of ``quantizer.json`` the others are compared with (the quantizer before RDO).
+QUANTIZER_REFERENCE = "dead zone 1/3"
 
 
 def _quantizer_table(doc: ResultsFile) -> str:
     """Runs of ``benchmarks/bm_quantizer.py``: d_pm / d_norm of each quantizer per cell, and
-    the mean change of d_pm, d_norm and their product against the first variant."""
+    the mean change of d_pm, d_norm and their product against :data:`QUANTIZER_REFERENCE`."""
     variants = list(dict.fromkeys(r.variant for r in doc.runs))
-    ref_name = variants[0]
+    ref_name = QUANTIZER_REFERENCE
+    if ref_name in variants:
+        variants = [ref_name] + [v for v in variants if v != ref_name]
     cells = sorted({(r.mesh, r.budget) for r in doc.runs})
     by = {(r.mesh, r.budget, r.variant): r for r in doc.runs if r.ok}
     lines = ["| mesh @ budget (V, s) | " + " | ".join(variants) + " |",
@@ -851,8 +855,8 @@ def ablation_section(folder: Path) -> str:
         parts += [
             "The wavelet coder's quantizer (`benchmarks/bm_quantizer.py`, "
             f"`{_rel(folder / QUANTIZER_FILE, REPO)}`, {qz.meta.get('samples', 0):,} samples per "
-            "direction): each cell is the (V, s) the RD table chose there, the step bisected to "
-            "the budget for every variant. Cells: d_pm ×1e4 / d_norm °; last row: mean change "
+            "direction): each cell is the (V, s) the RD table of the dead-zone encoder chose "
+            "there, the step bisected to the budget for every variant. Cells: d_pm ×1e4 / d_norm °; last row: mean change "
             "against the dead zone 1/3 (the quantizer before RDO). Kept: RDO with weight 0.1.",
             "",
             _quantizer_table(qz),

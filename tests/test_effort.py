@@ -161,6 +161,23 @@ def test_rd_model_ranks_the_stored_search_tables():
     assert max(first) < math.log(1.13) and np.mean(first) < math.log(1.03)
 
 
+def test_shipped_rd_constants_are_the_fit_of_the_stored_tables():
+    import importlib.util
+
+    import nmc.effort as effort
+
+    path = TABLES.parents[1] / "fit_effort.py"
+    spec = importlib.util.spec_from_file_location("fit_effort", path)
+    fe = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(fe)
+    _, k = fe.fit(fe.load([str(p) for p in sorted(TABLES.glob("*_*KB.json"))]))
+    assert k == (effort.RD_BEST_FRACTION, effort.RD_FRACTION_WEIGHT, effort.RD_DENSITY,
+                 effort.RD_DENSITY_WEIGHT)
+    from nmc.rate import BASE_BYTES_PER_VERTEX
+
+    assert BASE_BYTES_PER_VERTEX == 4.0  # the base share the fit's penalty assumes
+
+
 def test_several_budgets_share_the_work_and_each_fits(mesh, monkeypatch):
     import nmc.metrics as metrics
     import nmc.remesh as remesh

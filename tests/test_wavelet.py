@@ -94,12 +94,19 @@ def _rdo_brute_force(u, q_model, weight):
 @pytest.mark.parametrize("weight", [0.05, 0.3, 1.0])
 def test_rdo_quantizer_one_pass_is_the_brute_force_optimum(weight):
     rng = np.random.default_rng(5)
-    x = rng.laplace(scale=1.5, size=(400, 1)) * (rng.random((400, 1)) > 0.5)
-    q = quantize_rdo(x, (400,), weight, rounds=1)
-    plain = np.floor(np.abs(x[:, 0]) + 0.5)  # the first pass takes plain rounding's model
-    np.testing.assert_array_equal(np.abs(q[:, 0]), _rdo_brute_force(np.abs(x[:, 0]), plain,
-                                                                     weight))
+    sizes = (150, 400)  # two levels x two components: four contexts, each with its own model
+    x = (rng.laplace(scale=[[1.5, 0.4]], size=(400, 2))
+         * (rng.random((400, 2)) > [[0.5, 0.2]]))
+    x[:150] *= 3.0
+    q = quantize_rdo(x, sizes, weight, rounds=1)
+    for a, b in ((0, 150), (150, 400)):
+        for c in range(2):
+            u = np.abs(x[a:b, c])
+            plain = np.floor(u + 0.5)  # the first pass takes plain rounding's model
+            np.testing.assert_array_equal(np.abs(q[a:b, c]), _rdo_brute_force(u, plain, weight))
     np.testing.assert_array_equal(np.sign(q[q != 0]), np.sign(x[q != 0]))
+    with pytest.raises(ConfigError, match="not finite"):
+        quantize_rdo(np.array([[0.4], [np.nan]]), (2,), weight)
 
 
 def test_rdo_quantizer_trades_error_for_bits():
@@ -113,8 +120,7 @@ def test_rdo_quantizer_trades_error_for_bits():
         q = quantize_rdo(x, sizes, w)
         n_bytes, err = len(encode_coefficients(q, sizes)), float(np.sum((x - q) ** 2))
         assert n_bytes < prev_bytes and err > prev_err  # each larger weight: fewer bytes
-        f = np.floor(np.abs(x))
-        assert np.all((q == 0) | (np.abs(q) == f) | (np.abs(q) == f + 1))  # 0, floor or ceil
+        assert np.all(np.abs(q) <= np.floor(np.abs(x)) + 1)  # never above the ceiling
         prev_bytes, prev_err = n_bytes, err
     k = np.arange(6)
     bits = rate_bits(k, np.array([0, 0, 0, 1, 2]))  # p0 = 0.6, r = 1/3

@@ -5,8 +5,9 @@ byte budget. Three efforts trade encoder time against that search (``--effort``)
 
 * ``best`` — every candidate of :func:`nmc.rate._wavelet_candidates`, the quantization step
   bisected (13 sizings per candidate), every candidate scored with ``search_samples``, the
-  midpoint retry of the best, the full QS-DRC grid at every budget. This is the search of
-  earlier releases; its files are unchanged.
+  midpoint retry of the best, the full QS-DRC grid at every budget. These are the candidates
+  and the step search of earlier releases (the files differ from theirs since the wavelet
+  quantizer became rate-distortion optimized).
 * ``default`` — the candidates ranked by the RD model below and only the :attr:`EffortPlan.top_k`
   best tried, the step from the rate model (:func:`fit_step`, a few sizings), candidates screened
   with fewer samples and the best two scored again with ``search_samples``, the midpoint retry of
@@ -84,8 +85,8 @@ RD_DENSITY_WEIGHT = 0.8
 
 #: Budget per input vertex from which QS-DRC is tried (``default`` and ``fast``). On the RD
 #: meshes (benchmarks/results/rd, armadillo, horse, lucy, nefertiti, igea, dragon) QS-DRC's
-#: d_pm x d_norm was at least 1.22 times the wavelet file's at every budget of at most
-#: 1 byte per input vertex, and won only from 1.7 bytes per vertex on.
+#: d_pm x d_norm is at least 1.31 times nmc's at every budget (the closest: lucy at 8 KB), so
+#: below 1 byte per input vertex it is not tried at all.
 QSDRC_MIN_BYTES_PER_VERTEX = 1.0
 
 

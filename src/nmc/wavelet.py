@@ -54,7 +54,7 @@ MAX_MAGNITUDE = 65535
 #: Rate weight of the RD-optimized quantizer (:func:`quantize_rdo`; squared error in units of
 #: the step against bits). Measured with ``benchmarks/bm_quantizer.py``
 #: (``benchmarks/results/ablation/quantizer.json``): 0.05-0.15 are within 1 % of each other on
-#: d_pm x d_norm, and all beat the dead-zone quantizer (offset 1/3, 0.42 or plain rounding).
+#: d_pm x d_norm, and all beat the dead-zone quantizer (offset 1/3 or plain rounding).
 RDO_WEIGHT = 0.1
 #: Passes of :func:`quantize_rdo`, each with the context models of the previous one.
 RDO_ROUNDS = 3
@@ -237,30 +237,34 @@ def quantize_rdo(x: np.ndarray, level_sizes: tuple[int, ...], weight: float,
     """Rate-distortion optimized integers (N, C) int64 of coefficients ``x`` (N, C) given in
     units of their step.
 
-    Every coefficient takes, of ``0``, ``floor(|x|)`` and ``floor(|x|) + 1``, the magnitude ``k``
-    of least ``(|x| - k)^2 + weight * bits(k)``, with :func:`rate_bits` of its context (level,
-    component, as coded) and the sign of ``x``. The first pass takes the models of plain
-    rounding, each later pass those of the previous pass. Isolated small coefficients, whose
-    ones cost many bits in a context of zeros, go to zero; in busy contexts rounding stays near
-    plain.
+    Every coefficient takes the magnitude ``k >= 0`` of least ``(|x| - k)^2 + weight *
+    bits(k)``, with :func:`rate_bits` of its context (level, component, as coded), and the sign
+    of ``x``. For ``k >= 1`` the bits grow by ``g = -log2 r`` per step, so the cost is a convex
+    quadratic with its real minimum at ``|x| - weight * g / 2``: the best ``k >= 1`` is the floor
+    of that (at least 1) or the next integer, and ``k = 0`` is the third candidate. The first
+    pass takes the models of plain rounding, each later pass those of the previous pass.
+    Isolated small coefficients, whose ones cost many bits in a context of zeros, go to zero; in
+    busy contexts rounding stays near plain.
     """
     x = np.asarray(x, dtype=np.float64)
+    if not np.isfinite(x).all():
+        raise ConfigError("a wavelet coefficient is not finite (NaN or infinite displacement)")
     u = np.abs(x)
-    fl = np.floor(u)
     q = np.floor(u + 0.5)
-    if not len(x) or fl.max() >= MAX_MAGNITUDE:  # too fine for the coder: it reports that
+    if not len(x) or q.max() >= MAX_MAGNITUDE:  # too fine for the coder: it reports that
         return (np.sign(x) * q).astype(np.int64)
-    fl = fl.astype(np.int64)
     q = q.astype(np.int64)
+    one_two = np.array([1, 2])
     bounds = (0, *level_sizes)
     for lev in range(len(level_sizes)):
         for c in range(x.shape[1]):
             sl = slice(bounds[lev], bounds[lev + 1])
-            uu, f = u[sl, c], fl[sl, c]
-            cands = np.stack([np.zeros_like(f), f, f + 1])
-            err = (uu[None, :] - cands) ** 2
+            uu = u[sl, c]
             for _ in range(rounds):
-                cost = err + weight * rate_bits(cands, q[sl, c])
+                b1, b2 = rate_bits(one_two, q[sl, c])
+                f = np.floor(np.maximum(uu - 0.5 * weight * (b2 - b1), 0.0)).astype(np.int64)
+                cands = np.stack([np.zeros_like(f), np.maximum(f, 1), f + 1])
+                cost = (uu[None, :] - cands) ** 2 + weight * rate_bits(cands, q[sl, c])
                 q[sl, c] = np.take_along_axis(cands, np.argmin(cost, axis=0)[None, :], 0)[0]
     return np.where(x < 0, -q, q)
 
