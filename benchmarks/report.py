@@ -747,6 +747,11 @@ def _quantizer_table(doc: ResultsFile) -> str:
     return "\n".join(lines)
 
 
+def _block(intro: str, table: str) -> list[str]:
+    """An ablation paragraph: its introduction, then its table, each followed by a blank line."""
+    return [intro, "", table, ""]
+
+
 def ablation_section(folder: Path) -> str:
     """The "Ablations" section from the files in ``folder``.
 
@@ -766,7 +771,7 @@ def ablation_section(folder: Path) -> str:
     levers = _read_results(folder / LEVERS_FILE)
     if levers and levers.runs:
         n = levers.meta.get("samples")
-        parts += [
+        parts += _block(
             "Leave-one-out rows from nmc's wavelet configuration (`benchmarks/bm_ablation.py`, "
             f"`{_rel(folder / LEVERS_FILE, REPO)}`): each row changes one lever of the "
             "configuration `--codec auto` chose in the RD runs before the decoded-face cap (the "
@@ -778,66 +783,51 @@ def ablation_section(folder: Path) -> str:
             f"d_norm °, in parentheses the change of d_pm against {LEVERS_REFERENCE}; last "
             "column: mean of those changes. The control row re-encodes the auto "
             "configuration with the current code.",
-            "",
-            lever_table(levers.runs, lambda r: r.variant == LEVERS_REFERENCE),
-            "",
-        ]
+            lever_table(levers.runs, lambda r: r.variant == LEVERS_REFERENCE))
     neural = _read_results(folder / NEURAL_LEVERS_FILE)
     if neural and neural.runs:
-        parts += [
+        parts += _block(
             "Neural-field levers (weight bits / QAT, latents, losses; "
             f"`{_rel(folder / NEURAL_LEVERS_FILE, REPO)}`), at their own operating point: the "
             f"network rate control picks for that budget, {neural.meta.get('epochs', '?')} epochs, "
             "files not trimmed to the budget, so compare at the bytes shown; the change of d_pm "
             "is against the row whose variant starts with \"baseline\".",
-            "",
             lever_table(neural.runs, lambda r: str(r.variant).startswith("baseline"),
-                        show_bytes=True),
-            "",
-        ]
+                        show_bytes=True))
     for p in sorted(folder.glob("wavelet_*KB.json")):
         doc = _read_results(p)
         if not doc or not doc.runs:
             continue
         meta = doc.meta
-        parts += [
+        parts += _block(
             f"Wavelet coder details on {meta.get('mesh', '?')} at {_kb(meta.get('budget', 0))}, "
             f"fixed V = {meta.get('coarse')}, s = {meta.get('levels')} "
             f"(`benchmarks/bm_wavelet_ablation.py`, `{_rel(p, REPO)}`, "
             f"{meta.get('samples', 0):,} samples per direction).",
-            "",
-            _wavelet_ablation_table(doc),
-            "",
-        ]
+            _wavelet_ablation_table(doc))
     sd = _read_results(folder / SUBDIVISION_FILE)
     if sd and sd.runs:
-        parts += [
+        parts += _block(
             "The subdivision under the wavelet coder's displacements "
             f"(`benchmarks/bm_subdivision.py`, `{_rel(folder / SUBDIVISION_FILE, REPO)}`, "
             f"{sd.meta.get('samples', 0):,} samples per direction): one (V, s) per case, the step "
             "bisected to the budget. nmc keeps Loop and tries midpoint; butterfly and creased "
             "Loop are measured here only.",
-            "",
-            _subdivision_table(sd),
-            "",
-        ]
+            _subdivision_table(sd))
     wb = _read_results(folder / WEIGHT_BITS_FILE)
     if wb and wb.runs:
         m = wb.meta
-        parts += [
+        parts += _block(
             f"Neural weight bit width on {m.get('mesh', '?')} ({m.get('preset', '?')} "
             f"network, {m.get('epochs', '?')} epochs, `benchmarks/bm_weight_bits.py`, "
             f"`{_rel(folder / WEIGHT_BITS_FILE, REPO)}`, {m.get('samples', 0):,} samples per "
             "direction): post-training quantization of one field trained at full precision; "
             "the QAT rows of the neural lever table show what quantization-aware fine-tuning "
             "adds.",
-            "",
-            _weight_bits_table(wb),
-            "",
-        ]
+            _weight_bits_table(wb))
     ctx = _read_results(folder / CONTEXT_FILE)
     if ctx and ctx.runs:
-        parts += [
+        parts += _block(
             "Context-adaptive models for the wavelet coefficients, estimated "
             f"(`benchmarks/bm_wavelet_context.py`, `{_rel(folder / CONTEXT_FILE, REPO)}`): the "
             "quantized coefficients of the file `--codec wavelet --effort fast` writes, their "
@@ -846,26 +836,21 @@ def ablation_section(folder: Path) -> str:
             f"(count increment {ctx.meta.get('increment', '?')}) per level, and per level and "
             "parent context (the magnitudes of the two vertices whose edge the vertex splits). "
             "Not built: the gain is too small to pay for a new format version.",
-            "",
-            _context_table(ctx),
-            "",
-        ]
+            _context_table(ctx))
     qz = _read_results(folder / QUANTIZER_FILE)
     if qz and qz.runs:
-        parts += [
+        parts += _block(
             "The wavelet coder's quantizer (`benchmarks/bm_quantizer.py`, "
             f"`{_rel(folder / QUANTIZER_FILE, REPO)}`, {qz.meta.get('samples', 0):,} samples per "
             "direction): each cell is the (V, s) the RD table of the dead-zone encoder chose "
-            "there, the step bisected to the budget for every variant. Cells: d_pm ×1e4 / d_norm °; last row: mean change "
-            "against the dead zone 1/3 (the quantizer before RDO). Kept: RDO with weight 0.1.",
-            "",
-            _quantizer_table(qz),
-            "",
-        ]
+            "there, the step bisected to the budget for every variant. Cells: d_pm ×1e4 / "
+            "d_norm °; last row: mean change against the dead zone 1/3 (the quantizer before "
+            "RDO). Kept: RDO with weight 0.1.",
+            _quantizer_table(qz))
     fr = _read_results(folder.parent / FULLRES_RD_FILE)
     table = _fullres_lever_table(fr) if fr else ""
     if table:
-        parts += [
+        parts += _block(
             "Full-resolution codec (FULLRES) levers (`benchmarks/bm_fullres.py`, "
             f"`{_rel(folder.parent / FULLRES_RD_FILE, REPO)}`, {fr.meta.get('samples', 0):,} "
             "samples per direction): one lever changed at a time, the step refitted to the same "
@@ -873,10 +858,7 @@ def ablation_section(folder: Path) -> str:
             "configuration. The fan frame is 1 % lower in d_pm on average and equal in d_norm "
             "(nefertiti -6 %, lucy +2 %): not a clear win, and its coder walks every decoded "
             "fan, so the gate frame was kept.",
-            "",
-            table,
-            "",
-        ]
+            table)
     if not parts:
         return ""
     return "\n".join(["## Ablations", "", *parts])

@@ -153,7 +153,7 @@ def test_rd_model_ranks_the_stored_search_tables():
                  c["search_d_pm_x1e4"] * c["search_d_norm_deg"] for c in loop}
         faces = {(c["coarse_vertices"], c["subdivisions"]): c["decoded_faces"] for c in loop}
         order = rank_candidates(list(score), t["budget"], t["input_faces"],
-                                lambda v, s: faces[(v, s)])
+                                lambda v, s, faces=faces: faces[(v, s)])
         best = min(score.values())
         first.append(math.log(score[order[0]] / best))
         best3.append(min(math.log(score[c] / best) for c in order[:3]))

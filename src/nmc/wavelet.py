@@ -223,11 +223,20 @@ def rate_bits(k: np.ndarray, q: np.ndarray) -> np.ndarray:
     as :func:`_context_params` fits them (without the fixed-point rounding and the truncation at
     the largest magnitude), plus one bit of sign for ``m >= 1``.
     """
+    return _model_bits(k, *_rate_model(q))
+
+
+def _rate_model(q: np.ndarray) -> tuple[float, float]:
+    """``(p0, r)`` of :func:`rate_bits` fitted to the integers ``q``."""
     mag = np.abs(q)
     p0 = float(np.clip(np.mean(mag == 0), 1e-6, 1.0 - 1e-6)) if len(q) else 0.5
     nz = mag[mag > 0]
     excess = float(np.mean(nz - 1)) if len(nz) else 0.0
-    r = min(max(excess / (1.0 + excess), 1e-6), 1.0 - 1e-6)
+    return p0, min(max(excess / (1.0 + excess), 1e-6), 1.0 - 1e-6)
+
+
+def _model_bits(k: np.ndarray, p0: float, r: float) -> np.ndarray:
+    """Bits of magnitudes ``k`` under the model ``(p0, r)`` of :func:`rate_bits`."""
     one = 1.0 - np.log2(1.0 - p0) - np.log2(1.0 - r)
     return np.where(k == 0, -np.log2(p0), one - (k - 1) * np.log2(r))
 
@@ -254,17 +263,16 @@ def quantize_rdo(x: np.ndarray, level_sizes: tuple[int, ...], weight: float,
     if not len(x) or q.max() >= MAX_MAGNITUDE:  # too fine for the coder: it reports that
         return (np.sign(x) * q).astype(np.int64)
     q = q.astype(np.int64)
-    one_two = np.array([1, 2])
     bounds = (0, *level_sizes)
     for lev in range(len(level_sizes)):
         for c in range(x.shape[1]):
             sl = slice(bounds[lev], bounds[lev + 1])
             uu = u[sl, c]
             for _ in range(rounds):
-                b1, b2 = rate_bits(one_two, q[sl, c])
-                f = np.floor(np.maximum(uu - 0.5 * weight * (b2 - b1), 0.0)).astype(np.int64)
+                p0, r = _rate_model(q[sl, c])  # the bits grow by -log2 r per magnitude step
+                f = np.floor(np.maximum(uu + 0.5 * weight * np.log2(r), 0.0)).astype(np.int64)
                 cands = np.stack([np.zeros_like(f), np.maximum(f, 1), f + 1])
-                cost = (uu[None, :] - cands) ** 2 + weight * rate_bits(cands, q[sl, c])
+                cost = (uu[None, :] - cands) ** 2 + weight * _model_bits(cands, p0, r)
                 q[sl, c] = np.take_along_axis(cands, np.argmin(cost, axis=0)[None, :], 0)[0]
     return np.where(x < 0, -q, q)
 

@@ -701,8 +701,7 @@ def run_collapses(x: np.ndarray, conn, n_faces: int, q: np.ndarray, settings: Lo
                 callback(nv - int(st["vertices_left"]), expected)
         if stop is not None:
             on_stop(stop, _result(rec, st, rej.copy(), mesh.faces.copy(), mesh.x.copy(),
-                                  {"setup_s": t_setup + t_init, "compile_s": t_compile,
-                                   "loop_s": t_loop, "attempts": int(st["attempts"])}))
+                                  _timings(t_setup + t_init, t_compile, t_loop, st)))
     if bar is not None:
         bar.close()
     if st["status"] == STATUS_STALLED and not quiet:
@@ -711,9 +710,14 @@ def run_collapses(x: np.ndarray, conn, n_faces: int, q: np.ndarray, settings: Lo
             "valid collapse left; rejections %s", int(st["vertices_left"]), int(st["faces_left"]),
             {REJECT_NAMES[i]: int(rej[i]) for i in range(1, len(REJECT_NAMES)) if rej[i]},
         )
-    timings = {"setup_s": t_setup + t_init, "compile_s": t_compile, "loop_s": t_loop,
-               "attempts": int(st["attempts"])}
-    return _result(rec, st, rej, mesh.faces, mesh.x, timings)
+    return _result(rec, st, rej, mesh.faces, mesh.x,
+                   _timings(t_setup + t_init, t_compile, t_loop, st))
+
+
+def _timings(setup_s: float, compile_s: float, loop_s: float, st) -> dict:
+    """The ``LoopResult.timings`` of a run so far."""
+    return {"setup_s": setup_s, "compile_s": compile_s, "loop_s": loop_s,
+            "attempts": int(st["attempts"])}
 
 
 def _result(rec, st, rej, faces, x, timings) -> LoopResult:
