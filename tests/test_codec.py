@@ -408,11 +408,11 @@ def test_failed_candidates_have_rows_and_auto_goes_on(mesh, monkeypatch):
     monkeypatch.setattr(registry.by_name("draco"), "encode", no_fit)
     monkeypatch.setattr(rate, "fullres_candidates", lambda *a, **k: [])  # wavelet vs draco here
     enc = compress(mesh, CompressConfig(codec="auto", size=budget, search_samples=10_000,
-                                        progress=False))
+                                        base_coding="draco", progress=False))
     rows = enc.candidates
     tries = [r for r in rows if (r.get("coarse_vertices"), r.get("subdivisions")) == first
              and r.get("scheme") == "loop"]
-    # the colliding base mesh is tried again at 12, then 14 bits
+    # the colliding Draco base mesh is tried again at 12, then 14 bits
     assert [(r["base_bits"], "error" in r) for r in tries] == [(10, True), (12, True),
                                                                 (14, False)]
     assert "collide" in tries[0]["error"] and tries[-1]["bytes"] <= budget
@@ -451,18 +451,20 @@ def test_base_bits_option(mesh):
 
 
 @pytest.mark.shared
-def test_beast_at_8kb_through_auto():
-    """Its base meshes collide on the 10-bit Draco grid: those candidates fail, others win."""
+@pytest.mark.parametrize("base_coding", ["draco", None])
+def test_beast_at_8kb_through_auto(base_coding):
+    """Its base meshes collide on the 10-bit Draco grid: with a Draco base mesh those candidates
+    fail and others win; the predictive base mesh (the default) has no grid to collide on."""
     from conftest import shared_path
 
     from nmc.mesh.io import load_mesh
 
     mesh = load_mesh(shared_path("meshes", "beast.obj"))
     enc = compress(mesh, CompressConfig(codec="auto", size=8000, search_samples=30_000,
-                                        progress=False))
+                                        base_coding=base_coding, progress=False))
     rows = enc.candidates
     assert enc.n_bytes <= 8000 and sum(r["chosen"] for r in rows) == 1
-    assert any("collide" in r.get("error", "") for r in rows)
+    assert any("collide" in r.get("error", "") for r in rows) == (base_coding == "draco")
     out = decompress(enc.data)
     # better than QS-DRC alone at this budget (d_pm 9.1e-4 with the search metric)
     assert evaluate(mesh, out, samples=50_000).d_pm < 7.5e-4

@@ -12,6 +12,12 @@ Methods:
 - ``draco``: Draco edgebreaker at compression level 10 with ``bits``-bit position quantization.
 - ``raw``: the paper's layout, little-endian uint32 counts, float32 positions and uint32 indices.
   Order is kept exactly.
+- ``predictive``: the faces alone as a Draco bitstream (:func:`encode_connectivity`) and the
+  positions coded by :mod:`nmc.meshcoder` with step ``2^-bits`` along each gate triangle's normal
+  and ``tangent`` times that along the surface (docs/format.md §3.7). A base vertex's error along
+  the surface moves where the subdivided surface is sampled, not the surface itself, and the
+  displacements along the normal correct the rest, so the tangent step can be coarser than
+  Draco's single grid.
 """
 
 from __future__ import annotations
@@ -22,9 +28,21 @@ import numpy as np
 
 from nmc.bitstream.container import pack_raw_mesh, unpack_raw_mesh
 from nmc.bitstream.ids import BaseMeshCoding
+from nmc.bitstream.primitives import ByteReader, ByteWriter
 from nmc.errors import ConfigError, CorruptFileError, GeometryError
 
-METHODS = ("draco", "raw")
+METHODS = ("draco", "raw", "predictive")
+
+PREDICTIVE_BITS = 9
+"""``-log2`` of the ``predictive`` base mesh's normal step (``benchmarks/bm_base_coding.py``)."""
+TANGENT_EDGE_SHARE = 0.2
+"""The ``predictive`` step along the surface, as a share of the base mesh's mean edge length
+(:func:`predictive_tangent`; ``benchmarks/bm_base_coding.py``)."""
+CONNECTIVITY_BITS = 1
+"""Draco quantization bits of a faces-only bitstream (:func:`encode_connectivity`)."""
+_COLLAPSE_RANGE = 4096.0
+_LABEL_BITS = 11
+_LABEL_RANGE = 2047.0
 
 
 class BaseMeshBitsError(GeometryError):
@@ -44,9 +62,9 @@ class CodedBaseMesh:
     data : bytes
         The coded base mesh, as stored in the file.
     method : str
-        ``"draco"`` or ``"raw"``.
+        ``"draco"``, ``"raw"`` or ``"predictive"``.
     bits : int
-        Draco quantization bits (0 for raw).
+        Draco quantization bits, or the predictive step's ``-log2`` (0 for raw).
     vertices : (V, 3) float64
         Decoded positions, in decoded order.
     faces : (F, 3) int64
@@ -133,12 +151,135 @@ def decode_draco(data: bytes) -> tuple[np.ndarray, np.ndarray]:
     return points, faces
 
 
-def decode_base_mesh(data: bytes, method: str) -> tuple[np.ndarray, np.ndarray]:
-    """Decode a stored base mesh: (V, 3) float64 and (F, 3) int64 in stored order."""
+def _index_coords(n: int) -> np.ndarray:
+    """(n, 3) float32: vertex ``i`` at ``(i mod 2^10, (i >> 10) mod 2^10, i >> 20)``."""
+    i = np.arange(n, dtype=np.int64)
+    return np.stack([i & 1023, (i >> 10) & 1023, i >> 20], axis=1).astype(np.float32)
+
+
+def _draco_fixed(points: np.ndarray, faces: np.ndarray, bits: int, rng: float) -> bytes:
+    import DracoPy
+
+    return bytes(DracoPy.encode(points, faces.astype(np.uint32), quantization_bits=bits,
+                                compression_level=DRACO_LEVEL, quantization_range=rng,
+                                quantization_origin=np.zeros(3, np.float32)))
+
+
+def encode_connectivity(faces: np.ndarray, n_vertices: int) -> tuple[bytes, np.ndarray,
+                                                                       np.ndarray]:
+    """The faces alone as a Draco bitstream (docs/format.md §12.1).
+
+    Every position is quantized onto one grid point (:data:`CONNECTIVITY_BITS` bit over a range
+    of 2^12, vertex ``i`` placed at its index spread over three axes so that Draco merges no two
+    vertices). The decoded order of the vertices comes from a second encoding of the same faces
+    with the index coordinates kept exactly (11 bits over a range of 2047); both must decode to
+    the same faces.
+
+    Parameters
+    ----------
+    faces : (F, 3) int
+    n_vertices : int
+
+    Returns
+    -------
+    data : bytes
+        The stored bitstream.
+    faces : (F', 3) int64
+        The faces in the order (and corner rotation) the Draco decoder gives them.
+    source : (V',) int64
+        The input vertex of each decoded vertex (unreferenced vertices are not coded).
+
+    Raises
+    ------
+    GeometryError
+        When Draco refuses the faces or its order depends on the positions.
+    """
+    pts = _index_coords(int(n_vertices))
+    f = np.asarray(faces, dtype=np.int64)
+    try:
+        data = _draco_fixed(pts, f, CONNECTIVITY_BITS, _COLLAPSE_RANGE)
+        labelled = _draco_fixed(pts, f, _LABEL_BITS, _LABEL_RANGE)
+    except Exception as e:  # noqa: BLE001 - DracoPy rejects some meshes
+        raise GeometryError(f"Draco cannot code this mesh's faces: {e}") from e
+    pts1, df = decode_draco(data)
+    lab, df2 = decode_draco(labelled)
+    if len(pts1) != len(lab) or not np.array_equal(df, df2):
+        raise GeometryError("Draco's connectivity order depends on the positions here; "
+                            "these faces cannot be coded apart from their positions")
+    li = np.rint(lab).astype(np.int64)
+    return data, df, li[:, 0] + (li[:, 1] << 10) + (li[:, 2] << 20)
+
+
+def predictive_tangent(vertices: np.ndarray, faces: np.ndarray, bits: int) -> int:
+    """The tangent factor ``t`` (1..255) that makes the step along the surface, ``t * 2^-bits``,
+    :data:`TANGENT_EDGE_SHARE` of the mean edge length of the faces ``(F, 3)`` over
+    ``vertices (V, 3)``: a coarser mesh takes a coarser step."""
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    edge = np.linalg.norm(v[np.roll(f, -1, axis=1)] - v[f], axis=2)
+    t = round(TANGENT_EDGE_SHARE * float(edge.mean()) * 2.0 ** bits) if edge.size else 1
+    return int(min(max(t, 1), 255))
+
+
+def encode_predictive(vertices: np.ndarray, faces: np.ndarray, bits: int,
+                      tangent: int | None = None) -> tuple[bytes, np.ndarray, np.ndarray,
+                                                           np.ndarray]:
+    """The ``predictive`` BASE_MESH payload (docs/format.md §3.7).
+
+    Layout: ``u8 tangent``, ``u32`` connectivity length, the connectivity
+    (:func:`encode_connectivity`), then the positions as a GEOMETRY payload of
+    :func:`nmc.meshcoder.pack_residuals` (parallelogram prediction, gate frame, step
+    ``h = 2^-bits``, ``tangent * h`` along the surface; None: :func:`predictive_tangent`).
+
+    Returns ``(data, decoded vertices (V', 3) float64, decoded faces (F', 3) int64,
+    source (V',) int64)``; the decoded vertices are those :func:`decode_base_mesh` gives.
+    """
+    from nmc.meshcoder import code_positions, pack_residuals, traverse
+
+    if not 1 <= bits <= 30:
+        raise ConfigError(f"predictive base-mesh bits must be in 1..30, got {bits}")
+    if tangent is None:
+        tangent = predictive_tangent(vertices, faces, bits)
+    if not 1 <= tangent <= 255:
+        raise ConfigError(f"the base-mesh tangent factor must be in 1..255, got {tangent}")
+    conn, df, source = encode_connectivity(faces, len(vertices))
+    trav = traverse(df, len(source))
+    target = np.asarray(vertices, dtype=np.float64)[source]
+    pos, q = code_positions(trav, 2.0 ** -bits, float(tangent), target=target, frame="gate")
+    w = ByteWriter()
+    w.u8(int(tangent))
+    w.u32(len(conn))
+    w.raw(conn)
+    w.raw(pack_residuals(trav, q))
+    return w.getvalue(), pos, df, source
+
+
+def decode_predictive(data: bytes, bits: int) -> tuple[np.ndarray, np.ndarray]:
+    """Inverse of :func:`encode_predictive`: (V, 3) float64 and (F, 3) int64."""
+    from nmc.meshcoder import code_positions, traverse, unpack_residuals
+
+    if not 1 <= bits <= 30:
+        raise CorruptFileError(f"predictive base mesh with {bits} bits (1..30)")
+    r = ByteReader(data, "BASE_MESH")
+    tangent = r.u8()
+    if tangent < 1:
+        raise CorruptFileError("BASE_MESH: tangent factor 0")
+    pts, faces = decode_draco(r.raw(r.u32()))
+    trav = traverse(faces, len(pts))
+    q = unpack_residuals(trav, r.rest())
+    pos, _ = code_positions(trav, 2.0 ** -bits, float(tangent), q=q, frame="gate")
+    return pos, faces
+
+
+def decode_base_mesh(data: bytes, method: str, bits: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Decode a stored base mesh: (V, 3) float64 and (F, 3) int64 in stored order (``bits``: the
+    header's ``base_mesh_bits``, used by ``predictive``)."""
     if method == "draco":
         return decode_draco(data)
     if method == "raw":
         return decode_raw(data)
+    if method == "predictive":
+        return decode_predictive(data, bits)
     raise CorruptFileError(f"unknown base-mesh method {method!r}")
 
 
@@ -150,9 +291,9 @@ def code_base_mesh(vertices: np.ndarray, faces: np.ndarray, method: str = "draco
     ----------
     vertices : (V, 3) float
     faces : (F, 3) int
-    method : {"draco", "raw"}
+    method : {"draco", "raw", "predictive"}
     bits : int
-        Draco quantization bits (ignored for raw).
+        Draco quantization bits, or the predictive step's ``-log2`` (ignored for raw).
 
     Returns
     -------
@@ -165,6 +306,10 @@ def code_base_mesh(vertices: np.ndarray, faces: np.ndarray, method: str = "draco
         dv, df = decode_raw(data)
         ident_v, ident_f = np.arange(len(v)), np.arange(len(f))
         return CodedBaseMesh(data, "raw", 0, dv, df, ident_v, ident_f, np.zeros(len(f), np.int64))
+    if method == "predictive":
+        data, dv, df, vmap = encode_predictive(v, f, bits)
+        fmap, frot = _match_faces(f, df, vmap)
+        return CodedBaseMesh(data, "predictive", int(bits), dv, df, vmap, fmap, frot)
     if method != "draco":
         raise ConfigError(f"base-mesh method must be one of {METHODS}, got {method!r}")
     v = separate_coincident(v, f, bits)

@@ -508,12 +508,14 @@ def _add_compress_options(sp: argparse.ArgumentParser, per_file: str = "") -> No
                     help="neural training epochs (default: the preset's, or chosen from --size)")
     sp.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"],
                     help="neural training device (default: auto)")
-    sp.add_argument("--base-coding", default="draco", choices=["draco", "raw"],
-                    help="base mesh coding (raw: the paper's float32 layout; default: draco)")
+    sp.add_argument("--base-coding", default=None, choices=["predictive", "draco", "raw"],
+                    help="base mesh coding (predictive: Draco faces and nmc's local-frame "
+                         "positions; raw: the paper's float32 layout; default: predictive for "
+                         "the wavelet coder, draco for the neural field)")
     sp.add_argument("--base-bits", type=int, default=None,
-                    help="Draco position bits of the base mesh, 4 to 24 (default: searched: 10 "
-                         "for the wavelet coder, more where base vertices would collide; 11 for "
-                         "the neural field)")
+                    help="base mesh position bits, 4 to 24 (default: 9 for the wavelet coder's "
+                         "predictive base mesh; 10 for a Draco one, more where base vertices "
+                         "would collide; 11 for the neural field)")
     sp.add_argument("--weight-bits", type=int, default=8,
                     help="neural weight bits, 4 to 8 (default: 8)")
     sp.add_argument("--threads", type=int, default=None,

@@ -108,12 +108,13 @@ class CompressConfig:
     """Samples per direction of the metric that ranks candidates."""
     neural_in_auto: bool | None = None
     """Include the neural field in ``auto`` (None: only when CUDA is available)."""
-    base_coding: str = "draco"
-    """Base-mesh coding, ``"draco"`` or ``"raw"`` (the paper's)."""
+    base_coding: str | None = None
+    """Base-mesh coding, ``"predictive"``, ``"draco"`` or ``"raw"`` (the paper's); None:
+    ``"predictive"`` for the wavelet search, ``"draco"`` for the neural field."""
     base_bits: int | None = None
-    """Draco position bits of the base mesh (None: the search's own, 10 for the wavelet search
-    with retries at 12 and 14 bits where vertices collide on the grid, 11 for the neural
-    field)."""
+    """Base-mesh position bits (None: the search's own: :data:`SEARCH_BASE_BITS` for the wavelet
+    search's predictive base mesh, :data:`DRACO_SEARCH_BASE_BITS` for a Draco one with retries
+    at 12 and 14 bits where vertices collide on the grid, 11 for the neural field)."""
     weight_bits: int = 8
     """Neural weight bit width (4–8)."""
     threads: int | None = None
@@ -145,8 +146,9 @@ class CompressConfig:
             raise ConfigError(f"threads must be >= 1 or None, got {self.threads}")
         if self.base_bits is not None and not 1 <= self.base_bits <= 30:
             raise ConfigError(f"base_bits must be in 1..30 or None, got {self.base_bits}")
-        if self.base_coding not in ("draco", "raw"):
-            raise ConfigError(f"base_coding must be 'draco' or 'raw', got {self.base_coding!r}")
+        if self.base_coding not in (None, "draco", "raw", "predictive"):
+            raise ConfigError("base_coding must be 'draco', 'raw' or 'predictive', got "
+                              f"{self.base_coding!r}")
         if self.max_faces is not None and self.max_faces < 0:
             raise ConfigError(f"max_faces must be >= 1, 0 (no cap) or None (twice the input's "
                               f"faces), got {self.max_faces}")
@@ -298,9 +300,15 @@ BASE_FRACTIONS = (0.25, 0.4, 0.55, 0.7, 0.85)
 #: vertex count, and in vertices.
 MAX_REMESH_RATIO = 8.0
 MAX_REMESH_VERTICES = 2**20
-#: Base-mesh bits of every wavelet candidate (12 bits never won: +12 % d_pm on average,
-#: ``benchmarks/bm_ablation.py``).
-SEARCH_BASE_BITS = 10
+#: Base-mesh coding of every wavelet candidate (:mod:`nmc.basemesh`; against Draco,
+#: ``benchmarks/bm_base_coding.py``).
+SEARCH_BASE_CODING = "predictive"
+#: ``-log2`` of the normal step of the wavelet candidates' predictive base mesh
+#: (``benchmarks/bm_base_coding.py``).
+SEARCH_BASE_BITS = 9
+#: Draco bits of a wavelet candidate's base mesh with ``base_coding="draco"`` (12 bits never
+#: won: +12 % d_pm on average, ``benchmarks/bm_ablation.py``).
+DRACO_SEARCH_BASE_BITS = 10
 
 
 def _wavelet_candidates(n_vertices: int, budget: int, n_faces: int | None = None,
@@ -442,7 +450,9 @@ def _search_wavelet(remesher: Remesher, budget: int, cfg: CompressConfig,
     plan = plan or plan_for("best")
     errors: list[GeometryError] = []
     params_of: dict[int, WaveletParams] = {}
-    bits = cfg.base_bits if cfg.base_bits is not None else SEARCH_BASE_BITS
+    coding = cfg.base_coding or SEARCH_BASE_CODING
+    bits = cfg.base_bits if cfg.base_bits is not None else (
+        SEARCH_BASE_BITS if coding == "predictive" else DRACO_SEARCH_BASE_BITS)
 
     def attempt(params: WaveletParams) -> None:
         ladder = [params.base_bits, *(b for b in RETRY_BASE_BITS if b > params.base_bits)]
@@ -475,7 +485,7 @@ def _search_wavelet(remesher: Remesher, budget: int, cfg: CompressConfig,
     with stage(f"wavelet {_kb(budget)}", total, disable=not cfg.progress) as bar:
         for v, s in pairs:
             bar.step(f"V={v} s={s} loop")
-            attempt(WaveletParams(v, s, cfg.base_coding, bits))
+            attempt(WaveletParams(v, s, coding, bits))
             done = [f for f in table.found if f[2] in params_of]
             if done:  # only the best remesh is needed again (its midpoint twin)
                 lead = params_of[_pick(done)[2]]
@@ -562,7 +572,7 @@ def neural_params_for(budget: int, n_vertices: int, cfg: CompressConfig,
     train = get_preset("fast").train
     if cfg.epochs is not None:
         train = replace(train, epochs=cfg.epochs)
-    return NeuralParams(coarse_vertices=v, subdivisions=s, base_coding=cfg.base_coding,
+    return NeuralParams(coarse_vertices=v, subdivisions=s, base_coding=cfg.base_coding or "draco",
                         base_bits=_neural_base_bits(cfg), weight_bits=cfg.weight_bits,
                         field=FieldConfig(hidden_layers=l_, width=k, ring_layers=min(4, l_)),
                         train=train)
@@ -609,7 +619,7 @@ def _neural(remesher: Remesher, cfg: CompressConfig, cap: int | None = None) -> 
     m = remesher.mesh
     if cfg.preset is not None:
         p = get_preset(cfg.preset, **({"epochs": cfg.epochs} if cfg.epochs else {}))
-        params = NeuralParams(p.coarse_vertices, p.subdivisions, cfg.base_coding,
+        params = NeuralParams(p.coarse_vertices, p.subdivisions, cfg.base_coding or "draco",
                               _neural_base_bits(cfg),
                               cfg.weight_bits, p.field, p.train)
         cap = cfg.max_faces or None  # a preset is held to an explicit cap only

@@ -308,8 +308,8 @@ class Remesher:
         """
         if targets not in ("ssp", "normal"):
             raise ConfigError(f"targets must be 'ssp' or 'normal', got {targets!r}")
-        key = (coarse_vertices, subdivisions, base_coding, base_bits if base_coding == "draco"
-               else 0, targets, scheme)
+        key = (coarse_vertices, subdivisions, base_coding,
+               base_bits if base_coding in ("draco", "predictive") else 0, targets, scheme)
         if key in self._remeshes:
             return self._remeshes[key]
         if targets == "normal":

@@ -17,9 +17,12 @@ Kinds (all from one procedural bumpy torus, deterministic):
 * ``draco``             DRACO (a plain Draco mesh)
 * ``fullres``           FULLRES (format 1.3): the torus's own faces, positions at step 2^-12,
   tangent factor 2, parallelogram prediction, gate frame
+* ``wavelet_predictive`` WAVELET, Loop subdivision, PREDICTIVE base mesh (format 1.4): step
+  2^-9, the tangent factor of its mean edge length
 
 Each file is named after the version it is written with, the lowest that describes it
-(:func:`nmc.bitstream.container.file_version`): 1.3 for FULLRES, 1.2 for the other kinds.
+(:func:`nmc.bitstream.container.file_version`): 1.4 for a PREDICTIVE base mesh, 1.3 for FULLRES,
+1.2 for the other kinds.
 
 With format 1.1 current, the 1.0 file ``wavelet_raw_1_0.nmc`` was made as a 1.0 writer made it:
 the 1.1 raw-base wavelet file without the ``w.sub`` entry and with version byte 1.0.
@@ -32,6 +35,7 @@ Usage::
 
     PYTHONPATH=src python tests/golden/make_golden.py [--out tests/golden] [--only wavelet]
     PYTHONPATH=src python tests/golden/make_golden.py --only fullres
+    PYTHONPATH=src python tests/golden/make_golden.py --only wavelet_predictive
 """
 
 from __future__ import annotations
@@ -125,10 +129,14 @@ def build(only: str = "") -> dict[str, bytes]:
     rem = Remesher(mesh)
     out: dict[str, bytes] = {}
 
-    def wavelet(scheme: str, base: str) -> bytes:
+    def wavelet(scheme: str, base: str, bits: int = 11) -> bytes:
         p = WaveletParams(coarse_vertices=150, subdivisions=2, base_coding=base,
-                          base_bits=11, wavelet=WaveletConfig(step=2e-3, scheme=scheme))
+                          base_bits=bits, wavelet=WaveletConfig(step=2e-3, scheme=scheme))
         return encode_wavelet(rem, p, decode=False).data
+
+    def named(kind: str, data: bytes) -> dict[str, bytes]:
+        """``{kind_<major>_<minor>.nmc: data}``, the version the writer gave the file."""
+        return {"{}_{}_{}.nmc".format(kind, *file_version(read_container(data).header)): data}
 
     tag = "_1_2.nmc" if FORMAT_VERSION >= (1, 2) else "_{}_{}.nmc".format(*FORMAT_VERSION)
     out["wavelet_loop" + tag] = wavelet("loop", "draco")
@@ -136,9 +144,10 @@ def build(only: str = "") -> dict[str, bytes]:
     def fullres() -> dict[str, bytes]:
         from nmc.codecs.fullres import FullresCoder, FullresParams
 
-        data = FullresCoder(mesh).encode(FullresParams(2.0 ** -12, 2.0), decode=False).data
-        return {"fullres_{}_{}.nmc".format(*file_version(read_container(data).header)): data}
+        return named("fullres", FullresCoder(mesh).encode(FullresParams(2.0 ** -12, 2.0),
+                                                          decode=False).data)
 
+    out.update(named("wavelet_predictive", wavelet("loop", "predictive", 9)))
     if only.startswith("fullres"):
         return fullres()
     if only.startswith("wavelet"):  # the wavelet kinds need no training

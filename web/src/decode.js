@@ -1,7 +1,8 @@
 // Decoding a .nmc file (docs/format.md §8.1): the container, the base mesh (§3.1, §3.2), the
 // subdivision (§5) and the codec's displacements (§6 wavelet, §7 neural), partial decoding of a
-// prefix (§8.1 DecodePartial, §6.5) and the level of detail. Neural fields, seam closing and the
-// full-resolution codec (§12) are loaded with import() only when a file needs them.
+// prefix (§8.1 DecodePartial, §6.5) and the level of detail. Neural fields, seam closing, the
+// full-resolution codec (§12) and the predictive base mesh (§3.7) are loaded with import() only
+// when a file needs them.
 
 import { Reader } from './bytes.js';
 import {
@@ -65,6 +66,10 @@ async function decodeBase(c) {
   let m;
   if (coding === BaseMeshCoding.DRACO) m = await decodeDraco(requireSection(c, SectionId.BASE_MESH));
   else if (coding === BaseMeshCoding.RAW_F32) m = decodeRaw(requireSection(c, SectionId.BASE_MESH), coding);
+  else if (coding === BaseMeshCoding.PREDICTIVE) {
+    const { decodePredictiveBase } = await import('./fullres.js');
+    m = await decodePredictiveBase(requireSection(c, SectionId.BASE_MESH), c.header.baseMeshBits);
+  }
   else if (coding === BaseMeshCoding.RAW_F64) {
     throw new UnsupportedError('the base mesh is coded RAW_F64, which no nmc encoder writes and ' +
       'the reference decoder refuses (docs/format.md §3.1)');

@@ -1,8 +1,9 @@
 // Full-resolution decoding (CodecKind FULLRES, docs/format.md §12): the connectivity from the
 // Draco BASE_MESH (§12.1), the face traversal (§12.2), the residual classes of GEOMETRY (§12.4)
 // and the positions by closed-loop prediction in binary64, in the order written (§12.3); the
-// high-rate regime of paper §4, decoded bit-identically to nmc.codecs.fullres / nmc.meshcoder.
-// decode.js loads this module with import() only for FULLRES files.
+// high-rate regime of paper §4, decoded bit-identically to nmc.codecs.fullres / nmc.meshcoder;
+// and the PREDICTIVE base mesh (§3.7), the same coder over a coarse mesh (nmc.basemesh).
+// decode.js loads this module with import() only for the files that need it.
 
 import { Reader } from './bytes.js';
 import { BaseMeshCoding, SectionId, extraValue, requireSection } from './container.js';
@@ -337,5 +338,30 @@ export async function decodeFullres(c) {
     P[i + 1] = P[i + 1] / scale + center[1];
     P[i + 2] = P[i + 2] / scale + center[2];
   }
+  return { positions: P, faces };
+}
+
+/**
+ * Decode a PREDICTIVE BASE_MESH payload (§3.7): u8 tangent factor, u32 connectivity length, the
+ * Draco connectivity, then the positions (§12.4 residuals, §12.3 parallelogram prediction in the
+ * gate frame, step 2^-bits along the normal and tangent * 2^-bits along the surface).
+ * @returns {Promise<{positions: Float64Array, faces: Uint32Array}>} positions in the unit frame
+ */
+export async function decodePredictiveBase(payload, bits) {
+  if (!(bits >= 1 && bits <= 30)) throw new CorruptFileError(`predictive base mesh with ${bits} bits (1..30)`);
+  const r = new Reader(payload, 'BASE_MESH', CorruptFileError);
+  const tangent = r.u8();
+  if (tangent < 1) throw new CorruptFileError('BASE_MESH: tangent factor 0');
+  const conn = r.bytes(r.u32());
+  const m = await decodeDraco(conn);
+  const nv = m.vertexCount;
+  const faces = m.faces;
+  if (nv > MAX_VERTICES) throw new CorruptFileError(`BASE_MESH has ${nv} vertices, more than the ${MAX_VERTICES} allowed`);
+  for (let i = 0; i < faces.length; i++) {
+    if (faces[i] >= nv) throw new CorruptFileError('BASE_MESH face indices out of range');
+  }
+  const trav = traverse(faces, nv);
+  const q = unpackResiduals(trav, payload.subarray(r.pos));
+  const P = positions(trav, q, faces, { step: 2 ** -bits, tangent, predictor: 0, frame: 0 });
   return { positions: P, faces };
 }

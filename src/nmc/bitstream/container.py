@@ -67,10 +67,11 @@ __all__ = [
 MAGIC = b"NMC\x00"
 """The first four bytes of every ``.nmc`` file."""
 
-FORMAT_VERSION = (1, 3)
+FORMAT_VERSION = (1, 4)
 """(major, minor) of the newest format this module reads and writes. Independent of
 ``nmc.__version__``. Each file is written with the lowest version that describes it
-(:func:`file_version`): 1.3 for CodecKind.FULLRES, 1.2 for every other codec.
+(:func:`file_version`): 1.4 for a PREDICTIVE base mesh, 1.3 for CodecKind.FULLRES, 1.2 for
+every other file.
 
 A decoder reads every file whose major equals its own, whatever the minor: minor versions only
 append header fields, add key/value entries or add optional section ids, all of which an older
@@ -249,6 +250,9 @@ class Header:
             bmc = BaseMeshCoding(bmc)
         except ValueError as e:
             raise CorruptFileError(f"header: {e}; the file is corrupt") from e
+        if bmc == BaseMeshCoding.PREDICTIVE and minor < 4:
+            raise CorruptFileError(f"header: base-mesh coding PREDICTIVE in a format 1.{minor} "
+                                   "file (it needs 1.4); the file is corrupt")
         center = (cx, cy, cz)
         if not all(math.isfinite(x) for x in center) or not (math.isfinite(scale) and scale > 0):
             raise CorruptFileError(
@@ -426,8 +430,11 @@ def _section_crc(sid: int, size: int, payload: bytes | memoryview) -> int:
 
 
 def file_version(header: Header) -> tuple[int, int]:
-    """The lowest format version that describes a file with ``header``: (1, 3) for
-    CodecKind.FULLRES (its GEOMETRY section is new in 1.3), (1, 2) otherwise."""
+    """The lowest format version that describes a file with ``header``: (1, 4) for a PREDICTIVE
+    base mesh (new in 1.4), (1, 3) for CodecKind.FULLRES (its GEOMETRY section is new in 1.3),
+    (1, 2) otherwise."""
+    if header.base_mesh_coding == BaseMeshCoding.PREDICTIVE:
+        return (1, 4)
     return (1, 3) if int(header.codec) == _FULLRES else (1, 2)
 
 

@@ -78,6 +78,8 @@ class BaseMeshCoding(IntEnum):
     """The raw layout of docs/format.md with float32 positions."""
     RAW_F64 = 3
     """The raw layout of docs/format.md with float64 positions."""
+    PREDICTIVE = 4
+    """Draco faces and nmc's predictive local-frame positions (docs/format.md §3.7; since 1.4)."""
 
 
 class CoderId(IntEnum):

@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from nmc.basemesh import decode_draco
+from nmc.basemesh import CONNECTIVITY_BITS, encode_connectivity
 from nmc.bitstream.container import Container, Header
 from nmc.bitstream.ids import (
     BaseMeshCoding,
@@ -68,11 +68,6 @@ __all__ = [
     "fullres_candidates",
 ]
 
-CONNECTIVITY_BITS = 1
-"""Draco quantization bits of the connectivity stream (header ``base_mesh_bits``)."""
-_COLLAPSE_RANGE = 4096.0
-_LABEL_BITS = 11
-_LABEL_RANGE = 2047.0
 #: Steps the rate search tries, log2 in the unit frame.
 STEP_RANGE_LOG2 = (-22.0, -3.0)
 #: Tangent factors ``t`` of the candidates offered to ``--codec auto`` (``benchmarks/bm_fullres.py``
@@ -150,20 +145,6 @@ class FullresFields(HeaderFields):
             raise CorruptFileError("FULLRES xyz frame with a tangent factor other than 1")
 
 
-def _index_coords(n: int) -> np.ndarray:
-    """(n, 3) float32: vertex ``i`` at ``(i mod 2^10, (i >> 10) mod 2^10, i >> 20)``."""
-    i = np.arange(n, dtype=np.int64)
-    return np.stack([i & 1023, (i >> 10) & 1023, i >> 20], axis=1).astype(np.float32)
-
-
-def _draco(points: np.ndarray, faces: np.ndarray, bits: int, rng: float) -> bytes:
-    import DracoPy
-
-    return bytes(DracoPy.encode(points, faces.astype(np.uint32), quantization_bits=bits,
-                                compression_level=10, quantization_range=rng,
-                                quantization_origin=np.zeros(3, np.float32)))
-
-
 @dataclass(frozen=True)
 class _Prepared:
     frame: Frame
@@ -191,22 +172,9 @@ class FullresCoder:
             raise ConfigError(f"{mesh.n_vertices} vertices; the format allows {MAX_VERTICES}")
         self.mesh = mesh
         frame = bbox_frame(mesh.vertices, mesh.faces)
-        pts = _index_coords(mesh.n_vertices)
-        try:
-            conn = _draco(pts, mesh.faces, CONNECTIVITY_BITS, _COLLAPSE_RANGE)
-            labelled = _draco(pts, mesh.faces, _LABEL_BITS, _LABEL_RANGE)
-        except Exception as e:  # noqa: BLE001 - DracoPy rejects some meshes
-            raise GeometryError(f"Draco cannot code this mesh's faces: {e}") from e
-        pts1, faces = decode_draco(conn)
-        lab, faces2 = decode_draco(labelled)
-        nv, nv2 = len(pts1), len(lab)
-        if nv != nv2 or not np.array_equal(faces, faces2):
-            raise GeometryError("Draco's connectivity order depends on the positions here; "
-                                "this mesh cannot be coded at full resolution")
-        li = np.rint(lab).astype(np.int64)
-        source = li[:, 0] + (li[:, 1] << 10) + (li[:, 2] << 20)
+        conn, faces, source = encode_connectivity(mesh.faces, mesh.n_vertices)
         self._p = _Prepared(frame, conn, faces, source,
-                            frame.apply(mesh.vertices[source]), traverse(faces, nv))
+                            frame.apply(mesh.vertices[source]), traverse(faces, len(source)))
 
     @property
     def connectivity_bytes(self) -> int:

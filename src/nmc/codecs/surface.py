@@ -54,7 +54,8 @@ SEAM_TOLERANCE = 0.25
 #: ``seams = 1``: the encoder split non-manifold edges or vertices; the decoder closes the cracks.
 SEAMS = ExtraKey("seams", "seams", int, default=0, omit_default=True)
 
-_BASE_CODING = {"draco": BaseMeshCoding.DRACO, "raw": BaseMeshCoding.RAW_F32}
+_BASE_CODING = {"draco": BaseMeshCoding.DRACO, "raw": BaseMeshCoding.RAW_F32,
+                "predictive": BaseMeshCoding.PREDICTIVE}
 _BASE_METHOD = {v: k for k, v in _BASE_CODING.items()}
 
 
@@ -104,7 +105,8 @@ def decode_base(container: Container, header: Header) -> tuple[np.ndarray, np.nd
     if method is None:
         raise CorruptFileError(f"unsupported base-mesh coding {header.base_mesh_coding.name}")
     try:
-        v, f = decode_base_mesh(container.section(SectionId.BASE_MESH), method)
+        v, f = decode_base_mesh(container.section(SectionId.BASE_MESH), method,
+                                header.base_mesh_bits)
     except NMCError:
         raise
     except Exception as e:  # noqa: BLE001 - third-party decoder on untrusted bytes
