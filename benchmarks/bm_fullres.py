@@ -20,10 +20,14 @@ Parts (``--parts``, default all):
   :func:`nmc.codecs.fullres.fullres_candidates` (the input and, below 24 bits per input vertex,
   its QSlim decimations to 70 % and 50 % of the faces, each with ``t = 2, 4, 8``), the best by
   the search metric, re-measured with 1,000,000 samples; candidate rows as lever ``candidate``.
+* ``predictor`` — one parallelogram against MULTI (the mean of a vertex's parallelograms, the
+  encoder's) at equal ``h = 2^-q`` (q = 11, 12, 13) and ``t = 1, 2, 4, 8``: bytes and errors
+  (``--quant-samples``). The ``quant`` part keeps one parallelogram, as when it was measured.
 * ``ablation`` — at 130 KB with the ``t`` the rd run chose: midpoint prediction, the xyz frame
   (``t = 1``), the fan frame, each fitted to the budget and measured with 1,000,000 samples.
 
 Output: ``benchmarks/results/fullres/quant.json`` (benchmark ``fullres_quant``) and
+``benchmarks/results/fullres/predictor.json`` (benchmark ``fullres_predictor``),
 ``benchmarks/results/fullres/rd.json`` (benchmark ``fullres_rd``: codec ``nmc-fullres`` runs,
 ``qsdrc`` runs measured here, lever rows) and ``benchmarks/results/fullres/auto.json``
 (benchmark ``fullres_auto``: codec ``nmc-fullres-auto``), in the schema of
@@ -60,6 +64,8 @@ MESHES = ("armadillo", "lucy", "horse", "nefertiti")
 BUDGETS_KB = (85, 130, 187, 260)
 TANGENTS = (1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0)
 QUANT_T = (1.0, 2.0, 4.0, 8.0)
+#: ``-log2 h`` of the predictor comparison (``h`` 2^-11 … 2^-13: the steps of 85–260 KB).
+PREDICTOR_BITS = (11, 12, 13)
 SEARCH_SAMPLES = 100_000
 SAMPLES = 1_000_000
 
@@ -101,7 +107,8 @@ def part_quant(name: str, samples: int, rf: ResultsFile, path: Path) -> None:
                                                 variant=f"q{q}"):
                 continue
             t0 = time.perf_counter()
-            enc = coder.encode(FullresParams(1.0 / (2 ** q - 1), t), decode=False)
+            enc = coder.encode(FullresParams(1.0 / (2 ** q - 1), t, "parallelogram"),
+                               decode=False)
             rec = decompress(enc.data)
             rf.upsert(Run(name, f"fullres-t{t:g}", bytes=enc.n_bytes, metrics=_metrics(ev, rec),
                           timings={"seconds": time.perf_counter() - t0, "load": _load()},
@@ -110,6 +117,56 @@ def part_quant(name: str, samples: int, rf: ResultsFile, path: Path) -> None:
                           lever="quantization", variant=f"q{q}"))
             rf.save(path)
         print(f"{name} q{q} done", file=sys.stderr, flush=True)
+
+
+def part_predictor(name: str, samples: int, rf: ResultsFile, path: Path) -> None:
+    """One parallelogram against MULTI at equal ``(h, t)``: the files' bytes and errors."""
+    from nmc.codecs.fullres import FullresCoder, FullresParams
+    from nmc.decode import decompress
+    from nmc.metrics import ReferenceEvaluator
+
+    mesh = load_mesh_named(name)
+    ev = ReferenceEvaluator(mesh, samples=samples, seed=0)
+    coder = FullresCoder(mesh)
+    for q in PREDICTOR_BITS:
+        for t in QUANT_T:
+            for pred in ("parallelogram", "multi"):
+                variant = f"q{q} t{t:g}"
+                if rf.has(mesh=name, codec=f"fullres-{pred}", variant=variant):
+                    continue
+                t0 = time.perf_counter()
+                enc = coder.encode(FullresParams(2.0 ** -q, t, pred), decode=False)
+                rec = decompress(enc.data)
+                rf.upsert(Run(name, f"fullres-{pred}", bytes=enc.n_bytes,
+                              metrics=_metrics(ev, rec),
+                              timings={"seconds": time.perf_counter() - t0, "load": _load()},
+                              decoded_faces=rec.n_faces,
+                              config={**enc.params, "sections": enc.sections, "bits": q},
+                              lever="predictor", variant=variant))
+                rf.save(path)
+        print(f"{name} q{q} done", file=sys.stderr, flush=True)
+
+
+def _predictor_table(rf: ResultsFile, meshes: tuple[str, ...]) -> list[str]:
+    lines = ["## MULTI against one parallelogram at equal (h = 2^-q, t): GEOMETRY bytes "
+             "ratio (d_pm, d_norm ratios)\n",
+             "| mesh | q | " + " | ".join(f"t={t:g}" for t in QUANT_T) + " |",
+             "|---|---|" + "---|" * len(QUANT_T)]
+    for name in meshes:
+        for q in PREDICTOR_BITS:
+            cells = []
+            for t in QUANT_T:
+                one, multi = (next((r for r in rf.runs if r.mesh == name and r.ok
+                                    and r.codec == f"fullres-{p}" and r.variant == f"q{q} t{t:g}"),
+                                   None) for p in ("parallelogram", "multi"))
+                if one is None or multi is None:
+                    cells.append("-")
+                    continue
+                g = multi.config["sections"]["GEOMETRY"] / one.config["sections"]["GEOMETRY"]
+                cells.append(f"{g:.3f} ({multi.d_pm / one.d_pm:.3f}, "
+                             f"{multi.d_norm / one.d_norm:.3f})")
+            lines.append(f"| {name} | {q} | " + " | ".join(cells) + " |")
+    return lines + [""]
 
 
 def _qsdrc_runs(name: str, rf: ResultsFile) -> dict[int, Run]:
@@ -303,6 +360,9 @@ def summary(meshes: tuple[str, ...]) -> str:
                 lines.append(f"| {name} | {q} | {d.bytes} | {d.d_pm:.3f} / {d.d_norm:.3f} | "
                              f"{eq} | " + " | ".join(cells) + " |")
         lines.append("")
+    pp = OUT / "predictor.json"
+    if pp.exists():
+        lines += _predictor_table(ResultsFile.load(pp), meshes)
     rp = OUT / "rd.json"
     if rp.exists():
         rf = ResultsFile.load(rp)
@@ -361,7 +421,7 @@ def summary(meshes: tuple[str, ...]) -> str:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--meshes", default=",".join(MESHES))
-    ap.add_argument("--parts", default="quant,rd,auto,ablation")
+    ap.add_argument("--parts", default="quant,predictor,rd,auto,ablation")
     ap.add_argument("--quant-samples", type=int, default=200_000)
     ap.add_argument("--tangents", default=",".join(f"{t:g}" for t in TANGENTS))
     ap.add_argument("--summary", action="store_true", help="print the tables and exit")
@@ -373,7 +433,12 @@ def main(argv: list[str] | None = None) -> int:
     parts = set(args.parts.split(","))
     tangents = tuple(float(t) for t in args.tangents.split(","))
     qpath, rpath, apath = OUT / "quant.json", OUT / "rd.json", OUT / "auto.json"
+    ppath = OUT / "predictor.json"
     for name in meshes:
+        if "predictor" in parts:
+            rf = _load_file(ppath, "fullres_predictor")
+            rf.meta.update({"samples": args.quant_samples, "seed": 0})
+            part_predictor(name, args.quant_samples, rf, ppath)
         if "quant" in parts:
             rf = _load_file(qpath, "fullres_quant")
             rf.meta.update({"samples": args.quant_samples, "seed": 0})

@@ -54,3 +54,81 @@ def test_corrupt_base_mesh():
         decode_raw(b"\x01")
     with pytest.raises(CorruptFileError):
         decode_base_mesh(b"not draco at all", "draco")
+
+
+# --- predictive base mesh (docs/format.md §3.7) ---------------------------------------------
+
+
+def _vertex_normals(v: np.ndarray, f: np.ndarray) -> np.ndarray:
+    n = np.zeros_like(v)
+    fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    for c in range(3):
+        np.add.at(n, f[:, c], fn)
+    return n / np.linalg.norm(n, axis=1, keepdims=True)
+
+
+@pytest.mark.parametrize("bits", [7, 9, 12])
+def test_predictive_correspondence_and_error_bound(bits):
+    from nmc.basemesh import predictive_tangent
+
+    v, f = icosphere(3)
+    v = v * np.array([0.5, 0.35, 0.2])  # inside the unit frame's box
+    coded = code_base_mesh(v, f, "predictive", bits)
+    assert coded.method == "predictive" and coded.bits == bits
+    assert sorted(coded.vertex_map) == list(range(len(v)))
+    for c in range(3):
+        np.testing.assert_array_equal(
+            coded.vertex_map[coded.faces[:, c]],
+            f[coded.face_map, (c + coded.face_rotation) % 3],
+        )
+    # each vertex is within half a step of its original along each axis of its own frame
+    h = 2.0 ** -bits
+    t = predictive_tangent(v, f, bits)
+    err = coded.vertices - v[coded.vertex_map]
+    bound = 0.5 * h * np.sqrt(1 + 2 * t * t) * (1 + 1e-9)
+    assert np.linalg.norm(err, axis=1).max() <= bound
+    # the error along the surface normal is the small one when t > 1
+    normal = np.abs(np.einsum("nd,nd->n", err, _vertex_normals(v, f)[coded.vertex_map]))
+    along = np.linalg.norm(err, axis=1)
+    if t >= 4:
+        assert normal.mean() < 0.5 * along.mean()
+    # the decoder gives the encoder's positions exactly
+    dv, df = decode_base_mesh(coded.data, "predictive", bits)
+    np.testing.assert_array_equal(dv, coded.vertices)
+    np.testing.assert_array_equal(df, coded.faces)
+
+
+def test_predictive_tangent_is_a_fifth_of_the_mean_edge():
+    from nmc.basemesh import predictive_tangent
+    from nmc.example import grid_faces
+
+    d = 0.05  # a flat grid: per face two edges of length d and a diagonal d * sqrt(2)
+    n = 12
+    xy = np.stack(np.meshgrid(np.arange(n) * d, np.arange(n) * d, indexing="ij"), -1)
+    v = np.concatenate([xy.reshape(-1, 2), np.zeros((n * n, 1))], axis=1)
+    f = grid_faces(n, n, closed=False)
+    mean = d * (2 + np.sqrt(2)) / 3
+    assert predictive_tangent(v, f, 9) == round(0.2 * mean * 512) == 6
+    assert predictive_tangent(v, f, 2) == 1  # never below 1
+    assert predictive_tangent(v * 1e4, f, 12) == 255  # nor above 255
+
+
+def test_predictive_smaller_than_draco_at_equal_normal_step():
+    v, f = icosphere(4)
+    v = v * 0.5
+    draco = code_base_mesh(v, f, "draco", 10)
+    pred = code_base_mesh(v, f, "predictive", 10)
+    assert len(pred.data) < 0.85 * len(draco.data)
+
+
+def test_predictive_corrupt_payloads():
+    v, f = icosphere(2)
+    data = code_base_mesh(v * 0.5, f, "predictive", 9).data
+    with pytest.raises(CorruptFileError, match="tangent"):
+        decode_base_mesh(b"\x00" + data[1:], "predictive", 9)
+    with pytest.raises(CorruptFileError):  # connectivity longer than the payload
+        decode_base_mesh(data[:1] + (1 << 30).to_bytes(4, "little") + data[5:], "predictive", 9)
+    with pytest.raises(CorruptFileError):
+        decode_base_mesh(data[: len(data) // 2], "predictive", 9)
+    with pytest.raises(CorruptFileError, match="bits"):
+        decode_base_mesh(data, "predictive", 0)

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 from conftest import REPO, icosphere
 
-from nmc.bitstream import read_header
+from nmc.bitstream import BaseMeshCoding, read_header
 from nmc.codecs.neural import NeuralParams, encode_neural
 from nmc.codecs.wavelet import WaveletParams
 from nmc.codecs.wavelet import encode_wavelet as _encode_wavelet
@@ -448,6 +448,19 @@ def test_base_bits_option(mesh):
                                         search_samples=10_000, progress=False))
     assert read_header(enc.data).header.base_mesh_bits == 12
     assert all(r["base_bits"] == 12 for r in enc.candidates)
+
+
+@pytest.mark.parametrize("coding, want, bits, version", [
+    (None, BaseMeshCoding.PREDICTIVE, 9, (1, 4)), ("draco", BaseMeshCoding.DRACO, 10, (1, 2))])
+def test_wavelet_search_base_coding(mesh, coding, want, bits, version):
+    """The wavelet search codes predictive base meshes at 9 bits unless asked for Draco; both
+    decode to the encoder's mesh."""
+    enc = compress(mesh, CompressConfig(codec="wavelet", size=2500, base_coding=coding,
+                                        search_samples=10_000, progress=False))
+    info = read_header(enc.data)
+    assert (info.header.base_mesh_coding, info.header.base_mesh_bits, info.version) == (
+        want, bits, version)
+    np.testing.assert_array_equal(decompress(enc.data).vertices, enc.mesh.vertices)
 
 
 @pytest.mark.shared

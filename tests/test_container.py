@@ -450,3 +450,20 @@ def test_array_varints_match_the_scalar_ones():
         decode_varints(b"\x01\x02", 3)
     with pytest.raises(CorruptFileError, match="limit"):
         ByteReader(b"\x01\x7f", "test").varints(2, 100)
+
+
+def test_predictive_base_mesh_needs_format_1_4():
+    """Written as 1.4 (the lowest version that has it), and corrupt in a file of minor <= 3."""
+    h = Header(codec=CodecKind.WAVELET, subdivisions=1, base_mesh_coding=BaseMeshCoding.PREDICTIVE,
+               base_mesh_bits=9)
+    data = bytearray(write_container(h, [(SectionId.BASE_MESH, b"x")]))
+    assert read_header(bytes(data)).version == (1, 4)
+    assert read_header(write_container(
+        Header(codec=CodecKind.WAVELET, base_mesh_coding=BaseMeshCoding.DRACO, base_mesh_bits=10),
+        [(SectionId.BASE_MESH, b"x")])).version == (1, 2)
+    data[5] = 3
+    hsize = struct.unpack_from("<I", data, 8)[0]
+    struct.pack_into("<I", data, 14,
+                     zlib.crc32(bytes(data[18:18 + hsize]), zlib.crc32(bytes(data[:14]))))
+    with pytest.raises(CorruptFileError, match="PREDICTIVE.*1.4"):
+        read_header(bytes(data))

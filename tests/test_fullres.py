@@ -108,7 +108,11 @@ def test_larger_tangent_factor_gives_fewer_bytes_and_is_deterministic():
     a = FullresCoder(mesh).encode(FullresParams(2.0 ** -12, 3.0), decode=False).data
     b = FullresCoder(mesh).encode(FullresParams(2.0 ** -12, 3.0), decode=False).data
     assert a == b
-    assert read_header(a).version == (1, 3) and read_header(a).header.codec == CodecKind.FULLRES
+    # the MULTI predictor (the default) is new in 1.4; one parallelogram is still 1.3
+    assert read_header(a).version == (1, 4) and read_header(a).header.codec == CodecKind.FULLRES
+    one = FullresCoder(mesh).encode(FullresParams(2.0 ** -12, 3.0, "parallelogram"),
+                                    decode=False).data
+    assert read_header(one).version == (1, 3)
 
 
 @pytest.mark.parametrize("kw", [dict(predictor="midpoint"), dict(frame="xyz"),
@@ -237,8 +241,24 @@ def _spec_positions(F, V, steps, q, h, t, pred_id, frame_id):
         else:
             _, _, a, b, o = s
             A, B, O = P[a], P[b], P[o]
-            pred = [(A[c] + B[c]) - O[c] if pred_id == 0 else (A[c] + B[c]) * 0.5
+            pred = [(A[c] + B[c]) * 0.5 if pred_id == 1 else (A[c] + B[c]) - O[c]
                     for c in range(3)]
+            if pred_id == 2:  # MULTI: the mean of the parallelograms of the decoded faces
+                v = s[0]
+                S, k = [0.0, 0.0, 0.0], 0
+                for f in faces_of[v]:
+                    j = F[f].index(v)
+                    x, y = F[f][(j + 1) % 3], F[f][(j + 2) % 3]
+                    if v in (x, y) or x == y or step_of[x] >= i or step_of[y] >= i:
+                        continue
+                    w = next((z for g in faces_of[x] if g != f and y in F[g] for z in F[g]
+                              if z not in (x, y, v) and step_of[z] < i), None)
+                    if w is None:
+                        continue
+                    S = [S[c] + ((P[x][c] + P[y][c]) - P[w][c]) for c in range(3)]
+                    k += 1
+                if k:
+                    pred = [S[c] / float(k) for c in range(3)]
             if frame_id != 1:
                 st = [h, t * h, t * h]
                 e = [B[c] - A[c] for c in range(3)]
@@ -325,6 +345,7 @@ def spec_decode(data: bytes):
 
 
 @pytest.mark.parametrize("kw", [dict(tangent=3.0), dict(predictor="midpoint", tangent=2.0),
+                                dict(predictor="parallelogram", tangent=2.0),
                                 dict(frame="fan", tangent=4.0), dict(frame="xyz")])
 def test_decoder_written_from_the_spec_is_bit_identical(kw):
     mesh = meshes()["two-components"]
@@ -442,3 +463,15 @@ def test_codec_fullres_chooses_among_fullres_files_only():
     assert out.n_faces == mesh.n_faces  # the input's own connectivity
     with pytest.raises(BudgetError, match="bits per input vertex"):
         compress(mesh, CompressConfig(codec="fullres", size=2_000, progress=False))
+
+
+def test_multi_parallelogram_codes_fewer_bytes_and_needs_1_4():
+    """At a coarse tangent step one parallelogram adds three decoded vertices' errors along the
+    surface to its prediction; the mean of a vertex's parallelograms averages them out."""
+    mesh = meshes()["torus"]
+    coder = FullresCoder(mesh)
+    one, multi = (coder.encode(FullresParams(2.0 ** -11, 4.0, p), decode=False)
+                  for p in ("parallelogram", "multi"))
+    assert multi.sections["GEOMETRY"] < 0.97 * one.sections["GEOMETRY"]
+    with pytest.raises(CorruptFileError, match="MULTI.*1.4"):
+        decompress(_rewrite(multi.data, minor=3))

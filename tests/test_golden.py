@@ -58,7 +58,7 @@ def test_golden_set_covers_every_version_and_codec():
     for kind in ("wavelet_loop", "wavelet_midpoint", "wavelet_raw", "neural", "neural_huffman",
                  "draco"):  # written as 1.2, the lowest version that describes them
         assert kind + "_1_2.nmc" in EXPECTED, kind
-    assert "fullres_1_3.nmc" in EXPECTED
+    assert "fullres_1_3.nmc" in EXPECTED and "fullres_1_4.nmc" in EXPECTED
     assert "wavelet_predictive_{}_{}.nmc".format(*FORMAT_VERSION) in EXPECTED
     assert "wavelet_raw_1_0.nmc" in EXPECTED
     for name in EXPECTED:

@@ -1,8 +1,8 @@
 """The JavaScript decoder (web/, docs/format.md) against the reference decoder nmc.decode.
 
 Small procedural meshes are encoded with the Python encoder (wavelet with Loop and midpoint,
-every frame, raw and Draco base meshes; the Draco codec), then one node process decodes them all
-(``web/bin/nmc-batch.mjs``); faces must be identical and vertices bit-identical to
+every frame, raw, Draco and predictive base meshes; the Draco codec), then one node process
+decodes them all (``web/bin/nmc-batch.mjs``); faces must be identical and vertices bit-identical to
 :func:`nmc.decode.decompress`, also for every level, every level prefix (``partial``) and
 ``max_faces``. Truncated and corrupted files must give an NmcError in JavaScript (its class name,
 no other exception). Skips when ``node`` or ``web/node_modules`` is absent.
@@ -94,8 +94,13 @@ def files() -> dict[str, bytes]:
                                                  update=0.0)),
         ("midpoint-raw-s3", "raw", 3, WaveletConfig(step=1e-3, scheme="midpoint",
                                                     level_factor=1.7)),
+        ("loop-predictive", "predictive", 2, WaveletConfig(step=1e-3, scheme="loop")),
+        ("midpoint-local-predictive", "predictive", 3, WaveletConfig(step=1e-3,
+                                                                     scheme="midpoint",
+                                                                     frame="local")),
     ]:
-        p = WaveletParams(coarse_vertices=50, subdivisions=sub, base_coding=base, wavelet=w)
+        p = WaveletParams(coarse_vertices=50, subdivisions=sub, base_coding=base, wavelet=w,
+                          base_bits=9 if base == "predictive" else 11)
         out[name] = encode_wavelet(r, p, decode=False).data
     return out
 
@@ -482,15 +487,15 @@ writeFileSync(process.argv[3] + '.f64', new Uint8Array(P.buffer));
 """
 
 
-@pytest.mark.parametrize("frame", [0, 1, 2])
-def test_js_traversal_and_positions_on_degenerate_faces(frame, tmp_path):
+@pytest.mark.parametrize("frame, predictor", [(0, 0), (1, 0), (2, 1), (0, 2), (2, 2)])
+def test_js_traversal_and_positions_on_degenerate_faces(frame, predictor, tmp_path):
     """web/src/fullres.js traverse() and positions() against nmc.meshcoder on faces no Draco
     stream holds: repeated corners, repeated faces, an edge of four faces, unused vertices."""
     from test_fullres import torus
 
-    from nmc.meshcoder import FRAMES, code_positions, traverse
+    from nmc.meshcoder import FRAMES, PREDICTORS, code_positions, traverse
 
-    rng = np.random.default_rng(frame)
+    rng = np.random.default_rng(frame + 3 * predictor)
     _, f = torus(8, 6)
     nv = 48 + 6  # the last vertices: fins, then unused
     f = f[rng.permutation(len(f))]
@@ -501,12 +506,13 @@ def test_js_traversal_and_positions_on_degenerate_faces(frame, tmp_path):
     q = rng.integers(-40, 41, (nv, 3))
     q[rng.random(q.shape) < 0.3] = 0
     h, t = 2.0 ** -6, (1.0 if frame == 1 else 2.5)
-    ref, _ = code_positions(trav, h, t, q=q, midpoint=bool(frame == 2), frame=FRAMES[frame])
+    ref, _ = code_positions(trav, h, t, q=q, predictor=PREDICTORS[predictor],
+                            frame=FRAMES[frame])
     job = tmp_path / "job.json"
     job.write_text(json.dumps({"faces": f.reshape(-1).tolist(), "nv": nv,
                                "q": q.reshape(-1).tolist(),
                                "fields": {"step": h, "tangent": t, "frame": frame,
-                                          "predictor": int(frame == 2)}}))
+                                          "predictor": predictor}}))
     out = tmp_path / "out.json"
     subprocess.run(["node", "--input-type=module", "-e", _TRAVERSE_JS,
                     str(WEB / "src" / "fullres.js"), str(job), str(out)],

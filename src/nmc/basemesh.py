@@ -228,7 +228,7 @@ def encode_predictive(vertices: np.ndarray, faces: np.ndarray, bits: int,
 
     Layout: ``u8 tangent``, ``u32`` connectivity length, the connectivity
     (:func:`encode_connectivity`), then the positions as a GEOMETRY payload of
-    :func:`nmc.meshcoder.pack_residuals` (parallelogram prediction, gate frame, step
+    :func:`nmc.meshcoder.pack_residuals` (multi-parallelogram prediction, gate frame, step
     ``h = 2^-bits``, ``tangent * h`` along the surface; None: :func:`predictive_tangent`).
 
     Returns ``(data, decoded vertices (V', 3) float64, decoded faces (F', 3) int64,
@@ -245,7 +245,8 @@ def encode_predictive(vertices: np.ndarray, faces: np.ndarray, bits: int,
     conn, df, source = encode_connectivity(faces, len(vertices))
     trav = traverse(df, len(source))
     target = np.asarray(vertices, dtype=np.float64)[source]
-    pos, q = code_positions(trav, 2.0 ** -bits, float(tangent), target=target, frame="gate")
+    pos, q = code_positions(trav, 2.0 ** -bits, float(tangent), target=target, frame="gate",
+                            predictor="multi")
     w = ByteWriter()
     w.u8(int(tangent))
     w.u32(len(conn))
@@ -267,7 +268,8 @@ def decode_predictive(data: bytes, bits: int) -> tuple[np.ndarray, np.ndarray]:
     pts, faces = decode_draco(r.raw(r.u32()))
     trav = traverse(faces, len(pts))
     q = unpack_residuals(trav, r.rest())
-    pos, _ = code_positions(trav, 2.0 ** -bits, float(tangent), q=q, frame="gate")
+    pos, _ = code_positions(trav, 2.0 ** -bits, float(tangent), q=q, frame="gate",
+                            predictor="multi")
     return pos, faces
 
 

@@ -12,7 +12,8 @@ codes the vertex positions given the decoded faces, in the unit frame of the fil
   vertex ``o``. Every other vertex (a component's first ones, unreferenced vertices, degenerate
   faces) is a *free* vertex (kind 0) predicted by a reference vertex (or the origin).
 * **Quantizer** (:func:`code_positions`, §12.3). Gate vertices: prediction ``a + b - o``
-  (parallelogram) or ``(a + b) / 2`` (midpoint), residual in the parent triangle's frame
+  (parallelogram), ``(a + b) / 2`` (midpoint) or the mean of the parallelograms of every decoded
+  face of the vertex (multi), residual in the parent triangle's frame
   (normal ``n``, tangent ``t`` along the gate edge, bitangent ``n x t``) with steps ``h`` along
   ``n`` and ``t * h`` along ``t`` and the bitangent. Free vertices: xyz axes, step ``h``. The loop
   is closed: predictions use decoded positions, so the error of a vertex is its own rounding only.
@@ -40,11 +41,13 @@ from nmc.errors import ConfigError, CorruptFileError
 from nmc.kernels import backend, numba_kernel
 
 __all__ = [
+    "FRAMES",
     "GROUPS",
     "KIND_FREE",
     "KIND_GATE",
     "MAX_MAGNITUDE",
     "MODEL_PRECISION",
+    "PREDICTORS",
     "Traversal",
     "code_positions",
     "pack_residuals",
@@ -224,7 +227,7 @@ def traverse(faces: np.ndarray, n_vertices: int) -> Traversal:
 
 
 @numba_kernel
-def _code(order, kind, ra, rb, ro, target, q, encode, h, ht, midpoint, frame, faces, vf_ptr,
+def _code(order, kind, ra, rb, ro, target, q, encode, h, ht, predictor, frame, faces, vf_ptr,
           vf_idx, step_of):  # pragma: no cover - numba
     nv = order.size
     P = np.zeros((nv, 3))
@@ -246,10 +249,52 @@ def _code(order, kind, ra, rb, ro, target, q, encode, h, ht, midpoint, frame, fa
             b = rb[i]
             o = ro[i]
             for c in range(3):
-                if midpoint:
+                if predictor == 1:
                     pred[c] = (P[a, c] + P[b, c]) * 0.5
                 else:
                     pred[c] = (P[a, c] + P[b, c]) - P[o, c]
+            if predictor == 2:
+                # the mean of the parallelograms of v's decoded faces f: (x + y) - w, x, y the
+                # corners after v, w the decoded third corner of the first other face of x
+                # holding y (format §12.3); the gate's parallelogram when none
+                fan[0] = 0.0
+                fan[1] = 0.0
+                fan[2] = 0.0
+                n_par = 0
+                for j in range(vf_ptr[v], vf_ptr[v + 1]):
+                    f = vf_idx[j]
+                    if faces[f, 0] == v:
+                        x = faces[f, 1]
+                        y = faces[f, 2]
+                    elif faces[f, 1] == v:
+                        x = faces[f, 2]
+                        y = faces[f, 0]
+                    else:
+                        x = faces[f, 0]
+                        y = faces[f, 1]
+                    if x == v or y == v or x == y or step_of[x] >= i or step_of[y] >= i:
+                        continue
+                    w = -1
+                    for jj in range(vf_ptr[x], vf_ptr[x + 1]):
+                        g = vf_idx[jj]
+                        if g == f or (faces[g, 0] != y and faces[g, 1] != y
+                                      and faces[g, 2] != y):
+                            continue
+                        for c in range(3):
+                            z = faces[g, c]
+                            if z != x and z != y and z != v and step_of[z] < i:
+                                w = z
+                                break
+                        if w >= 0:
+                            break
+                    if w < 0:
+                        continue
+                    for c in range(3):
+                        fan[c] += (P[x, c] + P[y, c]) - P[w, c]
+                    n_par += 1
+                if n_par > 0:
+                    for c in range(3):
+                        pred[c] = fan[c] / np.float64(n_par)
             if frame != 1:
                 st[1] = ht
                 st[2] = ht
@@ -332,10 +377,12 @@ def _code(order, kind, ra, rb, ro, target, q, encode, h, ht, midpoint, frame, fa
 
 #: Residual frames of gate vertices (``frame`` of :func:`code_positions`).
 FRAMES = ("gate", "xyz", "fan")
+#: Gate predictors (``predictor`` of :func:`code_positions`), in FullresPredictorId order.
+PREDICTORS = ("parallelogram", "midpoint", "multi")
 
 
 def code_positions(trav: Traversal, h: float, t: float, *, target: np.ndarray | None = None,
-                   q: np.ndarray | None = None, midpoint: bool = False,
+                   q: np.ndarray | None = None, predictor: str = "parallelogram",
                    frame: str = "fan") -> tuple[np.ndarray, np.ndarray]:
     """Quantize ``target`` (encoder) or dequantize ``q`` (decoder) along ``trav``.
 
@@ -348,8 +395,10 @@ def code_positions(trav: Traversal, h: float, t: float, *, target: np.ndarray | 
         Positions to code (unit frame), indexed by vertex.
     q : (V, 3) int64, optional
         Residuals per traversal step (decoder); exactly one of ``target`` and ``q`` is given.
-    midpoint : bool
-        Gate prediction ``(a + b) / 2`` instead of the parallelogram ``a + b - o``.
+    predictor : str
+        Gate prediction (:data:`PREDICTORS`): ``"parallelogram"`` ``a + b - o``,
+        ``"midpoint"`` ``(a + b) / 2``, ``"multi"`` the mean of the parallelograms of every
+        decoded face of the vertex.
     frame : str
         Gate frame (:data:`FRAMES`): ``"fan"`` normal from the decoded faces around the gate
         edge's ends, ``"gate"`` the parent triangle's normal, ``"xyz"`` the axes with step ``h``.
@@ -367,6 +416,8 @@ def code_positions(trav: Traversal, h: float, t: float, *, target: np.ndarray | 
         raise ConfigError("give exactly one of target and q")
     if frame not in FRAMES:
         raise ConfigError(f"frame must be one of {FRAMES}, got {frame!r}")
+    if predictor not in PREDICTORS:
+        raise ConfigError(f"predictor must be one of {PREDICTORS}, got {predictor!r}")
     if encode:
         tgt = np.ascontiguousarray(target, dtype=np.float64).reshape(nv, 3)
         qq = np.zeros((nv, 3), np.int64)
@@ -377,7 +428,8 @@ def code_positions(trav: Traversal, h: float, t: float, *, target: np.ndarray | 
     ht = h if frame == "xyz" else h * float(t)
     with backend("numba"):
         P = _code(trav.order, trav.kind, trav.ra, trav.rb, trav.ro, tgt, qq, bool(encode), h, ht,
-                  bool(midpoint), np.int64(FRAMES.index(frame)), trav.faces, trav.vf_ptr,
+                  np.int64(PREDICTORS.index(predictor)), np.int64(FRAMES.index(frame)),
+                  trav.faces, trav.vf_ptr,
                   trav.vf_idx, trav.step_of)
     return P, qq
 

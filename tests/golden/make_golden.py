@@ -15,14 +15,15 @@ Kinds (all from one procedural bumpy torus, deterministic):
 * ``neural_huffman``    the same network with its weights re-coded by canonical Huffman, so every
   weight coder of a version stays covered
 * ``draco``             DRACO (a plain Draco mesh)
-* ``fullres``           FULLRES (format 1.3): the torus's own faces, positions at step 2^-12,
-  tangent factor 2, parallelogram prediction, gate frame
+* ``fullres``           FULLRES: the torus's own faces, positions at step 2^-12, tangent factor 2,
+  gate frame; parallelogram prediction in the 1.3 file, multi-parallelogram (``r.pred = 2``) in
+  the 1.4 one
 * ``wavelet_predictive`` WAVELET, Loop subdivision, PREDICTIVE base mesh (format 1.4): step
   2^-9, the tangent factor of its mean edge length
 
 Each file is named after the version it is written with, the lowest that describes it
-(:func:`nmc.bitstream.container.file_version`): 1.4 for a PREDICTIVE base mesh, 1.3 for FULLRES,
-1.2 for the other kinds.
+(:func:`nmc.bitstream.container.file_version`): 1.4 for a PREDICTIVE base mesh or the MULTI
+predictor, 1.3 for FULLRES, 1.2 for the other kinds.
 
 With format 1.1 current, the 1.0 file ``wavelet_raw_1_0.nmc`` was made as a 1.0 writer made it:
 the 1.1 raw-base wavelet file without the ``w.sub`` entry and with version byte 1.0.

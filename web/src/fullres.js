@@ -26,7 +26,7 @@ export function fullresFields(extra) {
     predictor: extraValue(extra, 'r.pred', 'int'),
     frame: extraValue(extra, 'r.frame', 'int'),
   };
-  if (!(f.predictor === 0 || f.predictor === 1)) throw new CorruptFileError(`unknown FULLRES predictor id ${f.predictor}`);
+  if (!(f.predictor === 0 || f.predictor === 1 || f.predictor === 2)) throw new CorruptFileError(`unknown FULLRES predictor id ${f.predictor}`);
   if (!(f.frame === 0 || f.frame === 1 || f.frame === 2)) throw new CorruptFileError(`unknown FULLRES frame id ${f.frame}`);
   if (!(f.step >= 2 ** -40 && f.step <= 1)) throw new CorruptFileError(`FULLRES step r.h = ${f.step} is outside [2^-40, 1]`);
   if (!(f.tangent >= 1 && f.tangent <= 1024)) throw new CorruptFileError(`FULLRES tangent factor r.t = ${f.tangent} is outside [1, 1024]`);
@@ -226,9 +226,10 @@ export function positions(trav, q, faces, fields) {
   const h = fields.step;
   const ht = fields.frame === 1 ? h : h * fields.tangent;
   const midpoint = fields.predictor === 1;
+  const multi = fields.predictor === 2;
   const frame = fields.frame;
   let stepOf = null, vfPtr = null, vfIdx = null;
-  if (frame === 2) { // faces of each vertex, increasing (once per corner), and each vertex's step
+  if (frame === 2 || multi) { // faces of each vertex, increasing (once per corner), and each vertex's step
     stepOf = new Int32Array(nv);
     for (let i = 0; i < nv; i++) stepOf[order[i]] = i;
     vfPtr = new Int32Array(nv + 1);
@@ -250,6 +251,33 @@ export function positions(trav, q, faces, fields) {
         p0 = (P[a] + P[b]) * 0.5; p1 = (P[a + 1] + P[b + 1]) * 0.5; p2 = (P[a + 2] + P[b + 2]) * 0.5;
       } else {
         p0 = (P[a] + P[b]) - P[o]; p1 = (P[a + 1] + P[b + 1]) - P[o + 1]; p2 = (P[a + 2] + P[b + 2]) - P[o + 2];
+      }
+      if (multi) { // §12.3 MULTI: the mean of the parallelograms of v's decoded faces
+        let S0 = 0, S1 = 0, S2 = 0, k = 0;
+        for (let j = vfPtr[v]; j < vfPtr[v + 1]; j++) {
+          const f = 3 * vfIdx[j];
+          let x, y;
+          if (faces[f] === v) { x = faces[f + 1]; y = faces[f + 2]; }
+          else if (faces[f + 1] === v) { x = faces[f + 2]; y = faces[f]; }
+          else { x = faces[f]; y = faces[f + 1]; }
+          if (x === v || y === v || x === y || stepOf[x] >= i || stepOf[y] >= i) continue;
+          let w = -1;
+          for (let jj = vfPtr[x]; jj < vfPtr[x + 1] && w < 0; jj++) {
+            const g = 3 * vfIdx[jj];
+            if (g === f || (faces[g] !== y && faces[g + 1] !== y && faces[g + 2] !== y)) continue;
+            for (let c = 0; c < 3; c++) {
+              const z = faces[g + c];
+              if (z !== x && z !== y && z !== v && stepOf[z] < i) { w = z; break; }
+            }
+          }
+          if (w < 0) continue;
+          const X = 3 * x, Y = 3 * y, W = 3 * w;
+          S0 += (P[X] + P[Y]) - P[W];
+          S1 += (P[X + 1] + P[Y + 1]) - P[W + 1];
+          S2 += (P[X + 2] + P[Y + 2]) - P[W + 2];
+          k++;
+        }
+        if (k > 0) { p0 = S0 / k; p1 = S1 / k; p2 = S2 / k; }
       }
       if (frame !== 1) {
         s1 = ht; s2 = ht;
@@ -317,6 +345,9 @@ export async function decodeFullres(c) {
   }
   const h = c.header;
   const fields = fullresFields(h.extra);
+  if (fields.predictor === 2 && c.version[1] < 4) {
+    throw new CorruptFileError(`FULLRES predictor MULTI in a format ${c.version.join('.')} file (it needs 1.4)`);
+  }
   if (h.baseMeshCoding !== BaseMeshCoding.DRACO) throw new CorruptFileError("a FULLRES file's BASE_MESH must be Draco-coded");
   const geometry = requireSection(c, SectionId.GEOMETRY);
   const m = await decodeDraco(requireSection(c, SectionId.BASE_MESH));
@@ -343,8 +374,8 @@ export async function decodeFullres(c) {
 
 /**
  * Decode a PREDICTIVE BASE_MESH payload (§3.7): u8 tangent factor, u32 connectivity length, the
- * Draco connectivity, then the positions (§12.4 residuals, §12.3 parallelogram prediction in the
- * gate frame, step 2^-bits along the normal and tangent * 2^-bits along the surface).
+ * Draco connectivity, then the positions (§12.4 residuals, §12.3 MULTI prediction in the gate
+ * frame, step 2^-bits along the normal and tangent * 2^-bits along the surface).
  * @returns {Promise<{positions: Float64Array, faces: Uint32Array}>} positions in the unit frame
  */
 export async function decodePredictiveBase(payload, bits) {
@@ -362,6 +393,6 @@ export async function decodePredictiveBase(payload, bits) {
   }
   const trav = traverse(faces, nv);
   const q = unpackResiduals(trav, payload.subarray(r.pos));
-  const P = positions(trav, q, faces, { step: 2 ** -bits, tangent, predictor: 0, frame: 0 });
+  const P = positions(trav, q, faces, { step: 2 ** -bits, tangent, predictor: 2, frame: 0 });
   return { positions: P, faces };
 }

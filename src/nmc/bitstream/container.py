@@ -78,6 +78,7 @@ append header fields, add key/value entries or add optional section ids, all of 
 decoder skips. A newer major is refused with :class:`UnsupportedVersionError`."""
 
 _FULLRES = int(CodecKind.FULLRES)
+_MULTI = 2  # FullresPredictorId.MULTI
 PREAMBLE_SIZE = 18
 SECTION_FRAMING_SIZE = 10
 MAX_HEADER_SIZE = 1 << 20
@@ -431,9 +432,10 @@ def _section_crc(sid: int, size: int, payload: bytes | memoryview) -> int:
 
 def file_version(header: Header) -> tuple[int, int]:
     """The lowest format version that describes a file with ``header``: (1, 4) for a PREDICTIVE
-    base mesh (new in 1.4), (1, 3) for CodecKind.FULLRES (its GEOMETRY section is new in 1.3),
-    (1, 2) otherwise."""
-    if header.base_mesh_coding == BaseMeshCoding.PREDICTIVE:
+    base mesh or the FULLRES predictor MULTI (new in 1.4), (1, 3) for CodecKind.FULLRES (its
+    GEOMETRY section is new in 1.3), (1, 2) otherwise."""
+    if header.base_mesh_coding == BaseMeshCoding.PREDICTIVE or (
+            int(header.codec) == _FULLRES and header.extra.get("r.pred") == _MULTI):
         return (1, 4)
     return (1, 3) if int(header.codec) == _FULLRES else (1, 2)
 

@@ -138,6 +138,8 @@ class FullresPredictorId(IntEnum):
     """``a + b - o``: the parent triangle mirrored across the gate edge."""
     MIDPOINT = 1
     """``(a + b) / 2``: the middle of the gate edge."""
+    MULTI = 2
+    """The mean of the parallelograms of every decoded face of the vertex (since 1.4)."""
 
 
 class FullresFrameId(IntEnum):

@@ -52,6 +52,7 @@ from nmc.errors import (
 from nmc.mesh.core import Frame, Mesh, bbox_frame
 from nmc.meshcoder import (
     FRAMES,
+    PREDICTORS,
     Traversal,
     code_positions,
     pack_residuals,
@@ -94,7 +95,8 @@ class FullresParams:
     tangent : float
         ``t >= 1``: the steps along the gate edge and the bitangent are ``t * h``.
     predictor : str
-        ``"parallelogram"`` or ``"midpoint"`` (gate prediction).
+        Gate prediction: ``"multi"`` (the mean of the parallelograms of the vertex's decoded
+        faces; format 1.4), ``"parallelogram"`` or ``"midpoint"``.
     frame : str
         ``"fan"`` (residual in a frame whose normal sums the decoded faces around the gate
         edge's ends), ``"gate"`` (the parent triangle's normal) or ``"xyz"`` (axes, step ``h``).
@@ -102,7 +104,7 @@ class FullresParams:
 
     step: float
     tangent: float = 1.0
-    predictor: str = "parallelogram"
+    predictor: str = "multi"
     frame: str = "gate"
 
     def __post_init__(self) -> None:
@@ -110,9 +112,8 @@ class FullresParams:
             raise ConfigError(f"the step must be in (0, 1] (unit frame), got {self.step}")
         if not (math.isfinite(self.tangent) and 1 <= self.tangent <= 1024):
             raise ConfigError(f"the tangent factor must be in [1, 1024], got {self.tangent}")
-        if self.predictor not in ("parallelogram", "midpoint"):
-            raise ConfigError(f"predictor must be 'parallelogram' or 'midpoint', got "
-                              f"{self.predictor!r}")
+        if self.predictor not in PREDICTORS:
+            raise ConfigError(f"predictor must be one of {PREDICTORS}, got {self.predictor!r}")
         if self.frame not in FRAMES:
             raise ConfigError(f"frame must be one of {FRAMES}, got {self.frame!r}")
         if self.frame == "xyz" and self.tangent != 1:
@@ -201,7 +202,7 @@ class FullresCoder:
     def residuals(self, params: FullresParams) -> tuple[np.ndarray, np.ndarray]:
         """(decoded unit-frame positions (V, 3), residuals (V, 3) per traversal step)."""
         return code_positions(self._p.trav, params.step, params.tangent,
-                              target=self._p.target, midpoint=params.predictor == "midpoint",
+                              target=self._p.target, predictor=params.predictor,
                               frame=params.frame)
 
     def encode(self, params: FullresParams, *, decode: bool = True) -> Encoded:
@@ -216,7 +217,7 @@ class FullresCoder:
                 "faces": int(self._p.faces.shape[0])}
         return CODEC.finish(self.header(params), sections, desc, t0, decode=decode)
 
-    def fit(self, budget: int, tangent: float = 1.0, *, predictor: str = "parallelogram",
+    def fit(self, budget: int, tangent: float = 1.0, *, predictor: str = "multi",
             frame: str = "gate", iterations: int = 12, decode: bool = True) -> Encoded:
         """The file of the smallest step ``h`` (bisection in log2 h) that fits ``budget`` bytes.
 
@@ -269,6 +270,10 @@ class FullresCodec(Codec):
         h = container.header
         f = self.header_fields(h)
         f.check()
+        if f.predictor == FullresPredictorId.MULTI and container.version < (1, 4):
+            raise CorruptFileError("FULLRES predictor MULTI in a format "
+                                   f"{container.version[0]}.{container.version[1]} file (it "
+                                   "needs 1.4)")
         if h.base_mesh_coding != BaseMeshCoding.DRACO:
             raise CorruptFileError("a FULLRES file's BASE_MESH must be Draco-coded")
         pts, faces = decode_base(container, h)  # checked: faces, finite points, indices < V
@@ -277,8 +282,7 @@ class FullresCodec(Codec):
             raise CorruptFileError(f"BASE_MESH: {nv} vertices; the format allows {MAX_VERTICES}")
         trav = traverse(faces, nv)
         q = unpack_residuals(trav, container.section(SectionId.GEOMETRY))
-        P, _ = code_positions(trav, f.step, f.tangent, q=q,
-                              midpoint=f.predictor == FullresPredictorId.MIDPOINT,
+        P, _ = code_positions(trav, f.step, f.tangent, q=q, predictor=f.predictor.name.lower(),
                               frame=f.frame.name.lower())
         if not np.isfinite(P).all():
             raise CorruptFileError("GEOMETRY decodes to non-finite positions")

@@ -1,0 +1,82 @@
+"""The wavelet coder's base mesh: Draco against the predictive coding, same remesh, same bytes.
+
+Cells and scoring are those of :mod:`cells`. Variants (the remesh is coded again for each):
+
+* ``Draco 10 bits`` (the coding before the predictive one) and ``Draco 9 bits``;
+* ``predictive b, share k``: :func:`nmc.basemesh.encode_predictive` with normal step ``2^-b`` and
+  the step along the surface ``k`` times the base mesh's mean edge
+  (:data:`nmc.basemesh.TANGENT_EDGE_SHARE`; ``share 0``: tangent factor 1, one step on all
+  axes). ``predictive 9, share 0.2`` is the encoder's default.
+
+Each run records the bytes of its base mesh (``base_bytes``) and its tangent factor.
+
+Usage::
+
+    python benchmarks/bm_base_coding.py                     # 6 meshes x 8, 16, 32 KB
+    python benchmarks/bm_base_coding.py --meshes lucy --budgets 8
+
+Writes ``benchmarks/results/ablation/base_coding.json`` (:mod:`results_schema`, ``benchmark:
+"base_coding"``) and prints the mean change of each variant against ``Draco 10 bits``.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from cells import HERE, arguments, print_summary, run_cells  # noqa: E402
+
+OUT = HERE / "results" / "ablation" / "base_coding.json"
+MESHES = ("armadillo", "horse", "igea", "lucy", "nefertiti", "stanford_dragon")
+REFERENCE = "Draco 10 bits"
+#: (name, (coding, bits, tangent edge share or None))
+VARIANTS = ((REFERENCE, ("draco", 10, None)), ("Draco 9 bits", ("draco", 9, None)),
+            ("predictive 9, share 0 (t = 1)", ("predictive", 9, 0.0)),
+            ("predictive 9, share 0.1", ("predictive", 9, 0.1)),
+            ("predictive 9, share 0.2 (default)", ("predictive", 9, 0.2)),
+            ("predictive 9, share 0.4", ("predictive", 9, 0.4)),
+            ("predictive 10, share 0.2", ("predictive", 10, 0.2)))
+
+
+def encode(rem, v: int, s: int, budget: int, variant):
+    import nmc.basemesh as basemesh
+    from nmc.codecs.wavelet import WaveletParams
+    from nmc.rate import fit_wavelet_step
+    from nmc.wavelet import WaveletConfig
+
+    coding, bits, share = variant
+    rem.clear_remeshes()  # the cache key holds no share
+    default = basemesh.TANGENT_EDGE_SHARE
+    basemesh.TANGENT_EDGE_SHARE = default if share is None else share
+    try:
+        return fit_wavelet_step(rem, WaveletParams(v, s, coding, bits, WaveletConfig(),
+                                                   "normal"), budget)
+    finally:
+        basemesh.TANGENT_EDGE_SHARE = default
+
+
+def describe(enc, variant) -> dict:
+    coding, bits, share = variant
+    data = enc.data
+    from nmc.bitstream.container import read_container
+    from nmc.bitstream.ids import SectionId
+
+    base = read_container(data).section(SectionId.BASE_MESH)
+    out = {"base_coding": coding, "base_bits": bits, "base_bytes": len(base),
+           "step": enc.params["wavelet"]["step"]}
+    if coding == "predictive":
+        out.update(share=share, tangent=int(base[0]))
+    return out
+
+
+def main() -> int:
+    args = arguments(__doc__, MESHES, OUT)
+    res = run_cells(args, "bm_base_coding.py", "base_coding", "base coding", VARIANTS, encode,
+                    describe)
+    print_summary(res, [label for label, _ in VARIANTS], REFERENCE)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
