@@ -55,7 +55,7 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 from rd import load as load_mesh_named  # noqa: E402
-from report import bd_rate  # noqa: E402
+from report import bd_rate, fullres_predictor_table  # noqa: E402
 from results_schema import ResultsFile, Run  # noqa: E402
 
 OUT = HERE / "results" / "fullres"
@@ -145,28 +145,6 @@ def part_predictor(name: str, samples: int, rf: ResultsFile, path: Path) -> None
                               lever="predictor", variant=variant))
                 rf.save(path)
         print(f"{name} q{q} done", file=sys.stderr, flush=True)
-
-
-def _predictor_table(rf: ResultsFile, meshes: tuple[str, ...]) -> list[str]:
-    lines = ["## MULTI against one parallelogram at equal (h = 2^-q, t): GEOMETRY bytes "
-             "ratio (d_pm, d_norm ratios)\n",
-             "| mesh | q | " + " | ".join(f"t={t:g}" for t in QUANT_T) + " |",
-             "|---|---|" + "---|" * len(QUANT_T)]
-    for name in meshes:
-        for q in PREDICTOR_BITS:
-            cells = []
-            for t in QUANT_T:
-                one, multi = (next((r for r in rf.runs if r.mesh == name and r.ok
-                                    and r.codec == f"fullres-{p}" and r.variant == f"q{q} t{t:g}"),
-                                   None) for p in ("parallelogram", "multi"))
-                if one is None or multi is None:
-                    cells.append("-")
-                    continue
-                g = multi.config["sections"]["GEOMETRY"] / one.config["sections"]["GEOMETRY"]
-                cells.append(f"{g:.3f} ({multi.d_pm / one.d_pm:.3f}, "
-                             f"{multi.d_norm / one.d_norm:.3f})")
-            lines.append(f"| {name} | {q} | " + " | ".join(cells) + " |")
-    return lines + [""]
 
 
 def _qsdrc_runs(name: str, rf: ResultsFile) -> dict[int, Run]:
@@ -362,7 +340,9 @@ def summary(meshes: tuple[str, ...]) -> str:
         lines.append("")
     pp = OUT / "predictor.json"
     if pp.exists():
-        lines += _predictor_table(ResultsFile.load(pp), meshes)
+        lines += ["## MULTI against one parallelogram at equal (h = 2^-q, t): GEOMETRY bytes "
+                  "ratio (d_pm, d_norm ratios)\n", fullres_predictor_table(ResultsFile.load(pp)),
+                  ""]
     rp = OUT / "rd.json"
     if rp.exists():
         rf = ResultsFile.load(rp)

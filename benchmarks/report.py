@@ -707,13 +707,18 @@ def _context_table(doc: ResultsFile) -> str:
 QUANTIZER_FILE = "quantizer.json"
 #: The variant of ``quantizer.json`` the others are compared with (the quantizer before RDO).
 QUANTIZER_REFERENCE = "dead zone 1/3"
+BASE_CODING_FILE = "base_coding.json"
+#: The variant of ``base_coding.json`` the others are compared with (the base mesh before the
+#: predictive coding).
+BASE_CODING_REFERENCE = "Draco 10 bits"
+FULLRES_PREDICTOR_FILE = Path("fullres") / "predictor.json"
 
 
-def _quantizer_table(doc: ResultsFile) -> str:
-    """Runs of ``benchmarks/bm_quantizer.py``: d_pm / d_norm of each quantizer per cell, and
-    the mean change of d_pm, d_norm and their product against :data:`QUANTIZER_REFERENCE`."""
+def _quantizer_table(doc: ResultsFile, ref_name: str = QUANTIZER_REFERENCE) -> str:
+    """Runs of a cell ablation (``benchmarks/cells.py``: ``bm_quantizer.py``,
+    ``bm_base_coding.py``): d_pm / d_norm of each variant per cell, and the mean change of
+    d_pm, d_norm and their product against the variant ``ref_name``."""
     variants = list(dict.fromkeys(r.variant for r in doc.runs))
-    ref_name = QUANTIZER_REFERENCE
     if ref_name in variants:
         variants = [ref_name] + [v for v in variants if v != ref_name]
     cells = sorted({(r.mesh, r.budget) for r in doc.runs})
@@ -747,6 +752,29 @@ def _quantizer_table(doc: ResultsFile) -> str:
     return "\n".join(lines)
 
 
+def fullres_predictor_table(doc: ResultsFile) -> str:
+    """Runs of ``bm_fullres.py --parts predictor``: per mesh and step, for each tangent factor,
+    MULTI's GEOMETRY bytes over one parallelogram's (d_pm and d_norm ratios in parentheses)."""
+    by = {(r.mesh, r.variant, r.codec): r for r in doc.runs if r.ok}
+    tangents = sorted({float(r.config["tangent"]) for r in doc.runs if r.ok})
+    rows = sorted({(r.mesh, int(r.config["bits"])) for r in doc.runs if r.ok})
+    lines = ["| mesh | q | " + " | ".join(f"t = {t:g}" for t in tangents) + " |",
+             "|---|---|" + "---|" * len(tangents)]
+    for mesh, q in rows:
+        cells = []
+        for t in tangents:
+            one = by.get((mesh, f"q{q} t{t:g}", "fullres-parallelogram"))
+            multi = by.get((mesh, f"q{q} t{t:g}", "fullres-multi"))
+            if one is None or multi is None:
+                cells.append("")
+                continue
+            g = multi.config["sections"]["GEOMETRY"] / one.config["sections"]["GEOMETRY"]
+            cells.append(f"{g:.3f} ({multi.d_pm / one.d_pm:.3f}, "
+                         f"{multi.d_norm / one.d_norm:.3f})")
+        lines.append(f"| {mesh} | {q} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def _block(intro: str, table: str) -> list[str]:
     """An ablation paragraph: its introduction, then its table, each followed by a blank line."""
     return [intro, "", table, ""]
@@ -760,8 +788,9 @@ def ablation_section(folder: Path) -> str:
     ``wavelet_<mesh>_<budget>KB.json`` (``benchmarks/bm_wavelet_ablation.py``),
     ``subdivision.json`` (``benchmarks/bm_subdivision.py``), ``weight_bits_armadillo.json``
     (``benchmarks/bm_weight_bits.py``), ``wavelet_context.json``
-    (``benchmarks/bm_wavelet_context.py``), ``quantizer.json`` (``benchmarks/bm_quantizer.py``)
-    and ``../fullres/rd.json`` (the lever rows of
+    (``benchmarks/bm_wavelet_context.py``), ``quantizer.json`` (``benchmarks/bm_quantizer.py``),
+    ``base_coding.json`` (``benchmarks/bm_base_coding.py``), ``../fullres/predictor.json`` and
+    ``../fullres/rd.json`` (the predictor part and the lever rows of
     ``benchmarks/bm_fullres.py``), all through ``benchmarks/results_schema.py``; missing or
     unreadable files are left out, and with none
     of them the section is empty (``""``).
@@ -847,6 +876,28 @@ def ablation_section(folder: Path) -> str:
             "d_norm °; last row: mean change against the dead zone 1/3 (the quantizer before "
             "RDO). Kept: RDO with weight 0.1.",
             _quantizer_table(qz))
+    bc = _read_results(folder / BASE_CODING_FILE)
+    if bc and bc.runs:
+        parts += _block(
+            "The wavelet coder's base mesh (`benchmarks/bm_base_coding.py`, "
+            f"`{_rel(folder / BASE_CODING_FILE, REPO)}`, {bc.meta.get('samples', 0):,} samples "
+            "per direction): each cell is the (V, s) of the RD table, the base mesh coded by "
+            "each variant and the step bisected to the budget. Predictive: Draco connectivity "
+            "and positions predicted by the mean of the parallelograms, step 2^-b along the "
+            "normal and a share of the mean edge along the surface. Cells: d_pm ×1e4 / d_norm °; "
+            f"last row: mean change against {BASE_CODING_REFERENCE}. Kept: predictive 9, "
+            "share 0.2.",
+            _quantizer_table(bc, BASE_CODING_REFERENCE))
+    fp = _read_results(folder.parent / FULLRES_PREDICTOR_FILE)
+    if fp and fp.runs:
+        parts += _block(
+            "FULLRES gate prediction (`benchmarks/bm_fullres.py --parts predictor`, "
+            f"`{_rel(folder.parent / FULLRES_PREDICTOR_FILE, REPO)}`, "
+            f"{fp.meta.get('samples', 0):,} samples per direction): MULTI (the mean of the "
+            "parallelograms of a vertex's decoded faces, kept) against one parallelogram at "
+            "the same step h = 2^-q and tangent factor t. Cells: GEOMETRY bytes ratio, in "
+            "parentheses the d_pm and d_norm ratios.",
+            fullres_predictor_table(fp))
     fr = _read_results(folder.parent / FULLRES_RD_FILE)
     table = _fullres_lever_table(fr) if fr else ""
     if table:

@@ -279,6 +279,32 @@ def test_ablation_section_renders_the_quantizer_table(tmp_path):
     assert "| +0.0 % / +0.0 % / +0.0 % | -10.0 % / +5.0 % / -5.5 % |" in text
 
 
+def test_ablation_section_renders_base_coding_and_fullres_predictor(tmp_path):
+    (tmp_path / "ablation").mkdir()
+    doc = schema.ResultsFile("base_coding", meta={"samples": 1000})
+    for variant, pm, dn in (("predictive 9, share 0.2 (default)", 3.0, 6.0),
+                            ("Draco 10 bits", 4.0, 8.0)):
+        doc.runs.append(schema.Run(
+            mesh="a", codec="nmc-wavelet", budget=8000, bytes=7990,
+            metrics={"d_pm_x1e4": pm, "d_norm_deg": dn},
+            config={"coarse_vertices": 100, "subdivisions": 3}, lever="base coding",
+            variant=variant))
+    doc.save(tmp_path / "ablation" / "base_coding.json")
+    fp = schema.ResultsFile("fullres_predictor", meta={"samples": 1000})
+    for codec, geometry, pm in (("fullres-parallelogram", 1000, 2.0), ("fullres-multi", 900, 2.1)):
+        fp.runs.append(schema.Run(
+            mesh="b", codec=codec, bytes=geometry + 100,
+            metrics={"d_pm_x1e4": pm, "d_norm_deg": 1.0},
+            config={"tangent": 4.0, "bits": 12, "sections": {"GEOMETRY": geometry}},
+            lever="predictor", variant="q12 t4"))
+    fp.save(tmp_path / "fullres" / "predictor.json")
+    text = report.ablation_section(tmp_path / "ablation")
+    # the reference (Draco) comes first whatever the file order; 3/4 and 6/8: -25 %, product -43.75
+    assert "| a @ 8 KB (100, 3) | 4.000 / 8.00° | 3.000 / 6.00° |" in text
+    assert "| +0.0 % / +0.0 % / +0.0 % | -25.0 % / -25.0 % / -43.8 % |" in text
+    assert "| b | 12 | 0.900 (1.050, 1.000) |" in text
+
+
 def test_ablation_section_skipped_without_files(results, tmp_path):
     assert report.ablation_section(tmp_path / "nowhere") == ""
     (tmp_path / "ablation").mkdir()
