@@ -147,13 +147,45 @@ def test_every_numpy_twin_names_a_kernel():
     """A twin whose name matches no kernel would never be called."""
     import inspect
 
-    from nmc import kernels_numpy, subdivide, wavelet
+    from nmc import kernels_numpy, meshcoder, subdivide, wavelet
     from nmc.coding import entropy, rangecoder
 
-    wrapped = {n for mod in (subdivide, wavelet, rangecoder, entropy)
+    wrapped = {n for mod in (subdivide, wavelet, rangecoder, entropy, meshcoder)
                for n, obj in vars(mod).items() if hasattr(obj, "py_func")}
     twins = {n for n, obj in vars(kernels_numpy).items()
              if inspect.isfunction(obj) and obj.__module__ == kernels_numpy.__name__
              and n.startswith("_") and not n.startswith("__")}
     helpers = {"_group_starts", "_row_sums", "_accumulate"}
     assert twins - helpers <= wrapped, twins - helpers - wrapped
+
+
+@pytest.mark.parametrize("predictor, frame", [("parallelogram", "gate"), ("midpoint", "xyz"),
+                                              ("multi", "gate"), ("multi", "fan")])
+def test_mesh_coder_twins_are_bit_identical(predictor, frame):
+    """The plain-Python traversal and quantizer against the numba kernels, encoding and
+    decoding, on a torus with repeated corners, repeated faces and unused vertices."""
+    from conftest import torus
+
+    from nmc.meshcoder import code_positions, traverse
+
+    rng = np.random.default_rng(7)
+    v, f = torus(12, 8)
+    f = f[rng.permutation(len(f))]
+    f[::11, 1] = f[::11, 0]
+    f = np.vstack([f, f[:4], [[3, 3, 3]]])
+    nv = len(v) + 3
+    target = np.vstack([v, rng.normal(size=(3, 3))]) * 0.3
+    runs = {}
+    for name in ("numba", "numpy"):
+        with kernels.backend(name):
+            trav = traverse(f, nv)
+            P, q = code_positions(trav, 2.0 ** -9, 1.0 if frame == "xyz" else 3.0,
+                                  target=target, predictor=predictor, frame=frame)
+            D, _ = code_positions(trav, 2.0 ** -9, 1.0 if frame == "xyz" else 3.0, q=q,
+                                  predictor=predictor, frame=frame)
+        runs[name] = (trav, P, q, D)
+    (ta, Pa, qa, Da), (tb, Pb, qb, Db) = runs["numba"], runs["numpy"]
+    for k in ("order", "kind", "ra", "rb", "ro"):
+        assert np.array_equal(getattr(ta, k), getattr(tb, k)), k
+    assert np.array_equal(qa, qb)
+    assert np.array_equal(Pa, Pb) and np.array_equal(Da, Db) and np.array_equal(Pa, Da)

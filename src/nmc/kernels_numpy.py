@@ -313,3 +313,215 @@ def _dec_chunk(x, data, pos, n, freq, cum, prec):
     except IndexError:
         return np.array(out, dtype=np.int32), np.int64(x), pos, -1
     return np.array(out, dtype=np.int32), np.int64(x), pos, 0
+
+
+# --- the predictive mesh coder (nmc.meshcoder; a PREDICTIVE base mesh, format §3.7) -----------
+#
+# Sequential by nature (each vertex is predicted from decoded ones), so these are plain Python
+# loops over lists: about 10 µs per vertex, for base meshes of a few thousand vertices. The
+# float operations are those of the kernel, in its order (Python floats are binary64 and
+# math.sqrt is correctly rounded, as numpy's).
+
+
+def _traverse(faces, nv):
+    """Twin of :func:`nmc.meshcoder._traverse`: the same steps (§12.2)."""
+    nf = int(faces.shape[0])
+    nv = int(nv)
+    lo = np.minimum(faces, np.roll(faces, -1, axis=1)).reshape(-1)
+    hi = np.maximum(faces, np.roll(faces, -1, axis=1)).reshape(-1)
+    key = lo * np.int64(nv) + hi  # slot 3 f + k: the edge (corner k, corner k + 1)
+    srt = np.argsort(key, kind="mergesort")
+    sk = key[srt]
+    new = np.ones(len(sk), dtype=bool)
+    new[1:] = sk[1:] != sk[:-1]
+    starts = np.flatnonzero(new)
+    ends = np.append(starts[1:], len(sk))
+    group = np.cumsum(new) - 1
+    pos = np.empty(len(sk), np.int64)
+    pos[srt] = np.arange(len(sk))
+    gs = starts[group][pos].tolist()  # per slot: its group's range in srt
+    ge = ends[group][pos].tolist()
+    nb = (srt // 3).tolist()
+    fl = faces.tolist()
+    seen = [False] * nf
+    done = [False] * nv
+    parent = [-1] * nf
+    order, kind, ra, rb, ro = [], [], [], [], []
+    last = -1
+    for seed in range(nf):
+        if seen[seed]:
+            continue
+        seen[seed] = True
+        queue = [seed]
+        head = 0
+        while head < len(queue):
+            f = queue[head]
+            head += 1
+            face = fl[f]
+            for k in range(3):
+                v = face[k]
+                if done[v]:
+                    continue
+                a = face[(k + 1) % 3]
+                b = face[(k + 2) % 3]
+                g = parent[f]
+                o = -1
+                if done[a] and done[b] and a != b and g >= 0:
+                    has_a = has_b = False
+                    for w in fl[g]:
+                        if w == a:
+                            has_a = True
+                        elif w == b:
+                            has_b = True
+                        elif o < 0:
+                            o = w
+                    if not (has_a and has_b):
+                        o = -1
+                order.append(v)
+                if o >= 0:
+                    kind.append(1)
+                    ra.append(a)
+                    rb.append(b)
+                    ro.append(o)
+                else:
+                    kind.append(0)
+                    ra.append(a if done[a] else (b if done[b] else last))
+                    rb.append(-1)
+                    ro.append(-1)
+                done[v] = True
+                last = v
+            for k in range(3):
+                p = 3 * f + k
+                for i in range(gs[p], ge[p]):
+                    g2 = nb[i]
+                    if not seen[g2]:
+                        seen[g2] = True
+                        parent[g2] = f
+                        queue.append(g2)
+    for v in range(nv):
+        if not done[v]:
+            order.append(v)
+            kind.append(0)
+            ra.append(last)
+            rb.append(-1)
+            ro.append(-1)
+            done[v] = True
+            last = v
+    return (np.array(order, np.int64), np.array(kind, np.int8), np.array(ra, np.int64),
+            np.array(rb, np.int64), np.array(ro, np.int64))
+
+
+def _code(order, kind, ra, rb, ro, target, q, encode, h, ht, predictor, frame, faces, vf_ptr,
+          vf_idx, step_of):
+    """Twin of :func:`nmc.meshcoder._code` (§12.3), writing ``q`` when ``encode``."""
+    from math import floor, sqrt
+
+    nv = len(order)
+    P = [[0.0, 0.0, 0.0] for _ in range(nv)]
+    fl = faces.tolist()
+    vp = vf_ptr.tolist()
+    vi = vf_idx.tolist()
+    so = step_of.tolist()
+    tg = target.tolist() if encode else None
+    ql = q.tolist()
+    order_l, kind_l = order.tolist(), kind.tolist()
+    ra_l, rb_l, ro_l = ra.tolist(), rb.tolist(), ro.tolist()
+    h, ht = float(h), float(ht)
+    predictor, frame = int(predictor), int(frame)
+    for i in range(nv):
+        v = order_l[i]
+        ax = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+        st = [h, h, h]
+        if kind_l[i] == 1:
+            a, b, o = ra_l[i], rb_l[i], ro_l[i]
+            A, B, O = P[a], P[b], P[o]
+            if predictor == 1:
+                pred = [(A[c] + B[c]) * 0.5 for c in range(3)]
+            else:
+                pred = [(A[c] + B[c]) - O[c] for c in range(3)]
+            if predictor == 2:
+                acc = [0.0, 0.0, 0.0]
+                n_par = 0
+                for j in range(vp[v], vp[v + 1]):
+                    f = vi[j]
+                    face = fl[f]
+                    if face[0] == v:
+                        x, y = face[1], face[2]
+                    elif face[1] == v:
+                        x, y = face[2], face[0]
+                    else:
+                        x, y = face[0], face[1]
+                    if x == v or y == v or x == y or so[x] >= i or so[y] >= i:
+                        continue
+                    w = -1
+                    for jj in range(vp[x], vp[x + 1]):
+                        g = vi[jj]
+                        gf = fl[g]
+                        if g == f or (gf[0] != y and gf[1] != y and gf[2] != y):
+                            continue
+                        for z in gf:
+                            if z != x and z != y and z != v and so[z] < i:
+                                w = z
+                                break
+                        if w >= 0:
+                            break
+                    if w < 0:
+                        continue
+                    X, Y, W = P[x], P[y], P[w]
+                    for c in range(3):
+                        acc[c] += (X[c] + Y[c]) - W[c]
+                    n_par += 1
+                if n_par > 0:
+                    pred = [acc[c] / float(n_par) for c in range(3)]
+            if frame != 1:
+                st[1] = ht
+                st[2] = ht
+                e0, e1, e2 = B[0] - A[0], B[1] - A[1], B[2] - A[2]
+                nrm = [(B[(c + 1) % 3] - A[(c + 1) % 3]) * (O[(c + 2) % 3] - A[(c + 2) % 3])
+                       - (B[(c + 2) % 3] - A[(c + 2) % 3]) * (O[(c + 1) % 3] - A[(c + 1) % 3])
+                       for c in range(3)]
+                if frame == 2:
+                    fan = [0.0, 0.0, 0.0]
+                    for side in range(2):
+                        w = a if side == 0 else b
+                        for j in range(vp[w], vp[w + 1]):
+                            x, y, z = fl[vi[j]]
+                            if side == 1 and (x == a or y == a or z == a):
+                                continue
+                            if so[x] >= i or so[y] >= i or so[z] >= i:
+                                continue
+                            X, Y, Z = P[x], P[y], P[z]
+                            for c in range(3):
+                                c1 = (c + 1) % 3
+                                c2 = (c + 2) % 3
+                                fan[c] += ((Y[c1] - X[c1]) * (Z[c2] - X[c2])
+                                           - (Y[c2] - X[c2]) * (Z[c1] - X[c1]))
+                    if (fan[0] * fan[0] + fan[1] * fan[1]) + fan[2] * fan[2] > 0.0:
+                        nrm = fan
+                nn = (nrm[0] * nrm[0] + nrm[1] * nrm[1]) + nrm[2] * nrm[2]
+                if nn > 0.0:
+                    ln = sqrt(nn)
+                    m0, m1, m2 = nrm[0] / ln, nrm[1] / ln, nrm[2] / ln
+                    ed = (e0 * m0 + e1 * m1) + e2 * m2
+                    g0, g1, g2 = e0 - ed * m0, e1 - ed * m1, e2 - ed * m2
+                    gg = (g0 * g0 + g1 * g1) + g2 * g2
+                    if gg > 0.0:
+                        lg = sqrt(gg)
+                        t0, t1, t2 = g0 / lg, g1 / lg, g2 / lg
+                        ax = [[m0, m1, m2], [t0, t1, t2],
+                              [m1 * t2 - m2 * t1, m2 * t0 - m0 * t2, m0 * t1 - m1 * t0]]
+        else:
+            a = ra_l[i]
+            pred = list(P[a]) if a >= 0 else [0.0, 0.0, 0.0]
+        qi = ql[i]
+        if encode:
+            T = tg[v]
+            r0, r1, r2 = T[0] - pred[0], T[1] - pred[1], T[2] - pred[2]
+            for k in range(3):
+                comp = (r0 * ax[k][0] + r1 * ax[k][1]) + r2 * ax[k][2]
+                qi[k] = int(floor(comp / st[k] + 0.5))
+        s0, s1, s2 = float(qi[0]) * st[0], float(qi[1]) * st[1], float(qi[2]) * st[2]
+        P[v] = [((pred[c] + s0 * ax[0][c]) + s1 * ax[1][c]) + s2 * ax[2][c] for c in range(3)]
+    if encode:
+        q[:] = np.array(ql, dtype=np.int64).reshape(q.shape)
+    return np.array(P, dtype=np.float64).reshape(nv, 3)

@@ -25,7 +25,8 @@ codes the vertex positions given the decoded faces, in the unit frame of the fil
   (:mod:`nmc.coding.rangecoder`).
 
 The traversal and the quantizer are sequential (each vertex depends on the decoded ones before
-it), so they have no numpy twin: they run on numba under every kernel back end
+it): they run on numba, and on plain-Python twins (:mod:`nmc.kernels_numpy`, bit-identical, about
+10 µs per vertex) only where the numpy back end is selected, as for a small file's base mesh
 (:mod:`nmc.kernels`).
 """
 
@@ -38,7 +39,7 @@ import numpy as np
 from nmc.bitstream.primitives import ByteReader, ByteWriter
 from nmc.coding.rangecoder import RansDecoder, RansEncoder, quantize_counts
 from nmc.errors import ConfigError, CorruptFileError
-from nmc.kernels import backend, numba_kernel
+from nmc.kernels import backend, current, numba_kernel
 
 __all__ = [
     "FRAMES",
@@ -208,6 +209,13 @@ def _traverse(faces, nv):  # pragma: no cover - numba
     return order, kind, ra, rb, ro
 
 
+def _backend() -> str:
+    """numba, unless the numpy back end is selected here (a small base mesh's decode): the
+    plain-Python twins in :mod:`nmc.kernels_numpy` take about 10 µs per vertex, so a full-size
+    mesh (FULLRES) is coded on numba under ``"auto"`` too."""
+    return "numpy" if current() == "numpy" else "numba"
+
+
 def traverse(faces: np.ndarray, n_vertices: int) -> Traversal:
     """The decoding order of ``n_vertices`` vertices over ``faces`` ((F, 3) int, indices valid).
 
@@ -216,7 +224,7 @@ def traverse(faces: np.ndarray, n_vertices: int) -> Traversal:
     f = np.ascontiguousarray(faces, dtype=np.int64).reshape(-1, 3)
     if f.size and (f.min() < 0 or f.max() >= n_vertices):
         raise ConfigError(f"face indices must lie in 0..{n_vertices - 1}")
-    with backend("numba"):  # sequential loops: no numpy twin (see the module docstring)
+    with backend(_backend()):
         order, kind, ra, rb, ro = _traverse(f, np.int64(n_vertices))
     owner = np.repeat(np.arange(f.shape[0], dtype=np.int64), 3)
     srt = np.argsort(f.reshape(-1), kind="stable")
@@ -426,7 +434,7 @@ def code_positions(trav: Traversal, h: float, t: float, *, target: np.ndarray | 
         qq = np.ascontiguousarray(q, dtype=np.int64).reshape(nv, 3)
     h = float(h)
     ht = h if frame == "xyz" else h * float(t)
-    with backend("numba"):
+    with backend(_backend()):
         P = _code(trav.order, trav.kind, trav.ra, trav.rb, trav.ro, tgt, qq, bool(encode), h, ht,
                   np.int64(PREDICTORS.index(predictor)), np.int64(FRAMES.index(frame)),
                   trav.faces, trav.vf_ptr,

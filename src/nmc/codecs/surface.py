@@ -184,7 +184,8 @@ class SurfaceCodec(Codec):
             level = s
         if not 0 <= level <= s:
             raise ConfigError(f"level must be in 0..{s} for this file, got {level}")
-        v, f = decode_base(container, h)
+        with kernels.backend(kernels.choose(0) if self.numpy_kernels else "numba"):
+            v, f = decode_base(container, h)  # a predictive base mesh: numba only if loaded
         fields = self.header_fields(h)
         chosen = kernels.choose(len(v) * 4 ** s) if self.numpy_kernels else "numba"
         with kernels.backend(chosen):  # the same result either way
