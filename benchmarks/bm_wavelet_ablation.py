@@ -1,6 +1,6 @@
 """Ablation of the explicit displacement coder's levers at a fixed budget (one row per lever).
 
-Fixed remesh (default armadillo, V_coarse = 1000, s = 3, Draco base at 10 bits); for every
+Fixed remesh (default armadillo, V_coarse = 1000, s = 3, predictive base mesh at 9 bits); for every
 variant the quantization step is bisected so the file is the largest within the budget
 (:func:`nmc.rate.fit_wavelet_step`), then decoded and scored with the full metric.
 
@@ -53,11 +53,11 @@ def main() -> None:
     ev = ReferenceEvaluator(mesh, samples=args.samples)
     rem = Remesher(mesh)
     budget = args.budget * 1000
-    base = WaveletParams(args.coarse, args.levels, "draco", 10, WaveletConfig(frame="normal"),
-                         "normal")
+    base = WaveletParams(args.coarse, args.levels, "predictive", 9,
+                         WaveletConfig(frame="normal"), "normal")
     w = base.wavelet
     variants = {
-        "nmc default (Loop subdivision, normal frame, normal targets)": base,
+        "nmc default (Loop subdivision, normal frame, normal targets, predictive base)": base,
         "midpoint subdivision (paper's)": replace(base, wavelet=replace(w, scheme="midpoint")),
         "paper targets (SSP), normal frame": replace(base, targets="ssp"),
         "SSP targets, local frame (n, t, b)": replace(base, targets="ssp",
@@ -69,7 +69,9 @@ def main() -> None:
         "plain rounding instead of RDO": replace(base, wavelet=replace(w, rdo=0.0, deadzone=0.5)),
         "level factor 1.5": replace(base, wavelet=replace(w, level_factor=1.5)),
         "level factor 3": replace(base, wavelet=replace(w, level_factor=3.0)),
-        "base mesh 12 bits": replace(base, base_bits=12),
+        "Draco base mesh, 10 bits, instead of predictive": replace(base, base_coding="draco",
+                                                                   base_bits=10),
+        "Draco base mesh, 12 bits": replace(base, base_coding="draco", base_bits=12),
     }
     runs = []
     cfg = {"coarse_vertices": args.coarse, "subdivisions": args.levels}
