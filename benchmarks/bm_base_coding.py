@@ -6,7 +6,8 @@ Cells and scoring are those of :mod:`cells`. Variants (the remesh is coded again
 * ``predictive b, share k``: :func:`nmc.basemesh.encode_predictive` with normal step ``2^-b`` and
   the step along the surface ``k`` times the base mesh's mean edge
   (:data:`nmc.basemesh.TANGENT_EDGE_SHARE`; ``share 0``: tangent factor 1, one step on all
-  axes). ``predictive 9, share 0.2`` is the encoder's default.
+  axes), the tangent factor at most :data:`nmc.basemesh.TANGENT_MAX` (4) unless the variant
+  says ``t up to 255``. ``predictive 9, share 0.2`` is the encoder's default.
 
 Each run records the bytes of its base mesh (``base_bytes``) and its tangent factor.
 
@@ -30,13 +31,14 @@ from cells import HERE, arguments, print_summary, run_cells  # noqa: E402
 OUT = HERE / "results" / "ablation" / "base_coding.json"
 MESHES = ("armadillo", "horse", "igea", "lucy", "nefertiti", "stanford_dragon")
 REFERENCE = "Draco 10 bits"
-#: (name, (coding, bits, tangent edge share or None))
-VARIANTS = ((REFERENCE, ("draco", 10, None)), ("Draco 9 bits", ("draco", 9, None)),
-            ("predictive 9, share 0 (t = 1)", ("predictive", 9, 0.0)),
-            ("predictive 9, share 0.1", ("predictive", 9, 0.1)),
-            ("predictive 9, share 0.2 (default)", ("predictive", 9, 0.2)),
-            ("predictive 9, share 0.4", ("predictive", 9, 0.4)),
-            ("predictive 10, share 0.2", ("predictive", 10, 0.2)))
+#: (name, (coding, bits, tangent edge share or None, largest tangent factor or None))
+VARIANTS = ((REFERENCE, ("draco", 10, None, None)), ("Draco 9 bits", ("draco", 9, None, None)),
+            ("predictive 9, share 0 (t = 1)", ("predictive", 9, 0.0, None)),
+            ("predictive 9, share 0.1", ("predictive", 9, 0.1, None)),
+            ("predictive 9, share 0.2 (default)", ("predictive", 9, 0.2, None)),
+            ("predictive 9, share 0.2, t up to 255", ("predictive", 9, 0.2, 255)),
+            ("predictive 9, share 0.4", ("predictive", 9, 0.4, None)),
+            ("predictive 10, share 0.2", ("predictive", 10, 0.2, None)))
 
 
 def encode(rem, v: int, s: int, budget: int, variant):
@@ -45,19 +47,20 @@ def encode(rem, v: int, s: int, budget: int, variant):
     from nmc.rate import fit_wavelet_step
     from nmc.wavelet import WaveletConfig
 
-    coding, bits, share = variant
+    coding, bits, share, tmax = variant
     rem.clear_remeshes()  # the cache key holds no share
-    default = basemesh.TANGENT_EDGE_SHARE
-    basemesh.TANGENT_EDGE_SHARE = default if share is None else share
+    defaults = basemesh.TANGENT_EDGE_SHARE, basemesh.TANGENT_MAX
+    basemesh.TANGENT_EDGE_SHARE = defaults[0] if share is None else share
+    basemesh.TANGENT_MAX = defaults[1] if tmax is None else tmax
     try:
         return fit_wavelet_step(rem, WaveletParams(v, s, coding, bits, WaveletConfig(),
                                                    "normal"), budget)
     finally:
-        basemesh.TANGENT_EDGE_SHARE = default
+        basemesh.TANGENT_EDGE_SHARE, basemesh.TANGENT_MAX = defaults
 
 
 def describe(enc, variant) -> dict:
-    coding, bits, share = variant
+    coding, bits, share, tmax = variant
     data = enc.data
     from nmc.bitstream.container import read_container
     from nmc.bitstream.ids import SectionId

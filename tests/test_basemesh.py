@@ -102,15 +102,15 @@ def test_predictive_tangent_is_a_fifth_of_the_mean_edge():
     from nmc.basemesh import predictive_tangent
     from nmc.example import grid_faces
 
-    d = 0.05  # a flat grid: per face two edges of length d and a diagonal d * sqrt(2)
+    d = 0.025  # a flat grid: per face two edges of length d and a diagonal d * sqrt(2)
     n = 12
     xy = np.stack(np.meshgrid(np.arange(n) * d, np.arange(n) * d, indexing="ij"), -1)
     v = np.concatenate([xy.reshape(-1, 2), np.zeros((n * n, 1))], axis=1)
     f = grid_faces(n, n, closed=False)
-    mean = d * (2 + np.sqrt(2)) / 3
-    assert predictive_tangent(v, f, 9) == round(0.2 * mean * 512) == 6
+    mean = d * (2 + np.sqrt(2)) / 3  # 0.02845: 0.2 * mean * 2^9 = 2.91
+    assert predictive_tangent(v, f, 9) == round(0.2 * mean * 512) == 3
     assert predictive_tangent(v, f, 2) == 1  # never below 1
-    assert predictive_tangent(v * 1e4, f, 12) == 255  # nor above 255
+    assert predictive_tangent(v * 2, f, 9) == 4  # nor above TANGENT_MAX (5.8 by the rule)
 
 
 def test_predictive_smaller_than_draco_at_equal_normal_step():

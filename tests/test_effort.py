@@ -58,7 +58,7 @@ def test_every_effort_fits_the_budget_and_decodes(mesh, remesher, effort):
     # as full as a bisection of the chosen configuration's step (outside compress: bisection)
     p = enc.params
     bf = fit_wavelet_step(remesher, WaveletParams(
-        p["coarse_vertices"], p["subdivisions"], "draco", p["base_bits"],
+        p["coarse_vertices"], p["subdivisions"], p["base_coding"], p["base_bits"],
         wavelet=WaveletConfig(scheme=p["wavelet"]["scheme"])), budget)
     if effort == "best":
         assert enc.n_bytes == bf.n_bytes

@@ -38,6 +38,10 @@ PREDICTIVE_BITS = 9
 TANGENT_EDGE_SHARE = 0.2
 """The ``predictive`` step along the surface, as a share of the base mesh's mean edge length
 (:func:`predictive_tangent`; ``benchmarks/bm_base_coding.py``)."""
+TANGENT_MAX = 4
+"""The largest tangent factor :func:`predictive_tangent` gives. An error along the surface only
+moves where a smooth surface is sampled; on a mesh so coarse that its corners are the shape
+(a cube: t = 117 by the edge rule) it moves the corners."""
 CONNECTIVITY_BITS = 1
 """Draco quantization bits of a faces-only bitstream (:func:`encode_connectivity`)."""
 _COLLAPSE_RANGE = 4096.0
@@ -211,14 +215,14 @@ def encode_connectivity(faces: np.ndarray, n_vertices: int) -> tuple[bytes, np.n
 
 
 def predictive_tangent(vertices: np.ndarray, faces: np.ndarray, bits: int) -> int:
-    """The tangent factor ``t`` (1..255) that makes the step along the surface, ``t * 2^-bits``,
-    :data:`TANGENT_EDGE_SHARE` of the mean edge length of the faces ``(F, 3)`` over
-    ``vertices (V, 3)``: a coarser mesh takes a coarser step."""
+    """The tangent factor ``t`` (1..:data:`TANGENT_MAX`) that makes the step along the surface,
+    ``t * 2^-bits``, :data:`TANGENT_EDGE_SHARE` of the mean edge length of the faces ``(F, 3)``
+    over ``vertices (V, 3)``: a coarser mesh takes a coarser step."""
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
     edge = np.linalg.norm(v[np.roll(f, -1, axis=1)] - v[f], axis=2)
     t = round(TANGENT_EDGE_SHARE * float(edge.mean()) * 2.0 ** bits) if edge.size else 1
-    return int(min(max(t, 1), 255))
+    return int(min(max(t, 1), TANGENT_MAX))
 
 
 def encode_predictive(vertices: np.ndarray, faces: np.ndarray, bits: int,
