@@ -43,12 +43,12 @@ def rd_cell(mesh: str, budget: int) -> tuple[int, int] | None:
     return None
 
 
-def arguments(doc: str, meshes: Sequence[str], out: Path) -> argparse.Namespace:
-    """The command line every cell ablation takes."""
+def arguments(doc: str, meshes: Sequence[str], out: Path, cells: str = "") -> argparse.Namespace:
+    """The command line every cell ablation takes (``cells``: the default ``--cells``)."""
     ap = argparse.ArgumentParser(description=doc.splitlines()[0])
     ap.add_argument("--meshes", default=",".join(meshes))
     ap.add_argument("--budgets", default="8,16,32", help="KB (1 KB = 1000 bytes)")
-    ap.add_argument("--cells", default="", help="MESH:KB:V:S,... instead of the RD tables' "
+    ap.add_argument("--cells", default=cells, help="MESH:KB:V:S,... instead of the RD tables' "
                     "choice for those (mesh, budget)")
     ap.add_argument("--samples", type=int, default=SAMPLES)
     ap.add_argument("--out", type=Path, default=out)

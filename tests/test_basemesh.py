@@ -132,3 +132,36 @@ def test_predictive_corrupt_payloads():
         decode_base_mesh(data[: len(data) // 2], "predictive", 9)
     with pytest.raises(CorruptFileError, match="bits"):
         decode_base_mesh(data, "predictive", 0)
+    with pytest.raises(CorruptFileError, match="bits"):
+        decode_base_mesh(data, "predictive", 31)
+    conn = int.from_bytes(data[1:5], "little")
+    for cut in (5 + conn + 1, len(data) - 1):  # inside the positions
+        with pytest.raises(CorruptFileError):
+            decode_base_mesh(data[:cut], "predictive", 9)
+
+
+def test_predictive_file_levels_and_face_cap_decode_without_numba():
+    """A wavelet file with a predictive base mesh: every level and a face cap decode to the
+    full decode's levels, and a fresh process decodes it without loading numba."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from nmc.decode import decompress
+
+    golden = Path(__file__).resolve().parent / "golden"
+    data = (golden / "wavelet_predictive_1_4.nmc").read_bytes()
+    full = decompress(data)
+    lev1 = decompress(data, level=1)
+    capped = decompress(data, max_faces=len(full.faces) - 1)
+    assert np.array_equal(capped.faces, lev1.faces) and np.array_equal(capped.vertices,
+                                                                       lev1.vertices)
+    assert np.array_equal(lev1.vertices, full.vertices[: len(lev1.vertices)])
+    code = ("import sys; from nmc import kernels; from nmc.decode import decompress\n"
+            f"data = open({str(golden / 'wavelet_predictive_1_4.nmc')!r}, 'rb').read()\n"
+            "with kernels.backend('auto'):\n"
+            "    decompress(data); decompress(data, max_faces=10**9)\n"
+            "print('numba' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True)
+    assert out.stdout.strip() == "False"

@@ -42,6 +42,8 @@ TANGENT_MAX = 4
 """The largest tangent factor :func:`predictive_tangent` gives. An error along the surface only
 moves where a smooth surface is sampled; on a mesh so coarse that its corners are the shape
 (a cube: t = 117 by the edge rule) it moves the corners."""
+MAX_PREDICTIVE_VERTICES = 1 << 26
+"""Most vertices a ``predictive`` base mesh may have (docs/format.md §3.7)."""
 CONNECTIVITY_BITS = 1
 """Draco quantization bits of a faces-only bitstream (:func:`encode_connectivity`)."""
 _COLLAPSE_RANGE = 4096.0
@@ -270,6 +272,11 @@ def decode_predictive(data: bytes, bits: int) -> tuple[np.ndarray, np.ndarray]:
     if tangent < 1:
         raise CorruptFileError("BASE_MESH: tangent factor 0")
     pts, faces = decode_draco(r.raw(r.u32()))
+    if len(pts) > MAX_PREDICTIVE_VERTICES:
+        raise CorruptFileError(f"BASE_MESH: {len(pts)} vertices; the format allows "
+                               f"{MAX_PREDICTIVE_VERTICES}")
+    if faces.min() < 0 or faces.max() >= len(pts):
+        raise CorruptFileError("BASE_MESH face indices out of range")
     trav = traverse(faces, len(pts))
     q = unpack_residuals(trav, r.rest())
     pos, _ = code_positions(trav, 2.0 ** -bits, float(tangent), q=q, frame="gate",

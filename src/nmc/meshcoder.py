@@ -27,7 +27,7 @@ codes the vertex positions given the decoded faces, in the unit frame of the fil
 The traversal and the quantizer are sequential (each vertex depends on the decoded ones before
 it): they run on numba, and on plain-Python twins (:mod:`nmc.kernels_numpy`, bit-identical, about
 10 µs per vertex) only where the numpy back end is selected, as for a small file's base mesh
-(:mod:`nmc.kernels`).
+(:mod:`nmc.kernels`), and the mesh has at most :data:`NUMPY_MAX_VERTICES` vertices.
 """
 
 from __future__ import annotations
@@ -209,11 +209,15 @@ def _traverse(faces, nv):  # pragma: no cover - numba
     return order, kind, ra, rb, ro
 
 
-def _backend() -> str:
-    """numba, unless the numpy back end is selected here (a small base mesh's decode): the
-    plain-Python twins in :mod:`nmc.kernels_numpy` take about 10 µs per vertex, so a full-size
-    mesh (FULLRES) is coded on numba under ``"auto"`` too."""
-    return "numpy" if current() == "numpy" else "numba"
+#: Most vertices the plain-Python twins (:mod:`nmc.kernels_numpy`, about 10 µs per vertex) code;
+#: a larger mesh runs on numba whatever the back end.
+NUMPY_MAX_VERTICES = 1 << 14
+
+
+def _backend(n_vertices: int) -> str:
+    """numba, unless the numpy back end is selected here (a small base mesh's decode) and the
+    mesh has at most :data:`NUMPY_MAX_VERTICES` vertices."""
+    return "numpy" if current() == "numpy" and n_vertices <= NUMPY_MAX_VERTICES else "numba"
 
 
 def traverse(faces: np.ndarray, n_vertices: int) -> Traversal:
@@ -224,7 +228,7 @@ def traverse(faces: np.ndarray, n_vertices: int) -> Traversal:
     f = np.ascontiguousarray(faces, dtype=np.int64).reshape(-1, 3)
     if f.size and (f.min() < 0 or f.max() >= n_vertices):
         raise ConfigError(f"face indices must lie in 0..{n_vertices - 1}")
-    with backend(_backend()):
+    with backend(_backend(n_vertices)):
         order, kind, ra, rb, ro = _traverse(f, np.int64(n_vertices))
     owner = np.repeat(np.arange(f.shape[0], dtype=np.int64), 3)
     srt = np.argsort(f.reshape(-1), kind="stable")
@@ -434,7 +438,7 @@ def code_positions(trav: Traversal, h: float, t: float, *, target: np.ndarray | 
         qq = np.ascontiguousarray(q, dtype=np.int64).reshape(nv, 3)
     h = float(h)
     ht = h if frame == "xyz" else h * float(t)
-    with backend(_backend()):
+    with backend(_backend(nv)):
         P = _code(trav.order, trav.kind, trav.ra, trav.rb, trav.ro, tgt, qq, bool(encode), h, ht,
                   np.int64(PREDICTORS.index(predictor)), np.int64(FRAMES.index(frame)),
                   trav.faces, trav.vf_ptr,

@@ -289,7 +289,9 @@ class _Candidates:
 # --- wavelet ----------------------------------------------------------------------------------
 
 #: Base-mesh bytes per coarse vertex (Draco, 11 bits), measured on the project's meshes; only
-#: used to place the candidate coarse sizes.
+#: used to place the candidate coarse sizes. Kept for the predictive base mesh (about 2 bytes
+#: per vertex): the RD model of :mod:`nmc.effort` was fitted on these candidates, and larger
+#: coarse meshes would mostly exceed the default face cap.
 BASE_BYTES_PER_VERTEX = 4.0
 
 

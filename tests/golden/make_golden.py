@@ -148,9 +148,9 @@ def build(only: str = "") -> dict[str, bytes]:
         return named("fullres", FullresCoder(mesh).encode(FullresParams(2.0 ** -12, 2.0),
                                                           decode=False).data)
 
-    out.update(named("wavelet_predictive", wavelet("loop", "predictive", 9)))
     if only.startswith("fullres"):
         return fullres()
+    out.update(named("wavelet_predictive", wavelet("loop", "predictive", 9)))
     if only.startswith("wavelet"):  # the wavelet kinds need no training
         out["wavelet_raw" + tag] = wavelet("midpoint", "raw")
         return {k: d for k, d in out.items() if k.startswith(only)}

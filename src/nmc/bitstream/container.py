@@ -70,8 +70,8 @@ MAGIC = b"NMC\x00"
 FORMAT_VERSION = (1, 4)
 """(major, minor) of the newest format this module reads and writes. Independent of
 ``nmc.__version__``. Each file is written with the lowest version that describes it
-(:func:`file_version`): 1.4 for a PREDICTIVE base mesh, 1.3 for CodecKind.FULLRES, 1.2 for
-every other file.
+(:func:`file_version`): 1.4 for a PREDICTIVE base mesh or the FULLRES predictor MULTI, 1.3 for
+other CodecKind.FULLRES files, 1.2 for every other file.
 
 A decoder reads every file whose major equals its own, whatever the minor: minor versions only
 append header fields, add key/value entries or add optional section ids, all of which an older

@@ -1,5 +1,6 @@
-"""The full-resolution codec (CodecKind.FULLRES, format 1.3): the input's own faces, coded by
-Draco, and its vertex positions coded by :mod:`nmc.meshcoder` (docs/format.md §12).
+"""The full-resolution codec (CodecKind.FULLRES, format 1.3; the MULTI predictor 1.4): the
+input's own faces, coded by Draco, and its vertex positions coded by :mod:`nmc.meshcoder`
+(docs/format.md §12).
 
 This is the high-rate end of paper §4's comparison: where a budget holds the whole mesh, the
 QS-DRC baseline barely decimates and spends most bytes on the two position components *along*
@@ -7,8 +8,9 @@ the surface, which neither d_pm nor d_norm measures. This codec keeps every face
 vertex's residual with step ``h`` along its gate triangle's normal and ``t * h`` along the
 surface (``t >= 1``), choosing ``(h, t)`` per budget by the search metric ``d_pm * d_norm``.
 
-* **Connectivity** (BASE_MESH). One Draco mesh bitstream (edgebreaker, compression level 10) of
-  the input's faces, its positions all quantized onto one grid point: 1 bit over a range of 2^12
+* **Connectivity** (BASE_MESH, :func:`nmc.basemesh.encode_connectivity`). One Draco mesh
+  bitstream (edgebreaker, compression level 10) of the input's faces, its positions all
+  quantized onto one grid point: 1 bit over a range of 2^12
   with every input coordinate in ``[0, 2^10)`` (the vertex index spread over three axes, so that
   Draco merges no two vertices). Only the decoded faces and the vertex count are used, in the
   order the Draco decoder gives them; unreferenced vertices are not coded. The encoder finds the

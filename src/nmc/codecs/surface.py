@@ -66,9 +66,11 @@ class RemeshParams:
     coarse_vertices: int = 1000
     subdivisions: int = 3
     base_coding: str = "draco"
-    """``"draco"`` or ``"raw"`` (the paper's float32 layout)."""
+    """``"draco"``, ``"raw"`` (the paper's float32 layout) or ``"predictive"`` (docs/format.md
+    §3.7). The rate search gives the wavelet coder ``"predictive"`` at 9 bits
+    (:data:`nmc.rate.SEARCH_BASE_CODING`) and the neural field this default."""
     base_bits: int = 11
-    """Draco position bits of the base mesh."""
+    """Draco position bits of the base mesh, or the predictive normal step's ``-log2``."""
 
 
 @dataclass(frozen=True, kw_only=True)
