@@ -714,7 +714,7 @@ BASE_CODING_REFERENCE = "Draco 10 bits"
 FULLRES_PREDICTOR_FILE = Path("fullres") / "predictor.json"
 
 
-def _quantizer_table(doc: ResultsFile, ref_name: str = QUANTIZER_REFERENCE) -> str:
+def _cell_table(doc: ResultsFile, ref_name: str = QUANTIZER_REFERENCE) -> str:
     """Runs of a cell ablation (``benchmarks/cells.py``: ``bm_quantizer.py``,
     ``bm_base_coding.py``): d_pm / d_norm of each variant per cell, and the mean change of
     d_pm, d_norm and their product against the variant ``ref_name``."""
@@ -875,7 +875,7 @@ def ablation_section(folder: Path) -> str:
             "there, the step bisected to the budget for every variant. Cells: d_pm ×1e4 / "
             "d_norm °; last row: mean change against the dead zone 1/3 (the quantizer before "
             "RDO). Kept: RDO with weight 0.1.",
-            _quantizer_table(qz))
+            _cell_table(qz))
     bc = _read_results(folder / BASE_CODING_FILE)
     if bc and bc.runs:
         parts += _block(
@@ -887,7 +887,7 @@ def ablation_section(folder: Path) -> str:
             "normal and a share of the mean edge along the surface. Cells: d_pm ×1e4 / d_norm °; "
             f"last row: mean change against {BASE_CODING_REFERENCE}. Kept: predictive 9, "
             "share 0.2.",
-            _quantizer_table(bc, BASE_CODING_REFERENCE))
+            _cell_table(bc, BASE_CODING_REFERENCE))
     fp = _read_results(folder.parent / FULLRES_PREDICTOR_FILE)
     if fp and fp.runs:
         parts += _block(

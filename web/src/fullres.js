@@ -350,16 +350,7 @@ export async function decodeFullres(c) {
   }
   if (h.baseMeshCoding !== BaseMeshCoding.DRACO) throw new CorruptFileError("a FULLRES file's BASE_MESH must be Draco-coded");
   const geometry = requireSection(c, SectionId.GEOMETRY);
-  const m = await decodeDraco(requireSection(c, SectionId.BASE_MESH));
-  const nv = m.vertexCount;
-  const faces = m.faces;
-  if (nv > MAX_VERTICES) throw new CorruptFileError(`BASE_MESH has ${nv} vertices, more than the ${MAX_VERTICES} allowed`);
-  for (let i = 0; i < faces.length; i++) {
-    if (faces[i] >= nv) throw new CorruptFileError('BASE_MESH face indices out of range');
-  }
-  const trav = traverse(faces, nv);
-  const q = unpackResiduals(trav, geometry);
-  const P = positions(trav, q, faces, fields);
+  const { positions: P, faces } = await decodeMesh(requireSection(c, SectionId.BASE_MESH), geometry, fields);
   for (let i = 0; i < P.length; i++) {
     if (!Number.isFinite(P[i])) throw new CorruptFileError('GEOMETRY decodes to non-finite positions');
   }
@@ -384,7 +375,16 @@ export async function decodePredictiveBase(payload, bits) {
   const tangent = r.u8();
   if (tangent < 1) throw new CorruptFileError('BASE_MESH: tangent factor 0');
   const conn = r.bytes(r.u32());
-  const m = await decodeDraco(conn);
+  return decodeMesh(conn, payload.subarray(r.pos), { step: 2 ** -bits, tangent, predictor: 2, frame: 0 });
+}
+
+/**
+ * The faces of a Draco connectivity stream (§12.1, checked) and the positions (unit frame) of
+ * a GEOMETRY payload over them (§12.2–§12.4) under `fields`.
+ * @returns {Promise<{positions: Float64Array, faces: Uint32Array}>}
+ */
+async function decodeMesh(connectivity, geometry, fields) {
+  const m = await decodeDraco(connectivity);
   const nv = m.vertexCount;
   const faces = m.faces;
   if (nv > MAX_VERTICES) throw new CorruptFileError(`BASE_MESH has ${nv} vertices, more than the ${MAX_VERTICES} allowed`);
@@ -392,7 +392,6 @@ export async function decodePredictiveBase(payload, bits) {
     if (faces[i] >= nv) throw new CorruptFileError('BASE_MESH face indices out of range');
   }
   const trav = traverse(faces, nv);
-  const q = unpackResiduals(trav, payload.subarray(r.pos));
-  const P = positions(trav, q, faces, { step: 2 ** -bits, tangent, predictor: 2, frame: 0 });
-  return { positions: P, faces };
+  const q = unpackResiduals(trav, geometry);
+  return { positions: positions(trav, q, faces, fields), faces };
 }
