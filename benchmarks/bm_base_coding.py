@@ -1,6 +1,7 @@
 """The wavelet coder's base mesh: Draco against the predictive coding, same remesh, same bytes.
 
-Cells and scoring are those of :mod:`cells`. Variants (the remesh is coded again for each):
+Cells and scoring are those of :mod:`cells`; the cells are pinned (:data:`CELLS`: the remeshes
+of the RD tables of the predictive encoder). Variants (the remesh is coded again for each):
 
 * ``Draco 10 bits`` (the coding before the predictive one) and ``Draco 9 bits``;
 * ``predictive b, share k``: :func:`nmc.basemesh.encode_predictive` with normal step ``2^-b`` and
@@ -31,6 +32,12 @@ from cells import HERE, arguments, print_summary, run_cells  # noqa: E402
 OUT = HERE / "results" / "ablation" / "base_coding.json"
 MESHES = ("armadillo", "horse", "igea", "lucy", "nefertiti", "stanford_dragon")
 REFERENCE = "Draco 10 bits"
+#: MESH:KB:V:S of every cell: the (V, s) the RD tables of the predictive encoder chose there.
+CELLS = ("armadillo:8:1100:3,armadillo:16:3400:2,armadillo:32:5600:2,horse:8:1400:3,"
+         "horse:16:3400:2,horse:32:4400:2,igea:8:800:4,igea:16:2800:3,igea:32:3200:3,"
+         "lucy:8:1400:3,lucy:16:3400:2,lucy:32:5600:2,nefertiti:8:1400:3,"
+         "nefertiti:16:2800:2,nefertiti:32:4400:2,stanford_dragon:8:1700:4,"
+         "stanford_dragon:16:2800:4,stanford_dragon:32:6800:3")
 #: (name, (coding, bits, tangent edge share or None, largest tangent factor or None))
 VARIANTS = ((REFERENCE, ("draco", 10, None, None)), ("Draco 9 bits", ("draco", 9, None, None)),
             ("predictive 9, share 0 (t = 1)", ("predictive", 9, 0.0, None)),
@@ -74,7 +81,7 @@ def describe(enc, variant) -> dict:
 
 
 def main() -> int:
-    args = arguments(__doc__, MESHES, OUT)
+    args = arguments(__doc__, MESHES, OUT, CELLS)
     res = run_cells(args, "bm_base_coding.py", "base_coding", "base coding", VARIANTS, encode,
                     describe)
     print_summary(res, [label for label, _ in VARIANTS], REFERENCE)
