@@ -323,14 +323,10 @@ def _dec_chunk(x, data, pos, n, freq, cum, prec):
 # math.sqrt is correctly rounded, as numpy's).
 
 
-def _traverse(faces, nv):
+def _traverse(faces, nv, key, srt):
     """Twin of :func:`nmc.meshcoder._traverse`: the same steps (§12.2)."""
     nf = int(faces.shape[0])
     nv = int(nv)
-    lo = np.minimum(faces, np.roll(faces, -1, axis=1)).reshape(-1)
-    hi = np.maximum(faces, np.roll(faces, -1, axis=1)).reshape(-1)
-    key = lo * np.int64(nv) + hi  # slot 3 f + k: the edge (corner k, corner k + 1)
-    srt = np.argsort(key, kind="mergesort")
     sk = key[srt]
     new = np.ones(len(sk), dtype=bool)
     new[1:] = sk[1:] != sk[:-1]

@@ -116,18 +116,9 @@ class Traversal:
 
 
 @numba_kernel
-def _traverse(faces, nv):  # pragma: no cover - numba
+def _traverse(faces, nv, key, srt):  # pragma: no cover - numba
     nf = faces.shape[0]
     ne = 3 * nf
-    key = np.empty(ne, np.int64)
-    for f in range(nf):
-        for k in range(3):
-            a = faces[f, k]
-            b = faces[f, (k + 1) % 3]
-            lo = min(a, b)
-            hi = max(a, b)
-            key[3 * f + k] = lo * nv + hi
-    srt = np.argsort(key, kind="mergesort")
     pos = np.empty(ne, np.int64)
     for i in range(ne):
         pos[srt[i]] = i
@@ -228,8 +219,12 @@ def traverse(faces: np.ndarray, n_vertices: int) -> Traversal:
     f = np.ascontiguousarray(faces, dtype=np.int64).reshape(-1, 3)
     if f.size and (f.min() < 0 or f.max() >= n_vertices):
         raise ConfigError(f"face indices must lie in 0..{n_vertices - 1}")
+    # slot 3 f + k: the edge (corner k, corner k + 1) as one sortable key, stably sorted
+    nxt = np.roll(f, -1, axis=1)
+    key = (np.minimum(f, nxt) * np.int64(n_vertices) + np.maximum(f, nxt)).reshape(-1)
+    srt = np.argsort(key, kind="stable")
     with backend(_backend(n_vertices)):
-        order, kind, ra, rb, ro = _traverse(f, np.int64(n_vertices))
+        order, kind, ra, rb, ro = _traverse(f, np.int64(n_vertices), key, srt)
     owner = np.repeat(np.arange(f.shape[0], dtype=np.int64), 3)
     srt = np.argsort(f.reshape(-1), kind="stable")
     vf_ptr = np.concatenate([[0], np.cumsum(np.bincount(f.reshape(-1), minlength=n_vertices))])
