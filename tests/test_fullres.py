@@ -443,7 +443,15 @@ def test_auto_candidates_fit_the_budget_or_stay_away():
     assert [e.mesh.n_faces for e in low] == [mesh.n_faces, round(0.7 * mesh.n_faces),
                                              round(0.5 * mesh.n_faces)]
     assert fullres_candidates(mesh, 3000, cap=mesh.n_faces - 1) == []
-    assert fullres_candidates(mesh, 10 * mesh.n_vertices // 8 - 1) == []  # < 10 bits/vertex
+    # below 10 bits per input vertex only decimations that get >= 14 bits per vertex (a
+    # larger torus, so that the header and the connectivity leave room for positions)
+    big = Mesh(*torus(64, 48))
+    n = big.n_vertices
+    assert [e.params["face_fraction"] for e in fullres_candidates(
+        big, 10 * n // 8 - 1, tangents=(4.0,))] == [0.7, 0.5]  # 14.3 and 20 bits per vertex
+    assert [e.params["face_fraction"] for e in fullres_candidates(
+        big, 8 * n // 8, tangents=(4.0,))] == [0.5]  # 0.7: 11.4 bits per vertex
+    assert fullres_candidates(big, 7 * n // 8 - 1) == []  # 0.5: under 14
     with pytest.raises(BudgetError):
         FullresCoder(mesh).fit(150, 1.0)
 

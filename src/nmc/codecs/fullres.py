@@ -80,9 +80,14 @@ AUTO_TANGENTS = (2.0, 4.0, 8.0)
 #: :data:`DECIMATE_BELOW_BPV` bits per input vertex.
 AUTO_FRACTIONS = (0.7, 0.5)
 DECIMATE_BELOW_BPV = 24.0
-#: Fewest bits per input vertex at which ``--codec auto`` tries FULLRES at all (connectivity
-#: alone takes about 2.3; the wavelet coder wins below, benchmarks/results/rd).
+#: Fewest bits per input vertex at which ``--codec auto`` codes the whole input with FULLRES
+#: (connectivity alone takes about 2.3; the wavelet coder wins below, benchmarks/results/rd).
 MIN_BPV = 10.0
+#: Fewest bits per vertex of a decimation (``f`` times the input's vertices) at which it is
+#: coded: 14 is what the 70 % decimation gets at :data:`MIN_BPV`, so below 10 bits per input
+#: vertex only the 50 % decimation is tried, from 7 (igea at 130 KB: d_pm 0.50 / d_norm 1.49°
+#: against the wavelet coder's 0.50 / 2.00° and QS-DRC's 0.70 / 1.95°).
+MIN_DECIMATED_BPV = 14.0
 MAX_VERTICES = 1 << 26
 
 
@@ -301,17 +306,21 @@ def fullres_candidates(mesh: Mesh, budget: int, cap: int | None = None,
                        coders: dict | None = None) -> list[Encoded]:
     """FULLRES files for ``--codec auto``: one per tangent factor, each the finest that fits.
 
-    Nothing below :data:`MIN_BPV` bits per input vertex. The input is coded as it is and, below
-    :data:`DECIMATE_BELOW_BPV` bits per input vertex,
-    also after QSlim to each of ``fractions`` of its faces (:func:`nmc.baselines.qsdrc.decimate`,
-    the decimator of QS-DRC). Empty when nothing fits ``budget`` bytes, when ``cap`` (a face cap)
-    is below the input's face count, or when Draco cannot code the faces. ``coders`` (a dict
+    The input is coded as it is from :data:`MIN_BPV` bits per input vertex and, below
+    :data:`DECIMATE_BELOW_BPV` bits per input vertex, also after QSlim to each fraction ``f`` of
+    ``fractions`` of its faces (:func:`nmc.baselines.qsdrc.decimate`, the decimator of QS-DRC)
+    that gets at least :data:`MIN_DECIMATED_BPV` bits per vertex (``f`` times the input's
+    vertices). Empty when nothing fits ``budget`` bytes, when ``cap`` (a face cap) is below the
+    input's face count, or when Draco cannot code the faces. ``coders`` (a dict
     the caller keeps) carries the prepared meshes over to later budgets.
     """
     coders = {} if coders is None else coders
-    if (cap is not None and mesh.n_faces > cap) or budget * 8 < MIN_BPV * mesh.n_vertices:
-        return []  # a face cap below the input, or too few bits for the whole mesh
-    fracs = (1.0, *fractions) if budget * 8 < DECIMATE_BELOW_BPV * mesh.n_vertices else (1.0,)
+    if cap is not None and mesh.n_faces > cap:
+        return []  # a face cap below the input
+    bits, n = budget * 8, mesh.n_vertices
+    fracs = [1.0] if bits >= MIN_BPV * n else []
+    if bits < DECIMATE_BELOW_BPV * n:
+        fracs += [f for f in fractions if bits >= MIN_DECIMATED_BPV * f * n]
     out = []
     for frac in fracs:
         if frac not in coders:
