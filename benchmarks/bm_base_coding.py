@@ -67,16 +67,14 @@ def encode(rem, v: int, s: int, budget: int, variant):
 
 
 def describe(enc, variant) -> dict:
-    coding, bits, share, tmax = variant
-    data = enc.data
     from nmc.bitstream.container import read_container
     from nmc.bitstream.ids import SectionId
 
-    base = read_container(data).section(SectionId.BASE_MESH)
-    out = {"base_coding": coding, "base_bits": bits, "base_bytes": len(base),
+    coding, bits, share, tmax = variant
+    out = {"base_coding": coding, "base_bits": bits, "base_bytes": enc.sections["BASE_MESH"],
            "step": enc.params["wavelet"]["step"]}
-    if coding == "predictive":
-        out.update(share=share, tangent=int(base[0]))
+    if coding == "predictive":  # the tangent factor is the payload's first byte
+        out.update(share=share, tangent=read_container(enc.data).section(SectionId.BASE_MESH)[0])
     return out
 
 

@@ -33,8 +33,6 @@ from nmc.errors import ConfigError, CorruptFileError, GeometryError
 
 METHODS = ("draco", "raw", "predictive")
 
-PREDICTIVE_BITS = 9
-"""``-log2`` of the ``predictive`` base mesh's normal step (``benchmarks/bm_base_coding.py``)."""
 TANGENT_EDGE_SHARE = 0.2
 """The ``predictive`` step along the surface, as a share of the base mesh's mean edge length
 (:func:`predictive_tangent`; ``benchmarks/bm_base_coding.py``)."""
@@ -128,18 +126,25 @@ def decode_raw(data: bytes) -> tuple[np.ndarray, np.ndarray]:
     return unpack_raw_mesh(data, BaseMeshCoding.RAW_F32)
 
 
-def encode_draco(vertices: np.ndarray, faces: np.ndarray, bits: int) -> bytes:
-    """Draco edgebreaker bytes of a mesh at ``bits``-bit quantization, compression level 10."""
+def encode_draco(vertices: np.ndarray, faces: np.ndarray, bits: int,
+                 quantization_range: float | None = None) -> bytes:
+    """Draco edgebreaker bytes of a mesh at ``bits``-bit quantization, compression level 10
+    (``quantization_range``: a fixed grid of that range from the origin instead of the mesh's
+    bounding box)."""
     import DracoPy
 
     if not 1 <= bits <= 30:
         raise ConfigError(f"Draco quantization bits must be in 1..30, got {bits}")
-    return DracoPy.encode(
+    grid = {} if quantization_range is None else {
+        "quantization_range": quantization_range,
+        "quantization_origin": np.zeros(3, np.float32)}
+    return bytes(DracoPy.encode(
         np.ascontiguousarray(vertices, dtype=np.float32),
         np.ascontiguousarray(faces, dtype=np.uint32),
         quantization_bits=int(bits),
         compression_level=DRACO_LEVEL,
-    )
+        **grid,
+    ))
 
 
 def decode_draco(data: bytes) -> tuple[np.ndarray, np.ndarray]:
@@ -161,14 +166,6 @@ def _index_coords(n: int) -> np.ndarray:
     """(n, 3) float32: vertex ``i`` at ``(i mod 2^10, (i >> 10) mod 2^10, i >> 20)``."""
     i = np.arange(n, dtype=np.int64)
     return np.stack([i & 1023, (i >> 10) & 1023, i >> 20], axis=1).astype(np.float32)
-
-
-def _draco_fixed(points: np.ndarray, faces: np.ndarray, bits: int, rng: float) -> bytes:
-    import DracoPy
-
-    return bytes(DracoPy.encode(points, faces.astype(np.uint32), quantization_bits=bits,
-                                compression_level=DRACO_LEVEL, quantization_range=rng,
-                                quantization_origin=np.zeros(3, np.float32)))
 
 
 def encode_connectivity(faces: np.ndarray, n_vertices: int) -> tuple[bytes, np.ndarray,
@@ -203,8 +200,8 @@ def encode_connectivity(faces: np.ndarray, n_vertices: int) -> tuple[bytes, np.n
     pts = _index_coords(int(n_vertices))
     f = np.asarray(faces, dtype=np.int64)
     try:
-        data = _draco_fixed(pts, f, CONNECTIVITY_BITS, _COLLAPSE_RANGE)
-        labelled = _draco_fixed(pts, f, _LABEL_BITS, _LABEL_RANGE)
+        data = encode_draco(pts, f, CONNECTIVITY_BITS, _COLLAPSE_RANGE)
+        labelled = encode_draco(pts, f, _LABEL_BITS, _LABEL_RANGE)
     except Exception as e:  # noqa: BLE001 - DracoPy rejects some meshes
         raise GeometryError(f"Draco cannot code this mesh's faces: {e}") from e
     pts1, df = decode_draco(data)
@@ -263,7 +260,7 @@ def encode_predictive(vertices: np.ndarray, faces: np.ndarray, bits: int,
 
 def decode_predictive(data: bytes, bits: int) -> tuple[np.ndarray, np.ndarray]:
     """Inverse of :func:`encode_predictive`: (V, 3) float64 and (F, 3) int64."""
-    from nmc.meshcoder import code_positions, traverse, unpack_residuals
+    from nmc.meshcoder import decode_positions
 
     if not 1 <= bits <= 30:
         raise CorruptFileError(f"predictive base mesh with {bits} bits (1..30)")
@@ -277,10 +274,8 @@ def decode_predictive(data: bytes, bits: int) -> tuple[np.ndarray, np.ndarray]:
                                f"{MAX_PREDICTIVE_VERTICES}")
     if faces.min() < 0 or faces.max() >= len(pts):
         raise CorruptFileError("BASE_MESH face indices out of range")
-    trav = traverse(faces, len(pts))
-    q = unpack_residuals(trav, r.rest())
-    pos, _ = code_positions(trav, 2.0 ** -bits, float(tangent), q=q, frame="gate",
-                            predictor="multi")
+    pos = decode_positions(faces, len(pts), r.rest(), 2.0 ** -bits, float(tangent),
+                           predictor="multi", frame="gate")
     return pos, faces
 
 

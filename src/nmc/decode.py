@@ -114,11 +114,9 @@ def _finest_level_within(c, max_faces: int) -> int:
     """The finest level whose ``4**L * F0`` faces (F0: the base mesh's) are within the cap."""
     if c.header.codec == CodecKind.DRACO:
         return 0
-    from nmc import kernels
     from nmc.codecs.surface import decode_base
 
-    with kernels.backend(kernels.choose(0)):  # a predictive base mesh: numba only if loaded
-        f0 = len(decode_base(c, c.header)[1])
+    f0 = len(decode_base(c, c.header)[1])
     level = 0
     while level < c.header.subdivisions and f0 * 4 ** (level + 1) <= max_faces:
         level += 1

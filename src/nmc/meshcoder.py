@@ -51,6 +51,7 @@ __all__ = [
     "PREDICTORS",
     "Traversal",
     "code_positions",
+    "decode_positions",
     "pack_residuals",
     "traverse",
     "unpack_residuals",
@@ -222,9 +223,9 @@ def traverse(faces: np.ndarray, n_vertices: int) -> Traversal:
     # slot 3 f + k: the edge (corner k, corner k + 1) as one sortable key, stably sorted
     nxt = np.roll(f, -1, axis=1)
     key = (np.minimum(f, nxt) * np.int64(n_vertices) + np.maximum(f, nxt)).reshape(-1)
-    srt = np.argsort(key, kind="stable")
+    edge_order = np.argsort(key, kind="stable")
     with backend(_backend(n_vertices)):
-        order, kind, ra, rb, ro = _traverse(f, np.int64(n_vertices), key, srt)
+        order, kind, ra, rb, ro = _traverse(f, np.int64(n_vertices), key, edge_order)
     owner = np.repeat(np.arange(f.shape[0], dtype=np.int64), 3)
     srt = np.argsort(f.reshape(-1), kind="stable")
     vf_ptr = np.concatenate([[0], np.cumsum(np.bincount(f.reshape(-1), minlength=n_vertices))])
@@ -243,6 +244,7 @@ def _code(order, kind, ra, rb, ro, target, q, encode, h, ht, predictor, frame, f
     pred = np.empty(3)
     nrm = np.empty(3)
     fan = np.empty(3)
+    acc = np.empty(3)
     for i in range(nv):
         v = order[i]
         for r in range(3):
@@ -264,9 +266,9 @@ def _code(order, kind, ra, rb, ro, target, q, encode, h, ht, predictor, frame, f
                 # the mean of the parallelograms of v's decoded faces f: (x + y) - w, x, y the
                 # corners after v, w the decoded third corner of the first other face of x
                 # holding y (format §12.3); the gate's parallelogram when none
-                fan[0] = 0.0
-                fan[1] = 0.0
-                fan[2] = 0.0
+                acc[0] = 0.0
+                acc[1] = 0.0
+                acc[2] = 0.0
                 n_par = 0
                 for j in range(vf_ptr[v], vf_ptr[v + 1]):
                     f = vf_idx[j]
@@ -297,11 +299,11 @@ def _code(order, kind, ra, rb, ro, target, q, encode, h, ht, predictor, frame, f
                     if w < 0:
                         continue
                     for c in range(3):
-                        fan[c] += (P[x, c] + P[y, c]) - P[w, c]
+                        acc[c] += (P[x, c] + P[y, c]) - P[w, c]
                     n_par += 1
                 if n_par > 0:
                     for c in range(3):
-                        pred[c] = fan[c] / np.float64(n_par)
+                        pred[c] = acc[c] / np.float64(n_par)
             if frame != 1:
                 st[1] = ht
                 st[2] = ht
@@ -439,6 +441,16 @@ def code_positions(trav: Traversal, h: float, t: float, *, target: np.ndarray | 
                   trav.faces, trav.vf_ptr,
                   trav.vf_idx, trav.step_of)
     return P, qq
+
+
+def decode_positions(faces: np.ndarray, n_vertices: int, payload: bytes | memoryview, h: float,
+                     t: float, *, predictor: str, frame: str) -> np.ndarray:
+    """The positions ((V, 3) float64, unit frame) of a GEOMETRY payload over ``faces`` ((F, 3),
+    indices checked ``< n_vertices``): traversal, residuals, then :func:`code_positions`."""
+    trav = traverse(faces, n_vertices)
+    P, _ = code_positions(trav, h, t, q=unpack_residuals(trav, payload), predictor=predictor,
+                          frame=frame)
+    return P
 
 
 # --- residual coding --------------------------------------------------------------------------

@@ -33,7 +33,14 @@ from typing import Any
 
 import numpy as np
 
-from nmc.bitstream.ids import ActivationId, BaseMeshCoding, CodecKind, SectionId, ValueType
+from nmc.bitstream.ids import (
+    ActivationId,
+    BaseMeshCoding,
+    CodecKind,
+    FullresPredictorId,
+    SectionId,
+    ValueType,
+)
 from nmc.bitstream.primitives import ByteReader, ByteWriter
 from nmc.errors import (
     ChecksumError,
@@ -78,7 +85,7 @@ append header fields, add key/value entries or add optional section ids, all of 
 decoder skips. A newer major is refused with :class:`UnsupportedVersionError`."""
 
 _FULLRES = int(CodecKind.FULLRES)
-_MULTI = 2  # FullresPredictorId.MULTI
+_MULTI = int(FullresPredictorId.MULTI)
 PREAMBLE_SIZE = 18
 SECTION_FRAMING_SIZE = 10
 MAX_HEADER_SIZE = 1 << 20

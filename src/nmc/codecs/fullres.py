@@ -57,9 +57,9 @@ from nmc.meshcoder import (
     PREDICTORS,
     Traversal,
     code_positions,
+    decode_positions,
     pack_residuals,
     traverse,
-    unpack_residuals,
 )
 
 __all__ = [
@@ -287,10 +287,8 @@ class FullresCodec(Codec):
         nv = len(pts)
         if nv > MAX_VERTICES:
             raise CorruptFileError(f"BASE_MESH: {nv} vertices; the format allows {MAX_VERTICES}")
-        trav = traverse(faces, nv)
-        q = unpack_residuals(trav, container.section(SectionId.GEOMETRY))
-        P, _ = code_positions(trav, f.step, f.tangent, q=q, predictor=f.predictor.name.lower(),
-                              frame=f.frame.name.lower())
+        P = decode_positions(faces, nv, container.section(SectionId.GEOMETRY), f.step, f.tangent,
+                             predictor=f.predictor.name.lower(), frame=f.frame.name.lower())
         if not np.isfinite(P).all():
             raise CorruptFileError("GEOMETRY decodes to non-finite positions")
         return Mesh(Frame(np.asarray(h.center, np.float64), h.scale).invert(P), faces)

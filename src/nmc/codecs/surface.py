@@ -107,8 +107,9 @@ def decode_base(container: Container, header: Header) -> tuple[np.ndarray, np.nd
     if method is None:
         raise CorruptFileError(f"unsupported base-mesh coding {header.base_mesh_coding.name}")
     try:
-        v, f = decode_base_mesh(container.section(SectionId.BASE_MESH), method,
-                                header.base_mesh_bits)
+        with kernels.backend(kernels.choose(0)):  # a predictive base mesh: numba only if loaded
+            v, f = decode_base_mesh(container.section(SectionId.BASE_MESH), method,
+                                    header.base_mesh_bits)
     except NMCError:
         raise
     except Exception as e:  # noqa: BLE001 - third-party decoder on untrusted bytes
@@ -186,8 +187,7 @@ class SurfaceCodec(Codec):
             level = s
         if not 0 <= level <= s:
             raise ConfigError(f"level must be in 0..{s} for this file, got {level}")
-        with kernels.backend(kernels.choose(0) if self.numpy_kernels else "numba"):
-            v, f = decode_base(container, h)  # a predictive base mesh: numba only if loaded
+        v, f = decode_base(container, h)
         fields = self.header_fields(h)
         chosen = kernels.choose(len(v) * 4 ** s) if self.numpy_kernels else "numba"
         with kernels.backend(chosen):  # the same result either way
