@@ -391,11 +391,12 @@ def test_failed_candidates_have_rows_and_auto_goes_on(mesh, monkeypatch):
     from nmc.errors import GeometryError
 
     budget = 2500
-    first = rate._wavelet_candidates(mesh.n_vertices, budget)[0]
     real = rate.fit_wavelet_step
+    seen = []  # the first remesh the search codes collides
 
     def flaky(remesher, params, budget):
-        if (params.coarse_vertices, params.subdivisions) == first and params.base_bits < 14:
+        seen.append(seen[0] if seen else (params.coarse_vertices, params.subdivisions))
+        if (params.coarse_vertices, params.subdivisions) == seen[0] and params.base_bits < 14:
             raise BaseMeshBitsError("3 base-mesh vertices collide on the Draco grid")
         if params.wavelet.scheme == "midpoint":
             raise GeometryError("the SSP map fails its tolerance")
@@ -410,7 +411,7 @@ def test_failed_candidates_have_rows_and_auto_goes_on(mesh, monkeypatch):
     enc = compress(mesh, CompressConfig(codec="auto", size=budget, search_samples=10_000,
                                         base_coding="draco", progress=False))
     rows = enc.candidates
-    tries = [r for r in rows if (r.get("coarse_vertices"), r.get("subdivisions")) == first
+    tries = [r for r in rows if (r.get("coarse_vertices"), r.get("subdivisions")) == seen[0]
              and r.get("scheme") == "loop"]
     # the colliding Draco base mesh is tried again at 12, then 14 bits
     assert [(r["base_bits"], "error" in r) for r in tries] == [(10, True), (12, True),
@@ -458,9 +459,13 @@ def test_wavelet_search_base_coding(mesh, coding, want, bits, version):
     enc = compress(mesh, CompressConfig(codec="wavelet", size=2500, base_coding=coding,
                                         search_samples=10_000, progress=False))
     info = read_header(enc.data)
+    if "w.rt" in info.header.extra:  # an adaptive finest level is new in 1.5
+        version = (1, 5)
     assert (info.header.base_mesh_coding, info.header.base_mesh_bits, info.version) == (
         want, bits, version)
-    assert evaluate(mesh, decompress(enc.data), samples=20_000).d_pm < 5e-3
+    out = decompress(enc.data)
+    assert evaluate(mesh, out, samples=20_000).d_pm < 5e-3
+    assert out.n_faces <= 2 * mesh.n_faces  # the default face cap
 
 
 @pytest.mark.shared

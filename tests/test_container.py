@@ -161,7 +161,7 @@ def test_ids_are_frozen():
         "NONE": 0, "DRACO": 1, "RAW_F32": 2, "RAW_F64": 3, "PREDICTIVE": 4}
     assert {m.name: int(m) for m in CoderId} == {"HUFFMAN": 1, "RANGE": 2, "RANGE32": 3}
     assert {m.name: int(m) for m in ValueType} == {"INT": 0, "FLOAT": 1, "STR": 2, "BYTES": 3}
-    assert MAGIC == b"NMC\x00" and FORMAT_VERSION == (1, 4)
+    assert MAGIC == b"NMC\x00" and FORMAT_VERSION == (1, 5)
 
 
 # Checked field by field against docs/format.md: preamble | fixed header fields | 1 key/value

@@ -22,7 +22,7 @@ from nmc.decode import decompress
 from nmc.effort import fit_step, plan_for, qsdrc_can_win, rank_candidates
 from nmc.errors import ConfigError
 from nmc.mesh.core import Mesh
-from nmc.rate import CompressConfig, compress, compress_sizes, fit_wavelet_step
+from nmc.rate import MAX_FACES_RATIO, CompressConfig, compress, compress_sizes, fit_wavelet_step
 from nmc.remesh import Remesher
 from nmc.wavelet import WaveletConfig
 
@@ -59,7 +59,8 @@ def test_every_effort_fits_the_budget_and_decodes(mesh, remesher, effort):
     p = enc.params
     bf = fit_wavelet_step(remesher, WaveletParams(
         p["coarse_vertices"], p["subdivisions"], p["base_coding"], p["base_bits"],
-        wavelet=WaveletConfig(scheme=p["wavelet"]["scheme"])), budget)
+        wavelet=WaveletConfig(scheme=p["wavelet"]["scheme"]),
+        max_faces=int(MAX_FACES_RATIO * mesh.n_faces)), budget)  # the search's default cap
     if effort == "best":
         assert enc.n_bytes == bf.n_bytes
     else:

@@ -53,10 +53,11 @@ def test_candidates_stay_within_the_cap(n_vertices, budget, ratio):
     capped = _wavelet_candidates(n_vertices, budget, n_faces, cap)
     assert capped and len(set(capped)) == len(capped)
     for v, s in capped:  # a closed mesh keeps 2 faces per vertex: 2 V 4^s faces
-        assert 2 * v * 4**s <= cap
-        # s is the deepest within the cap unless the uncapped search went no deeper
+        # level s - 1 within the cap; level s refined to it where it exceeds the cap
+        assert 2 * v * 4 ** max(0, s - 1) <= cap
+        # s is the deepest so refinable unless the uncapped search went no deeper
         deepest = max((t for w, t in free if w == v), default=s)
-        assert s == deepest or 2 * v * 4 ** (s + 1) > cap
+        assert s == deepest or 2 * v * 4**s > cap or s == 4
     assert any(2 * v * 4**s > cap for v, s in free) or set(capped) <= set(free)
 
 

@@ -78,6 +78,7 @@ pytestmark = pytest.mark.skipif(node_available() is not None, reason=str(node_av
 def files() -> dict[str, bytes]:
     from conftest import icosphere
 
+    from nmc.bitstream.container import read_header
     from nmc.codecs.wavelet import WaveletParams, encode_wavelet
     from nmc.mesh.core import Mesh
     from nmc.remesh import Remesher
@@ -102,6 +103,15 @@ def files() -> dict[str, bytes]:
         p = WaveletParams(coarse_vertices=50, subdivisions=sub, base_coding=base, wavelet=w,
                           base_bits=9 if base == "predictive" else 11)
         out[name] = encode_wavelet(r, p, decode=False).data
+    for name, sub, w, cap in [  # an adaptive finest level (format 1.5, w.rt)
+        ("loop-refined", 2, WaveletConfig(step=1e-3, scheme="loop"), 1000),
+        ("midpoint-local-refined-s3", 3, WaveletConfig(step=1e-3, scheme="midpoint",
+                                                       frame="local"), 3000),
+    ]:
+        p = WaveletParams(coarse_vertices=50, subdivisions=sub, base_coding="predictive",
+                          base_bits=9, wavelet=w, max_faces=cap)
+        out[name] = encode_wavelet(r, p, decode=False).data
+        assert "w.rt" in read_header(out[name]).header.extra
     return out
 
 
@@ -149,9 +159,9 @@ def test_js_decodes_like_the_reference(files, draco_file, tmp_path):
             cp = _write(tmp_path, f"{name}-prefix{lev}", data[:cut])
             jobs.append({"path": cp, "partial": True})
             want.append((f"{name} prefix B_{lev}", _reference(data[:cut], partial=True)))
-        mf = len(_reference(data, level=1).faces)
-        jobs.append({"path": path, "maxFaces": mf})
-        want.append((f"{name} max_faces {mf}", _reference(data, max_faces=mf)))
+        for mf in sorted({len(_reference(data, level=1).faces), len(_reference(data).faces)}):
+            jobs.append({"path": path, "maxFaces": mf})
+            want.append((f"{name} max_faces {mf}", _reference(data, max_faces=mf)))
     got = js_decode_batch(jobs, tmp_path / "js")
     for (what, ref), r in zip(want, got, strict=True):
         assert r["ok"], f"{what}: {r.get('error')}: {r.get('message')}"
@@ -179,6 +189,11 @@ def test_js_raises_nmc_errors_on_bad_files(files, tmp_path):
         cases.append(f"bit flips {i}")
     jobs.append({"path": _write(tmp_path, "text", b"solid cube\nfacet normal 0 0 1\n")})
     cases.append("not an nmc file")
+    refined = files["loop-refined"]
+    for what, bad in (("w.rt < 0", _with_extra(refined, {"w.rt": -1.0})),
+                      ("w.rt in a 1.4 file", _with_extra(refined, {}, minor=4))):
+        jobs.append({"path": _write(tmp_path, what.replace(" ", "_"), bad)})
+        cases.append(what)
     got = js_decode_batch(jobs, tmp_path / "js")
     names = []
     for what, r in zip(cases, got, strict=True):
@@ -186,7 +201,7 @@ def test_js_raises_nmc_errors_on_bad_files(files, tmp_path):
         assert r["nmc"], f"{what}: {r['error']}: {r.get('stack')}"
         names.append(r["error"])
     assert "TruncatedFileError" in names and "ChecksumError" in names
-    assert names[-1] == "NotAnNMCFileError"
+    assert names[-3] == "NotAnNMCFileError" and names[-2:] == ["CorruptFileError"] * 2
     # the reference agrees that these files do not decode
     from nmc.decode import decompress
     from nmc.errors import NMCError
@@ -194,6 +209,26 @@ def test_js_raises_nmc_errors_on_bad_files(files, tmp_path):
     for j in jobs[:7]:
         with pytest.raises(NMCError):
             decompress(Path(j["path"]).read_bytes())
+
+
+def _with_extra(data: bytes, extra: dict, minor: int | None = None) -> bytes:
+    """``data`` with header entries ``extra`` set and, given, format minor ``minor``."""
+    import struct
+    import zlib
+
+    from nmc.bitstream.container import read_container, write_container
+
+    c = read_container(data)
+    h = c.header
+    h = type(h)(**{**{k: getattr(h, k) for k in h.__dataclass_fields__},
+                   "extra": {**h.extra, **extra}})
+    out = bytearray(write_container(h, [(x.id, x.payload) for x in c.sections]))
+    if minor is not None:
+        out[5] = minor
+        hsize = struct.unpack_from("<I", out, 8)[0]
+        struct.pack_into("<I", out, 14,
+                         zlib.crc32(bytes(out[18:18 + hsize]), zlib.crc32(bytes(out[:14]))))
+    return bytes(out)
 
 
 HAVE_NEURAL = (WEB / "src" / "neural.js").exists()
@@ -271,6 +306,7 @@ def test_weights_and_ring_weights_beyond_the_bounds_are_corrupt_in_both_decoders
 def test_js_seam_files_within_tolerance(tmp_path):
     from conftest import icosphere
 
+    from nmc.bitstream.container import read_header
     from nmc.codecs.wavelet import WaveletParams, encode_wavelet
     from nmc.mesh.core import Mesh
     from nmc.remesh import Remesher

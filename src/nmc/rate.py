@@ -18,9 +18,11 @@ searches, per mesh, for the configuration that fits a requested budget ``B``:
   :class:`~nmc.metrics.ReferenceEvaluator`; its codec is recorded in the file.
 
 Every searched candidate decodes to at most ``max_faces`` faces (default twice the input's,
-:data:`MAX_FACES_RATIO`): the face count of a remesh is the base mesh's faces times ``4**s``, so
-the candidate lists pick ``s`` within the cap and a decimated base mesh that would exceed it is not
-coded. Without the cap the finer remeshes decode to 3-8 times the input's faces.
+:data:`MAX_FACES_RATIO`): the face count of a uniform remesh is the base mesh's faces times
+``4**s``; a wavelet remesh one level deeper than that allows keeps its finest level only where it
+bends the surface, as many faces as the cap holds (:mod:`nmc.refine`), and a decimated base mesh
+whose level ``s - 1`` would exceed the cap is not coded. Without the cap the finer remeshes decode
+to 3-8 times the input's faces.
 
 How much of this search runs is the ``effort`` (:mod:`nmc.effort`): ``best`` is the search above
 as it stands, ``default`` tries the candidates an RD model ranks first with the step from a rate
@@ -324,9 +326,11 @@ def _wavelet_candidates(n_vertices: int, budget: int, n_faces: int | None = None
     :data:`MAX_REMESH_RATIO` times the input (a finer remesh costs few bytes: its finest wavelet
     level is mostly quantized to zero, and it often wins at 32 KB; ``benchmarks/bm_ablation.py``).
 
-    With a cap of ``max_faces`` decoded faces, a pair whose expected face count
-    :func:`expected_faces` (``n_faces`` the input's) exceeds it is not listed: ``s`` is lowered
-    to the deepest level within the cap, and ``V`` to the cap itself where even ``s = 0`` is
+    With a cap of ``max_faces`` decoded faces, ``s`` goes at most one level deeper than the
+    deepest whose expected face count :func:`expected_faces` (``n_faces`` the input's) is within
+    it: that file's finest level is refined adaptively to the cap (:mod:`nmc.refine`; armadillo
+    at 16 KB: d_pm 3.65 on V = 2200, s = 3 refined, against 4.22 on the best uniform remesh,
+    ``benchmarks/bm_refine.py``). ``V`` is lowered to the cap itself where even ``s = 0`` is
     above it.
     """
     ratio = (n_faces / n_vertices) if n_faces else 2.0
@@ -338,8 +342,8 @@ def _wavelet_candidates(n_vertices: int, budget: int, n_faces: int | None = None
         if max_faces is not None:
             v = max(4, min(v, int(max_faces / ratio)))
             s_cap = 0
-            while s_cap < 4 and expected_faces(v, s_cap + 1, ratio) <= max_faces:
-                s_cap += 1
+            while s_cap < 4 and expected_faces(v, s_cap, ratio) <= max_faces:
+                s_cap += 1  # one level past the cap: refined (s_cap - 1 is uniform)
         s0 = int(np.clip(round(math.log(max(1.0, 1.5 * n_vertices / v), 4)), 1, 4))
         for s in dict.fromkeys((min(s0, s_cap), s0 + 1)):
             if s > s_cap or (s > s0 and v * 4.0**s > min(MAX_REMESH_RATIO * n_vertices,
@@ -487,7 +491,7 @@ def _search_wavelet(remesher: Remesher, budget: int, cfg: CompressConfig,
     with stage(f"wavelet {_kb(budget)}", total, disable=not cfg.progress) as bar:
         for v, s in pairs:
             bar.step(f"V={v} s={s} loop")
-            attempt(WaveletParams(v, s, coding, bits))
+            attempt(WaveletParams(v, s, coding, bits, max_faces=cap))
             done = [f for f in table.found if f[2] in params_of]
             if done:  # only the best remesh is needed again (its midpoint twin)
                 lead = params_of[_pick(done)[2]]
@@ -527,12 +531,13 @@ def _over_cap(remesher: Remesher, params, cap: int | None, table: _Candidates,
               desc: dict) -> bool:
     """Whether ``params`` decodes to more than ``cap`` faces (then a failed row is added).
 
-    The count is the decimated base mesh's faces times ``4**s``, known before any coding.
+    The count is the decimated base mesh's faces times ``4**(s - 1)``, known before any coding:
+    the least an adaptive finest level (:mod:`nmc.refine`) can keep.
     """
     if cap is None:
         return False
     dec, _ = remesher.decimation(params.coarse_vertices)
-    faces = decoded_faces(len(dec.faces), params.subdivisions)
+    faces = decoded_faces(len(dec.faces), max(0, params.subdivisions - 1))
     if faces <= cap:
         return False
     table.fail(desc.get("codec", "wavelet"), _cap_message(faces, cap),

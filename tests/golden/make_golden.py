@@ -130,9 +130,10 @@ def build(only: str = "") -> dict[str, bytes]:
     rem = Remesher(mesh)
     out: dict[str, bytes] = {}
 
-    def wavelet(scheme: str, base: str, bits: int = 11) -> bytes:
+    def wavelet(scheme: str, base: str, bits: int = 11, max_faces: int | None = None) -> bytes:
         p = WaveletParams(coarse_vertices=150, subdivisions=2, base_coding=base,
-                          base_bits=bits, wavelet=WaveletConfig(step=2e-3, scheme=scheme))
+                          base_bits=bits, wavelet=WaveletConfig(step=2e-3, scheme=scheme),
+                          max_faces=max_faces)
         return encode_wavelet(rem, p, decode=False).data
 
     def named(kind: str, data: bytes) -> dict[str, bytes]:
@@ -151,6 +152,8 @@ def build(only: str = "") -> dict[str, bytes]:
     if only.startswith("fullres"):
         return fullres()
     out.update(named("wavelet_predictive", wavelet("loop", "predictive", 9)))
+    # an adaptive finest level (w.rt): 1200 faces at level 1, 4800 uniform at level 2
+    out.update(named("wavelet_refined", wavelet("loop", "predictive", 9, len(f))))
     if only.startswith("wavelet"):  # the wavelet kinds need no training
         out["wavelet_raw" + tag] = wavelet("midpoint", "raw")
         return {k: d for k, d in out.items() if k.startswith(only)}

@@ -8,7 +8,7 @@ import {
   UnsupportedVersionError,
 } from './errors.js';
 
-export const FORMAT_VERSION = [1, 4];
+export const FORMAT_VERSION = [1, 5];
 export const PREAMBLE_SIZE = 18;
 export const FRAMING_SIZE = 10;
 const MAX_HEADER_SIZE = 1 << 20;

@@ -103,6 +103,7 @@ function waveletFields(extra) {
     update: extraValue(extra, 'w.u', 'float'),
     deadzone: extraValue(extra, 'w.dz', 'float'),
     sub: extraValue(extra, 'w.sub', 'int', 0),
+    rt: extraValue(extra, 'w.rt', 'float', null),
   };
   if (!(w.frame === 0 || w.frame === 1 || w.frame === 2)) throw new CorruptFileError(`unknown wavelet frame id ${w.frame}`);
   if (!(w.sub === 0 || w.sub === 1)) throw new CorruptFileError(`unknown wavelet subdivision scheme id ${w.sub}`);
@@ -278,6 +279,14 @@ async function decodeSurface(c, level, state) {
   const wavelet = h.codec === CodecKind.WAVELET;
   const fields = wavelet ? waveletFields(h.extra) : neuralFields(h.extra);
   if (s > 8) throw new CorruptFileError(`header asks for ${s} subdivisions; at most 8 are supported`);
+  if (wavelet && fields.rt !== null) {
+    if (c.version[1] < 5) {
+      throw new CorruptFileError(`header entry 'w.rt' (adaptive finest level) in a format ${c.version.join('.')} file (it needs 1.5)`);
+    }
+    if (s < 1 || !(fields.rt >= 0)) {
+      throw new CorruptFileError(`header entry 'w.rt' = ${fields.rt} needs at least one subdivision and a value >= 0`);
+    }
+  }
   let sub = state.sub;
   if (!sub) {
     const nv0 = base.positions.length / 3;
@@ -337,24 +346,34 @@ async function decodeSurface(c, level, state) {
   const { center, scale } = h;
   const [c0, c1, c2] = center;
   const seams = fields.seams === 1;
+  const refining = wavelet && fields.rt !== null && level === s;
+  const unit = seams || refining; // the frame is applied after refining and closing seams
   let P = new Float64Array(3 * n);
   for (let i = 0; i < 3 * n; i += 3) {
     const x = p[i] + d[i], y = p[i + 1] + d[i + 1], z = p[i + 2] + d[i + 2];
     if (!(Number.isFinite(x) && Number.isFinite(y) && Number.isFinite(z))) {
       throw new CorruptFileError('the decoded vertices are not finite');
     }
-    if (seams) {
+    if (unit) {
       P[i] = x; P[i + 1] = y; P[i + 2] = z;
     } else { // unit frame -> input frame (binary64: divide, then add)
       P[i] = x / scale + c0; P[i + 1] = y / scale + c1; P[i + 2] = z / scale + c2;
     }
   }
   let faces = sub.levelFaces[level];
+  if (refining) {
+    const { refine } = await optional('./refine.js', 'files with an adaptive finest level (w.rt)');
+    const r = refine(P, faces, sizes, sub.parents, fields.rt);
+    P = r.positions;
+    faces = r.faces;
+  }
   if (seams) {
     const { closeSeams } = await optional('./seams.js', 'files with seams (seams = 1)');
     const r = closeSeams(P, faces);
     P = r.positions;
     faces = r.faces;
+  }
+  if (unit) {
     for (let i = 0; i < P.length; i += 3) {
       P[i] = P[i] / scale + c0;
       P[i + 1] = P[i + 1] / scale + c1;
@@ -443,6 +462,8 @@ export async function decode(bytes, { level, maxFaces, partial = false, fill = f
     state.base = await decodeBase(c);
     const f0 = state.base.faces.length / 3;
     while (lev < h.subdivisions && f0 * 4 ** (lev + 1) <= maxFaces) lev++;
+    // an adaptive finest level may fit where the uniform one does not (it falls back below)
+    if (lev === h.subdivisions - 1 && h.codec === CodecKind.WAVELET && h.extra['w.rt'] !== undefined) lev++;
     if (f0 > maxFaces) {
       throw new ConfigError(`level 0 of this file has ${f0} faces, more than maxFaces ${maxFaces}; give a larger maxFaces`);
     }

@@ -74,17 +74,19 @@ __all__ = [
 MAGIC = b"NMC\x00"
 """The first four bytes of every ``.nmc`` file."""
 
-FORMAT_VERSION = (1, 4)
+FORMAT_VERSION = (1, 5)
 """(major, minor) of the newest format this module reads and writes. Independent of
 ``nmc.__version__``. Each file is written with the lowest version that describes it
-(:func:`file_version`): 1.4 for a PREDICTIVE base mesh or the FULLRES predictor MULTI, 1.3 for
-other CodecKind.FULLRES files, 1.2 for every other file.
+(:func:`file_version`): 1.5 for a wavelet file with an adaptive finest level (``w.rt``), 1.4
+for a PREDICTIVE base mesh or the FULLRES predictor MULTI, 1.3 for other CodecKind.FULLRES
+files, 1.2 for every other file.
 
 A decoder reads every file whose major equals its own, whatever the minor: minor versions only
 append header fields, add key/value entries or add optional section ids, all of which an older
 decoder skips. A newer major is refused with :class:`UnsupportedVersionError`."""
 
 _FULLRES = int(CodecKind.FULLRES)
+_WAVELET = int(CodecKind.WAVELET)
 _MULTI = int(FullresPredictorId.MULTI)
 PREAMBLE_SIZE = 18
 SECTION_FRAMING_SIZE = 10
@@ -438,9 +440,12 @@ def _section_crc(sid: int, size: int, payload: bytes | memoryview) -> int:
 
 
 def file_version(header: Header) -> tuple[int, int]:
-    """The lowest format version that describes a file with ``header``: (1, 4) for a PREDICTIVE
-    base mesh or the FULLRES predictor MULTI (new in 1.4), (1, 3) for CodecKind.FULLRES (its
-    GEOMETRY section is new in 1.3), (1, 2) otherwise."""
+    """The lowest format version that describes a file with ``header``: (1, 5) for a wavelet
+    file with an adaptive finest level (key ``w.rt``, new in 1.5), (1, 4) for a PREDICTIVE base
+    mesh or the FULLRES predictor MULTI (new in 1.4), (1, 3) for CodecKind.FULLRES (its GEOMETRY
+    section is new in 1.3), (1, 2) otherwise."""
+    if int(header.codec) == _WAVELET and header.extra.get("w.rt") is not None:
+        return (1, 5)
     if header.base_mesh_coding == BaseMeshCoding.PREDICTIVE or (
             int(header.codec) == _FULLRES and header.extra.get("r.pred") == _MULTI):
         return (1, 4)

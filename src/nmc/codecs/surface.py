@@ -179,6 +179,10 @@ class SurfaceCodec(Codec):
         """Subdivision rule of the file (the neural field's is midpoint)."""
         return "midpoint"
 
+    def refine_threshold(self, container: Container, fields: Any) -> float | None:
+        """Threshold of the file's adaptive finest level (:mod:`nmc.refine`); None: uniform."""
+        return None
+
     def decode(self, container: Container, level: int | None, *,
                activation_bits: int | None = None) -> Mesh:
         h = container.header
@@ -198,6 +202,11 @@ class SurfaceCodec(Codec):
             if not np.isfinite(pts).all():
                 raise CorruptFileError("the decoded vertices are not finite")
             faces = level_faces(sub)[level]  # the finest faces' corners, level by level
+            threshold = self.refine_threshold(container, fields)
+            if threshold is not None and level == s:
+                from nmc.refine import refine
+
+                pts, faces = refine(pts, faces, sub.level_sizes, sub.parents, threshold)
         if fields.seams == 1:
             pts, faces = close_seams(pts, faces)
         frame = Frame(center=np.asarray(h.center, dtype=np.float64), scale=h.scale)

@@ -42,6 +42,10 @@ class WaveletParams(surface.RemeshParams):
     targets: str = "normal"
     """``"normal"``: along the base normal (nmc.targets; measured better for the normal frame,
     benchmarks/bm_wavelet_ablation.py) or ``"ssp"`` (the paper's targets)."""
+    max_faces: int | None = None
+    """Faces the decoded mesh may have. Where the uniform level ``s`` has more (and level
+    ``s - 1`` fits), the file gets an adaptive finest level (:mod:`nmc.refine`, format 1.5) with
+    the most faces within it; None: always uniform."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -56,6 +60,9 @@ class WaveletFields(surface.SurfaceFields):
     update: float
     deadzone: float
     scheme: WaveletSchemeId = WaveletSchemeId.MIDPOINT
+    refine: float | None = None
+    """``w.rt`` (format 1.5, §6.6): squared chord deviation above which a finest-level vertex is
+    kept; None (absent): the uniform finest level."""
     KEYS = (surface.SEAMS, ExtraKey("step", "w.step", float),
             ExtraKey("level_factor", "w.lf", float), ExtraKey("tangent_factor", "w.tf", float),
             ExtraKey("frame", "w.frame", WaveletFrameId, what="wavelet frame"),
@@ -63,14 +70,16 @@ class WaveletFields(surface.SurfaceFields):
             ExtraKey("deadzone", "w.dz", float),
             # format 1.1; a file without the entry is midpoint, as every 1.0 file
             ExtraKey("scheme", "w.sub", WaveletSchemeId, default=WaveletSchemeId.MIDPOINT,
-                     what="wavelet subdivision scheme"))
+                     what="wavelet subdivision scheme"),
+            # format 1.5; absent: the uniform finest level
+            ExtraKey("refine", "w.rt", float, default=None, omit_default=True))
 
     @classmethod
-    def of(cls, w: WaveletConfig, seams: int = 0) -> WaveletFields:
+    def of(cls, w: WaveletConfig, seams: int = 0, refine: float | None = None) -> WaveletFields:
         return cls(seams=seams, step=w.step, level_factor=w.level_factor,
                    tangent_factor=w.tangent_factor, frame=WaveletFrameId[w.frame.upper()],
                    predict=w.predict, update=w.update, deadzone=w.deadzone,
-                   scheme=WaveletSchemeId[w.scheme.upper()])
+                   scheme=WaveletSchemeId[w.scheme.upper()], refine=refine)
 
     def config(self) -> WaveletConfig:
         """The coder configuration (CorruptFileError when the values are impossible)."""
@@ -105,9 +114,7 @@ class WaveletCodec(surface.SurfaceCodec):
         w = params.wavelet
         rm = remesher.remesh(params.coarse_vertices, params.subdivisions, params.base_coding,
                              params.base_bits, params.targets, w.scheme)
-        stream, _ = encode_displacements(rm.displacements, rm.subdivision, w)
-        header = Header(**surface.base_header(rm, remesher, self.kind),
-                        extra=WaveletFields.of(w, int(remesher.split)).to_extra())
+        stream, decoded = encode_displacements(rm.displacements, rm.subdivision, w)
         sections = [(SectionId.BASE_MESH, rm.coded.data), (SectionId.DISPLACEMENTS, stream)]
         desc = {
             **surface.remesh_params(self.name, params, rm),
@@ -115,7 +122,22 @@ class WaveletCodec(surface.SurfaceCodec):
             "targets": params.targets,
             "decimate_seconds": rm.decimate_seconds,
         }
-        return self.finish(header, sections, desc, t0, decode)
+        sub, target = rm.subdivision, params.max_faces
+        for _ in range(REFINE_TRIES):
+            refine = None
+            if refines(sub, target):
+                from nmc.refine import threshold_for
+
+                refine = threshold_for(sub.vertices + decoded, sub.faces, sub.level_sizes,
+                                       sub.parents, target)
+            header = Header(**surface.base_header(rm, remesher, self.kind),
+                            extra=WaveletFields.of(w, int(remesher.split), refine).to_extra())
+            enc = self.finish(header, sections, {**desc, "refine": refine}, t0, decode)
+            over = enc.mesh.n_faces - params.max_faces if refine is not None and decode else 0
+            if over <= 0:
+                break
+            target -= over  # closed seams add faces after the refinement: aim lower
+        return enc
 
     def sizer(self, remesher: Any, params: WaveletParams) -> StepSizer:
         """A :class:`StepSizer` of ``params``' remesh: file bytes at any step, transform once."""
@@ -128,6 +150,19 @@ class WaveletCodec(surface.SurfaceCodec):
 
     def scheme(self, fields: WaveletFields) -> str:
         return fields.scheme.name.lower()
+
+    def refine_threshold(self, container: Container, fields: WaveletFields) -> float | None:
+        """``w.rt`` of the file (None: uniform), checked against its version and depth."""
+        if fields.refine is None:
+            return None
+        v = container.version
+        if v < (1, 5):
+            raise CorruptFileError(f"header entry 'w.rt' (adaptive finest level) in a format "
+                                   f"{v[0]}.{v[1]} file (it needs 1.5)")
+        if container.header.subdivisions < 1 or not fields.refine >= 0.0:
+            raise CorruptFileError(f"header entry 'w.rt' = {fields.refine} needs at least one "
+                                   "subdivision and a value >= 0")
+        return fields.refine
 
     def displacements(self, container: Container, fields: WaveletFields, sub: Subdivision,
                       n: int, activation_bits: int | None) -> np.ndarray:
@@ -198,9 +233,13 @@ class WaveletCodec(surface.SurfaceCodec):
 
     def info(self, header: Header) -> dict[str, Any]:
         """The header's coder configuration (``rdo``, the encoder's, is not in the file)."""
-        w = asdict(self.header_fields(header).config())
+        fields = self.header_fields(header)
+        w = asdict(fields.config())
         del w["rdo"]
-        return {"wavelet": w}
+        out = {"wavelet": w}
+        if fields.refine is not None:
+            out["refine"] = fields.refine
+        return out
 
 
 class StepSizer:
@@ -233,13 +272,15 @@ class StepSizer:
         self._head = surface.base_header(rm, remesher, CODEC.kind)
         self._split = int(remesher.split)
         self._base = rm.coded.data
+        self._refine = 0.0 if refines(rm.subdivision, params.max_faces) else None  # 8 bytes
         self.fixed_bytes = self._size(w, b"")
         self.calls = 0
 
     def _size(self, w: WaveletConfig, stream: bytes) -> int:
         from nmc.bitstream.container import write_container
 
-        header = Header(**self._head, extra=WaveletFields.of(w, self._split).to_extra())
+        header = Header(**self._head,
+                        extra=WaveletFields.of(w, self._split, self._refine).to_extra())
         return len(write_container(header, [(SectionId.BASE_MESH, self._base),
                                             (SectionId.DISPLACEMENTS, stream)]))
 
@@ -253,6 +294,18 @@ class StepSizer:
         w = replace(self.params.wavelet, step=float(step))
         q = quantize_levels(self.coefficients, self._sub, w)
         return self._size(w, encode_coefficients(q, self._sub.level_sizes))
+
+
+#: Encodes of one file at most: the refinement's face target is lowered by the excess while the
+#: decoded mesh (seams closed) has more faces than the budget.
+REFINE_TRIES = 4
+
+
+def refines(sub: Subdivision, max_faces: int | None) -> bool:
+    """Whether a file of ``sub`` with a face budget ``max_faces`` gets an adaptive finest level:
+    the uniform level ``s`` has more faces and level ``s - 1`` fits."""
+    return (max_faces is not None and sub.levels >= 1 and len(sub.faces) > max_faces
+            and len(sub.faces) // 4 <= max_faces)
 
 
 #: The codec instance (also in :mod:`nmc.codecs.registry`).
