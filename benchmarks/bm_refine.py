@@ -1,4 +1,4 @@
-"""The wavelet coder's adaptive finest level (format 1.5, :mod:`nmc.refine`), same remesh, same bytes.
+"""The wavelet coder's adaptive finest level (format 1.5, nmc.refine): same remesh, same bytes.
 
 Cells and scoring are those of :mod:`cells`; the cells are pinned (:data:`CELLS`: the remeshes
 the RD tables chose with the adaptive finest level, each one level deeper than the face cap
@@ -48,8 +48,13 @@ def _nonzero_mesh(rem, enc):
 
     from nmc.mesh.core import Mesh
     from nmc.refine import refined_faces
-    from nmc.wavelet import (WaveletConfig, forward_coefficients, frame_basis,
-                             quantize_levels, reconstruct)
+    from nmc.wavelet import (
+        WaveletConfig,
+        forward_coefficients,
+        frame_basis,
+        quantize_levels,
+        reconstruct,
+    )
 
     p = enc.params
     w = WaveletConfig(**{**p["wavelet"]})

@@ -306,7 +306,6 @@ def test_weights_and_ring_weights_beyond_the_bounds_are_corrupt_in_both_decoders
 def test_js_seam_files_within_tolerance(tmp_path):
     from conftest import icosphere
 
-    from nmc.bitstream.container import read_header
     from nmc.codecs.wavelet import WaveletParams, encode_wavelet
     from nmc.mesh.core import Mesh
     from nmc.remesh import Remesher
