@@ -55,9 +55,11 @@ def test_candidates_stay_within_the_cap(n_vertices, budget, ratio):
     for v, s in capped:  # a closed mesh keeps 2 faces per vertex: 2 V 4^s faces
         # level s - 1 within the cap; level s refined to it where it exceeds the cap
         assert 2 * v * 4 ** max(0, s - 1) <= cap
-        # s is the deepest so refinable unless the uncapped search went no deeper
-        deepest = max((t for w, t in free if w == v), default=s)
-        assert s == deepest or 2 * v * 4**s > cap or s == 4
+    for v in {v for v, _ in capped}:
+        # the deepest s of each V: the uncapped search's, or the deepest refinable one
+        s_max = max(s for w, s in capped if w == v)
+        refinable = max(s for s in range(5) if 2 * v * 4 ** max(0, s - 1) <= cap)
+        assert s_max == min(max((t for w, t in free if w == v), default=s_max), refinable)
     assert any(2 * v * 4**s > cap for v, s in free) or set(capped) <= set(free)
 
 
