@@ -13,6 +13,7 @@ Usage::
     python benchmarks/bm_face_cap.py                       # armadillo at 8, 16, 32 KB
     python benchmarks/bm_face_cap.py --meshes lucy,horse,igea,nefertiti,stanford_dragon
     python benchmarks/bm_face_cap.py --meshes stanford-bunny --budgets 8,16
+    python benchmarks/bm_face_cap.py --variants cap      # remeasure one variant, keep the other
 
 Writes ``benchmarks/results/face_cap.json`` (:mod:`results_schema`: one run per mesh, budget and
 variant, ``variant`` ``"cap"`` or ``"no cap"``; runs are upserted, so runs of other meshes stay;
@@ -88,6 +89,8 @@ def main() -> None:
     ap.add_argument("--samples", type=int, default=200_000,
                     help="metric samples per direction (default: 200000)")
     ap.add_argument("--out", default=str(OUT))
+    ap.add_argument("--variants", default="cap,no cap", help="which of cap, no cap to measure "
+                    "(the other's stored runs are kept)")
     args = ap.parse_args()
     sys.path[:0] = [str(REPO / "src"), str(HERE)]
     from bm_decode import mesh_path
@@ -120,6 +123,8 @@ def measure_mesh(name: str, path: Path, args, doc, out: Path) -> None:
     remesher, search = Remesher(mesh), qsdrc_search(mesh)
     for kb in [int(b) for b in args.budgets.split(",") if b]:
         for variant, cap in VARIANTS.items():
+            if variant not in args.variants.split(","):
+                continue  # the stored run stays
             t0 = time.perf_counter()
             enc = compress(mesh, CompressConfig(size=kb * 1000, max_faces=cap, progress=False),
                            remesher=remesher, qsdrc=search)
