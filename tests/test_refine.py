@@ -15,7 +15,7 @@ from nmc.bitstream.ids import SectionId
 from nmc.codecs.surface import decode_base
 from nmc.codecs.wavelet import WaveletParams, encode_wavelet
 from nmc.decode import decompress
-from nmc.errors import CorruptFileError
+from nmc.errors import ConfigError, CorruptFileError
 from nmc.mesh.core import Mesh
 from nmc.refine import SPLITS, refine, refined_faces, threshold_for
 from nmc.remesh import Remesher
@@ -188,3 +188,10 @@ def test_levels_and_face_caps_of_a_refined_file(refined_file):
     # the refined mesh is the uniform one's kept vertices, in order
     kept = {tuple(x) for x in full.vertices}
     assert kept <= {tuple(x) for x in uniform.vertices}
+
+
+def test_a_face_budget_below_the_coarser_level_is_refused(refined_file):
+    mesh, _ = refined_file
+    p = WaveletParams(120, 2, "predictive", 9, wavelet=WaveletConfig(step=2e-3), max_faces=100)
+    with pytest.raises(ConfigError, match="max_faces 100"):
+        encode_wavelet(Remesher(mesh), p)

@@ -123,6 +123,11 @@ class WaveletCodec(surface.SurfaceCodec):
             "decimate_seconds": rm.decimate_seconds,
         }
         sub, target = rm.subdivision, params.max_faces
+        if target is not None and len(sub.faces) > target and not refines(sub, target):
+            raise ConfigError(
+                f"this remesh decodes to {len(sub.faces)} faces, and even its level "
+                f"{sub.levels - 1} to {len(sub.faces) // 4}: more than max_faces {target}; "
+                "give fewer subdivisions, a smaller base mesh or a larger max_faces")
         for _ in range(REFINE_TRIES):
             refine = None
             if refines(sub, target):
