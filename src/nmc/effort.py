@@ -15,6 +15,12 @@ byte budget. Three efforts trade encoder time against that search (``--effort``)
 * ``fast`` — the RD model's first three candidates (Loop), the step from the rate model at a
   looser tolerance, no midpoint retry, QS-DRC as in ``default``.
 
+``best`` and ``default`` then climb in ``V``: while the best candidate has the largest base
+mesh tried at its depth, a base mesh :data:`nmc.rate.ASCENT_FACTOR` times larger is tried, up to
+:attr:`EffortPlan.ascent` times (lucy at 8 KB: d_pm 5.27 on V = 2400 against 5.68 on 1400; the
+candidates' fractions were placed for Draco's 4 bytes per base vertex, the predictive base mesh
+takes about 2, and the adaptive finest level lets larger bases stay within the face cap).
+
 Rate model. For one remesh the displacement bytes follow a power law of the step,
 ``log(bytes - fixed) = a + b log(step)`` (``b`` near :data:`RATE_SLOPE`): from one sizing at a
 guessed step, the step that fills the budget is predicted with that slope, sized, and then the
@@ -113,11 +119,14 @@ class EffortPlan:
     """``"always"`` or ``"gate"`` (:func:`qsdrc_can_win`)."""
     qsdrc_grid: str
     """``"full"`` or ``"top"`` (:meth:`nmc.baselines.QSDRCSearch.run`)."""
+    ascent: int = 0
+    """Larger base meshes tried, one after the other, while the largest one tried at its depth
+    is the best (:func:`nmc.rate._search_wavelet`)."""
 
 
 _PLANS = {
-    "best": EffortPlan("best", None, False, 0.0, 13, None, 0, True, "always", "full"),
-    "default": EffortPlan("default", 3, True, 0.003, 10, 30_000, 2, True, "gate", "top"),
+    "best": EffortPlan("best", None, False, 0.0, 13, None, 0, True, "always", "full", 3),
+    "default": EffortPlan("default", 3, True, 0.003, 10, 30_000, 2, True, "gate", "top", 3),
     "fast": EffortPlan("fast", 3, True, 0.01, 6, 30_000, 0, False, "gate", "top"),
 }
 

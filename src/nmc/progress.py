@@ -132,6 +132,13 @@ class Stage:
             log.info("%s: %s (%d/%d)", self.desc, name, self.done + 1, self.total)
         self.done += 1
 
+    def grow(self, n: int = 1) -> None:
+        """``n`` more candidates than the stage announced."""
+        self.total += n
+        if self._bar is not None:
+            self._bar.total = self.total
+            self._bar.refresh()
+
     def close(self) -> None:
         if self._bar is not None:
             self._bar.update(1)

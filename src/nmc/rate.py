@@ -486,7 +486,7 @@ def _search_wavelet(remesher: Remesher, budget: int, cfg: CompressConfig,
             return
 
     pairs = _wavelet_pairs(remesher.mesh, budget, cap, plan)
-    remesher.prefetch(v for v, _ in pairs)  # one decimation run for every coarse size
+    remesher.prefetch(_ladder(pairs, remesher.mesh.n_vertices, plan))  # one decimation run
     total = len(pairs) + int(plan.midpoint)
     with stage(f"wavelet {_kb(budget)}", total, disable=not cfg.progress) as bar:
         for v, s in pairs:
@@ -496,12 +496,49 @@ def _search_wavelet(remesher: Remesher, budget: int, cfg: CompressConfig,
             if done:  # only the best remesh is needed again (its midpoint twin)
                 lead = params_of[_pick(done)[2]]
                 remesher.keep_only(lead.coarse_vertices, lead.subdivisions)
+        tried = list(pairs)
         wavelet = [f for f in table.found if f[2] in params_of]
+        for _ in range(plan.ascent if wavelet else 0):  # a larger base while the largest wins
+            best = params_of[_pick(wavelet)[2]]
+            v, s = best.coarse_vertices, best.subdivisions
+            up = _ascend(v, remesher.mesh.n_vertices)
+            if v < max(w for w, t in tried if t == s) or up is None:
+                break
+            bar.grow()
+            bar.step(f"V={up} s={s} loop (larger base)")
+            attempt(replace(best, coarse_vertices=up))
+            tried.append((up, s))
+            wavelet = [f for f in table.found if f[2] in params_of]
+            if params_of[_pick(wavelet)[2]].coarse_vertices != up:
+                break
         if wavelet and plan.midpoint:
             best = params_of[_pick(wavelet)[2]]
             bar.step(f"V={best.coarse_vertices} s={best.subdivisions} midpoint")
             attempt(replace(best, wavelet=WaveletConfig(scheme="midpoint")))
     return errors
+
+
+#: Growth of the base mesh per step of the search's ascent in ``V`` (:attr:`EffortPlan.ascent`).
+ASCENT_FACTOR = 1.2
+
+
+def _ascend(v: int, n_vertices: int) -> int | None:
+    """The next coarse size of the ascent from ``v`` (None past the candidates' bound)."""
+    up = int(round(v * ASCENT_FACTOR))
+    return up if up <= max(4, n_vertices // 4) else None
+
+
+def _ladder(pairs: list[tuple[int, int]], n_vertices: int, plan: EffortPlan) -> set[int]:
+    """Coarse sizes to decimate to: the pairs' and, from each depth's largest, the ascent's."""
+    out = {v for v, _ in pairs}
+    for s in {s for _, s in pairs}:
+        v = max(w for w, t in pairs if t == s)
+        for _ in range(plan.ascent):
+            v = _ascend(v, n_vertices)
+            if v is None:
+                break
+            out.add(v)
+    return out
 
 
 def _wavelet_pairs(m: Mesh, budget: int, cap: int | None, plan: EffortPlan
@@ -800,8 +837,8 @@ def compress_sizes(mesh: Mesh, cfg: CompressConfig, sizes: list[int]) -> list[En
     if cfg.codec == "wavelet" or (cfg.codec == "auto" and cfg.preset is None):
         # every budget's coarse sizes in one decimation run
         plan, cap = plan_for(cfg.effort), cfg.face_cap(remesher.mesh.n_faces)
-        remesher.prefetch(v for size in sizes
-                          for v, _ in _wavelet_pairs(remesher.mesh, int(size), cap, plan))
+        remesher.prefetch(v for size in sizes for v in _ladder(
+            _wavelet_pairs(remesher.mesh, int(size), cap, plan), remesher.mesh.n_vertices, plan))
     out = []
     for size in sizes:
         out.append(compress(mesh, replace(cfg, size=int(size)), remesher=remesher,
