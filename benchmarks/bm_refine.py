@@ -1,8 +1,9 @@
 """The wavelet coder's adaptive finest level (format 1.5, nmc.refine): same remesh, same bytes.
 
 Cells and scoring are those of :mod:`cells`; the cells are pinned (:data:`CELLS`: the remeshes
-the RD tables chose with the adaptive finest level, each one level deeper than the face cap
-allows uniformly). Variants (the step bisected to the budget for each):
+the RD tables chose with the adaptive finest level, before the search's ascent in V; most are
+one level deeper than the face cap allows uniformly). Variants (the step bisected to the budget
+for each; a variant that cannot code a cell within its face budget is a failed run):
 
 * ``adaptive to the cap (default)``: the finest level kept where it bends the surface, as many
   faces as the default cap (twice the input's) holds;
@@ -35,8 +36,12 @@ from cells import HERE, arguments, print_summary, run_cells  # noqa: E402
 OUT = HERE / "results" / "ablation" / "refine.json"
 MESHES = ("armadillo", "horse", "igea", "lucy", "nefertiti", "stanford_dragon")
 REFERENCE = "uniform s - 1"
-#: MESH:KB:V:S of every cell (see the module docstring); empty: the stored RD tables' choice.
-CELLS = ""
+#: MESH:KB:V:S of every cell (see the module docstring).
+CELLS = ("armadillo:8:1100:4,armadillo:16:2200:3,armadillo:32:4400:3,horse:8:1400:3,"
+         "horse:16:1600:3,horse:32:4400:3,igea:8:1100:4,igea:16:2200:4,igea:32:4400:3,"
+         "lucy:8:1400:3,lucy:16:2800:3,lucy:32:4400:3,nefertiti:8:1400:3,nefertiti:16:2800:3,"
+         "nefertiti:32:4400:3,stanford_dragon:8:1700:4,stanford_dragon:16:3400:4,"
+         "stanford_dragon:32:4400:4")
 VARIANTS = (("adaptive to the cap (default)", "cap"), ("adaptive to the input's faces", "input"),
             ("uniform (no cap)", "none"), ("non-zero coefficients only", "nonzero"),
             (REFERENCE, "shallower"))
@@ -90,7 +95,7 @@ def describe(enc, variant) -> dict:
     from nmc.bitstream.container import read_container
 
     rt = read_container(enc.data).header.extra.get("w.rt")
-    return {"subdivisions": enc.params["subdivisions"], "refine": rt,
+    return {"depth": enc.params["subdivisions"], "refine": rt,
             "step": enc.params["wavelet"]["step"]}
 
 

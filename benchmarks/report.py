@@ -712,6 +712,9 @@ BASE_CODING_FILE = "base_coding.json"
 #: predictive coding).
 BASE_CODING_REFERENCE = "Draco 10 bits"
 FULLRES_PREDICTOR_FILE = Path("fullres") / "predictor.json"
+REFINE_FILE = "refine.json"
+#: The variant of ``refine.json`` the others are compared with (what the cap allowed before).
+REFINE_REFERENCE = "uniform s - 1"
 
 
 def _cell_table(doc: ResultsFile, ref_name: str = QUANTIZER_REFERENCE) -> str:
@@ -789,7 +792,8 @@ def ablation_section(folder: Path) -> str:
     ``subdivision.json`` (``benchmarks/bm_subdivision.py``), ``weight_bits_armadillo.json``
     (``benchmarks/bm_weight_bits.py``), ``wavelet_context.json``
     (``benchmarks/bm_wavelet_context.py``), ``quantizer.json`` (``benchmarks/bm_quantizer.py``),
-    ``base_coding.json`` (``benchmarks/bm_base_coding.py``), ``../fullres/predictor.json`` and
+    ``base_coding.json`` (``benchmarks/bm_base_coding.py``), ``refine.json``
+    (``benchmarks/bm_refine.py``), ``../fullres/predictor.json`` and
     ``../fullres/rd.json`` (the predictor part and the lever rows of
     ``benchmarks/bm_fullres.py``), all through ``benchmarks/results_schema.py``; missing or
     unreadable files are left out, and with none
@@ -888,6 +892,20 @@ def ablation_section(folder: Path) -> str:
             f"last row: mean change against {BASE_CODING_REFERENCE}. Kept: predictive 9, "
             "share 0.2.",
             _cell_table(bc, BASE_CODING_REFERENCE))
+    rf = _read_results(folder / REFINE_FILE)
+    if rf and rf.runs:
+        parts += _block(
+            "The wavelet coder's adaptive finest level (`benchmarks/bm_refine.py`, "
+            f"`{_rel(folder / REFINE_FILE, REPO)}`, {rf.meta.get('samples', 0):,} samples per "
+            "direction): each cell is a remesh the RD table chose with the adaptive level, most "
+            "of them one level deeper than the face cap allows uniformly; the step bisected to "
+            "the budget for every variant. `uniform s - 1`: the same base mesh one level "
+            "shallower, uniform (what the search could code within the cap before); `non-zero "
+            "coefficients only`: the default file, its last level kept where a coefficient is "
+            "not zero instead of by the chord deviation. Empty: the level below does not fit "
+            "that face budget. Cells: d_pm ×1e4 / d_norm °; last row: mean change against "
+            f"{REFINE_REFERENCE}. Kept: adaptive to the cap.",
+            _cell_table(rf, REFINE_REFERENCE))
     fp = _read_results(folder.parent / FULLRES_PREDICTOR_FILE)
     if fp and fp.runs:
         parts += _block(

@@ -305,6 +305,23 @@ def test_ablation_section_renders_base_coding_and_fullres_predictor(tmp_path):
     assert "| b | 12 | 0.900 (1.050, 1.000) |" in text
 
 
+def test_ablation_section_renders_the_refine_cells_with_a_failed_variant(tmp_path):
+    (tmp_path / "ablation").mkdir()
+    doc = schema.ResultsFile("refine", meta={"samples": 1000})
+    for variant, pm, dn in (("adaptive to the cap (default)", 2.0, 5.0),
+                            ("uniform s - 1", 2.5, 5.0), ("adaptive to the input's faces", 0, 0)):
+        run = dict(bytes=15990, metrics={"d_pm_x1e4": pm, "d_norm_deg": dn}) if pm else dict(
+            error="ConfigError: more than max_faces")
+        doc.runs.append(schema.Run(
+            mesh="a", codec="nmc-wavelet", budget=16000, lever="adaptive finest level",
+            config={"coarse_vertices": 200, "subdivisions": 3}, variant=variant, **run))
+    doc.save(tmp_path / "ablation" / "refine.json")
+    text = report.ablation_section(tmp_path / "ablation")
+    # the reference first; 2.0 against 2.5: -20 %; the failed variant leaves its cell empty
+    assert "| a @ 16 KB (200, 3) | 2.500 / 5.00° | 2.000 / 5.00° |  |" in text
+    assert "| +0.0 % / +0.0 % / +0.0 % | -20.0 % / +0.0 % / -20.0 % |  /  /  |" in text
+
+
 def test_ablation_section_skipped_without_files(results, tmp_path):
     assert report.ablation_section(tmp_path / "nowhere") == ""
     (tmp_path / "ablation").mkdir()
