@@ -321,3 +321,36 @@ def test_free_cores_never_exceed_the_affinity():
 def test_unknown_effort_is_a_clear_error():
     with pytest.raises(ConfigError, match="effort must be one of fast, default, best"):
         CompressConfig(size=4000, effort="turbo")
+
+
+def test_the_search_climbs_in_v_while_the_largest_base_wins():
+    """Every candidate beyond the initial list is the ascent's: ASCENT_FACTOR times the largest
+    base tried at its depth before it; and a winner that is the largest of its depth in the
+    initial list was followed by such a try (the torus at 3000 B: 300 -> 360 at s = 3)."""
+    from conftest import torus
+
+    from nmc.rate import ASCENT_FACTOR, MAX_FACES_RATIO, _wavelet_pairs
+
+    v, f = torus(64, 40)
+    m = Mesh(v, f)
+    plan = plan_for("default")
+    climbed = 0
+    for budget in (1500, 3000, 6000):
+        enc = compress(m, _cfg(budget))
+        pairs = _wavelet_pairs(m, budget, int(MAX_FACES_RATIO * m.n_faces), plan)
+        rows = [r for r in enc.candidates if r.get("scheme") == "loop"]
+        tried = list(pairs)
+        for r in rows:
+            vs = (r["coarse_vertices"], r["subdivisions"])
+            if vs in pairs:
+                continue
+            top = max(w for w, t in tried if t == vs[1])
+            assert vs[0] == int(round(top * ASCENT_FACTOR)), (budget, vs, tried)
+            tried.append(vs)
+            climbed += 1
+        win = next((r for r in rows if r["chosen"]), None)
+        if win is not None and (win["coarse_vertices"], win["subdivisions"]) in pairs:
+            depth = [w for w, t in pairs if t == win["subdivisions"]]
+            if win["coarse_vertices"] == max(depth):
+                assert len(tried) > len(pairs), budget
+    assert climbed >= 1
