@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import json
 import struct
 import zlib
 
@@ -195,3 +196,23 @@ def test_a_face_budget_below_the_coarser_level_is_refused(refined_file):
     p = WaveletParams(120, 2, "predictive", 9, wavelet=WaveletConfig(step=2e-3), max_faces=100)
     with pytest.raises(ConfigError, match="max_faces 100"):
         encode_wavelet(Remesher(mesh), p)
+
+
+def test_info_shows_the_threshold(capsys):
+    from pathlib import Path
+
+    from nmc.cli import main
+
+    path = Path(__file__).parent / "golden" / "wavelet_refined_1_5.nmc"
+    assert main(["info", str(path), "--json"]) == 0
+    rt = json.loads(capsys.readouterr().out)["refine"]
+    assert rt == struct_threshold(path.read_bytes())
+    assert main(["info", str(path)]) == 0
+    assert f"w.rt {rt:.3g}" in capsys.readouterr().out
+
+
+def struct_threshold(data: bytes) -> float:
+    """The FLOAT entry 'w.rt' read straight from the header bytes (docs/format.md §2.2)."""
+    key = b"\x04w.rt\x01"  # blob of 4 bytes, then ValueType FLOAT
+    i = data.index(key) + len(key)
+    return struct.unpack_from("<d", data, i)[0]

@@ -360,6 +360,10 @@ def _info_lines(name: str, d: dict) -> list[str]:
     if "wavelet" in d:
         lines.append("  wavelet: " + ", ".join(f"{k} {v:g}" if isinstance(v, float) else
                                                f"{k} {v}" for k, v in d["wavelet"].items()))
+    if "refine" in d:
+        lines.append(f"  adaptive finest level: w.rt {d['refine']:.3g} (a last-level vertex is "
+                     f"kept farther than {d['refine'] ** 0.5:.3g} from its edge's midpoint, in "
+                     "the unit frame)")
     lines.append("  bytes: " + ", ".join(f"{k} {v}" for k, v in d["parts"].items())
                  + f" (sum {sum(d['parts'].values())})")
     return lines
