@@ -17,9 +17,10 @@ byte budget. Three efforts trade encoder time against that search (``--effort``)
 
 ``best`` and ``default`` then climb in ``V``: while the best candidate has the largest base
 mesh tried at its depth, a base mesh :data:`nmc.rate.ASCENT_FACTOR` times larger is tried, up to
-:attr:`EffortPlan.ascent` times (lucy at 8 KB: d_pm 5.27 on V = 2400 against 5.68 on 1400; the
-candidates' fractions were placed for Draco's 4 bytes per base vertex, the predictive base mesh
-takes about 2, and the adaptive finest level lets larger bases stay within the face cap).
+:attr:`EffortPlan.ascent` times (lucy at 8 KB, RD tables: d_pm 5.36 / 9.8° on V = 2419 against
+5.70 / 10.6° on 1400). The candidates' fractions were placed for Draco's 4 bytes per base
+vertex; the predictive base mesh takes about 2, and the adaptive finest level lets larger bases
+stay within the face cap.
 
 Rate model. For one remesh the displacement bytes follow a power law of the step,
 ``log(bytes - fixed) = a + b log(step)`` (``b`` near :data:`RATE_SLOPE`): from one sizing at a
