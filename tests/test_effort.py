@@ -323,34 +323,35 @@ def test_unknown_effort_is_a_clear_error():
         CompressConfig(size=4000, effort="turbo")
 
 
-def test_the_search_climbs_in_v_while_the_largest_base_wins():
-    """Every candidate beyond the initial list is the ascent's: ASCENT_FACTOR times the largest
-    base tried at its depth before it; and a winner that is the largest of its depth in the
-    initial list was followed by such a try (the torus at 3000 B: 300 -> 360 at s = 3)."""
+@pytest.mark.parametrize("budget, cap, depth, target, climbs, chosen", [
+    (3000, None, 2, 500, [494, 593], 494),        # the second step loses: the ascent stops
+    (1500, 0, 3, 10_000, [247, 296, 355], 355),   # every step wins: it stops after three
+])
+def test_the_search_climbs_in_v_while_the_largest_base_wins(monkeypatch, budget, cap, depth,
+                                                            target, climbs, chosen):
+    """With a search score that prefers depth ``depth`` and V near ``target`` (real files,
+    scored by that rule), the search tries 1.2 times the largest base of the winner's depth,
+    again while the new one wins, at most EffortPlan.ascent times."""
+    import math
+
     from conftest import torus
 
-    from nmc.rate import ASCENT_FACTOR, MAX_FACES_RATIO, _wavelet_pairs
+    import nmc.rate as rate
 
+    def score(self, enc):
+        v, s = enc.params["coarse_vertices"], enc.params["subdivisions"]
+        return (1.0 + abs(math.log(v / target)) + 10.0 * (s != depth), 1.0)
+
+    monkeypatch.setattr(rate._Scorer, "__call__", score)
+    monkeypatch.setattr(rate._Scorer, "full", score)
     v, f = torus(64, 40)
     m = Mesh(v, f)
-    plan = plan_for("default")
-    climbed = 0
-    for budget in (1500, 3000, 6000):
-        enc = compress(m, _cfg(budget))
-        pairs = _wavelet_pairs(m, budget, int(MAX_FACES_RATIO * m.n_faces), plan)
-        rows = [r for r in enc.candidates if r.get("scheme") == "loop"]
-        tried = list(pairs)
-        for r in rows:
-            vs = (r["coarse_vertices"], r["subdivisions"])
-            if vs in pairs:
-                continue
-            top = max(w for w, t in tried if t == vs[1])
-            assert vs[0] == int(round(top * ASCENT_FACTOR)), (budget, vs, tried)
-            tried.append(vs)
-            climbed += 1
-        win = next((r for r in rows if r["chosen"]), None)
-        if win is not None and (win["coarse_vertices"], win["subdivisions"]) in pairs:
-            depth = [w for w, t in pairs if t == win["subdivisions"]]
-            if win["coarse_vertices"] == max(depth):
-                assert len(tried) > len(pairs), budget
-    assert climbed >= 1
+    assert plan_for("default").ascent == 3
+    enc = compress(m, _cfg(budget, max_faces=cap))
+    pairs = rate._wavelet_pairs(m, budget, None if cap == 0 else 2 * m.n_faces,
+                                plan_for("default"))
+    extra = [r["coarse_vertices"] for r in enc.candidates if r.get("scheme") == "loop"
+             and (r["coarse_vertices"], r["subdivisions"]) not in pairs]
+    assert extra == climbs
+    assert max(w for w, t in pairs if t == depth) * 1.2 == pytest.approx(climbs[0], abs=1)
+    assert (enc.params["coarse_vertices"], enc.params["subdivisions"]) == (chosen, depth)

@@ -147,10 +147,10 @@ def test_every_numpy_twin_names_a_kernel():
     """A twin whose name matches no kernel would never be called."""
     import inspect
 
-    from nmc import kernels_numpy, meshcoder, subdivide, wavelet
+    from nmc import kernels_numpy, meshcoder, refine, subdivide, wavelet
     from nmc.coding import entropy, rangecoder
 
-    wrapped = {n for mod in (subdivide, wavelet, rangecoder, entropy, meshcoder)
+    wrapped = {n for mod in (subdivide, wavelet, rangecoder, entropy, meshcoder, refine)
                for n, obj in vars(mod).items() if hasattr(obj, "py_func")}
     twins = {n for n, obj in vars(kernels_numpy).items()
              if inspect.isfunction(obj) and obj.__module__ == kernels_numpy.__name__
@@ -189,3 +189,24 @@ def test_mesh_coder_twins_are_bit_identical(predictor, frame):
         assert np.array_equal(getattr(ta, k), getattr(tb, k)), k
     assert np.array_equal(qa, qb)
     assert np.array_equal(Pa, Pb) and np.array_equal(Da, Db) and np.array_equal(Pa, Da)
+
+
+@pytest.mark.parametrize("quantile", [0.0, 0.3, 0.9, 1.0])
+def test_refine_kernel_is_bit_identical(quantile):
+    """The adaptive finest level on numba and on its numpy twin: the same kept vertices and faces,
+    also with a threshold equal to a vertex's own deviation (kept only when strictly above)."""
+    from conftest import icosphere
+
+    from nmc.refine import chord_deviation, refine
+
+    v, f = icosphere(1)
+    sub = subdivide(v * (1 + 0.1 * np.sin(5 * v[:, :1])), f, 2, "loop")
+    pts = sub.vertices + 0.01 * np.cos(9 * sub.vertices)
+    lo, hi = sub.level_sizes[1], sub.level_sizes[2]
+    rt = float(np.quantile(chord_deviation(pts, sub.parents, lo, hi, len(v)), quantile))
+    a = refine(pts, sub.faces, sub.level_sizes, sub.parents, rt)
+    with kernels.backend("numpy"):
+        b = refine(pts, sub.faces, sub.level_sizes, sub.parents, rt)
+    assert a[0].tobytes() == b[0].tobytes()
+    np.testing.assert_array_equal(a[1], b[1])
+    assert len(a[0]) < hi or quantile == 0.0

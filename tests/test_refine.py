@@ -168,12 +168,35 @@ def _rewrite(data: bytes, extra: dict, minor: int | None = None, drop: str = "")
 
 
 def test_bad_thresholds_and_versions_are_corrupt(refined_file):
-    _, enc = refined_file
-    for bad in (-1.0, float("nan"), 3):
+    mesh, enc = refined_file
+    for bad in (-1.0, float("nan"), float("inf"), 3):
         with pytest.raises(CorruptFileError, match="w.rt"):
             decompress(_rewrite(enc.data, {"w.rt": bad}))
     with pytest.raises(CorruptFileError, match="1.5"):
         decompress(_rewrite(enc.data, {}, minor=4))
+    flat = encode_wavelet(Remesher(mesh), WaveletParams(120, 0, "predictive", 9,
+                                                        wavelet=WaveletConfig(step=2e-3)))
+    with pytest.raises(CorruptFileError, match="subdivision"):  # nothing to refine at s = 0
+        decompress(_rewrite(flat.data, {"w.rt": 1e-6}))
+
+
+def test_one_subdivision_on_an_open_grid_matches_the_spec():
+    """s = 1 and boundary edges (one face each): the decoder against the spec-written Refine."""
+    from nmc.example import grid_faces
+
+    n = 12
+    u, w = np.meshgrid(np.linspace(0, 1, n), np.linspace(0, 1, n), indexing="ij")
+    v = np.stack([u, w, 0.1 * np.sin(6 * u) * np.cos(5 * w)], -1).reshape(-1, 3)
+    sub = subdivide(v, grid_faces(n, n, closed=False), 1, "loop")
+    P = sub.vertices + 0.002 * np.sin(40 * sub.vertices)
+    lo = sub.level_sizes[0]
+    e = P[lo:] - 0.5 * (P[sub.parents[:, 0]] + P[sub.parents[:, 1]])
+    rt = float(np.median((e ** 2).sum(axis=1)))
+    pts, faces = refine(P, sub.faces, sub.level_sizes, sub.parents, rt)
+    want_pts, want_faces = _spec_refine(P, sub.faces, sub.level_sizes, sub.parents, rt)
+    np.testing.assert_array_equal(faces, want_faces)
+    assert pts.tobytes() == np.array(want_pts).tobytes()
+    assert len(sub.faces) // 4 < len(faces) < len(sub.faces)
 
 
 def test_levels_and_face_caps_of_a_refined_file(refined_file):

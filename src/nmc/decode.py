@@ -59,8 +59,9 @@ def decompress(data: bytes, level: int | None = None, *, max_faces: int | None =
         the coarser mesh of the same hierarchy (progressive level of detail): its vertices are the
         first vertices of the full mesh, at the same displaced positions.
     max_faces : int, optional
-        Instead of ``level``: the finest level of at most this many faces (level ``L`` has
-        ``4**L`` times the base mesh's faces); ConfigError when even level 0 has more.
+        Instead of ``level``: the finest level of at most this many faces (a uniform level
+        ``L`` has ``4**L`` times the base mesh's faces; a file's adaptive finest level, format
+        1.5, is decoded and kept when it fits); ConfigError when even level 0 has more.
     partial : bool
         Accept a truncated file (a prefix of a progressive wavelet file, docs/format.md §3.5):
         it decodes to the finest level whose coefficients are wholly present (at most

@@ -1,9 +1,9 @@
 """numpy twins of the decoder's numba kernels (see :mod:`nmc.kernels`), bit-identical to them.
 
 Each function has the name, arguments and results of the kernel it replaces (in
-:mod:`nmc.subdivide`, :mod:`nmc.wavelet` and :mod:`nmc.coding.rangecoder`); the rules are
-docs/format.md §4.4–§4.5 (frequencies, rANS), §5 (subdivision) and §6 (normals, frames,
-lifting). Float results are bit-identical because every sum is taken in the kernel's order:
+:mod:`nmc.subdivide`, :mod:`nmc.wavelet`, :mod:`nmc.refine` and :mod:`nmc.coding.rangecoder`);
+the rules are docs/format.md §4.4–§4.5 (frequencies, rANS), §5 (subdivision) and §6 (normals,
+frames, lifting, the adaptive finest level). Float results are bit-identical because every sum is taken in the kernel's order:
 
 * sequential accumulations ``acc[j] += w_i`` over ``i`` are :func:`numpy.bincount` with
   weights, which adds in input order starting from 0.0 — with the initial values of ``acc``
@@ -521,3 +521,16 @@ def _code(order, kind, ra, rb, ro, target, q, encode, h, ht, predictor, frame, f
     if encode:
         q[:] = np.array(ql, dtype=np.int64).reshape(q.shape)
     return np.array(P, dtype=np.float64).reshape(nv, 3)
+
+
+# --- adaptive finest level (nmc.refine) -----------------------------------------------------------
+
+
+def _refine_kernel(p, faces, parents, lo, hi, v0, threshold, table, count):
+    """:func:`nmc.refine._refine_kernel`: the keep test and the face table, vectorized."""
+    from nmc.refine import chord_deviation, refined_faces
+
+    keep = np.ones(hi, dtype=bool)
+    keep[lo:] = chord_deviation(p, parents, lo, hi, v0) > threshold
+    index = np.cumsum(keep, dtype=np.int64) - 1
+    return keep, index[refined_faces(faces, keep)]

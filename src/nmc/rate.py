@@ -440,13 +440,15 @@ def _search_wavelet(remesher: Remesher, budget: int, cfg: CompressConfig,
                     plan: EffortPlan | None = None) -> list[GeometryError]:
     """Add every wavelet candidate to ``table``; return the errors of those that failed.
 
-    Each (V, s) of :func:`_wavelet_candidates` on the Loop subdivision, then the best of those
-    once more on the midpoint subdivision: Loop wins on smooth and organic shapes, the midpoint
-    rule on meshes of flat faces and sharp edges (fandisk at 8 KB: d_pm 2.45 against 11.59,
-    ``benchmarks/bm_subdivision.py``). A candidate whose base-mesh vertices collide on the Draco
-    grid is tried again with :data:`RETRY_BASE_BITS`. With a face cap ``cap``, a candidate
-    whose decimated base mesh subdivided ``s`` times has more faces is not coded (a row with
-    its ``decoded_faces`` and the reason).
+    Each (V, s) of :func:`_wavelet_candidates` on the Loop subdivision; then, while the best has
+    the largest base mesh tried at its depth, one :data:`ASCENT_FACTOR` times larger (at most
+    ``plan.ascent`` times); then the best once more on the midpoint subdivision: Loop wins on
+    smooth and organic shapes, the midpoint rule on meshes of flat faces and sharp edges (fandisk
+    at 8 KB: d_pm 2.45 against 11.59, ``benchmarks/bm_subdivision.py``). A candidate whose
+    base-mesh vertices collide on the Draco grid is tried again with :data:`RETRY_BASE_BITS`.
+    With a face cap ``cap``, a candidate whose decimated base mesh subdivided ``s - 1`` times
+    has more faces is not coded (a row with that count as ``decoded_faces`` and the reason);
+    one whose level ``s`` exceeds the cap gets an adaptive finest level (:mod:`nmc.refine`).
 
     ``plan`` (:func:`nmc.effort.plan_for`; None: ``best``) keeps the ``top_k`` candidates the RD
     model ranks first, and makes the midpoint retry optional.
@@ -506,11 +508,11 @@ def _search_wavelet(remesher: Remesher, budget: int, cfg: CompressConfig,
                 break
             bar.grow()
             bar.step(f"V={up} s={s} loop (larger base)")
-            attempt(replace(best, coarse_vertices=up))
+            attempt(replace(best, coarse_vertices=up))  # if it loses, the next turn stops
             tried.append((up, s))
             wavelet = [f for f in table.found if f[2] in params_of]
-            if params_of[_pick(wavelet)[2]].coarse_vertices != up:
-                break
+            lead = params_of[_pick(wavelet)[2]]
+            remesher.keep_only(lead.coarse_vertices, lead.subdivisions)
         if wavelet and plan.midpoint:
             best = params_of[_pick(wavelet)[2]]
             bar.step(f"V={best.coarse_vertices} s={best.subdivisions} midpoint")

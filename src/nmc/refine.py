@@ -24,6 +24,7 @@ from __future__ import annotations
 import numpy as np
 
 from nmc.errors import ConfigError
+from nmc.kernels import numba_kernel
 
 __all__ = ["SPLITS", "chord_deviation", "refine", "refined_faces", "threshold_for"]
 
@@ -130,12 +131,13 @@ def refine(points: np.ndarray, faces: np.ndarray, level_sizes: tuple[int, ...],
     s = len(level_sizes) - 1
     if s < 1:
         raise ConfigError("the adaptive finest level needs at least one subdivision")
-    lo, hi = level_sizes[s - 1], level_sizes[s]
-    keep = np.ones(hi, dtype=bool)
-    keep[lo:] = chord_deviation(points, parents, lo, hi, level_sizes[0]) > threshold
-    out = refined_faces(faces, keep)
-    index = np.cumsum(keep, dtype=np.int64) - 1
-    return points[keep], index[out]
+    if len(faces) % 4:
+        raise ConfigError(f"refine needs the 4 children of every face, got {len(faces)}")
+    points = np.ascontiguousarray(points, dtype=np.float64)
+    keep, out = _refine_kernel(points, np.ascontiguousarray(faces, dtype=np.int64),
+                               np.ascontiguousarray(parents, dtype=np.int64), level_sizes[s - 1],
+                               level_sizes[s], level_sizes[0], float(threshold), _TABLE, _COUNT)
+    return points[keep], out
 
 
 def threshold_for(points: np.ndarray, faces: np.ndarray, level_sizes: tuple[int, ...],
@@ -159,3 +161,45 @@ def threshold_for(points: np.ndarray, faces: np.ndarray, level_sizes: tuple[int,
     total = len(c) + np.cumsum(uses[order])
     k = int(np.searchsorted(total, max_faces, side="right"))  # the first k fit
     return float(dev[order[k]]) if k < len(order) else 0.0
+
+
+@numba_kernel
+def _refine_kernel(p, faces, parents, lo, hi, v0, threshold, table, count):  # pragma: no cover
+    """(keep (hi,) bool, faces (F', 3) int64 renumbered to the kept vertices): §6.6 in one pass
+    (numpy twin: :func:`nmc.kernels_numpy._refine_kernel`)."""
+    keep = np.ones(hi, dtype=np.bool_)
+    for i in range(lo, hi):
+        a = parents[i - v0, 0]
+        b = parents[i - v0, 1]
+        ex = p[i, 0] - 0.5 * (p[a, 0] + p[b, 0])
+        ey = p[i, 1] - 0.5 * (p[a, 1] + p[b, 1])
+        ez = p[i, 2] - 0.5 * (p[a, 2] + p[b, 2])
+        keep[i] = ex * ex + ey * ey + ez * ez > threshold
+    index = np.empty(hi, dtype=np.int64)
+    n = 0
+    for i in range(hi):
+        index[i] = n if keep[i] else -1
+        n += keep[i]
+    nf = faces.shape[0] // 4
+    mask = np.empty(nf, dtype=np.int64)
+    total = 0
+    for f in range(nf):
+        m = keep[faces[4 * f, 1]] + 2 * keep[faces[4 * f + 1, 2]] + 4 * keep[faces[4 * f, 2]]
+        mask[f] = m
+        total += count[m]
+    out = np.empty((total, 3), dtype=np.int64)
+    corner = np.empty(6, dtype=np.int64)
+    w = 0
+    for f in range(nf):
+        corner[0] = faces[4 * f, 0]
+        corner[1] = faces[4 * f + 1, 1]
+        corner[2] = faces[4 * f + 2, 2]
+        corner[3] = faces[4 * f, 1]
+        corner[4] = faces[4 * f + 1, 2]
+        corner[5] = faces[4 * f, 2]
+        m = mask[f]
+        for t in range(count[m]):
+            for k in range(3):
+                out[w, k] = index[corner[table[m, t, k]]]
+            w += 1
+    return keep, out

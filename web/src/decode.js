@@ -414,7 +414,7 @@ function result(c, r, complete) {
     complete,
     codec: CODEC_NAMES[h.codec],
     version: c.version.slice(),
-    levelSizes: r.levelSizes,
+    levelSizes: r.levelSizes, // uniform levels; an adaptive finest level (w.rt) keeps fewer than levelSizes[s]
   };
 }
 

@@ -27,7 +27,7 @@ from nmc.bitstream.container import Container, Header
 from nmc.bitstream.ids import CodecKind, SectionId, WaveletFrameId, WaveletSchemeId
 from nmc.codecs import surface
 from nmc.codecs.base import Encoded, ExtraKey
-from nmc.errors import ConfigError, CorruptFileError, TruncatedFileError
+from nmc.errors import ConfigError, CorruptFileError, GeometryError, TruncatedFileError
 from nmc.subdivide import Subdivision
 from nmc.wavelet import WaveletConfig
 
@@ -45,7 +45,8 @@ class WaveletParams(surface.RemeshParams):
     max_faces: int | None = None
     """Faces the decoded mesh may have. Where the uniform level ``s`` has more (and level
     ``s - 1`` fits), the file gets an adaptive finest level (:mod:`nmc.refine`, format 1.5) with
-    the most faces within it; None: always uniform."""
+    the most faces within it; None: always uniform. The encoder checks the count on its decode
+    (closed seams can add faces); with ``decode=False`` it is not checked."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -122,27 +123,30 @@ class WaveletCodec(surface.SurfaceCodec):
             "targets": params.targets,
             "decimate_seconds": rm.decimate_seconds,
         }
-        sub, target = rm.subdivision, params.max_faces
-        if target is not None and len(sub.faces) > target and not refines(sub, target):
+        sub, cap = rm.subdivision, params.max_faces
+        if cap is not None and len(sub.faces) > cap and not refines(sub, cap):
+            coarser = (f", and even its level {sub.levels - 1} to {len(sub.faces) // 4}"
+                       if sub.levels else "")
             raise ConfigError(
-                f"this remesh decodes to {len(sub.faces)} faces, and even its level "
-                f"{sub.levels - 1} to {len(sub.faces) // 4}: more than max_faces {target}; "
-                "give fewer subdivisions, a smaller base mesh or a larger max_faces")
+                f"this remesh decodes to {len(sub.faces)} faces{coarser}: more than max_faces "
+                f"{cap}; give fewer subdivisions, a smaller base mesh or a larger max_faces")
+        refine, target = None, cap
         for _ in range(REFINE_TRIES):
-            refine = None
-            if refines(sub, target):
+            if refines(sub, cap):
                 from nmc.refine import threshold_for
 
                 refine = threshold_for(sub.vertices + decoded, sub.faces, sub.level_sizes,
-                                       sub.parents, target)
+                                       sub.parents, max(target, len(sub.faces) // 4))
             header = Header(**surface.base_header(rm, remesher, self.kind),
                             extra=WaveletFields.of(w, int(remesher.split), refine).to_extra())
             enc = self.finish(header, sections, {**desc, "refine": refine}, t0, decode)
-            over = enc.mesh.n_faces - params.max_faces if refine is not None and decode else 0
+            over = enc.mesh.n_faces - cap if refine is not None and decode else 0
             if over <= 0:
-                break
+                return enc
             target -= over  # closed seams add faces after the refinement: aim lower
-        return enc
+        raise GeometryError(f"with its seams closed this file decodes to {enc.mesh.n_faces} "
+                            f"faces, more than max_faces {cap}, at every refinement threshold "
+                            "tried; give a larger max_faces or another configuration")
 
     def sizer(self, remesher: Any, params: WaveletParams) -> StepSizer:
         """A :class:`StepSizer` of ``params``' remesh: file bytes at any step, transform once."""
