@@ -3,7 +3,8 @@
 Each function has the name, arguments and results of the kernel it replaces (in
 :mod:`nmc.subdivide`, :mod:`nmc.wavelet`, :mod:`nmc.refine` and :mod:`nmc.coding.rangecoder`);
 the rules are docs/format.md §4.4–§4.5 (frequencies, rANS), §5 (subdivision) and §6 (normals,
-frames, lifting, the adaptive finest level). Float results are bit-identical because every sum is taken in the kernel's order:
+frames, lifting, the adaptive finest level). Float results are bit-identical because every
+sum is taken in the kernel's order:
 
 * sequential accumulations ``acc[j] += w_i`` over ``i`` are :func:`numpy.bincount` with
   weights, which adds in input order starting from 0.0 — with the initial values of ``acc``
