@@ -26,6 +26,30 @@ def shared():
     return shared_path
 
 
+def rewrite(data: bytes, extra: dict | None = None, minor: int | None = None,
+            drop: tuple[str, ...] = (), sections: dict | None = None) -> bytes:
+    """``data`` rewritten: header entries ``extra`` set and those named in ``drop`` removed,
+    section payloads replaced by ``sections`` ({SectionId: bytes}), and format minor ``minor``
+    written into the preamble (its header CRC recomputed)."""
+    import struct
+    import zlib
+
+    from nmc.bitstream.container import read_container, write_container
+
+    c = read_container(data)
+    h = c.header
+    kv = {k: v for k, v in {**h.extra, **(extra or {})}.items() if k not in drop}
+    h = type(h)(**{**{k: getattr(h, k) for k in h.__dataclass_fields__}, "extra": kv})
+    new = sections or {}
+    out = bytearray(write_container(h, [(x.id, new.get(x.id, x.payload)) for x in c.sections]))
+    if minor is not None:
+        out[5] = minor
+        hsize = struct.unpack_from("<I", out, 8)[0]
+        struct.pack_into("<I", out, 14,
+                         zlib.crc32(bytes(out[18:18 + hsize]), zlib.crc32(bytes(out[:14]))))
+    return bytes(out)
+
+
 def torus(nu: int = 24, nv: int = 16, twist: int = 3) -> tuple[np.ndarray, np.ndarray]:
     """A closed rippled torus: (nu * nv, 3) float64 vertices, (2 nu nv, 3) int64 faces.
 

@@ -8,15 +8,13 @@ GEOMETRY section written from docs/format.md §12 in plain Python (bit-identical
 from __future__ import annotations
 
 import math
-import struct
-import zlib
 
 import numpy as np
 import pytest
-from conftest import torus
+from conftest import rewrite, torus
 from scipy.spatial import cKDTree
 
-from nmc.bitstream.container import read_container, read_header, write_container
+from nmc.bitstream.container import read_container, read_header
 from nmc.bitstream.ids import CodecKind, SectionId
 from nmc.codecs.fullres import FullresCoder, FullresParams, fullres_candidates
 from nmc.decode import decompress
@@ -371,20 +369,8 @@ def test_golden_file_decodes_with_the_spec_decoder():
 
 
 def _rewrite(data: bytes, extra=None, geometry=None, minor=None) -> bytes:
-    c = read_container(data)
-    hdr = c.header
-    if extra is not None:
-        hdr = type(hdr)(**{**{k: getattr(hdr, k) for k in hdr.__dataclass_fields__},
-                           "extra": {**hdr.extra, **extra}})
-    secs = [(s.id, geometry if (geometry is not None and s.id == SectionId.GEOMETRY)
-             else s.payload) for s in c.sections]
-    out = bytearray(write_container(hdr, secs))
-    if minor is not None:
-        out[5] = minor
-        hsize = struct.unpack_from("<I", out, 8)[0]
-        struct.pack_into("<I", out, 14,
-                         zlib.crc32(bytes(out[18:18 + hsize]), zlib.crc32(bytes(out[:14]))))
-    return bytes(out)
+    return rewrite(data, extra, minor,
+                   sections=None if geometry is None else {SectionId.GEOMETRY: geometry})
 
 
 def test_bad_header_entries_and_version_are_corrupt():

@@ -5,13 +5,12 @@ from __future__ import annotations
 import itertools
 import json
 import struct
-import zlib
 
 import numpy as np
 import pytest
-from conftest import icosphere, torus
+from conftest import icosphere, rewrite, torus
 
-from nmc.bitstream.container import read_container, read_header, write_container
+from nmc.bitstream.container import read_container, read_header
 from nmc.bitstream.ids import SectionId
 from nmc.codecs.surface import decode_base
 from nmc.codecs.wavelet import WaveletParams, encode_wavelet
@@ -153,31 +152,17 @@ def test_threshold_fills_the_face_budget():
         is None
 
 
-def _rewrite(data: bytes, extra: dict, minor: int | None = None, drop: str = "") -> bytes:
-    c = read_container(data)
-    h = c.header
-    kv = {k: x for k, x in {**h.extra, **extra}.items() if k != drop}
-    h = type(h)(**{**{k: getattr(h, k) for k in h.__dataclass_fields__}, "extra": kv})
-    out = bytearray(write_container(h, [(s.id, s.payload) for s in c.sections]))
-    if minor is not None:
-        out[5] = minor
-        hsize = struct.unpack_from("<I", out, 8)[0]
-        struct.pack_into("<I", out, 14,
-                         zlib.crc32(bytes(out[18:18 + hsize]), zlib.crc32(bytes(out[:14]))))
-    return bytes(out)
-
-
 def test_bad_thresholds_and_versions_are_corrupt(refined_file):
     mesh, enc = refined_file
     for bad in (-1.0, float("nan"), float("inf"), 3):
         with pytest.raises(CorruptFileError, match="w.rt"):
-            decompress(_rewrite(enc.data, {"w.rt": bad}))
+            decompress(rewrite(enc.data, {"w.rt": bad}))
     with pytest.raises(CorruptFileError, match="1.5"):
-        decompress(_rewrite(enc.data, {}, minor=4))
+        decompress(rewrite(enc.data, minor=4))
     flat = encode_wavelet(Remesher(mesh), WaveletParams(120, 0, "predictive", 9,
                                                         wavelet=WaveletConfig(step=2e-3)))
     with pytest.raises(CorruptFileError, match="subdivision"):  # nothing to refine at s = 0
-        decompress(_rewrite(flat.data, {"w.rt": 1e-6}))
+        decompress(rewrite(flat.data, {"w.rt": 1e-6}))
 
 
 def test_one_subdivision_on_an_open_grid_matches_the_spec():
@@ -204,7 +189,7 @@ def test_levels_and_face_caps_of_a_refined_file(refined_file):
     s = read_header(enc.data).header.subdivisions
     full = decompress(enc.data)
     coarse = decompress(enc.data, level=s - 1)  # uniform: the level-(s-1) faces
-    uniform = decompress(_rewrite(enc.data, {}, drop="w.rt"), level=s)
+    uniform = decompress(rewrite(enc.data, drop=("w.rt",)), level=s)
     assert uniform.n_faces == 4 * coarse.n_faces
     assert coarse.n_faces < full.n_faces < uniform.n_faces
     assert decompress(enc.data, max_faces=full.n_faces).n_faces == full.n_faces

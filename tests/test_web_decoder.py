@@ -190,8 +190,10 @@ def test_js_raises_nmc_errors_on_bad_files(files, tmp_path):
     jobs.append({"path": _write(tmp_path, "text", b"solid cube\nfacet normal 0 0 1\n")})
     cases.append("not an nmc file")
     refined = files["loop-refined"]
-    for what, bad in (("w.rt < 0", _with_extra(refined, {"w.rt": -1.0})),
-                      ("w.rt in a 1.4 file", _with_extra(refined, {}, minor=4))):
+    from conftest import rewrite
+
+    for what, bad in (("w.rt < 0", rewrite(refined, {"w.rt": -1.0})),
+                      ("w.rt in a 1.4 file", rewrite(refined, minor=4))):
         jobs.append({"path": _write(tmp_path, what.replace(" ", "_"), bad)})
         cases.append(what)
     got = js_decode_batch(jobs, tmp_path / "js")
@@ -209,26 +211,6 @@ def test_js_raises_nmc_errors_on_bad_files(files, tmp_path):
     for j in jobs[:7]:
         with pytest.raises(NMCError):
             decompress(Path(j["path"]).read_bytes())
-
-
-def _with_extra(data: bytes, extra: dict, minor: int | None = None) -> bytes:
-    """``data`` with header entries ``extra`` set and, given, format minor ``minor``."""
-    import struct
-    import zlib
-
-    from nmc.bitstream.container import read_container, write_container
-
-    c = read_container(data)
-    h = c.header
-    h = type(h)(**{**{k: getattr(h, k) for k in h.__dataclass_fields__},
-                   "extra": {**h.extra, **extra}})
-    out = bytearray(write_container(h, [(x.id, x.payload) for x in c.sections]))
-    if minor is not None:
-        out[5] = minor
-        hsize = struct.unpack_from("<I", out, 8)[0]
-        struct.pack_into("<I", out, 14,
-                         zlib.crc32(bytes(out[18:18 + hsize]), zlib.crc32(bytes(out[:14]))))
-    return bytes(out)
 
 
 HAVE_NEURAL = (WEB / "src" / "neural.js").exists()
