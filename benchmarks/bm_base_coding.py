@@ -27,10 +27,9 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from cells import HERE, arguments, print_summary, run_cells  # noqa: E402
+from cells import HERE, RD_MESHES, arguments, print_summary, run_cells  # noqa: E402
 
 OUT = HERE / "results" / "ablation" / "base_coding.json"
-MESHES = ("armadillo", "horse", "igea", "lucy", "nefertiti", "stanford_dragon")
 REFERENCE = "Draco 10 bits"
 #: MESH:KB:V:S of every cell: the (V, s) the RD tables of the predictive encoder chose there.
 CELLS = ("armadillo:8:1100:3,armadillo:16:3400:2,armadillo:32:5600:2,horse:8:1400:3,"
@@ -79,7 +78,7 @@ def describe(enc, variant) -> dict:
 
 
 def main() -> int:
-    args = arguments(__doc__, MESHES, OUT, CELLS)
+    args = arguments(__doc__, RD_MESHES, OUT, CELLS)
     res = run_cells(args, "bm_base_coding.py", "base_coding", "base coding", VARIANTS, encode,
                     describe)
     print_summary(res, [label for label, _ in VARIANTS], REFERENCE)

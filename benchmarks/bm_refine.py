@@ -31,10 +31,9 @@ from dataclasses import replace
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from cells import HERE, arguments, print_summary, run_cells  # noqa: E402
+from cells import HERE, RD_MESHES, arguments, print_summary, run_cells  # noqa: E402
 
 OUT = HERE / "results" / "ablation" / "refine.json"
-MESHES = ("armadillo", "horse", "igea", "lucy", "nefertiti", "stanford_dragon")
 REFERENCE = "uniform s - 1"
 #: MESH:KB:V:S of every cell (see the module docstring).
 CELLS = ("armadillo:8:1100:4,armadillo:16:2200:3,armadillo:32:4400:3,horse:8:1400:3,"
@@ -100,7 +99,7 @@ def describe(enc, variant) -> dict:
 
 
 def main() -> None:
-    args = arguments(__doc__, MESHES, OUT, CELLS)
+    args = arguments(__doc__, RD_MESHES, OUT, CELLS)
     res = run_cells(args, "bm_refine.py", "refine", "adaptive finest level", VARIANTS, encode,
                     describe)
     print_summary(res, [v[0] for v in VARIANTS], REFERENCE)

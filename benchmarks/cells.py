@@ -29,6 +29,8 @@ from results_schema import ResultsFile, Run  # noqa: E402
 
 SHARED = HERE.parent.parent / "shared" / "meshes"
 SAMPLES = 1_000_000
+#: The six meshes of the RD tables (``benchmarks/rd.py``).
+RD_MESHES = ("armadillo", "horse", "igea", "lucy", "nefertiti", "stanford_dragon")
 
 
 def rd_cell(mesh: str, budget: int) -> tuple[int, int] | None:

@@ -717,6 +717,31 @@ REFINE_FILE = "refine.json"
 REFINE_REFERENCE = "uniform s - 1"
 
 
+#: The cell ablations (``benchmarks/cells.py``) of the "Ablations" section: results file, title,
+#: script, what the table shows, and the variant the others are compared with.
+_CELL_ABLATIONS = (
+    (QUANTIZER_FILE, "The wavelet coder's quantizer", "bm_quantizer.py",
+     "each cell is the (V, s) the RD table of the dead-zone encoder chose there, the step "
+     "bisected to the budget for every variant. Cells: d_pm ×1e4 / d_norm °; last row: mean "
+     "change against the dead zone 1/3 (the quantizer before RDO). Kept: RDO with weight 0.1.",
+     QUANTIZER_REFERENCE),
+    (BASE_CODING_FILE, "The wavelet coder's base mesh", "bm_base_coding.py",
+     "each cell is the (V, s) of the RD table, the base mesh coded by each variant and the step "
+     "bisected to the budget. Predictive: Draco connectivity and positions predicted by the "
+     "mean of the parallelograms, step 2^-b along the normal and a share of the mean edge along "
+     "the surface. Cells: d_pm ×1e4 / d_norm °; last row: mean change against "
+     f"{BASE_CODING_REFERENCE}. Kept: predictive 9, share 0.2.", BASE_CODING_REFERENCE),
+    (REFINE_FILE, "The wavelet coder's adaptive finest level", "bm_refine.py",
+     "each cell is a remesh the RD table chose with the adaptive level, most of them one level "
+     "deeper than the face cap allows uniformly; the step bisected to the budget for every "
+     "variant. `uniform s - 1`: the same base mesh one level shallower, uniform (what the search "
+     "could code within the cap before); `non-zero coefficients only`: the default file, its "
+     "last level kept where a coefficient is not zero instead of by the chord deviation. Empty: "
+     "the level below does not fit that face budget. Cells: d_pm ×1e4 / d_norm °; last row: "
+     f"mean change against {REFINE_REFERENCE}. Kept: adaptive to the cap.", REFINE_REFERENCE),
+)
+
+
 def _cell_table(doc: ResultsFile, ref_name: str = QUANTIZER_REFERENCE) -> str:
     """Runs of a cell ablation (``benchmarks/cells.py``: ``bm_quantizer.py``,
     ``bm_base_coding.py``): d_pm / d_norm of each variant per cell, and the mean change of
@@ -870,42 +895,13 @@ def ablation_section(folder: Path) -> str:
             "parent context (the magnitudes of the two vertices whose edge the vertex splits). "
             "Not built: the gain is too small to pay for a new format version.",
             _context_table(ctx))
-    qz = _read_results(folder / QUANTIZER_FILE)
-    if qz and qz.runs:
-        parts += _block(
-            "The wavelet coder's quantizer (`benchmarks/bm_quantizer.py`, "
-            f"`{_rel(folder / QUANTIZER_FILE, REPO)}`, {qz.meta.get('samples', 0):,} samples per "
-            "direction): each cell is the (V, s) the RD table of the dead-zone encoder chose "
-            "there, the step bisected to the budget for every variant. Cells: d_pm ×1e4 / "
-            "d_norm °; last row: mean change against the dead zone 1/3 (the quantizer before "
-            "RDO). Kept: RDO with weight 0.1.",
-            _cell_table(qz))
-    bc = _read_results(folder / BASE_CODING_FILE)
-    if bc and bc.runs:
-        parts += _block(
-            "The wavelet coder's base mesh (`benchmarks/bm_base_coding.py`, "
-            f"`{_rel(folder / BASE_CODING_FILE, REPO)}`, {bc.meta.get('samples', 0):,} samples "
-            "per direction): each cell is the (V, s) of the RD table, the base mesh coded by "
-            "each variant and the step bisected to the budget. Predictive: Draco connectivity "
-            "and positions predicted by the mean of the parallelograms, step 2^-b along the "
-            "normal and a share of the mean edge along the surface. Cells: d_pm ×1e4 / d_norm °; "
-            f"last row: mean change against {BASE_CODING_REFERENCE}. Kept: predictive 9, "
-            "share 0.2.",
-            _cell_table(bc, BASE_CODING_REFERENCE))
-    rf = _read_results(folder / REFINE_FILE)
-    if rf and rf.runs:
-        parts += _block(
-            "The wavelet coder's adaptive finest level (`benchmarks/bm_refine.py`, "
-            f"`{_rel(folder / REFINE_FILE, REPO)}`, {rf.meta.get('samples', 0):,} samples per "
-            "direction): each cell is a remesh the RD table chose with the adaptive level, most "
-            "of them one level deeper than the face cap allows uniformly; the step bisected to "
-            "the budget for every variant. `uniform s - 1`: the same base mesh one level "
-            "shallower, uniform (what the search could code within the cap before); `non-zero "
-            "coefficients only`: the default file, its last level kept where a coefficient is "
-            "not zero instead of by the chord deviation. Empty: the level below does not fit "
-            "that face budget. Cells: d_pm ×1e4 / d_norm °; last row: mean change against "
-            f"{REFINE_REFERENCE}. Kept: adaptive to the cap.",
-            _cell_table(rf, REFINE_REFERENCE))
+    for name, title, script, body, ref in _CELL_ABLATIONS:
+        doc = _read_results(folder / name)
+        if doc and doc.runs:
+            parts += _block(
+                f"{title} (`benchmarks/{script}`, `{_rel(folder / name, REPO)}`, "
+                f"{doc.meta.get('samples', 0):,} samples per direction): {body}",
+                _cell_table(doc, ref))
     fp = _read_results(folder.parent / FULLRES_PREDICTOR_FILE)
     if fp and fp.runs:
         parts += _block(

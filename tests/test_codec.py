@@ -395,7 +395,8 @@ def test_failed_candidates_have_rows_and_auto_goes_on(mesh, monkeypatch):
     seen = []  # the first remesh the search codes collides
 
     def flaky(remesher, params, budget):
-        seen.append(seen[0] if seen else (params.coarse_vertices, params.subdivisions))
+        if not seen:
+            seen.append((params.coarse_vertices, params.subdivisions))
         if (params.coarse_vertices, params.subdivisions) == seen[0] and params.base_bits < 14:
             raise BaseMeshBitsError("3 base-mesh vertices collide on the Draco grid")
         if params.wavelet.scheme == "midpoint":

@@ -124,23 +124,28 @@ class WaveletCodec(surface.SurfaceCodec):
             "decimate_seconds": rm.decimate_seconds,
         }
         sub, cap = rm.subdivision, params.max_faces
-        if cap is not None and len(sub.faces) > cap and not refines(sub, cap):
-            coarser = (f", and even its level {sub.levels - 1} to {len(sub.faces) // 4}"
-                       if sub.levels else "")
-            raise ConfigError(
-                f"this remesh decodes to {len(sub.faces)} faces{coarser}: more than max_faces "
-                f"{cap}; give fewer subdivisions, a smaller base mesh or a larger max_faces")
-        refine, target = None, cap
-        for _ in range(REFINE_TRIES):
-            if refines(sub, cap):
-                from nmc.refine import threshold_for
 
-                refine = threshold_for(sub.vertices + decoded, sub.faces, sub.level_sizes,
-                                       sub.parents, max(target, len(sub.faces) // 4))
+        def write(refine: float | None) -> Encoded:
             header = Header(**surface.base_header(rm, remesher, self.kind),
                             extra=WaveletFields.of(w, int(remesher.split), refine).to_extra())
-            enc = self.finish(header, sections, {**desc, "refine": refine}, t0, decode)
-            over = enc.mesh.n_faces - cap if refine is not None and decode else 0
+            return self.finish(header, sections, {**desc, "refine": refine}, t0, decode)
+
+        if not refines(sub, cap):
+            if cap is not None and len(sub.faces) > cap:
+                coarser = (f", and even its level {sub.levels - 1} to {len(sub.faces) // 4}"
+                           if sub.levels else "")
+                raise ConfigError(
+                    f"this remesh decodes to {len(sub.faces)} faces{coarser}: more than "
+                    f"max_faces {cap}; give fewer subdivisions, a smaller base mesh or a larger "
+                    "max_faces")
+            return write(None)
+        from nmc.refine import threshold_for
+
+        target = cap
+        for _ in range(REFINE_TRIES):
+            enc = write(threshold_for(sub.vertices + decoded, sub.faces, sub.level_sizes,
+                                      sub.parents, max(target, len(sub.faces) // 4)))
+            over = enc.mesh.n_faces - cap if decode else 0
             if over <= 0:
                 return enc
             target -= over  # closed seams add faces after the refinement: aim lower
@@ -281,7 +286,8 @@ class StepSizer:
         self._head = surface.base_header(rm, remesher, CODEC.kind)
         self._split = int(remesher.split)
         self._base = rm.coded.data
-        self._refine = 0.0 if refines(rm.subdivision, params.max_faces) else None  # 8 bytes
+        # the header entry 'w.rt' takes the same bytes whatever its value
+        self._refine = 0.0 if refines(rm.subdivision, params.max_faces) else None
         self.fixed_bytes = self._size(w, b"")
         self.calls = 0
 
