@@ -59,13 +59,29 @@ def _canon(faces: np.ndarray) -> set[tuple[int, int, int]]:
     return out
 
 
+def _input_normals(X: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Unit area-weighted vertex normals, face by face in plain Python (0 where they cancel)."""
+    n = np.zeros_like(X)
+    for f in faces.tolist():
+        c = np.cross(X[f[1]] - X[f[0]], X[f[2]] - X[f[0]])
+        for v in f:
+            n[v] += c
+    ln = np.linalg.norm(n, axis=1)
+    n[ln > 0] /= ln[ln > 0, None]
+    return n
+
+
 @pytest.mark.parametrize("name", sorted(meshes()))
-@pytest.mark.parametrize("t", [1.0, 4.0])
-def test_round_trip_faces_and_quantization_bound(name, t):
+@pytest.mark.parametrize("t, snap", [(1.0, False), (4.0, False), (4.0, True)])
+def test_round_trip_faces_and_quantization_bound(name, t, snap):
+    """Without snapping every gate vertex is within half a step of its input in its gate frame.
+    Snapped, the normal step is chosen along the input's vertex normal n instead: the error
+    along n is within half a step projected on n (``|n_gate . n| * h / 2``) where the gate normal
+    is within 60° of n, and the tangent bounds are unchanged."""
     mesh = meshes()[name]
     h = 2.0 ** -11
     coder = FullresCoder(mesh)
-    enc = coder.encode(FullresParams(h, t))
+    enc = coder.encode(FullresParams(h, t, snap=snap))
     out = decompress(enc.data)
     used = np.unique(mesh.faces)
     assert out.n_faces == mesh.n_faces
@@ -80,7 +96,9 @@ def test_round_trip_faces_and_quantization_bound(name, t):
     P = fr.apply(out.vertices)
     X = fr.apply(mesh.vertices[used[near]])
     trav = traverse(out.faces, out.n_vertices)
+    nv = _input_normals(X, out.faces)
     tol = 1e-9 * h
+    snapped = 0
     for i in range(out.n_vertices):
         v = trav.order[i]
         err = P[v] - X[v]
@@ -91,11 +109,35 @@ def test_round_trip_faces_and_quantization_bound(name, t):
             tg = (b - a) - np.dot(b - a, n) * n
             tg /= np.linalg.norm(tg)
             comps = (abs(err @ n), abs(err @ tg), abs(err @ np.cross(n, tg)))
-            assert comps[0] <= h / 2 + tol and max(comps[1:]) <= t * h / 2 + tol, (i, comps)
+            assert max(comps[1:]) <= t * h / 2 + tol, (i, comps)
+            cos = abs(n @ nv[v])
+            if snap and cos >= 0.5:
+                assert abs(err @ nv[v]) <= cos * h / 2 + tol, (i, err @ nv[v], cos)
+                snapped += comps[0] > h / 2 + tol  # off its gate-frame cell: snapping moved it
+            else:
+                assert comps[0] <= h / 2 + tol, (i, comps)
         else:
             assert np.abs(err).max() <= h / 2 + tol
+    if snap and name == "torus":
+        assert snapped > 0  # the test can tell snapping from rounding
     # the encoder's own reconstruction is the decoder's
     assert np.array_equal(out.vertices, enc.mesh.vertices)
+
+
+def test_snapping_lowers_the_surface_error_at_the_same_step_and_size():
+    """Snapped against rounded, at one step: the same file size within 2 % and a lower d_pm and
+    d_norm against the input (the metric, not the vertex error)."""
+    from nmc.example import example_mesh
+    from nmc.metrics import evaluate
+
+    mesh = example_mesh("small")
+    res = {}
+    for snap in (False, True):
+        enc = FullresCoder(mesh).encode(FullresParams(2.0 ** -10, 8.0, snap=snap))
+        res[snap] = (enc.n_bytes, evaluate(mesh, decompress(enc.data), samples=100_000, seed=0))
+    (b0, m0), (b1, m1) = res[False], res[True]
+    assert abs(b1 / b0 - 1) < 0.02, (b0, b1)
+    assert m1.d_pm < 0.9 * m0.d_pm and m1.d_norm_deg < m0.d_norm_deg, (m0, m1)
 
 
 def test_larger_tangent_factor_gives_fewer_bytes_and_is_deterministic():
@@ -117,7 +159,7 @@ def test_larger_tangent_factor_gives_fewer_bytes_and_is_deterministic():
                                 dict(frame="fan", tangent=2.0)])
 def test_variants_decode_to_their_bound(kw):
     mesh = meshes()["two-components"]
-    p = FullresParams(2.0 ** -10, **kw)
+    p = FullresParams(2.0 ** -10, snap=False, **kw)  # rounding: the step box bounds the error
     enc = FullresCoder(mesh).encode(p)
     out = decompress(enc.data)
     used = np.unique(mesh.faces)

@@ -159,14 +159,16 @@ def test_every_numpy_twin_names_a_kernel():
     assert twins - helpers <= wrapped, twins - helpers - wrapped
 
 
-@pytest.mark.parametrize("predictor, frame", [("parallelogram", "gate"), ("midpoint", "xyz"),
-                                              ("multi", "gate"), ("multi", "fan")])
-def test_mesh_coder_twins_are_bit_identical(predictor, frame):
-    """The plain-Python traversal and quantizer against the numba kernels, encoding and
-    decoding, on a torus with repeated corners, repeated faces and unused vertices."""
+@pytest.mark.parametrize("predictor, frame, snap", [
+    ("parallelogram", "gate", False), ("midpoint", "xyz", False), ("multi", "gate", False),
+    ("multi", "fan", False), ("multi", "gate", True), ("parallelogram", "fan", True)])
+def test_mesh_coder_twins_are_bit_identical(predictor, frame, snap):
+    """The plain-Python traversal and quantizer against the numba kernels, encoding (also
+    snapped) and decoding, on a torus with repeated corners, repeated faces and unused
+    vertices."""
     from conftest import torus
 
-    from nmc.meshcoder import code_positions, traverse
+    from nmc.meshcoder import code_positions, surface_normals, traverse
 
     rng = np.random.default_rng(7)
     v, f = torus(12, 8)
@@ -175,12 +177,14 @@ def test_mesh_coder_twins_are_bit_identical(predictor, frame):
     f = np.vstack([f, f[:4], [[3, 3, 3]]])
     nv = len(v) + 3
     target = np.vstack([v, rng.normal(size=(3, 3))]) * 0.3
+    normal = surface_normals(target, f) if snap else None
     runs = {}
     for name in ("numba", "numpy"):
         with kernels.backend(name):
             trav = traverse(f, nv)
             P, q = code_positions(trav, 2.0 ** -9, 1.0 if frame == "xyz" else 3.0,
-                                  target=target, predictor=predictor, frame=frame)
+                                  target=target, predictor=predictor, frame=frame,
+                                  normal=normal)
             D, _ = code_positions(trav, 2.0 ** -9, 1.0 if frame == "xyz" else 3.0, q=q,
                                   predictor=predictor, frame=frame)
         runs[name] = (trav, P, q, D)

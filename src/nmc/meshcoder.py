@@ -18,6 +18,12 @@ codes the vertex positions given the decoded faces, in the unit frame of the fil
   ``n`` and ``t * h`` along ``t`` and the bitangent. Free vertices: xyz axes, step ``h``. The loop
   is closed: predictions use decoded positions, so the error of a vertex is its own rounding only.
   Every float operation is binary64 in the written order, shared by encoder and decoder.
+* **Snapping** (encoder only, ``normal`` of :func:`code_positions`). The decoder takes any
+  residual; the encoder rounds a gate vertex's two tangent components, then picks the normal
+  step that puts the vertex nearest the input's tangent plane at that vertex (its area-weighted
+  normal, :func:`surface_normals`) instead of rounding the normal component. A tangent rounding
+  error then slides the vertex along the surface instead of off it: d_pm and d_norm measure the
+  surface, not the vertex (``benchmarks/bm_fullres.py``, lever ``snap``).
 * **Residual coding** (:func:`pack_residuals`, §12.4). Four groups (gate normal, gate tangent,
   gate bitangent, free xyz), each a static per-file model of *magnitude classes* (16 exact small
   magnitudes, then two classes per bit length) sent as rANS frequencies; the bits below a class
@@ -49,10 +55,12 @@ __all__ = [
     "MAX_MAGNITUDE",
     "MODEL_PRECISION",
     "PREDICTORS",
+    "SNAP_MIN_COS",
     "Traversal",
     "code_positions",
     "decode_positions",
     "pack_residuals",
+    "surface_normals",
     "traverse",
     "unpack_residuals",
 ]
@@ -73,6 +81,8 @@ MAX_CLASS = SMALL + 2 * (30 - 5) + 1
 """Largest class symbol (bit length 30, upper class)."""
 BIT_FREQ = np.array([32768, 32768], np.int64)
 """The equiprobable model of extra bits and signs (precision 16)."""
+SNAP_MIN_COS = 0.5
+"""Snapping (encoder only) needs the gate normal within 60° of the input's vertex normal."""
 
 
 @dataclass(frozen=True)
@@ -236,7 +246,7 @@ def traverse(faces: np.ndarray, n_vertices: int) -> Traversal:
 
 @numba_kernel
 def _code(order, kind, ra, rb, ro, target, q, encode, h, ht, predictor, frame, faces, vf_ptr,
-          vf_idx, step_of):  # pragma: no cover - numba
+          vf_idx, step_of, normal, snap):  # pragma: no cover - numba
     nv = order.size
     P = np.zeros((nv, 3))
     ax = np.empty((3, 3))
@@ -376,6 +386,21 @@ def _code(order, kind, ra, rb, ro, target, q, encode, h, ht, predictor, frame, f
             for k in range(3):
                 comp = (r0 * ax[k, 0] + r1 * ax[k, 1]) + r2 * ax[k, 2]
                 q[i, k] = np.int64(np.floor(comp / st[k] + 0.5))
+            if snap and kind[i] == 1 and frame != 1:
+                # the normal step that puts the vertex nearest the input's tangent plane at v,
+                # given its rounded tangent steps
+                n0 = normal[v, 0]
+                n1 = normal[v, 1]
+                n2 = normal[v, 2]
+                den = (ax[0, 0] * n0 + ax[0, 1] * n1) + ax[0, 2] * n2
+                if abs(den) >= SNAP_MIN_COS:
+                    u1 = np.float64(q[i, 1]) * st[1]
+                    u2 = np.float64(q[i, 2]) * st[2]
+                    d0 = r0 - (u1 * ax[1, 0] + u2 * ax[2, 0])
+                    d1 = r1 - (u1 * ax[1, 1] + u2 * ax[2, 1])
+                    d2 = r2 - (u1 * ax[1, 2] + u2 * ax[2, 2])
+                    num = (d0 * n0 + d1 * n1) + d2 * n2
+                    q[i, 0] = np.int64(np.floor(num / (den * st[0]) + 0.5))
         s0 = np.float64(q[i, 0]) * st[0]
         s1 = np.float64(q[i, 1]) * st[1]
         s2 = np.float64(q[i, 2]) * st[2]
@@ -390,9 +415,29 @@ FRAMES = ("gate", "xyz", "fan")
 PREDICTORS = ("parallelogram", "midpoint", "multi")
 
 
+def surface_normals(points: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Area-weighted unit vertex normals for snapping, (V, 3) float64; a vertex whose face
+    normals sum to zero (or no face) gets 0, which turns snapping off there.
+
+    Parameters
+    ----------
+    points : (V, 3) float
+    faces : (F, 3) int, indices ``< V``
+    """
+    p = np.asarray(points, np.float64)
+    f = np.asarray(faces, np.int64)
+    fn = np.cross(p[f[:, 1]] - p[f[:, 0]], p[f[:, 2]] - p[f[:, 0]])
+    n = np.zeros_like(p)
+    for k in range(3):
+        np.add.at(n, f[:, k], fn)
+    ln = np.linalg.norm(n, axis=1, keepdims=True)
+    return np.divide(n, ln, out=np.zeros_like(n), where=ln > 0)
+
+
 def code_positions(trav: Traversal, h: float, t: float, *, target: np.ndarray | None = None,
                    q: np.ndarray | None = None, predictor: str = "parallelogram",
-                   frame: str = "fan") -> tuple[np.ndarray, np.ndarray]:
+                   frame: str = "fan",
+                   normal: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Quantize ``target`` (encoder) or dequantize ``q`` (decoder) along ``trav``.
 
     Parameters
@@ -411,6 +456,12 @@ def code_positions(trav: Traversal, h: float, t: float, *, target: np.ndarray | 
     frame : str
         Gate frame (:data:`FRAMES`): ``"fan"`` normal from the decoded faces around the gate
         edge's ends, ``"gate"`` the parent triangle's normal, ``"xyz"`` the axes with step ``h``.
+    normal : (V, 3) float64, optional
+        Encoder only: unit surface normals of ``target`` (:func:`surface_normals`). Given, a
+        gate vertex whose gate normal is within 60° of its normal (:data:`SNAP_MIN_COS`) gets the
+        normal step that puts it nearest the plane through its target along that normal (after
+        its tangent steps are rounded), instead of the rounded normal component. Not with the
+        ``"xyz"`` frame (no effect there).
 
     Returns
     -------
@@ -427,6 +478,11 @@ def code_positions(trav: Traversal, h: float, t: float, *, target: np.ndarray | 
         raise ConfigError(f"frame must be one of {FRAMES}, got {frame!r}")
     if predictor not in PREDICTORS:
         raise ConfigError(f"predictor must be one of {PREDICTORS}, got {predictor!r}")
+    if normal is not None and not encode:
+        raise ConfigError("normal (snapping) is for encoding: give it with target")
+    snap = normal is not None
+    nrm = (np.ascontiguousarray(normal, dtype=np.float64).reshape(nv, 3) if snap
+           else np.zeros((1, 3)))
     if encode:
         tgt = np.ascontiguousarray(target, dtype=np.float64).reshape(nv, 3)
         qq = np.zeros((nv, 3), np.int64)
@@ -438,8 +494,7 @@ def code_positions(trav: Traversal, h: float, t: float, *, target: np.ndarray | 
     with backend(_backend(nv)):
         P = _code(trav.order, trav.kind, trav.ra, trav.rb, trav.ro, tgt, qq, bool(encode), h, ht,
                   np.int64(PREDICTORS.index(predictor)), np.int64(FRAMES.index(frame)),
-                  trav.faces, trav.vf_ptr,
-                  trav.vf_idx, trav.step_of)
+                  trav.faces, trav.vf_ptr, trav.vf_idx, trav.step_of, nrm, snap)
     return P, qq
 
 

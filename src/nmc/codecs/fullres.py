@@ -59,6 +59,7 @@ from nmc.meshcoder import (
     code_positions,
     decode_positions,
     pack_residuals,
+    surface_normals,
     traverse,
 )
 
@@ -75,7 +76,7 @@ __all__ = [
 STEP_RANGE_LOG2 = (-22.0, -3.0)
 #: Tangent factors ``t`` of the candidates offered to ``--codec auto`` (``benchmarks/bm_fullres.py``
 #: chose 4-8 at 85-260 KB on the 100k-face meshes).
-AUTO_TANGENTS = (2.0, 4.0, 8.0)
+AUTO_TANGENTS = (2.0, 4.0, 8.0, 16.0)
 #: Face fractions of the decimated inputs that ``--codec auto`` also codes, below
 #: :data:`DECIMATE_BELOW_BPV` bits per input vertex.
 AUTO_FRACTIONS = (0.7, 0.5)
@@ -107,12 +108,17 @@ class FullresParams:
     frame : str
         ``"fan"`` (residual in a frame whose normal sums the decoded faces around the gate
         edge's ends), ``"gate"`` (the parent triangle's normal) or ``"xyz"`` (axes, step ``h``).
+    snap : bool
+        Encoder only (the file does not record it): choose each gate vertex's normal step so
+        that it lands nearest the input's tangent plane (:func:`nmc.meshcoder.code_positions`)
+        instead of rounding its normal component.
     """
 
     step: float
     tangent: float = 1.0
     predictor: str = "multi"
     frame: str = "gate"
+    snap: bool = True
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.step) and 0 < self.step <= 1):
@@ -161,6 +167,7 @@ class _Prepared:
     source: np.ndarray  # (V,) input vertex of each decoded vertex
     target: np.ndarray  # (V, 3) unit-frame positions in decoded order
     trav: Traversal
+    normals: np.ndarray  # (V, 3) unit normals of target (0: no snapping there)
 
 
 class FullresCoder:
@@ -181,8 +188,9 @@ class FullresCoder:
         self.mesh = mesh
         frame = bbox_frame(mesh.vertices, mesh.faces)
         conn, faces, source = encode_connectivity(mesh.faces, mesh.n_vertices)
-        self._p = _Prepared(frame, conn, faces, source,
-                            frame.apply(mesh.vertices[source]), traverse(faces, len(source)))
+        target = frame.apply(mesh.vertices[source])
+        self._p = _Prepared(frame, conn, faces, source, target, traverse(faces, len(source)),
+                            surface_normals(target, faces))
 
     @property
     def connectivity_bytes(self) -> int:
@@ -210,7 +218,8 @@ class FullresCoder:
         """(decoded unit-frame positions (V, 3), residuals (V, 3) per traversal step)."""
         return code_positions(self._p.trav, params.step, params.tangent,
                               target=self._p.target, predictor=params.predictor,
-                              frame=params.frame)
+                              frame=params.frame,
+                              normal=self._p.normals if params.snap else None)
 
     def encode(self, params: FullresParams, *, decode: bool = True) -> Encoded:
         """The FULLRES file of ``params`` (``decode``: also its reconstruction, by the decoder)."""
@@ -220,12 +229,14 @@ class FullresCoder:
                     (SectionId.GEOMETRY, pack_residuals(self._p.trav, q))]
         desc = {"codec": CODEC.name, "step": float(params.step),
                 "tangent": float(params.tangent), "predictor": params.predictor,
-                "frame": params.frame, "vertices": int(self._p.target.shape[0]),
+                "frame": params.frame, "snap": bool(params.snap),
+                "vertices": int(self._p.target.shape[0]),
                 "faces": int(self._p.faces.shape[0])}
         return CODEC.finish(self.header(params), sections, desc, t0, decode=decode)
 
     def fit(self, budget: int, tangent: float = 1.0, *, predictor: str = "multi",
-            frame: str = "gate", iterations: int = 12, decode: bool = True) -> Encoded:
+            frame: str = "gate", snap: bool = True, iterations: int = 12,
+            decode: bool = True) -> Encoded:
         """The file of the smallest step ``h`` (bisection in log2 h) that fits ``budget`` bytes.
 
         Raises :class:`~nmc.errors.BudgetError` when even the coarsest step does not fit.
@@ -233,7 +244,7 @@ class FullresCoder:
         lo, hi = STEP_RANGE_LOG2
 
         def size(e: float) -> int:
-            return self.encode(FullresParams(2.0 ** e, tangent, predictor, frame),
+            return self.encode(FullresParams(2.0 ** e, tangent, predictor, frame, snap),
                                decode=False).n_bytes
 
         if size(hi) > budget:
@@ -248,7 +259,8 @@ class FullresCoder:
                     hi = mid
                 else:
                     lo = mid
-        return self.encode(FullresParams(2.0 ** hi, tangent, predictor, frame), decode=decode)
+        return self.encode(FullresParams(2.0 ** hi, tangent, predictor, frame, snap),
+                           decode=decode)
 
 
 class FullresCodec(Codec):
