@@ -18,13 +18,14 @@ Parts (``--parts``, default all):
   BD-rate over 85–260 KB per mesh with ``benchmarks/report.py``'s :func:`bd_rate`.
 * ``auto`` — ``nmc-fullres-auto``: the candidates ``--codec auto`` gets from
   :func:`nmc.codecs.fullres.fullres_candidates` (the input and, below 24 bits per input vertex,
-  its QSlim decimations to 70 % and 50 % of the faces, each with ``t = 2, 4, 8``), the best by
+  its QSlim decimations to 70 % and 50 % of the faces, each with ``t = 2, 4, 8, 16``), the best by
   the search metric, re-measured with 1,000,000 samples; candidate rows as lever ``candidate``.
 * ``predictor`` — one parallelogram against MULTI (the mean of a vertex's parallelograms, the
   encoder's) at equal ``h = 2^-q`` (q = 11, 12, 13) and ``t = 1, 2, 4, 8``: bytes and errors
   (``--quant-samples``). The ``quant`` part keeps one parallelogram, as when it was measured.
 * ``ablation`` — at 130 KB with the ``t`` the rd run chose: midpoint prediction, the xyz frame
-  (``t = 1``), the fan frame, each fitted to the budget and measured with 1,000,000 samples.
+  (``t = 1``), the fan frame, ``t = 1``, and the normal step rounded instead of snapped
+  (``snap=False``), each fitted to the budget and measured with 1,000,000 samples.
 
 Output: ``benchmarks/results/fullres/quant.json`` (benchmark ``fullres_quant``) and
 ``benchmarks/results/fullres/predictor.json`` (benchmark ``fullres_predictor``),
@@ -62,7 +63,7 @@ OUT = HERE / "results" / "fullres"
 RD = HERE / "results" / "rd"
 MESHES = ("armadillo", "lucy", "horse", "nefertiti")
 BUDGETS_KB = (85, 130, 187, 260)
-TANGENTS = (1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0)
+TANGENTS = (1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 16.0)
 QUANT_T = (1.0, 2.0, 4.0, 8.0)
 #: ``-log2 h`` of the predictor comparison (``h`` 2^-11 … 2^-13: the steps of 85–260 KB).
 PREDICTOR_BITS = (11, 12, 13)
@@ -222,7 +223,7 @@ def part_rd(name: str, rf: ResultsFile, path: Path, tangents: tuple[float, ...])
 def part_auto(name: str, rf: ResultsFile, path: Path) -> None:  # path: auto.json
     """``nmc-fullres-auto``: the candidates ``--codec auto`` gets (:func:`fullres_candidates`:
     the input and, below 24 bits per vertex, its QSlim decimations to 70 % and 50 %, each with
-    t = 2, 4, 8), the best by the search metric, re-measured with 1M samples."""
+    t = 2, 4, 8, 16), the best by the search metric, re-measured with 1M samples."""
     from nmc.codecs.fullres import fullres_candidates
     from nmc.decode import decompress
     from nmc.metrics import ReferenceEvaluator
@@ -279,7 +280,8 @@ def part_ablation(name: str, rf: ResultsFile, path: Path, kb: int = 130) -> None
     rows = {"midpoint": dict(tangent=t, predictor="midpoint"),
             "frame-xyz": dict(tangent=1.0, frame="xyz"),
             "frame-fan": dict(tangent=t, frame="fan"),
-            "t1": dict(tangent=1.0)}
+            "t1": dict(tangent=1.0),
+            "no-snap": dict(tangent=t, snap=False)}
     mesh = load_mesh_named(name)
     ev = None
     coder = None

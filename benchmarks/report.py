@@ -646,14 +646,16 @@ FULLRES_RD_FILE = Path("fullres") / "rd.json"
 _FULLRES_LEVERS = {"frame-fan": ("frame", "fan frame (normal of the decoded fan)"),
                    "frame-xyz": ("frame", "xyz residuals, one step (no frame)"),
                    "midpoint": ("predictor", "midpoint of the gate edge, not parallelogram"),
-                   "t1": ("tangent step", "t = 1 (the same step along the surface)")}
+                   "t1": ("tangent step", "t = 1 (the same step along the surface)"),
+                   "no-snap": ("snap", "normal step rounded, not snapped to the input's "
+                                       "tangent plane")}
 
 
 def _fullres_lever_table(doc: ResultsFile) -> str:
     """FULLRES's lever rows at the budget they were run at, against the configuration kept.
 
     The reference of each mesh is the file ``bm_fullres.py`` codes with the kept levers (gate
-    frame, parallelogram, the t it chose) at that budget.
+    frame, MULTI, snapped, the t it chose) at that budget.
     """
     abl = [r for r in doc.runs if r.lever == "ablation"]
     if not abl:
@@ -680,7 +682,7 @@ def _fullres_lever_table(doc: ResultsFile) -> str:
         out.append(f"{sum(dp) / len(dp):+.1f} % / {sum(dn) / len(dn):+.1f} %" if dp else "")
         return "| " + " | ".join(out) + " |"
 
-    lines.append(row("reference", "FULLRES as kept (gate frame, parallelogram, chosen t)", ref,
+    lines.append(row("reference", "FULLRES as kept (gate frame, MULTI, snapped, chosen t)", ref,
                      False))
     for variant, (lever, what) in _FULLRES_LEVERS.items():
         runs = {(r.mesh, int(r.budget)): r for r in abl if r.variant == variant}
