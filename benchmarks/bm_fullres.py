@@ -18,8 +18,9 @@ Parts (``--parts``, default all):
   BD-rate over 85–260 KB per mesh with ``benchmarks/report.py``'s :func:`bd_rate`.
 * ``auto`` — ``nmc-fullres-auto``: the candidates ``--codec auto`` gets from
   :func:`nmc.codecs.fullres.fullres_candidates` (the input and, below 24 bits per input vertex,
-  its QSlim decimations to 70 % and 50 % of the faces, each with ``t = 2, 4, 8, 16``), the best by
-  the search metric, re-measured with 1,000,000 samples; candidate rows as lever ``candidate``.
+  its QSlim decimations to 70 % and 50 % of the faces, each with ``t = 2, 4, 6, 8, 12, 16``), the
+  best by the search metric, re-measured with 1,000,000 samples; candidate rows as lever
+  ``candidate``.
 * ``predictor`` — one parallelogram against MULTI (the mean of a vertex's parallelograms, the
   encoder's) at equal ``h = 2^-q`` (q = 11, 12, 13) and ``t = 1, 2, 4, 8``: bytes and errors
   (``--quant-samples``). The ``quant`` part keeps one parallelogram, as when it was measured.
@@ -223,7 +224,7 @@ def part_rd(name: str, rf: ResultsFile, path: Path, tangents: tuple[float, ...])
 def part_auto(name: str, rf: ResultsFile, path: Path) -> None:  # path: auto.json
     """``nmc-fullres-auto``: the candidates ``--codec auto`` gets (:func:`fullres_candidates`:
     the input and, below 24 bits per vertex, its QSlim decimations to 70 % and 50 %, each with
-    t = 2, 4, 8, 16), the best by the search metric, re-measured with 1M samples."""
+    t = 2, 4, 6, 8, 12, 16), the best by the search metric, re-measured with 1M samples."""
     from nmc.codecs.fullres import fullres_candidates
     from nmc.decode import decompress
     from nmc.metrics import ReferenceEvaluator

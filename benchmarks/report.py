@@ -645,7 +645,7 @@ FULLRES_RD_FILE = Path("fullres") / "rd.json"
 
 _FULLRES_LEVERS = {"frame-fan": ("frame", "fan frame (normal of the decoded fan)"),
                    "frame-xyz": ("frame", "xyz residuals, one step (no frame)"),
-                   "midpoint": ("predictor", "midpoint of the gate edge, not parallelogram"),
+                   "midpoint": ("predictor", "midpoint of the gate edge, not MULTI"),
                    "t1": ("tangent step", "t = 1 (the same step along the surface)"),
                    "no-snap": ("snap", "normal step rounded, not snapped to the input's "
                                        "tangent plane")}
@@ -922,9 +922,11 @@ def ablation_section(folder: Path) -> str:
             f"`{_rel(folder.parent / FULLRES_RD_FILE, REPO)}`, {fr.meta.get('samples', 0):,} "
             "samples per direction): one lever changed at a time, the step refitted to the same "
             "budget. Cells: d_pm ×1e4 / d_norm °, in parentheses the changes against the kept "
-            "configuration. The fan frame is 1 % lower in d_pm on average and equal in d_norm "
-            "(nefertiti -6 %, lucy +2 %): not a clear win, and its coder walks every decoded "
-            "fan, so the gate frame was kept.",
+            "configuration. The fan frame stays within a few percent of the gate frame: not a "
+            "clear win, and its coder walks every decoded fan, so the gate frame was kept. The "
+            "no-snap row rounds the normal step at the t chosen with snapping (a larger t than "
+            "rounding would choose, since snapping makes a coarse tangent step cheaper in "
+            "d_pm); the RD tables before and after snapping compare each at its own best t.",
             table)
     if not parts:
         return ""

@@ -74,9 +74,10 @@ __all__ = [
 
 #: Steps the rate search tries, log2 in the unit frame.
 STEP_RANGE_LOG2 = (-22.0, -3.0)
-#: Tangent factors ``t`` of the candidates offered to ``--codec auto`` (``benchmarks/bm_fullres.py``
-#: chose 4-8 at 85-260 KB on the 100k-face meshes).
-AUTO_TANGENTS = (2.0, 4.0, 8.0, 16.0)
+#: Tangent factors ``t`` of the candidates offered to ``--codec auto``
+#: (``benchmarks/bm_fullres.py``, with snapping, chose 6-16 at 85-187 KB on the 100k-face meshes,
+#: 1-6 at 260 KB).
+AUTO_TANGENTS = (2.0, 4.0, 6.0, 8.0, 12.0, 16.0)
 #: Face fractions of the decimated inputs that ``--codec auto`` also codes, below
 #: :data:`DECIMATE_BELOW_BPV` bits per input vertex.
 AUTO_FRACTIONS = (0.7, 0.5)
