@@ -315,7 +315,10 @@ def _interp_bytes(curve: list[tuple[float, float]], d: float) -> float | None:
 
 
 def summary(meshes: tuple[str, ...]) -> str:
-    lines = []
+    """The tables of ``benchmarks/results/fullres/summary.md`` (per-t and candidate rows are in
+    the JSON files only)."""
+    lines = ["# FULLRES benchmark tables (`python benchmarks/bm_fullres.py --summary`; per-t and "
+             "candidate rows omitted, they are in the JSON files)\n"]
     qf = OUT / "quant.json"
     if qf.exists():
         rf = ResultsFile.load(qf)
@@ -391,10 +394,10 @@ def summary(meshes: tuple[str, ...]) -> str:
                     return "n/a" if v is None else f"{v:+.1f} %"
                 lines.append(f"| {name} | {fmt(p)} | {fmt(n)} |")
             lines.append("")
-        lines.append("\n## Levers (search metric for t rows, 1M samples for ablation rows)\n")
+        lines.append("\n## Ablations (1M samples)\n")
         lines.append("| mesh | budget | lever | variant | bytes | d_pm | d_norm |")
         lines.append("|---|---|---|---|---|---|---|")
-        for r in sorted((r for r in rf.runs if r.lever and r.ok),
+        for r in sorted((r for r in rf.runs if r.lever == "ablation" and r.ok),
                         key=lambda r: (r.mesh, r.budget, r.lever, r.variant or "")):
             lines.append(f"| {r.mesh} | {r.budget // 1000} KB | {r.lever} | {r.variant} | "
                          f"{r.bytes} | {r.d_pm:.4f} | {r.d_norm:.4f} |")
@@ -411,7 +414,9 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     meshes = tuple(m for m in args.meshes.split(",") if m)
     if args.summary:
-        print(summary(meshes))
+        text = summary(meshes)
+        (OUT / "summary.md").write_text(text + "\n")
+        print(text)
         return 0
     parts = set(args.parts.split(","))
     tangents = tuple(float(t) for t in args.tangents.split(","))
