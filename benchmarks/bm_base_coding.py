@@ -8,7 +8,9 @@ of the RD tables of the predictive encoder). Variants (the remesh is coded again
   the step along the surface ``k`` times the base mesh's mean edge
   (:data:`nmc.basemesh.TANGENT_EDGE_SHARE`; ``share 0``: tangent factor 1, one step on all
   axes), the tangent factor at most :data:`nmc.basemesh.TANGENT_MAX` (4) unless the variant
-  says ``t up to 255``. ``predictive 9, share 0.2`` is the encoder's default.
+  says ``t up to 255``; ``snapped``: normal steps snapped to the base mesh's tangent planes
+  (:data:`nmc.basemesh.SNAP`, as FULLRES does). ``predictive 9, share 0.2`` is the encoder's
+  default.
 
 Each run records the bytes of its base mesh (``base_bytes``) and its tangent factor.
 
@@ -37,14 +39,17 @@ CELLS = ("armadillo:8:1100:3,armadillo:16:3400:2,armadillo:32:5600:2,horse:8:140
          "lucy:8:1400:3,lucy:16:3400:2,lucy:32:5600:2,nefertiti:8:1400:3,"
          "nefertiti:16:2800:2,nefertiti:32:4400:2,stanford_dragon:8:1700:4,"
          "stanford_dragon:16:2800:4,stanford_dragon:32:6800:3")
-#: (name, (coding, bits, tangent edge share or None, largest tangent factor or None))
-VARIANTS = ((REFERENCE, ("draco", 10, None, None)), ("Draco 9 bits", ("draco", 9, None, None)),
-            ("predictive 9, share 0 (t = 1)", ("predictive", 9, 0.0, None)),
-            ("predictive 9, share 0.1", ("predictive", 9, 0.1, None)),
-            ("predictive 9, share 0.2 (default)", ("predictive", 9, 0.2, None)),
-            ("predictive 9, share 0.2, t up to 255", ("predictive", 9, 0.2, 255)),
-            ("predictive 9, share 0.4", ("predictive", 9, 0.4, None)),
-            ("predictive 10, share 0.2", ("predictive", 10, 0.2, None)))
+#: (name, (coding, bits, tangent edge share or None, largest tangent factor or None, snapped))
+VARIANTS = ((REFERENCE, ("draco", 10, None, None, False)),
+            ("Draco 9 bits", ("draco", 9, None, None, False)),
+            ("predictive 9, share 0 (t = 1)", ("predictive", 9, 0.0, None, False)),
+            ("predictive 9, share 0.1", ("predictive", 9, 0.1, None, False)),
+            ("predictive 9, share 0.2 (default)", ("predictive", 9, 0.2, None, False)),
+            ("predictive 9, share 0.2, t up to 255", ("predictive", 9, 0.2, 255, False)),
+            ("predictive 9, share 0.4", ("predictive", 9, 0.4, None, False)),
+            ("predictive 10, share 0.2", ("predictive", 10, 0.2, None, False)),
+            ("predictive 8, share 0.2", ("predictive", 8, 0.2, None, False)),
+            ("predictive 9, share 0.2, snapped", ("predictive", 9, 0.2, None, True)))
 
 
 def encode(rem, v: int, s: int, budget: int, variant):
@@ -53,27 +58,29 @@ def encode(rem, v: int, s: int, budget: int, variant):
     from nmc.rate import fit_wavelet_step
     from nmc.wavelet import WaveletConfig
 
-    coding, bits, share, tmax = variant
+    coding, bits, share, tmax, snap = variant
     rem.clear_remeshes()  # the cache key holds no share
-    defaults = basemesh.TANGENT_EDGE_SHARE, basemesh.TANGENT_MAX
+    defaults = basemesh.TANGENT_EDGE_SHARE, basemesh.TANGENT_MAX, basemesh.SNAP
     basemesh.TANGENT_EDGE_SHARE = defaults[0] if share is None else share
     basemesh.TANGENT_MAX = defaults[1] if tmax is None else tmax
+    basemesh.SNAP = snap
     try:
         return fit_wavelet_step(rem, WaveletParams(v, s, coding, bits, WaveletConfig(),
                                                    "normal"), budget)
     finally:
-        basemesh.TANGENT_EDGE_SHARE, basemesh.TANGENT_MAX = defaults
+        basemesh.TANGENT_EDGE_SHARE, basemesh.TANGENT_MAX, basemesh.SNAP = defaults
 
 
 def describe(enc, variant) -> dict:
     from nmc.bitstream.container import read_container
     from nmc.bitstream.ids import SectionId
 
-    coding, bits, share, tmax = variant
+    coding, bits, share, tmax, snap = variant
     out = {"base_coding": coding, "base_bits": bits, "base_bytes": enc.sections["BASE_MESH"],
            "step": enc.params["wavelet"]["step"]}
     if coding == "predictive":  # the tangent factor is the payload's first byte
-        out.update(share=share, tangent=read_container(enc.data).section(SectionId.BASE_MESH)[0])
+        out.update(share=share, snapped=snap,
+                   tangent=read_container(enc.data).section(SectionId.BASE_MESH)[0])
     return out
 
 

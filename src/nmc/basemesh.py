@@ -40,6 +40,11 @@ TANGENT_MAX = 4
 """The largest tangent factor :func:`predictive_tangent` gives. An error along the surface only
 moves where a smooth surface is sampled; on a mesh so coarse that its corners are the shape
 (a cube: t = 117 by the edge rule) it moves the corners."""
+SNAP = False
+"""Whether the ``predictive`` positions snap their normal steps to the base mesh's tangent
+planes (:func:`nmc.meshcoder.code_positions`, as FULLRES does). Off: the wavelet displacements
+correct the base mesh's errors anyway, and snapped bases coded slightly worse
+(``benchmarks/bm_base_coding.py``)."""
 MAX_PREDICTIVE_VERTICES = 1 << 26
 """Most vertices a ``predictive`` base mesh may have (docs/format.md §3.7)."""
 CONNECTIVITY_BITS = 1
@@ -237,7 +242,7 @@ def encode_predictive(vertices: np.ndarray, faces: np.ndarray, bits: int,
     Returns ``(data, decoded vertices (V', 3) float64, decoded faces (F', 3) int64,
     source (V',) int64)``; the decoded vertices are those :func:`decode_base_mesh` gives.
     """
-    from nmc.meshcoder import code_positions, pack_residuals, traverse
+    from nmc.meshcoder import code_positions, pack_residuals, surface_normals, traverse
 
     if not 1 <= bits <= 30:
         raise ConfigError(f"predictive base-mesh bits must be in 1..30, got {bits}")
@@ -249,7 +254,8 @@ def encode_predictive(vertices: np.ndarray, faces: np.ndarray, bits: int,
     trav = traverse(df, len(source))
     target = np.asarray(vertices, dtype=np.float64)[source]
     pos, q = code_positions(trav, 2.0 ** -bits, float(tangent), target=target, frame="gate",
-                            predictor="multi")
+                            predictor="multi",
+                            normal=surface_normals(target, df) if SNAP else None)
     w = ByteWriter()
     w.u8(int(tangent))
     w.u32(len(conn))
