@@ -415,7 +415,8 @@ def main(argv: list[str] | None = None) -> int:
     meshes = tuple(m for m in args.meshes.split(",") if m)
     if args.summary:
         text = summary(meshes)
-        (OUT / "summary.md").write_text(text + "\n")
+        if meshes == MESHES:  # the stored summary covers every mesh
+            (OUT / "summary.md").write_text(text + "\n")
         print(text)
         return 0
     parts = set(args.parts.split(","))

@@ -21,7 +21,13 @@ from nmc.decode import decompress
 from nmc.errors import BitstreamError, BudgetError, ConfigError, CorruptFileError
 from nmc.example import grid_faces
 from nmc.mesh.core import Mesh, bbox_frame
-from nmc.meshcoder import KIND_GATE, pack_residuals, traverse, unpack_residuals
+from nmc.meshcoder import (
+    KIND_GATE,
+    code_positions,
+    pack_residuals,
+    traverse,
+    unpack_residuals,
+)
 
 
 def grid(n: int = 12, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -122,6 +128,18 @@ def test_round_trip_faces_and_quantization_bound(name, t, snap):
         assert snapped > 0  # the test can tell snapping from rounding
     # the encoder's own reconstruction is the decoder's
     assert np.array_equal(out.vertices, enc.mesh.vertices)
+
+
+def test_snapping_needs_finite_unit_normals_one_per_vertex():
+    mesh = meshes()["torus"]
+    trav = traverse(mesh.faces, mesh.n_vertices)
+    n = np.tile([0.0, 0.0, 1.0], (mesh.n_vertices, 1))
+    for bad in (n[:-1], n * 2.0, np.where(n == 1.0, np.inf, n)):
+        with pytest.raises(ConfigError, match="unit"):
+            code_positions(trav, 2.0 ** -10, 2.0, target=mesh.vertices, normal=bad)
+    with pytest.raises(ConfigError, match="encoding"):
+        code_positions(trav, 2.0 ** -10, 2.0, q=np.zeros((mesh.n_vertices, 3), np.int64),
+                       normal=n)
 
 
 def test_snapping_lowers_the_surface_error_at_the_same_step_and_size():

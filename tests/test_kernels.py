@@ -161,7 +161,8 @@ def test_every_numpy_twin_names_a_kernel():
 
 @pytest.mark.parametrize("predictor, frame, snap", [
     ("parallelogram", "gate", False), ("midpoint", "xyz", False), ("multi", "gate", False),
-    ("multi", "fan", False), ("multi", "gate", True), ("parallelogram", "fan", True)])
+    ("multi", "fan", False), ("multi", "gate", True), ("parallelogram", "fan", True),
+    ("midpoint", "xyz", True)])
 def test_mesh_coder_twins_are_bit_identical(predictor, frame, snap):
     """The plain-Python traversal and quantizer against the numba kernels, encoding (also
     snapped) and decoding, on a torus with repeated corners, repeated faces and unused
@@ -193,6 +194,10 @@ def test_mesh_coder_twins_are_bit_identical(predictor, frame, snap):
         assert np.array_equal(getattr(ta, k), getattr(tb, k)), k
     assert np.array_equal(qa, qb)
     assert np.array_equal(Pa, Pb) and np.array_equal(Da, Db) and np.array_equal(Pa, Da)
+    if snap:  # snapping changes residuals in a gate frame and nothing in the xyz frame
+        _, q0 = code_positions(ta, 2.0 ** -9, 1.0 if frame == "xyz" else 3.0, target=target,
+                               predictor=predictor, frame=frame)
+        assert np.array_equal(q0, qa) == (frame == "xyz")
 
 
 @pytest.mark.parametrize("quantile", [0.0, 0.3, 0.9, 1.0])

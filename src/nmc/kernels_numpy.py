@@ -409,11 +409,9 @@ def _traverse(faces, nv, key, srt):
 
 
 def _code(order, kind, ra, rb, ro, target, q, encode, h, ht, predictor, frame, faces, vf_ptr,
-          vf_idx, step_of, normal, snap):
+          vf_idx, step_of, normal, min_cos):
     """Twin of :func:`nmc.meshcoder._code` (§12.3), writing ``q`` when ``encode``."""
     from math import floor, sqrt
-
-    from nmc.meshcoder import SNAP_MIN_COS
 
     nv = len(order)
     P = [[0.0, 0.0, 0.0] for _ in range(nv)]
@@ -422,7 +420,8 @@ def _code(order, kind, ra, rb, ro, target, q, encode, h, ht, predictor, frame, f
     vi = vf_idx.tolist()
     so = step_of.tolist()
     tg = target.tolist() if encode else None
-    nl = normal.tolist() if encode and snap else None
+    nl = normal.tolist() if encode and min_cos > 0.0 else None
+    min_cos = float(min_cos)
     ql = q.tolist()
     order_l, kind_l = order.tolist(), kind.tolist()
     ra_l, rb_l, ro_l = ra.tolist(), rb.tolist(), ro.tolist()
@@ -520,10 +519,10 @@ def _code(order, kind, ra, rb, ro, target, q, encode, h, ht, predictor, frame, f
             for k in range(3):
                 comp = (r0 * ax[k][0] + r1 * ax[k][1]) + r2 * ax[k][2]
                 qi[k] = int(floor(comp / st[k] + 0.5))
-            if snap and kind_l[i] == 1 and frame != 1:
+            if min_cos > 0.0 and kind_l[i] == 1 and frame != 1:
                 n0, n1, n2 = nl[v]
                 den = (ax[0][0] * n0 + ax[0][1] * n1) + ax[0][2] * n2
-                if abs(den) >= SNAP_MIN_COS:
+                if abs(den) >= min_cos:
                     u1, u2 = float(qi[1]) * st[1], float(qi[2]) * st[2]
                     d0 = r0 - (u1 * ax[1][0] + u2 * ax[2][0])
                     d1 = r1 - (u1 * ax[1][1] + u2 * ax[2][1])

@@ -23,7 +23,7 @@ codes the vertex positions given the decoded faces, in the unit frame of the fil
   step that puts the vertex nearest the input's tangent plane at that vertex (its area-weighted
   normal, :func:`surface_normals`) instead of rounding the normal component. A tangent rounding
   error then slides the vertex along the surface instead of off it: d_pm and d_norm measure the
-  surface, not the vertex (``benchmarks/bm_fullres.py``, lever ``snap``).
+  surface, not the vertex (``benchmarks/bm_fullres.py --parts ablation``, variant ``no-snap``).
 * **Residual coding** (:func:`pack_residuals`, §12.4). Four groups (gate normal, gate tangent,
   gate bitangent, free xyz), each a static per-file model of *magnitude classes* (16 exact small
   magnitudes, then two classes per bit length) sent as rANS frequencies; the bits below a class
@@ -246,7 +246,7 @@ def traverse(faces: np.ndarray, n_vertices: int) -> Traversal:
 
 @numba_kernel
 def _code(order, kind, ra, rb, ro, target, q, encode, h, ht, predictor, frame, faces, vf_ptr,
-          vf_idx, step_of, normal, snap):  # pragma: no cover - numba
+          vf_idx, step_of, normal, min_cos):  # pragma: no cover - numba
     nv = order.size
     P = np.zeros((nv, 3))
     ax = np.empty((3, 3))
@@ -386,14 +386,14 @@ def _code(order, kind, ra, rb, ro, target, q, encode, h, ht, predictor, frame, f
             for k in range(3):
                 comp = (r0 * ax[k, 0] + r1 * ax[k, 1]) + r2 * ax[k, 2]
                 q[i, k] = np.int64(np.floor(comp / st[k] + 0.5))
-            if snap and kind[i] == 1 and frame != 1:
+            if min_cos > 0.0 and kind[i] == 1 and frame != 1:
                 # the normal step that puts the vertex nearest the input's tangent plane at v,
                 # given its rounded tangent steps
                 n0 = normal[v, 0]
                 n1 = normal[v, 1]
                 n2 = normal[v, 2]
                 den = (ax[0, 0] * n0 + ax[0, 1] * n1) + ax[0, 2] * n2
-                if abs(den) >= SNAP_MIN_COS:
+                if abs(den) >= min_cos:
                     u1 = np.float64(q[i, 1]) * st[1]
                     u2 = np.float64(q[i, 2]) * st[2]
                     d0 = r0 - (u1 * ax[1, 0] + u2 * ax[2, 0])
@@ -427,9 +427,9 @@ def surface_normals(points: np.ndarray, faces: np.ndarray) -> np.ndarray:
     p = np.asarray(points, np.float64)
     f = np.asarray(faces, np.int64)
     fn = np.cross(p[f[:, 1]] - p[f[:, 0]], p[f[:, 2]] - p[f[:, 0]])
-    n = np.zeros_like(p)
-    for k in range(3):
-        np.add.at(n, f[:, k], fn)
+    idx = f.T.reshape(-1)  # corner 0 of every face, then corner 1, then corner 2
+    n = np.stack([np.bincount(idx, np.tile(fn[:, c], 3), minlength=len(p)) for c in range(3)],
+                 axis=1)
     ln = np.linalg.norm(n, axis=1, keepdims=True)
     return np.divide(n, ln, out=np.zeros_like(n), where=ln > 0)
 
@@ -480,9 +480,15 @@ def code_positions(trav: Traversal, h: float, t: float, *, target: np.ndarray | 
         raise ConfigError(f"predictor must be one of {PREDICTORS}, got {predictor!r}")
     if normal is not None and not encode:
         raise ConfigError("normal (snapping) is for encoding: give it with target")
-    snap = normal is not None
-    nrm = (np.ascontiguousarray(normal, dtype=np.float64).reshape(nv, 3) if snap
-           else np.zeros((1, 3)))
+    if normal is None:
+        nrm, min_cos = np.zeros((1, 3)), 0.0  # min_cos 0: no snapping
+    else:
+        nrm, min_cos = np.ascontiguousarray(normal, dtype=np.float64), SNAP_MIN_COS
+        ln = np.sqrt((nrm * nrm).sum(axis=1)) if nrm.ndim == 2 else None
+        if (nrm.shape != (nv, 3) or not np.isfinite(nrm).all()
+                or not np.all((ln == 0) | (np.abs(ln - 1) <= 1e-9))):
+            raise ConfigError(f"normal must be ({nv}, 3) finite unit (or zero) vectors, one per "
+                              f"vertex, got shape {nrm.shape}")
     if encode:
         tgt = np.ascontiguousarray(target, dtype=np.float64).reshape(nv, 3)
         qq = np.zeros((nv, 3), np.int64)
@@ -494,7 +500,7 @@ def code_positions(trav: Traversal, h: float, t: float, *, target: np.ndarray | 
     with backend(_backend(nv)):
         P = _code(trav.order, trav.kind, trav.ra, trav.rb, trav.ro, tgt, qq, bool(encode), h, ht,
                   np.int64(PREDICTORS.index(predictor)), np.int64(FRAMES.index(frame)),
-                  trav.faces, trav.vf_ptr, trav.vf_idx, trav.step_of, nrm, snap)
+                  trav.faces, trav.vf_ptr, trav.vf_idx, trav.step_of, nrm, float(min_cos))
     return P, qq
 
 

@@ -110,9 +110,10 @@ class FullresParams:
         ``"fan"`` (residual in a frame whose normal sums the decoded faces around the gate
         edge's ends), ``"gate"`` (the parent triangle's normal) or ``"xyz"`` (axes, step ``h``).
     snap : bool
-        Encoder only (the file does not record it): choose each gate vertex's normal step so
-        that it lands nearest the input's tangent plane (:func:`nmc.meshcoder.code_positions`)
-        instead of rounding its normal component.
+        Encoder only (the file does not record it): where a gate normal is within 60° of the
+        input's vertex normal, choose the vertex's normal step so that it lands nearest the
+        input's tangent plane (:func:`nmc.meshcoder.code_positions`) instead of rounding its
+        normal component.
     """
 
     step: float
@@ -132,6 +133,8 @@ class FullresParams:
             raise ConfigError(f"frame must be one of {FRAMES}, got {self.frame!r}")
         if self.frame == "xyz" and self.tangent != 1:
             raise ConfigError("the xyz frame has one step for all axes: tangent must be 1")
+        if not isinstance(self.snap, bool):
+            raise ConfigError(f"snap must be True or False, got {self.snap!r}")
 
 
 @dataclass(frozen=True)
