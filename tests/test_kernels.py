@@ -169,7 +169,8 @@ def test_mesh_coder_twins_are_bit_identical(predictor, frame, snap):
     vertices."""
     from conftest import torus
 
-    from nmc.meshcoder import code_positions, surface_normals, traverse
+    from nmc.mesh.core import unit_normals
+    from nmc.meshcoder import code_positions, traverse
 
     rng = np.random.default_rng(7)
     v, f = torus(12, 8)
@@ -178,7 +179,7 @@ def test_mesh_coder_twins_are_bit_identical(predictor, frame, snap):
     f = np.vstack([f, f[:4], [[3, 3, 3]]])
     nv = len(v) + 3
     target = np.vstack([v, rng.normal(size=(3, 3))]) * 0.3
-    normal = surface_normals(target, f) if snap else None
+    normal = unit_normals(target, f) if snap else None
     runs = {}
     for name in ("numba", "numpy"):
         with kernels.backend(name):

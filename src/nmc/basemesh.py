@@ -242,7 +242,8 @@ def encode_predictive(vertices: np.ndarray, faces: np.ndarray, bits: int,
     Returns ``(data, decoded vertices (V', 3) float64, decoded faces (F', 3) int64,
     source (V',) int64)``; the decoded vertices are those :func:`decode_base_mesh` gives.
     """
-    from nmc.meshcoder import code_positions, pack_residuals, surface_normals, traverse
+    from nmc.mesh.core import unit_normals
+    from nmc.meshcoder import code_positions, pack_residuals, traverse
 
     if not 1 <= bits <= 30:
         raise ConfigError(f"predictive base-mesh bits must be in 1..30, got {bits}")
@@ -255,7 +256,7 @@ def encode_predictive(vertices: np.ndarray, faces: np.ndarray, bits: int,
     target = np.asarray(vertices, dtype=np.float64)[source]
     pos, q = code_positions(trav, 2.0 ** -bits, float(tangent), target=target, frame="gate",
                             predictor="multi",
-                            normal=surface_normals(target, df) if SNAP else None)
+                            normal=unit_normals(target, df) if SNAP else None)
     w = ByteWriter()
     w.u8(int(tangent))
     w.u32(len(conn))

@@ -21,9 +21,10 @@ codes the vertex positions given the decoded faces, in the unit frame of the fil
 * **Snapping** (encoder only, ``normal`` of :func:`code_positions`). The decoder takes any
   residual; the encoder rounds a gate vertex's two tangent components, then picks the normal
   step that puts the vertex nearest the input's tangent plane at that vertex (its area-weighted
-  normal, :func:`surface_normals`) instead of rounding the normal component. A tangent rounding
-  error then slides the vertex along the surface instead of off it: d_pm and d_norm measure the
-  surface, not the vertex (``benchmarks/bm_fullres.py --parts ablation``, variant ``no-snap``).
+  normal, :func:`nmc.mesh.core.unit_normals`) instead of rounding the normal component. A
+  tangent rounding error then slides the vertex along the surface instead of off it: d_pm and
+  d_norm measure the surface, not the vertex (``benchmarks/bm_fullres.py --parts ablation``,
+  variant ``no-snap``).
 * **Residual coding** (:func:`pack_residuals`, §12.4). Four groups (gate normal, gate tangent,
   gate bitangent, free xyz), each a static per-file model of *magnitude classes* (16 exact small
   magnitudes, then two classes per bit length) sent as rANS frequencies; the bits below a class
@@ -60,7 +61,6 @@ __all__ = [
     "code_positions",
     "decode_positions",
     "pack_residuals",
-    "surface_normals",
     "traverse",
     "unpack_residuals",
 ]
@@ -415,25 +415,6 @@ FRAMES = ("gate", "xyz", "fan")
 PREDICTORS = ("parallelogram", "midpoint", "multi")
 
 
-def surface_normals(points: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """Area-weighted unit vertex normals for snapping, (V, 3) float64; a vertex whose face
-    normals sum to zero (or no face) gets 0, which turns snapping off there.
-
-    Parameters
-    ----------
-    points : (V, 3) float
-    faces : (F, 3) int, indices ``< V``
-    """
-    p = np.asarray(points, np.float64)
-    f = np.asarray(faces, np.int64)
-    fn = np.cross(p[f[:, 1]] - p[f[:, 0]], p[f[:, 2]] - p[f[:, 0]])
-    idx = f.T.reshape(-1)  # corner 0 of every face, then corner 1, then corner 2
-    n = np.stack([np.bincount(idx, np.tile(fn[:, c], 3), minlength=len(p)) for c in range(3)],
-                 axis=1)
-    ln = np.linalg.norm(n, axis=1, keepdims=True)
-    return np.divide(n, ln, out=np.zeros_like(n), where=ln > 0)
-
-
 def code_positions(trav: Traversal, h: float, t: float, *, target: np.ndarray | None = None,
                    q: np.ndarray | None = None, predictor: str = "parallelogram",
                    frame: str = "fan",
@@ -457,11 +438,11 @@ def code_positions(trav: Traversal, h: float, t: float, *, target: np.ndarray | 
         Gate frame (:data:`FRAMES`): ``"fan"`` normal from the decoded faces around the gate
         edge's ends, ``"gate"`` the parent triangle's normal, ``"xyz"`` the axes with step ``h``.
     normal : (V, 3) float64, optional
-        Encoder only: unit surface normals of ``target`` (:func:`surface_normals`). Given, a
-        gate vertex whose gate normal is within 60° of its normal (:data:`SNAP_MIN_COS`) gets the
-        normal step that puts it nearest the plane through its target along that normal (after
-        its tangent steps are rounded), instead of the rounded normal component. Not with the
-        ``"xyz"`` frame (no effect there).
+        Encoder only: unit surface normals of ``target`` (:func:`nmc.mesh.core.unit_normals`).
+        Given, a gate vertex whose gate normal is within 60° of its normal
+        (:data:`SNAP_MIN_COS`) gets the normal step that puts it nearest the plane through its
+        target along that normal (after its tangent steps are rounded), instead of the rounded
+        normal component. Not with the ``"xyz"`` frame (no effect there).
 
     Returns
     -------

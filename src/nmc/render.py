@@ -12,7 +12,7 @@ from collections.abc import Sequence
 import numpy as np
 from numba import njit
 
-from nmc.mesh.core import Mesh, bbox_frame
+from nmc.mesh.core import Mesh, bbox_frame, unit_normals
 
 
 @njit(cache=True)
@@ -48,21 +48,6 @@ def _rasterize(px, py, depth, normals, faces, width, height):  # pragma: no cove
     return zbuf, nbuf
 
 
-def _vertex_normals(v: np.ndarray, f: np.ndarray) -> np.ndarray:
-    """Area-weighted unit vertex normals (V, 3); a vertex whose face normals sum to zero gets 0.
-
-    Not :func:`nmc.wavelet.vertex_normals`: that one (bit-identical elsewhere) gives such a vertex
-    +z, a normal the decoder needs defined, which would tint the pixels of its faces; here it
-    drops out of the interpolation instead (measured: 62 pixels differ by up to 123 levels on a
-    bunny with a tenth of its faces doubled back to back).
-    """
-    fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
-    vn = np.zeros_like(v)
-    for k in range(3):
-        np.add.at(vn, f[:, k], fn)
-    return vn / np.maximum(np.linalg.norm(vn, axis=1, keepdims=True), 1e-30)
-
-
 def _view_rotation(azimuth_deg: float, elevation_deg: float) -> np.ndarray:
     a, e = np.radians(azimuth_deg), np.radians(elevation_deg)
     rz = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
@@ -92,7 +77,7 @@ def render_image(mesh: Mesh, *, size: int = 600, frame=None, rotation: np.ndarra
     frame = frame or bbox_frame(mesh.vertices, mesh.faces)
     rot = _view_rotation(30.0, -60.0) if rotation is None else rotation
     v = frame.apply(mesh.vertices) @ rot.T
-    n = _vertex_normals(v, mesh.faces)
+    n = unit_normals(v, mesh.faces)
     scale = size * 0.9
     px = v[:, 0] * scale + size / 2
     py = size / 2 - v[:, 1] * scale

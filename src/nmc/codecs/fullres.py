@@ -51,7 +51,7 @@ from nmc.errors import (
     EmptyMeshError,
     GeometryError,
 )
-from nmc.mesh.core import Frame, Mesh, bbox_frame
+from nmc.mesh.core import Frame, Mesh, bbox_frame, unit_normals
 from nmc.meshcoder import (
     FRAMES,
     PREDICTORS,
@@ -59,7 +59,6 @@ from nmc.meshcoder import (
     code_positions,
     decode_positions,
     pack_residuals,
-    surface_normals,
     traverse,
 )
 
@@ -194,7 +193,7 @@ class FullresCoder:
         conn, faces, source = encode_connectivity(mesh.faces, mesh.n_vertices)
         target = frame.apply(mesh.vertices[source])
         self._p = _Prepared(frame, conn, faces, source, target, traverse(faces, len(source)),
-                            surface_normals(target, faces))
+                            unit_normals(target, faces))
 
     @property
     def connectivity_bytes(self) -> int:

@@ -85,3 +85,27 @@ def bbox_frame(vertices: np.ndarray, faces: np.ndarray | None = None) -> Frame:
     side = float((hi - lo).max())
     scale = 1.0 / side if side > 0 else 1.0
     return Frame(center=(lo + hi) * 0.5, scale=scale)
+
+
+def unit_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Area-weighted unit vertex normals, (V, 3) float64; a vertex whose face normals sum to zero
+    (or that no face uses) gets 0.
+
+    The faces' cross products ``(v1 - v0) x (v2 - v0)`` are summed at their first corners, then
+    their second, then their third, each in face order. Not :func:`nmc.wavelet.vertex_normals`:
+    that one (bit-identical across decoders) gives such a vertex +z, a normal the decoder needs
+    defined; here the vertex drops out instead (an image's shading, FULLRES snapping).
+
+    Parameters
+    ----------
+    vertices : (V, 3) float
+    faces : (F, 3) int, indices ``< V``
+    """
+    p = np.asarray(vertices, np.float64)
+    f = np.asarray(faces, np.int64).reshape(-1, 3)
+    fn = np.cross(p[f[:, 1]] - p[f[:, 0]], p[f[:, 2]] - p[f[:, 0]])
+    idx = f.T.reshape(-1)  # corner 0 of every face, then corner 1, then corner 2
+    n = np.stack([np.bincount(idx, np.tile(fn[:, c], 3), minlength=len(p)) for c in range(3)],
+                 axis=1)
+    ln = np.linalg.norm(n, axis=1, keepdims=True)
+    return np.divide(n, ln, out=np.zeros_like(n), where=ln > 0)
