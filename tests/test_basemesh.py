@@ -165,3 +165,28 @@ def test_predictive_file_levels_and_face_cap_decode_without_numba():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True)
     assert out.stdout.strip() == "False"
+
+
+@pytest.mark.parametrize("level", [8, 10])
+def test_connectivity_keeps_the_smaller_level_and_the_faces(level, monkeypatch):
+    """The faces-only stream: no larger than Draco's at either level, its decoded faces those of
+    the input through ``source`` (each face rotated to start at its smallest vertex), also when
+    only one level is tried."""
+    import nmc.basemesh as bm
+
+    v, f = icosphere(3)
+    rng = np.random.default_rng(3)
+    f = f[rng.permutation(len(f))]
+    if level == 10:
+        monkeypatch.setattr(bm, "CONNECTIVITY_LEVELS", (10,))
+    data, df, source = bm.encode_connectivity(f, len(v))
+    pts = bm._index_coords(len(v))
+    for lv in (8, 10) if level == 8 else (10,):
+        assert len(data) <= len(bm.encode_draco(pts, f, 1, 4096.0, lv))
+    _, dec = bm.decode_draco(data)
+    assert np.array_equal(dec, df)
+
+    def canon(faces):
+        return sorted(tuple(np.roll(t, -int(np.argmin(t)))) for t in faces.tolist())
+
+    assert canon(source[df]) == canon(f)

@@ -58,8 +58,13 @@ class BaseMeshBitsError(GeometryError):
     """The Draco grid is too coarse for this base mesh: vertices collide on it, or Draco changed
     the mesh in a way that cannot be related to the coarse mesh. More base-mesh bits may help."""
 
-#: Draco compression level used for base meshes (10 = smallest).
+#: Draco compression level used for base meshes with positions (10 = smallest).
 DRACO_LEVEL = 10
+CONNECTIVITY_LEVELS = (8, 10)
+"""Draco compression levels :func:`encode_connectivity` tries, keeping the smaller stream. For
+faces alone the standard edgebreaker (level 8) is smaller than the valence one (level 10):
+13,988 against 14,083 bytes on armadillo's 99,976 faces, 950 against 978 on lucy decimated to
+2,419 vertices (with positions, level 10 stays the smaller)."""
 
 
 @dataclass(frozen=True)
@@ -132,8 +137,8 @@ def decode_raw(data: bytes) -> tuple[np.ndarray, np.ndarray]:
 
 
 def encode_draco(vertices: np.ndarray, faces: np.ndarray, bits: int,
-                 quantization_range: float | None = None) -> bytes:
-    """Draco edgebreaker bytes of a mesh at ``bits``-bit quantization, compression level 10
+                 quantization_range: float | None = None, level: int = DRACO_LEVEL) -> bytes:
+    """Draco edgebreaker bytes of a mesh at ``bits``-bit quantization and compression ``level``
     (``quantization_range``: a fixed grid of that range from the origin instead of the mesh's
     bounding box)."""
     import DracoPy
@@ -147,7 +152,7 @@ def encode_draco(vertices: np.ndarray, faces: np.ndarray, bits: int,
         np.ascontiguousarray(vertices, dtype=np.float32),
         np.ascontiguousarray(faces, dtype=np.uint32),
         quantization_bits=int(bits),
-        compression_level=DRACO_LEVEL,
+        compression_level=int(level),
         **grid,
     ))
 
@@ -180,8 +185,9 @@ def encode_connectivity(faces: np.ndarray, n_vertices: int) -> tuple[bytes, np.n
     Every position is quantized onto one grid point (:data:`CONNECTIVITY_BITS` bit over a range
     of 2^12, vertex ``i`` placed at its index spread over three axes so that Draco merges no two
     vertices). The decoded order of the vertices comes from a second encoding of the same faces
-    with the index coordinates kept exactly (11 bits over a range of 2047); both must decode to
-    the same faces.
+    at the same compression level with the index coordinates kept exactly (11 bits over a range
+    of 2047); both must decode to the same faces. Each level of :data:`CONNECTIVITY_LEVELS` is
+    tried and the smaller stream kept (the first on a tie).
 
     Parameters
     ----------
@@ -200,22 +206,29 @@ def encode_connectivity(faces: np.ndarray, n_vertices: int) -> tuple[bytes, np.n
     Raises
     ------
     GeometryError
-        When Draco refuses the faces or its order depends on the positions.
+        When Draco refuses the faces or its order depends on the positions at every level.
     """
     pts = _index_coords(int(n_vertices))
     f = np.asarray(faces, dtype=np.int64)
-    try:
-        data = encode_draco(pts, f, CONNECTIVITY_BITS, _COLLAPSE_RANGE)
-        labelled = encode_draco(pts, f, _LABEL_BITS, _LABEL_RANGE)
-    except Exception as e:  # noqa: BLE001 - DracoPy rejects some meshes
-        raise GeometryError(f"Draco cannot code this mesh's faces: {e}") from e
-    pts1, df = decode_draco(data)
-    lab, df2 = decode_draco(labelled)
-    if len(pts1) != len(lab) or not np.array_equal(df, df2):
+    best = None
+    for level in CONNECTIVITY_LEVELS:
+        try:
+            data = encode_draco(pts, f, CONNECTIVITY_BITS, _COLLAPSE_RANGE, level)
+            if best is not None and len(data) >= len(best[0]):
+                continue
+            labelled = encode_draco(pts, f, _LABEL_BITS, _LABEL_RANGE, level)
+        except Exception as e:  # noqa: BLE001 - DracoPy rejects some meshes
+            raise GeometryError(f"Draco cannot code this mesh's faces: {e}") from e
+        pts1, df = decode_draco(data)
+        lab, df2 = decode_draco(labelled)
+        if len(pts1) != len(lab) or not np.array_equal(df, df2):
+            continue
+        li = np.rint(lab).astype(np.int64)
+        best = (data, df, li[:, 0] + (li[:, 1] << 10) + (li[:, 2] << 20))
+    if best is None:
         raise GeometryError("Draco's connectivity order depends on the positions here; "
                             "these faces cannot be coded apart from their positions")
-    li = np.rint(lab).astype(np.int64)
-    return data, df, li[:, 0] + (li[:, 1] << 10) + (li[:, 2] << 20)
+    return best
 
 
 def predictive_tangent(vertices: np.ndarray, faces: np.ndarray, bits: int) -> int:
