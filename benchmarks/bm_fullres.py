@@ -18,15 +18,20 @@ Parts (``--parts``, default all):
   BD-rate over 85–260 KB per mesh with ``benchmarks/report.py``'s :func:`bd_rate`.
 * ``auto`` — ``nmc-fullres-auto``: the candidates ``--codec auto`` gets from
   :func:`nmc.codecs.fullres.fullres_candidates` (the input and, below 24 bits per input vertex,
-  its QSlim decimations to 70 % and 50 % of the faces, each with ``t = 2, 4, 6, 8, 12, 16``), the
+  its QSlim decimations to 70 % and 50 % of the faces, each with ``t = 2, 4, 6, 8, 12, 16``) and
+  the best of them fitted again with a tangent dead zone (:func:`fullres_retry`), the
   best by the search metric, re-measured with 1,000,000 samples; candidate rows as lever
   ``candidate``.
 * ``predictor`` — one parallelogram against MULTI (the mean of a vertex's parallelograms, the
   encoder's) at equal ``h = 2^-q`` (q = 11, 12, 13) and ``t = 1, 2, 4, 8``: bytes and errors
   (``--quant-samples``). The ``quant`` part keeps one parallelogram, as when it was measured.
-* ``ablation`` — at 130 KB with the ``t`` the rd run chose: midpoint prediction, the xyz frame
-  (``t = 1``), the fan frame, ``t = 1``, and the normal step rounded instead of snapped
-  (``snap=False``), each fitted to the budget and measured with 1,000,000 samples.
+* ``ablation`` — at 130 KB with the ``t`` and tangent dead zone the rd run chose: midpoint
+  prediction, the xyz frame (``t = 1``), the fan frame, ``t = 1``, the normal step rounded
+  instead of snapped (``snap=False``), and no dead zone (plain tangent rounding at the ``t``
+  that is best without one), each fitted to the budget and measured with 1,000,000 samples.
+  The rd part's run is the best ``t`` (plain rounding) or that ``t`` fitted again with the dead
+  zone of ``--codec auto`` (:data:`nmc.codecs.fullres.AUTO_DEADZONE`, lever ``deadzone``),
+  whichever has the lower ``d_pm * d_norm`` under the search metric.
 
 Output: ``benchmarks/results/fullres/quant.json`` (benchmark ``fullres_quant``) and
 ``benchmarks/results/fullres/predictor.json`` (benchmark ``fullres_predictor``),
@@ -166,7 +171,7 @@ def _qsdrc_runs(name: str, rf: ResultsFile) -> dict[int, Run]:
 def part_rd(name: str, rf: ResultsFile, path: Path, tangents: tuple[float, ...]) -> None:
     from nmc.baselines import draco_decode
     from nmc.codecs.draco import qsdrc_search
-    from nmc.codecs.fullres import FullresCoder
+    from nmc.codecs.fullres import AUTO_DEADZONE, FullresCoder
     from nmc.decode import decompress
     from nmc.metrics import ReferenceEvaluator
 
@@ -210,22 +215,39 @@ def part_rd(name: str, rf: ResultsFile, path: Path, tangents: tuple[float, ...])
                                   "samples": SEARCH_SAMPLES},
                           lever="tangent", variant=f"t{t:g}"))
             rf.save(path)
-        _, t, enc, rec, enc_s, dec_s = min(rows, key=lambda r: r[0])
+        _, t, *_ = best = min(rows, key=lambda r: r[0])
+        # the best t once more with the dead zone of --codec auto (nmc.rate._add_fullres)
+        t0 = time.perf_counter()
+        enc = coder.fit(budget, t, deadzone=AUTO_DEADZONE, decode=False)
+        enc_s = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        rec = decompress(enc.data)
+        dec_s = time.perf_counter() - t1
+        m = _metrics(search_ev, rec)
+        rf.upsert(Run(name, "nmc-fullres", budget=budget, bytes=enc.n_bytes, metrics=m,
+                      timings={"encode_s": enc_s, "decode_s": dec_s, "load": _load()},
+                      decoded_faces=rec.n_faces,
+                      config={**enc.params, "sections": enc.sections, "samples": SEARCH_SAMPLES},
+                      lever="deadzone", variant=f"t{t:g}-dz{AUTO_DEADZONE:g}"))
+        rows.append((m["d_pm_x1e4"] * m["d_norm_deg"], t, enc, rec, enc_s, dec_s))
+        _, t, enc, rec, enc_s, dec_s = min([best, rows[-1]], key=lambda r: r[0])
         rf.upsert(Run(name, "nmc-fullres", budget=budget, bytes=enc.n_bytes,
                       metrics=_metrics(ev, rec),
                       timings={"encode_s": enc_s, "decode_s": dec_s, "load": _load()},
                       decoded_faces=rec.n_faces,
                       config={**enc.params, "sections": enc.sections, "chosen_tangent": t,
+                              "chosen_deadzone": enc.params["deadzone"],
                               "tangents_tried": list(tangents)}))
         rf.save(path)
-        print(f"{name} {kb} KB: t = {t:g}", file=sys.stderr, flush=True)
+        print(f"{name} {kb} KB: t = {t:g}, dead zone {enc.params['deadzone']:g}",
+              file=sys.stderr, flush=True)
 
 
 def part_auto(name: str, rf: ResultsFile, path: Path) -> None:  # path: auto.json
     """``nmc-fullres-auto``: the candidates ``--codec auto`` gets (:func:`fullres_candidates`:
     the input and, below 24 bits per vertex, its QSlim decimations to 70 % and 50 %, each with
     t = 2, 4, 6, 8, 12, 16), the best by the search metric, re-measured with 1M samples."""
-    from nmc.codecs.fullres import fullres_candidates
+    from nmc.codecs.fullres import fullres_candidates, fullres_retry
     from nmc.decode import decompress
     from nmc.metrics import ReferenceEvaluator
 
@@ -242,14 +264,26 @@ def part_auto(name: str, rf: ResultsFile, path: Path) -> None:  # path: auto.jso
         cands = fullres_candidates(mesh, budget, coders=coders)
         enc_s = time.perf_counter() - t0
         rows = []
-        for enc in cands:
+
+        def score(enc, rows=rows, budget=budget) -> None:
             m = _metrics(search_ev, enc.mesh)
             rows.append((m["d_pm_x1e4"] * m["d_norm_deg"], enc))
+            p = enc.params
+            dz = f"-dz{p['deadzone']:g}" if p["deadzone"] else ""
             rf.upsert(Run(name, "nmc-fullres-auto", budget=budget, bytes=enc.n_bytes,
                           metrics=m, timings={"load": _load()}, decoded_faces=enc.mesh.n_faces,
-                          config={**enc.params, "samples": SEARCH_SAMPLES},
-                          lever="candidate",
-                          variant=f"f{enc.params['face_fraction']:g}-t{enc.params['tangent']:g}"))
+                          config={**p, "samples": SEARCH_SAMPLES}, lever="candidate",
+                          variant=f"f{p['face_fraction']:g}-t{p['tangent']:g}{dz}"))
+
+        for enc in cands:
+            score(enc)
+        if rows:  # the best once more with a tangent dead zone, as --codec auto does
+            t0 = time.perf_counter()
+            retry = fullres_retry(min(rows, key=lambda r: r[0])[1], budget, coders)
+            enc_s += time.perf_counter() - t0
+            if retry is not None:
+                score(retry)
+                cands.append(retry)
         _, enc = min(rows, key=lambda r: r[0])
         t1 = time.perf_counter()
         rec = decompress(enc.data)
@@ -278,11 +312,16 @@ def part_ablation(name: str, rf: ResultsFile, path: Path, kb: int = 130) -> None
         print(f"{name}: no rd run at {kb} KB; run --parts rd first", file=sys.stderr)
         return
     t = float(ref[0].config["chosen_tangent"])
-    rows = {"midpoint": dict(tangent=t, predictor="midpoint"),
+    dz = float(ref[0].config.get("chosen_deadzone", 0.0))
+    # the best t of plain tangent rounding (the rd part's tangent rows, search metric)
+    plain = min((r for r in rf.runs if r.mesh == name and r.budget == budget
+                 and r.lever == "tangent"), key=lambda r: r.d_pm * r.d_norm)
+    rows = {"midpoint": dict(tangent=t, predictor="midpoint", deadzone=dz),
             "frame-xyz": dict(tangent=1.0, frame="xyz"),
-            "frame-fan": dict(tangent=t, frame="fan"),
-            "t1": dict(tangent=1.0),
-            "no-snap": dict(tangent=t, snap=False)}
+            "frame-fan": dict(tangent=t, frame="fan", deadzone=dz),
+            "t1": dict(tangent=1.0, deadzone=dz),
+            "no-snap": dict(tangent=t, snap=False, deadzone=dz),
+            "no-deadzone": dict(tangent=float(plain.config["tangent"]))}
     mesh = load_mesh_named(name)
     ev = None
     coder = None

@@ -648,7 +648,9 @@ _FULLRES_LEVERS = {"frame-fan": ("frame", "fan frame (normal of the decoded fan)
                    "midpoint": ("predictor", "midpoint of the gate edge, not MULTI"),
                    "t1": ("tangent step", "t = 1 (the same step along the surface)"),
                    "no-snap": ("snap", "normal step rounded, not snapped to the input's "
-                                       "tangent plane")}
+                                       "tangent plane"),
+                   "no-deadzone": ("tangent dead zone", "plain tangent rounding (no dead zone), "
+                                   "at its own best t")}
 
 
 def _fullres_lever_table(doc: ResultsFile) -> str:
@@ -682,8 +684,8 @@ def _fullres_lever_table(doc: ResultsFile) -> str:
         out.append(f"{sum(dp) / len(dp):+.1f} % / {sum(dn) / len(dn):+.1f} %" if dp else "")
         return "| " + " | ".join(out) + " |"
 
-    lines.append(row("reference", "FULLRES as kept (gate frame, MULTI, snapped, chosen t)", ref,
-                     False))
+    lines.append(row("reference", "FULLRES as kept (gate frame, MULTI, snapped, chosen t and "
+                     "dead zone)", ref, False))
     for variant, (lever, what) in _FULLRES_LEVERS.items():
         runs = {(r.mesh, int(r.budget)): r for r in abl if r.variant == variant}
         if runs:

@@ -16,7 +16,13 @@ from scipy.spatial import cKDTree
 
 from nmc.bitstream.container import read_container, read_header
 from nmc.bitstream.ids import CodecKind, SectionId
-from nmc.codecs.fullres import FullresCoder, FullresParams, fullres_candidates
+from nmc.codecs.fullres import (
+    AUTO_DEADZONE,
+    FullresCoder,
+    FullresParams,
+    fullres_candidates,
+    fullres_retry,
+)
 from nmc.decode import decompress
 from nmc.errors import BitstreamError, BudgetError, ConfigError, CorruptFileError
 from nmc.example import grid_faces
@@ -78,16 +84,18 @@ def _input_normals(X: np.ndarray, faces: np.ndarray) -> np.ndarray:
 
 
 @pytest.mark.parametrize("name", sorted(meshes()))
-@pytest.mark.parametrize("t, snap", [(1.0, False), (4.0, False), (4.0, True)])
-def test_round_trip_faces_and_quantization_bound(name, t, snap):
+@pytest.mark.parametrize("t, snap, dz", [(1.0, False, 0.0), (4.0, False, 0.0), (4.0, True, 0.0),
+                                         (4.0, True, 0.3)])
+def test_round_trip_faces_and_quantization_bound(name, t, snap, dz):
     """Without snapping every gate vertex is within half a step of its input in its gate frame.
     Snapped, the normal step is chosen along the input's vertex normal n instead: the error
     along n is within half a step projected on n (``|n_gate . n| * h / 2``) where the gate normal
-    is within 60° of n, and the tangent bounds are unchanged."""
+    is within 60° of n, and the tangent bounds are unchanged. A tangent dead zone ``dz`` widens
+    the tangent bound to ``(0.5 + dz) * t * h``."""
     mesh = meshes()[name]
     h = 2.0 ** -11
     coder = FullresCoder(mesh)
-    enc = coder.encode(FullresParams(h, t, snap=snap))
+    enc = coder.encode(FullresParams(h, t, snap=snap, deadzone=dz))
     out = decompress(enc.data)
     used = np.unique(mesh.faces)
     assert out.n_faces == mesh.n_faces
@@ -104,7 +112,7 @@ def test_round_trip_faces_and_quantization_bound(name, t, snap):
     trav = traverse(out.faces, out.n_vertices)
     nv = _input_normals(X, out.faces)
     tol = 1e-9 * h
-    snapped = 0
+    snapped = widened = 0
     for i in range(out.n_vertices):
         v = trav.order[i]
         err = P[v] - X[v]
@@ -115,7 +123,8 @@ def test_round_trip_faces_and_quantization_bound(name, t, snap):
             tg = (b - a) - np.dot(b - a, n) * n
             tg /= np.linalg.norm(tg)
             comps = (abs(err @ n), abs(err @ tg), abs(err @ np.cross(n, tg)))
-            assert max(comps[1:]) <= t * h / 2 + tol, (i, comps)
+            assert max(comps[1:]) <= (0.5 + dz) * t * h + tol, (i, comps)
+            widened += max(comps[1:]) > t * h / 2 + tol
             cos = abs(n @ nv[v])
             if snap and cos >= 0.5:
                 assert abs(err @ nv[v]) <= cos * h / 2 + tol, (i, err @ nv[v], cos)
@@ -126,6 +135,8 @@ def test_round_trip_faces_and_quantization_bound(name, t, snap):
             assert np.abs(err).max() <= h / 2 + tol
     if snap and name == "torus":
         assert snapped > 0  # the test can tell snapping from rounding
+    if name == "torus":  # and a dead zone from none
+        assert (widened > 0) == (dz > 0)
     # the encoder's own reconstruction is the decoder's
     assert np.array_equal(out.vertices, enc.mesh.vertices)
 
@@ -140,6 +151,39 @@ def test_snapping_needs_finite_unit_normals_one_per_vertex():
     with pytest.raises(ConfigError, match="encoding"):
         code_positions(trav, 2.0 ** -10, 2.0, q=np.zeros((mesh.n_vertices, 3), np.int64),
                        normal=n)
+
+
+def test_tangent_dead_zone_needs_a_share_below_half_a_step():
+    mesh = meshes()["torus"]
+    trav = traverse(mesh.faces, mesh.n_vertices)
+    for bad in (-0.1, 0.5, float("nan"), "0.1"):
+        with pytest.raises(ConfigError, match="deadzone"):
+            code_positions(trav, 2.0 ** -10, 2.0, target=mesh.vertices, deadzone=bad)
+        with pytest.raises(ConfigError, match="deadzone"):
+            FullresParams(2.0 ** -10, 2.0, deadzone=bad)
+    with pytest.raises(ConfigError, match="deadzone"):
+        FullresParams(2.0 ** -10, 2.0, deadzone=True)
+    with pytest.raises(ConfigError, match="encoding"):
+        code_positions(trav, 2.0 ** -10, 2.0, q=np.zeros((mesh.n_vertices, 3), np.int64),
+                       deadzone=0.1)
+
+
+def test_tangent_dead_zone_shrinks_the_tangent_residuals_only():
+    """At one step, a dead zone leaves the free vertices and the normal components' coding
+    rule alone and makes the tangent residuals smaller in sum (so the file smaller), each
+    vertex still decoded exactly as encoded."""
+    mesh = meshes()["torus"]
+    coder = FullresCoder(mesh)
+    trav = coder.traversal
+    gate = trav.kind == KIND_GATE
+    _, q0 = coder.residuals(FullresParams(2.0 ** -11, 4.0, snap=False))
+    P1, q1 = coder.residuals(FullresParams(2.0 ** -11, 4.0, snap=False, deadzone=0.3))
+    assert np.abs(q1[gate, 1:]).sum() < np.abs(q0[gate, 1:]).sum()
+    assert np.array_equal(q1[~gate][:1], q0[~gate][:1])  # the first free vertex: no frame
+    assert (coder.encode(FullresParams(2.0 ** -11, 4.0, snap=False, deadzone=0.3)).n_bytes
+            < coder.encode(FullresParams(2.0 ** -11, 4.0, snap=False)).n_bytes)
+    D, _ = code_positions(trav, 2.0 ** -11, 4.0, q=q1, predictor="multi", frame="gate")
+    assert np.array_equal(D, P1)
 
 
 def test_snapping_lowers_the_surface_error_at_the_same_step_and_size():
@@ -502,6 +546,19 @@ def test_auto_candidates_fit_the_budget_or_stay_away():
         FullresCoder(mesh).fit(150, 1.0)
 
 
+def test_retry_with_a_dead_zone_fits_the_same_budget_and_scores_in_the_table():
+    mesh = meshes()["torus"]
+    coders: dict = {}
+    got = fullres_candidates(mesh, 3000, tangents=(1.0, 4.0), coders=coders)
+    retry = fullres_retry(got[1], 3000, coders)
+    assert retry.n_bytes <= 3000 and retry.params["deadzone"] == AUTO_DEADZONE
+    assert retry.params["tangent"] == 4.0 and retry.params["face_fraction"] == 1.0
+    assert got[1].params["deadzone"] == 0.0
+    assert np.array_equal(decompress(retry.data).vertices, retry.mesh.vertices)
+    assert fullres_retry(retry, 3000, coders) is None  # already has one
+    assert fullres_retry(got[1], 3000, {}) is None  # made with other coders
+
+
 def test_codec_fullres_chooses_among_fullres_files_only():
     from nmc.decode import decompress
     from nmc.errors import BudgetError
@@ -513,6 +570,9 @@ def test_codec_fullres_chooses_among_fullres_files_only():
                                         search_samples=5000))
     assert enc.codec == "fullres" and enc.n_bytes <= 12_000
     assert {r["codec"] for r in enc.candidates} == {"fullres"}
+    # one row per tangent factor, then the best of them again with a dead zone
+    dz = [r.get("deadzone") for r in enc.candidates]
+    assert dz.count(AUTO_DEADZONE) == 1 and dz[-1] == AUTO_DEADZONE
     out = decompress(enc.data)
     assert out.n_faces == mesh.n_faces  # the input's own connectivity
     with pytest.raises(BudgetError, match="bits per input vertex"):

@@ -159,14 +159,16 @@ def test_every_numpy_twin_names_a_kernel():
     assert twins - helpers <= wrapped, twins - helpers - wrapped
 
 
-@pytest.mark.parametrize("predictor, frame, snap", [
-    ("parallelogram", "gate", False), ("midpoint", "xyz", False), ("multi", "gate", False),
-    ("multi", "fan", False), ("multi", "gate", True), ("parallelogram", "fan", True),
-    ("midpoint", "xyz", True)])
-def test_mesh_coder_twins_are_bit_identical(predictor, frame, snap):
+@pytest.mark.parametrize("predictor, frame, snap, dz", [
+    ("parallelogram", "gate", False, 0.0), ("midpoint", "xyz", False, 0.0),
+    ("multi", "gate", False, 0.0), ("multi", "fan", False, 0.0), ("multi", "gate", True, 0.0),
+    ("parallelogram", "fan", True, 0.0), ("midpoint", "xyz", True, 0.0),
+    ("multi", "gate", True, 0.2), ("parallelogram", "fan", False, 0.4),
+    ("midpoint", "xyz", False, 0.4)])
+def test_mesh_coder_twins_are_bit_identical(predictor, frame, snap, dz):
     """The plain-Python traversal and quantizer against the numba kernels, encoding (also
-    snapped) and decoding, on a torus with repeated corners, repeated faces and unused
-    vertices."""
+    snapped, also with a tangent dead zone) and decoding, on a torus with repeated corners,
+    repeated faces and unused vertices."""
     from conftest import torus
 
     from nmc.mesh.core import unit_normals
@@ -186,7 +188,7 @@ def test_mesh_coder_twins_are_bit_identical(predictor, frame, snap):
             trav = traverse(f, nv)
             P, q = code_positions(trav, 2.0 ** -9, 1.0 if frame == "xyz" else 3.0,
                                   target=target, predictor=predictor, frame=frame,
-                                  normal=normal)
+                                  normal=normal, deadzone=dz)
             D, _ = code_positions(trav, 2.0 ** -9, 1.0 if frame == "xyz" else 3.0, q=q,
                                   predictor=predictor, frame=frame)
         runs[name] = (trav, P, q, D)
@@ -195,7 +197,8 @@ def test_mesh_coder_twins_are_bit_identical(predictor, frame, snap):
         assert np.array_equal(getattr(ta, k), getattr(tb, k)), k
     assert np.array_equal(qa, qb)
     assert np.array_equal(Pa, Pb) and np.array_equal(Da, Db) and np.array_equal(Pa, Da)
-    if snap:  # snapping changes residuals in a gate frame and nothing in the xyz frame
+    if snap or dz:  # snapping and the dead zone change residuals in a gate frame and
+        # nothing in the xyz frame
         _, q0 = code_positions(ta, 2.0 ** -9, 1.0 if frame == "xyz" else 3.0, target=target,
                                predictor=predictor, frame=frame)
         assert np.array_equal(q0, qa) == (frame == "xyz")

@@ -409,7 +409,7 @@ def _traverse(faces, nv, key, srt):
 
 
 def _code(order, kind, ra, rb, ro, target, q, encode, h, ht, predictor, frame, faces, vf_ptr,
-          vf_idx, step_of, normal, min_cos):
+          vf_idx, step_of, normal, min_cos, deadzone):
     """Twin of :func:`nmc.meshcoder._code` (§12.3), writing ``q`` when ``encode``."""
     from math import floor, sqrt
 
@@ -421,7 +421,7 @@ def _code(order, kind, ra, rb, ro, target, q, encode, h, ht, predictor, frame, f
     so = step_of.tolist()
     tg = target.tolist() if encode else None
     nl = normal.tolist() if encode and min_cos > 0.0 else None
-    min_cos = float(min_cos)
+    min_cos, deadzone = float(min_cos), float(deadzone)
     ql = q.tolist()
     order_l, kind_l = order.tolist(), kind.tolist()
     ra_l, rb_l, ro_l = ra.tolist(), rb.tolist(), ro.tolist()
@@ -518,7 +518,11 @@ def _code(order, kind, ra, rb, ro, target, q, encode, h, ht, predictor, frame, f
             r0, r1, r2 = T[0] - pred[0], T[1] - pred[1], T[2] - pred[2]
             for k in range(3):
                 comp = (r0 * ax[k][0] + r1 * ax[k][1]) + r2 * ax[k][2]
-                qi[k] = int(floor(comp / st[k] + 0.5))
+                if deadzone > 0.0 and k > 0 and kind_l[i] == 1 and frame != 1:
+                    u = max(floor(abs(comp) / st[k] + (0.5 - deadzone)), 0)
+                    qi[k] = u if comp >= 0.0 else -u
+                else:
+                    qi[k] = int(floor(comp / st[k] + 0.5))
             if min_cos > 0.0 and kind_l[i] == 1 and frame != 1:
                 n0, n1, n2 = nl[v]
                 den = (ax[0][0] * n0 + ax[0][1] * n1) + ax[0][2] * n2

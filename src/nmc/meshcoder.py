@@ -24,7 +24,8 @@ codes the vertex positions given the decoded faces, in the unit frame of the fil
   normal, :func:`nmc.mesh.core.unit_normals`) instead of rounding the normal component. A
   tangent rounding error then slides the vertex along the surface instead of off it: d_pm and
   d_norm measure the surface, not the vertex (``benchmarks/bm_fullres.py --parts ablation``,
-  variant ``no-snap``).
+  variant ``no-snap``). A *dead zone* (``deadzone``, encoder only) may round the two tangent
+  components toward zero, trading a little error along the surface for smaller residuals.
 * **Residual coding** (:func:`pack_residuals`, §12.4). Four groups (gate normal, gate tangent,
   gate bitangent, free xyz), each a static per-file model of *magnitude classes* (16 exact small
   magnitudes, then two classes per bit length) sent as rANS frequencies; the bits below a class
@@ -246,7 +247,7 @@ def traverse(faces: np.ndarray, n_vertices: int) -> Traversal:
 
 @numba_kernel
 def _code(order, kind, ra, rb, ro, target, q, encode, h, ht, predictor, frame, faces, vf_ptr,
-          vf_idx, step_of, normal, min_cos):  # pragma: no cover - numba
+          vf_idx, step_of, normal, min_cos, deadzone):  # pragma: no cover - numba
     nv = order.size
     P = np.zeros((nv, 3))
     ax = np.empty((3, 3))
@@ -385,7 +386,13 @@ def _code(order, kind, ra, rb, ro, target, q, encode, h, ht, predictor, frame, f
             r2 = target[v, 2] - pred[2]
             for k in range(3):
                 comp = (r0 * ax[k, 0] + r1 * ax[k, 1]) + r2 * ax[k, 2]
-                q[i, k] = np.int64(np.floor(comp / st[k] + 0.5))
+                if deadzone > 0.0 and k > 0 and kind[i] == 1 and frame != 1:
+                    # tangent components rounded toward zero within the dead zone
+                    u = np.floor(abs(comp) / st[k] + (0.5 - deadzone))
+                    u = u if u > 0.0 else 0.0
+                    q[i, k] = np.int64(u) if comp >= 0.0 else -np.int64(u)
+                else:
+                    q[i, k] = np.int64(np.floor(comp / st[k] + 0.5))
             if min_cos > 0.0 and kind[i] == 1 and frame != 1:
                 # the normal step that puts the vertex nearest the input's tangent plane at v,
                 # given its rounded tangent steps
@@ -417,8 +424,8 @@ PREDICTORS = ("parallelogram", "midpoint", "multi")
 
 def code_positions(trav: Traversal, h: float, t: float, *, target: np.ndarray | None = None,
                    q: np.ndarray | None = None, predictor: str = "parallelogram",
-                   frame: str = "fan",
-                   normal: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                   frame: str = "fan", normal: np.ndarray | None = None,
+                   deadzone: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Quantize ``target`` (encoder) or dequantize ``q`` (decoder) along ``trav``.
 
     Parameters
@@ -443,6 +450,11 @@ def code_positions(trav: Traversal, h: float, t: float, *, target: np.ndarray | 
         (:data:`SNAP_MIN_COS`) gets the normal step that puts it nearest the plane through its
         target along that normal (after its tangent steps are rounded), instead of the rounded
         normal component. Not with the ``"xyz"`` frame (no effect there).
+    deadzone : float
+        Encoder only, ``0 <= deadzone < 0.5``: a gate vertex's two tangent components are
+        rounded toward zero by this share of a step, ``sign(c) * max(0, floor(|c| / s + 0.5 -
+        deadzone))`` (0: plain rounding). Smaller residuals, each vertex within
+        ``(0.5 + deadzone) * t * h`` along the surface. No effect with the ``"xyz"`` frame.
 
     Returns
     -------
@@ -461,6 +473,10 @@ def code_positions(trav: Traversal, h: float, t: float, *, target: np.ndarray | 
         raise ConfigError(f"predictor must be one of {PREDICTORS}, got {predictor!r}")
     if normal is not None and not encode:
         raise ConfigError("normal (snapping) is for encoding: give it with target")
+    if not (isinstance(deadzone, (int, float)) and 0.0 <= deadzone < 0.5):
+        raise ConfigError(f"deadzone must be a number in [0, 0.5), got {deadzone!r}")
+    if deadzone and not encode:
+        raise ConfigError("deadzone is for encoding: give it with target")
     if normal is None:
         nrm, min_cos = np.zeros((1, 3)), 0.0  # min_cos 0: no snapping
     else:
@@ -481,7 +497,8 @@ def code_positions(trav: Traversal, h: float, t: float, *, target: np.ndarray | 
     with backend(_backend(nv)):
         P = _code(trav.order, trav.kind, trav.ra, trav.rb, trav.ro, tgt, qq, bool(encode), h, ht,
                   np.int64(PREDICTORS.index(predictor)), np.int64(FRAMES.index(frame)),
-                  trav.faces, trav.vf_ptr, trav.vf_idx, trav.step_of, nrm, float(min_cos))
+                  trav.faces, trav.vf_ptr, trav.vf_idx, trav.step_of, nrm, float(min_cos),
+                  float(deadzone))
     return P, qq
 
 

@@ -60,7 +60,7 @@ from nmc.basemesh import BaseMeshBitsError
 from nmc.codecs.base import Encoded
 from nmc.codecs.draco import DracoParams
 from nmc.codecs.fullres import MIN_BPV as FULLRES_MIN_BPV
-from nmc.codecs.fullres import fullres_candidates
+from nmc.codecs.fullres import fullres_candidates, fullres_retry
 from nmc.codecs.neural import NeuralParams, bits_per_parameter, field_parameters
 from nmc.codecs.registry import by_name, names
 from nmc.codecs.wavelet import WaveletParams
@@ -223,6 +223,17 @@ def _pick(found: list[tuple]) -> tuple:
     d_pm than QS-DRC (1.04 against 1.17) but 35 % higher in d_norm (4.4° against 3.3°).
     """
     return min(found, key=lambda f: (f[1][0] * f[1][1], f[1][0]))
+
+
+def _add_fullres(mesh: Mesh, budget: int, cap: int | None, table: _Candidates) -> None:
+    """Add the FULLRES files of :func:`fullres_candidates` to ``table``, then the best of them
+    fitted again with a tangent dead zone (:func:`fullres_retry`)."""
+    coders: dict = {}
+    added = [table.add(enc) for enc in fullres_candidates(mesh, budget, cap, coders=coders)]
+    if added:
+        retry = fullres_retry(_pick(added)[0], budget, coders)
+        if retry is not None:
+            table.add(retry)
 
 
 class _Candidates:
@@ -761,8 +772,7 @@ def compress(mesh: Mesh, cfg: CompressConfig, *, remesher: Remesher | None = Non
     finally:
         _STEP_MODEL.reset(token)
     if cfg.codec == "fullres":  # the whole mesh (or its decimations): the best that fits
-        for enc in fullres_candidates(remesher.mesh, cfg.size, cap):
-            table.add(enc)
+        _add_fullres(remesher.mesh, cfg.size, cap, table)
         if not table.found:
             raise BudgetError(
                 f"--codec fullres needs at least {FULLRES_MIN_BPV:g} bits per input vertex "
@@ -788,8 +798,7 @@ def compress(mesh: Mesh, cfg: CompressConfig, *, remesher: Remesher | None = Non
         else:
             table.fail("draco", f"not tried: {cfg.size} bytes is under "
                        f"{_QSDRC_WHY} ({n} input vertices; effort {cfg.effort})", skipped=True)
-        for enc in fullres_candidates(remesher.mesh, cfg.size, cap):  # whole mesh, if it fits
-            table.add(enc)
+        _add_fullres(remesher.mesh, cfg.size, cap, table)  # the whole mesh, if it fits
         use_neural = cfg.neural_in_auto if cfg.neural_in_auto is not None else _cuda()
         if use_neural:
             try:

@@ -9,8 +9,8 @@ vertex's residual with step ``h`` along its gate triangle's normal and ``t * h``
 surface (``t >= 1``), choosing ``(h, t)`` per budget by the search metric ``d_pm * d_norm``.
 
 * **Connectivity** (BASE_MESH, :func:`nmc.basemesh.encode_connectivity`). One Draco mesh
-  bitstream (edgebreaker, compression level 10) of the input's faces, its positions all
-  quantized onto one grid point: 1 bit over a range of 2^12
+  bitstream (edgebreaker, the smaller of compression levels 8 and 10) of the input's faces,
+  its positions all quantized onto one grid point: 1 bit over a range of 2^12
   with every input coordinate in ``[0, 2^10)`` (the vertex index spread over three axes, so that
   Draco merges no two vertices). Only the decoded faces and the vertex count are used, in the
   order the Draco decoder gives them; unreferenced vertices are not coded. The encoder finds the
@@ -69,6 +69,7 @@ __all__ = [
     "FullresFields",
     "FullresParams",
     "fullres_candidates",
+    "fullres_retry",
 ]
 
 #: Steps the rate search tries, log2 in the unit frame.
@@ -77,6 +78,9 @@ STEP_RANGE_LOG2 = (-22.0, -3.0)
 #: (``benchmarks/bm_fullres.py``, with snapping, chose 6-16 at 85-187 KB on the 100k-face meshes,
 #: 1-6 at 260 KB).
 AUTO_TANGENTS = (2.0, 4.0, 6.0, 8.0, 12.0, 16.0)
+#: The tangent dead zone of the one retry :func:`fullres_retry` makes of ``--codec auto``'s best
+#: FULLRES file (``benchmarks/bm_fullres.py --parts ablation``, variant ``no-deadzone``).
+AUTO_DEADZONE = 0.1
 #: Face fractions of the decimated inputs that ``--codec auto`` also codes, below
 #: :data:`DECIMATE_BELOW_BPV` bits per input vertex.
 AUTO_FRACTIONS = (0.7, 0.5)
@@ -113,6 +117,10 @@ class FullresParams:
         input's vertex normal, choose the vertex's normal step so that it lands nearest the
         input's tangent plane (:func:`nmc.meshcoder.code_positions`) instead of rounding its
         normal component.
+    deadzone : float
+        Encoder only (the file does not record it), ``[0, 0.5)``: round a gate vertex's two
+        tangent components toward zero by this share of their step
+        (:func:`nmc.meshcoder.code_positions`); 0: plain rounding.
     """
 
     step: float
@@ -120,6 +128,7 @@ class FullresParams:
     predictor: str = "multi"
     frame: str = "gate"
     snap: bool = True
+    deadzone: float = 0.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.step) and 0 < self.step <= 1):
@@ -134,6 +143,9 @@ class FullresParams:
             raise ConfigError("the xyz frame has one step for all axes: tangent must be 1")
         if not isinstance(self.snap, bool):
             raise ConfigError(f"snap must be True or False, got {self.snap!r}")
+        if not (isinstance(self.deadzone, (int, float)) and not isinstance(self.deadzone, bool)
+                and 0.0 <= self.deadzone < 0.5):
+            raise ConfigError(f"deadzone must be a number in [0, 0.5), got {self.deadzone!r}")
 
 
 @dataclass(frozen=True)
@@ -222,7 +234,8 @@ class FullresCoder:
         return code_positions(self._p.trav, params.step, params.tangent,
                               target=self._p.target, predictor=params.predictor,
                               frame=params.frame,
-                              normal=self._p.normals if params.snap else None)
+                              normal=self._p.normals if params.snap else None,
+                              deadzone=float(params.deadzone))
 
     def encode(self, params: FullresParams, *, decode: bool = True) -> Encoded:
         """The FULLRES file of ``params`` (``decode``: also its reconstruction, by the decoder)."""
@@ -233,13 +246,14 @@ class FullresCoder:
         desc = {"codec": CODEC.name, "step": float(params.step),
                 "tangent": float(params.tangent), "predictor": params.predictor,
                 "frame": params.frame, "snap": bool(params.snap),
+                "deadzone": float(params.deadzone),
                 "vertices": int(self._p.target.shape[0]),
                 "faces": int(self._p.faces.shape[0])}
         return CODEC.finish(self.header(params), sections, desc, t0, decode=decode)
 
     def fit(self, budget: int, tangent: float = 1.0, *, predictor: str = "multi",
-            frame: str = "gate", snap: bool = True, iterations: int = 12,
-            decode: bool = True) -> Encoded:
+            frame: str = "gate", snap: bool = True, deadzone: float = 0.0,
+            iterations: int = 12, decode: bool = True) -> Encoded:
         """The file of the smallest step ``h`` (bisection in log2 h) that fits ``budget`` bytes.
 
         Raises :class:`~nmc.errors.BudgetError` when even the coarsest step does not fit.
@@ -247,8 +261,8 @@ class FullresCoder:
         lo, hi = STEP_RANGE_LOG2
 
         def size(e: float) -> int:
-            return self.encode(FullresParams(2.0 ** e, tangent, predictor, frame, snap),
-                               decode=False).n_bytes
+            return self.encode(FullresParams(2.0 ** e, tangent, predictor, frame, snap,
+                                             deadzone), decode=False).n_bytes
 
         if size(hi) > budget:
             raise BudgetError(f"the full-resolution mesh needs more than {budget} bytes "
@@ -262,7 +276,7 @@ class FullresCoder:
                     hi = mid
                 else:
                     lo = mid
-        return self.encode(FullresParams(2.0 ** hi, tangent, predictor, frame, snap),
+        return self.encode(FullresParams(2.0 ** hi, tangent, predictor, frame, snap, deadzone),
                            decode=decode)
 
 
@@ -358,3 +372,28 @@ def fullres_candidates(mesh: Mesh, budget: int, cap: int | None = None,
             enc.params.update(face_fraction=frac, decimator=decimator)
             out.append(enc)
     return out
+
+
+def fullres_retry(best: Encoded, budget: int, coders: dict,
+                  deadzone: float = AUTO_DEADZONE) -> Encoded | None:
+    """``best`` (a file of :func:`fullres_candidates` with the same ``coders``) fitted again
+    to ``budget`` with the tangent dead zone ``deadzone``; None when it was made without one
+    of ``coders`` or already has a dead zone.
+
+    A dead zone gives smaller tangent residuals, hence a finer ``h`` in the same bytes, for a
+    little more error along the surface (horse at 85 KB, t = 12: d_pm 0.148 -> 0.139, d_norm
+    0.483 -> 0.460°); whether that wins depends on the mesh, so the search scores it like
+    any other candidate.
+    """
+    p = best.params
+    entry = coders.get(p.get("face_fraction"))
+    if entry is None or entry[0] is None or p.get("deadzone", 0.0) or deadzone <= 0.0:
+        return None
+    coder, decimator = entry
+    try:
+        enc = coder.fit(budget, float(p["tangent"]), predictor=p["predictor"],
+                        frame=p["frame"], snap=bool(p["snap"]), deadzone=deadzone)
+    except BudgetError:
+        return None
+    enc.params.update(face_fraction=p["face_fraction"], decimator=decimator)
+    return enc
