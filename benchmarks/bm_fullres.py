@@ -237,7 +237,7 @@ def part_rd(name: str, rf: ResultsFile, path: Path, tangents: tuple[float, ...])
                       decoded_faces=rec.n_faces,
                       config={**enc.params, "sections": enc.sections, "chosen_tangent": t,
                               "chosen_deadzone": enc.params["deadzone"],
-                              "tangents_tried": list(tangents)}))
+                              "plain_tangent": best[1], "tangents_tried": list(tangents)}))
         rf.save(path)
         print(f"{name} {kb} KB: t = {t:g}, dead zone {enc.params['deadzone']:g}",
               file=sys.stderr, flush=True)
@@ -246,7 +246,8 @@ def part_rd(name: str, rf: ResultsFile, path: Path, tangents: tuple[float, ...])
 def part_auto(name: str, rf: ResultsFile, path: Path) -> None:  # path: auto.json
     """``nmc-fullres-auto``: the candidates ``--codec auto`` gets (:func:`fullres_candidates`:
     the input and, below 24 bits per vertex, its QSlim decimations to 70 % and 50 %, each with
-    t = 2, 4, 6, 8, 12, 16), the best by the search metric, re-measured with 1M samples."""
+    t = 2, 4, 6, 8, 12, 16, then the best of them with a tangent dead zone,
+    :func:`fullres_retry`), the best by the search metric, re-measured with 1M samples."""
     from nmc.codecs.fullres import fullres_candidates, fullres_retry
     from nmc.decode import decompress
     from nmc.metrics import ReferenceEvaluator
@@ -297,7 +298,8 @@ def part_auto(name: str, rf: ResultsFile, path: Path) -> None:  # path: auto.jso
                               "candidates": len(cands)}))
         rf.save(path)
         print(f"{name} {kb} KB auto: f = {enc.params['face_fraction']:g}, "
-              f"t = {enc.params['tangent']:g}", file=sys.stderr, flush=True)
+              f"t = {enc.params['tangent']:g}, dead zone {enc.params['deadzone']:g}",
+              file=sys.stderr, flush=True)
 
 
 def part_ablation(name: str, rf: ResultsFile, path: Path, kb: int = 130) -> None:
@@ -312,16 +314,18 @@ def part_ablation(name: str, rf: ResultsFile, path: Path, kb: int = 130) -> None
         print(f"{name}: no rd run at {kb} KB; run --parts rd first", file=sys.stderr)
         return
     t = float(ref[0].config["chosen_tangent"])
-    dz = float(ref[0].config.get("chosen_deadzone", 0.0))
-    # the best t of plain tangent rounding (the rd part's tangent rows, search metric)
-    plain = min((r for r in rf.runs if r.mesh == name and r.budget == budget
-                 and r.lever == "tangent"), key=lambda r: r.d_pm * r.d_norm)
+    if "chosen_deadzone" not in ref[0].config:
+        print(f"{name}: the rd run at {kb} KB predates the dead zone; delete it and run "
+              "--parts rd again", file=sys.stderr)
+        return
+    dz = float(ref[0].config["chosen_deadzone"])
+    plain = float(ref[0].config["plain_tangent"])  # the best t of plain tangent rounding
     rows = {"midpoint": dict(tangent=t, predictor="midpoint", deadzone=dz),
             "frame-xyz": dict(tangent=1.0, frame="xyz"),
             "frame-fan": dict(tangent=t, frame="fan", deadzone=dz),
             "t1": dict(tangent=1.0, deadzone=dz),
             "no-snap": dict(tangent=t, snap=False, deadzone=dz),
-            "no-deadzone": dict(tangent=float(plain.config["tangent"]))}
+            "no-deadzone": dict(tangent=plain)}
     mesh = load_mesh_named(name)
     ev = None
     coder = None

@@ -657,7 +657,7 @@ def _fullres_lever_table(doc: ResultsFile) -> str:
     """FULLRES's lever rows at the budget they were run at, against the configuration kept.
 
     The reference of each mesh is the file ``bm_fullres.py`` codes with the kept levers (gate
-    frame, MULTI, snapped, the t it chose) at that budget.
+    frame, MULTI, snapped, the t and tangent dead zone it chose) at that budget.
     """
     abl = [r for r in doc.runs if r.lever == "ablation"]
     if not abl:
@@ -928,7 +928,9 @@ def ablation_section(folder: Path) -> str:
             "clear win, and its coder walks every decoded fan, so the gate frame was kept. The "
             "no-snap row rounds the normal step at the t chosen with snapping (a larger t than "
             "rounding would choose, since snapping makes a coarse tangent step cheaper in "
-            "d_pm); the RD tables before and after snapping compare each at its own best t.",
+            "d_pm); the RD tables before and after snapping compare each at its own best t. "
+            "The no-deadzone row rounds the tangent components plainly, at the t that is best "
+            "that way (equal to the reference where the dead zone did not win).",
             table)
     if not parts:
         return ""

@@ -190,3 +190,34 @@ def test_connectivity_keeps_the_smaller_level_and_the_faces(level, monkeypatch):
         return sorted(tuple(np.roll(t, -int(np.argmin(t)))) for t in faces.tolist())
 
     assert canon(source[df]) == canon(f)
+
+
+def test_connectivity_falls_back_to_a_level_whose_order_holds(monkeypatch):
+    """A level whose labelled twin decodes to other faces (or that Draco refuses) is skipped;
+    the other level's stream comes back, and with none left a GeometryError says why."""
+    import nmc.basemesh as bm
+    from nmc.errors import GeometryError
+
+    v, f = icosphere(2)
+    real = bm.encode_draco
+    calls = []
+
+    def shuffled(pts, faces, bits, rng=None, level=bm.DRACO_LEVEL):
+        calls.append((bits, level))
+        if level == 8 and bits == bm._LABEL_BITS:  # its labelled twin: other faces
+            return real(pts, faces[::-1], bits, rng, level)
+        return real(pts, faces, bits, rng, level)
+
+    monkeypatch.setattr(bm, "encode_draco", shuffled)
+    data, df, source = bm.encode_connectivity(f, len(v))
+    assert data == real(bm._index_coords(len(v)), f, 1, 4096.0, 10)
+    assert (bm._LABEL_BITS, 10) in calls
+
+    def refuse(pts, faces, bits, rng=None, level=bm.DRACO_LEVEL):
+        if level == 10:
+            raise RuntimeError("no")
+        return shuffled(pts, faces, bits, rng, level)
+
+    monkeypatch.setattr(bm, "encode_draco", refuse)
+    with pytest.raises(GeometryError, match="cannot code"):
+        bm.encode_connectivity(f, len(v))

@@ -85,7 +85,7 @@ def _input_normals(X: np.ndarray, faces: np.ndarray) -> np.ndarray:
 
 @pytest.mark.parametrize("name", sorted(meshes()))
 @pytest.mark.parametrize("t, snap, dz", [(1.0, False, 0.0), (4.0, False, 0.0), (4.0, True, 0.0),
-                                         (4.0, True, 0.3)])
+                                         (4.0, False, 0.3), (4.0, True, 0.3)])
 def test_round_trip_faces_and_quantization_bound(name, t, snap, dz):
     """Without snapping every gate vertex is within half a step of its input in its gate frame.
     Snapped, the normal step is chosen along the input's vertex normal n instead: the error
@@ -163,6 +163,9 @@ def test_tangent_dead_zone_needs_a_share_below_half_a_step():
             FullresParams(2.0 ** -10, 2.0, deadzone=bad)
     with pytest.raises(ConfigError, match="deadzone"):
         FullresParams(2.0 ** -10, 2.0, deadzone=True)
+    with pytest.raises(ConfigError, match="xyz"):
+        FullresParams(2.0 ** -10, 1.0, frame="xyz", deadzone=0.1)
+    assert FullresParams(2.0 ** -10, 2.0, deadzone=np.float32(0.25)).deadzone == 0.25
     with pytest.raises(ConfigError, match="encoding"):
         code_positions(trav, 2.0 ** -10, 2.0, q=np.zeros((mesh.n_vertices, 3), np.int64),
                        deadzone=0.1)
@@ -557,6 +560,12 @@ def test_retry_with_a_dead_zone_fits_the_same_budget_and_scores_in_the_table():
     assert np.array_equal(decompress(retry.data).vertices, retry.mesh.vertices)
     assert fullres_retry(retry, 3000, coders) is None  # already has one
     assert fullres_retry(got[1], 3000, {}) is None  # made with other coders
+    other: dict = {}
+    fullres_candidates(Mesh(*torus(10, 6)), 3000, tangents=(4.0,), coders=other)
+    assert fullres_retry(got[1], 3000, other) is None  # that coder codes another mesh
+    for bad in (0.0, 0.5, True):
+        with pytest.raises(ConfigError, match="deadzone"):
+            fullres_retry(got[1], 3000, coders, deadzone=bad)
 
 
 def test_codec_fullres_chooses_among_fullres_files_only():

@@ -206,11 +206,11 @@ def encode_connectivity(faces: np.ndarray, n_vertices: int) -> tuple[bytes, np.n
     Raises
     ------
     GeometryError
-        When Draco refuses the faces or its order depends on the positions at every level.
+        When, at every level, Draco refuses the faces or its order depends on the positions.
     """
     pts = _index_coords(int(n_vertices))
     f = np.asarray(faces, dtype=np.int64)
-    best = None
+    best, refused = None, None
     for level in CONNECTIVITY_LEVELS:
         try:
             data = encode_draco(pts, f, CONNECTIVITY_BITS, _COLLAPSE_RANGE, level)
@@ -218,13 +218,16 @@ def encode_connectivity(faces: np.ndarray, n_vertices: int) -> tuple[bytes, np.n
                 continue
             labelled = encode_draco(pts, f, _LABEL_BITS, _LABEL_RANGE, level)
         except Exception as e:  # noqa: BLE001 - DracoPy rejects some meshes
-            raise GeometryError(f"Draco cannot code this mesh's faces: {e}") from e
+            refused = e
+            continue
         pts1, df = decode_draco(data)
         lab, df2 = decode_draco(labelled)
         if len(pts1) != len(lab) or not np.array_equal(df, df2):
             continue
         li = np.rint(lab).astype(np.int64)
         best = (data, df, li[:, 0] + (li[:, 1] << 10) + (li[:, 2] << 20))
+    if best is None and refused is not None:
+        raise GeometryError(f"Draco cannot code this mesh's faces: {refused}") from refused
     if best is None:
         raise GeometryError("Draco's connectivity order depends on the positions here; "
                             "these faces cannot be coded apart from their positions")

@@ -40,6 +40,7 @@ it): they run on numba, and on plain-Python twins (:mod:`nmc.kernels_numpy`, bit
 
 from __future__ import annotations
 
+import numbers
 from dataclasses import dataclass
 
 import numpy as np
@@ -473,7 +474,8 @@ def code_positions(trav: Traversal, h: float, t: float, *, target: np.ndarray | 
         raise ConfigError(f"predictor must be one of {PREDICTORS}, got {predictor!r}")
     if normal is not None and not encode:
         raise ConfigError("normal (snapping) is for encoding: give it with target")
-    if not (isinstance(deadzone, (int, float)) and 0.0 <= deadzone < 0.5):
+    if not (isinstance(deadzone, numbers.Real) and not isinstance(deadzone, bool)
+            and 0.0 <= deadzone < 0.5):
         raise ConfigError(f"deadzone must be a number in [0, 0.5), got {deadzone!r}")
     if deadzone and not encode:
         raise ConfigError("deadzone is for encoding: give it with target")

@@ -27,6 +27,7 @@ uses, so that fewer vertices get a finer step.
 from __future__ import annotations
 
 import math
+import numbers
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -143,9 +144,11 @@ class FullresParams:
             raise ConfigError("the xyz frame has one step for all axes: tangent must be 1")
         if not isinstance(self.snap, bool):
             raise ConfigError(f"snap must be True or False, got {self.snap!r}")
-        if not (isinstance(self.deadzone, (int, float)) and not isinstance(self.deadzone, bool)
+        if not (isinstance(self.deadzone, numbers.Real) and not isinstance(self.deadzone, bool)
                 and 0.0 <= self.deadzone < 0.5):
             raise ConfigError(f"deadzone must be a number in [0, 0.5), got {self.deadzone!r}")
+        if self.frame == "xyz" and self.deadzone:
+            raise ConfigError("the xyz frame has no tangent components: deadzone must be 0")
 
 
 @dataclass(frozen=True)
@@ -377,19 +380,25 @@ def fullres_candidates(mesh: Mesh, budget: int, cap: int | None = None,
 def fullres_retry(best: Encoded, budget: int, coders: dict,
                   deadzone: float = AUTO_DEADZONE) -> Encoded | None:
     """``best`` (a file of :func:`fullres_candidates` with the same ``coders``) fitted again
-    to ``budget`` with the tangent dead zone ``deadzone``; None when it was made without one
-    of ``coders`` or already has a dead zone.
+    to ``budget`` with the tangent dead zone ``deadzone`` (``(0, 0.5)``; ConfigError
+    otherwise). None when none of ``coders`` made it (its face fraction's coder codes another
+    mesh), when it already has a dead zone, when its frame is xyz, or when nothing fits.
 
     A dead zone gives smaller tangent residuals, hence a finer ``h`` in the same bytes, for a
-    little more error along the surface (horse at 85 KB, t = 12: d_pm 0.148 -> 0.139, d_norm
-    0.483 -> 0.460°); whether that wins depends on the mesh, so the search scores it like
-    any other candidate.
+    little more error along the surface (horse at 85 KB, t = 12, 1M samples: d_pm 0.148 ->
+    0.139, d_norm 0.478 -> 0.457°); whether that wins depends on the mesh, so the search scores
+    it like any other candidate.
     """
+    if not (isinstance(deadzone, numbers.Real) and not isinstance(deadzone, bool)
+            and 0.0 < deadzone < 0.5):
+        raise ConfigError(f"deadzone must be a number in (0, 0.5), got {deadzone!r}")
     p = best.params
     entry = coders.get(p.get("face_fraction"))
-    if entry is None or entry[0] is None or p.get("deadzone", 0.0) or deadzone <= 0.0:
+    if entry is None or entry[0] is None or p.get("deadzone", 0.0) or p["frame"] == "xyz":
         return None
     coder, decimator = entry
+    if p["vertices"] != coder.source.size or p["faces"] != coder.traversal.faces.shape[0]:
+        return None
     try:
         enc = coder.fit(budget, float(p["tangent"]), predictor=p["predictor"],
                         frame=p["frame"], snap=bool(p["snap"]), deadzone=deadzone)
