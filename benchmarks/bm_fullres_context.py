@@ -4,7 +4,7 @@ A GEOMETRY payload (docs/format.md §12.4: FULLRES files and predictive base mes
 residual group with one static model of magnitude classes, sent in the payload, then the bits
 below each class and the signs as equiprobable bits. This benchmark takes the residuals of a
 real payload and computes their code length under adaptive models, with and without a context
-from the residuals already decoded:
+from the residuals already decoded (the file change takes the better of the two):
 
 * ``static``: the bytes of today's payload (:func:`nmc.meshcoder.pack_residuals`), models
   included;
@@ -160,7 +160,7 @@ def main() -> None:
             else:
                 continue
             est = estimate(trav, faces, q, args.increment)
-            saved = est["static"] - est["adaptive_neighbours"]
+            saved = est["static"] - min(est["adaptive"], est["adaptive_neighbours"])
             est.update(payload=what, file_bytes=run["bytes"],
                        file_change_percent=-100.0 * saved / run["bytes"])
             doc.upsert(Run(name, "nmc", budget=run["budget"], bytes=run["bytes"], config=est,

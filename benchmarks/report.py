@@ -708,6 +708,21 @@ def _context_table(doc: ResultsFile) -> str:
     return "\n".join(lines)
 
 
+FULLRES_CONTEXT_FILE = "fullres_context.json"
+
+
+def _fullres_context_table(doc: ResultsFile) -> str:
+    """Runs of ``benchmarks/bm_fullres_context.py``: the GEOMETRY bytes under each model."""
+    lines = ["| mesh @ budget | payload | file bytes | static (today) | adaptive | "
+             "adaptive + neighbours | file change |", "|---|---|---:|---:|---:|---:|---:|"]
+    for r in sorted(doc.runs, key=lambda r: (r.mesh, r.budget)):
+        c = r.config
+        lines.append(f"| {r.mesh} @ {_kb(r.budget)} | {c['payload']} | {r.bytes:,} | "
+                     f"{c['static']:,} | {c['adaptive']:,} | {c['adaptive_neighbours']:,} | "
+                     f"{c['file_change_percent']:+.1f} % |")
+    return "\n".join(lines)
+
+
 QUANTIZER_FILE = "quantizer.json"
 #: The variant of ``quantizer.json`` the others are compared with (the quantizer before RDO).
 QUANTIZER_REFERENCE = "dead zone 1/3"
@@ -899,6 +914,21 @@ def ablation_section(folder: Path) -> str:
             "parent context (the magnitudes of the two vertices whose edge the vertex splits). "
             "Not built: the gain is too small to pay for a new format version.",
             _context_table(ctx))
+    fctx = _read_results(folder / FULLRES_CONTEXT_FILE)
+    if fctx and fctx.runs:
+        parts += _block(
+            "Adaptive and context models for GEOMETRY residuals (FULLRES files, predictive base "
+            "meshes), estimated (`benchmarks/bm_fullres_context.py`, "
+            f"`{_rel(folder / FULLRES_CONTEXT_FILE, REPO)}`): the residuals of the RD tables' "
+            "files (FULLRES re-coded from the table's configuration, byte for byte; base meshes "
+            "of the wavelet files decimated again), their bytes in today's payload (one static "
+            "class model per group, sent in the payload), and their ideal code length under "
+            f"adaptive class tables (count increment {fctx.meta.get('increment', '?')}), per "
+            "group and per group and neighbour context (the mean magnitude of that component "
+            "over the earlier gate neighbours, five buckets); the file change takes the better. "
+            "Not built: only horse, a regular mesh, gains more than 1 % (3.0 % at 85 KB), so a "
+            "new format version would not pay.",
+            _fullres_context_table(fctx))
     for name, title, script, body, ref in _CELL_ABLATIONS:
         doc = _read_results(folder / name)
         if doc and doc.runs:
