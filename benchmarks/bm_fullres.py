@@ -28,7 +28,8 @@ Parts (``--parts``, default all):
 * ``ablation`` — at 130 KB with the ``t`` and tangent dead zone the rd run chose: midpoint
   prediction, the xyz frame (``t = 1``), the fan frame, ``t = 1``, the normal step rounded
   instead of snapped (``snap=False``), and no dead zone (plain tangent rounding at the ``t``
-  that is best without one), each fitted to the budget and measured with 1,000,000 samples.
+  that is best without one), each fitted to the budget and measured with 1,000,000 samples;
+  the no-dead-zone row also at 85 KB, where the dead zone won.
   The rd part's run is the best ``t`` (plain rounding) or that ``t`` fitted again with the dead
   zone of ``--codec auto`` (:data:`nmc.codecs.fullres.AUTO_DEADZONE`, lever ``deadzone``),
   whichever has the lower ``d_pm * d_norm`` under the search metric.
@@ -302,7 +303,8 @@ def part_auto(name: str, rf: ResultsFile, path: Path) -> None:  # path: auto.jso
               file=sys.stderr, flush=True)
 
 
-def part_ablation(name: str, rf: ResultsFile, path: Path, kb: int = 130) -> None:
+def part_ablation(name: str, rf: ResultsFile, path: Path, kb: int = 130,
+                  only: tuple[str, ...] | None = None) -> None:
     from nmc.codecs.fullres import FullresCoder
     from nmc.decode import decompress
     from nmc.metrics import ReferenceEvaluator
@@ -330,7 +332,8 @@ def part_ablation(name: str, rf: ResultsFile, path: Path, kb: int = 130) -> None
     ev = None
     coder = None
     for variant, kw in rows.items():
-        if rf.has(mesh=name, lever="ablation", variant=variant, budget=budget):
+        if (only is not None and variant not in only) or rf.has(
+                mesh=name, lever="ablation", variant=variant, budget=budget):
             continue
         ev = ev or ReferenceEvaluator(mesh, samples=SAMPLES, seed=0)
         coder = coder or FullresCoder(mesh)
@@ -486,6 +489,7 @@ def main(argv: list[str] | None = None) -> int:
         if "ablation" in parts:
             rf = _load_file(rpath, "fullres_rd")
             part_ablation(name, rf, rpath)
+            part_ablation(name, rf, rpath, kb=85, only=("no-deadzone",))  # where it won
     print(summary(meshes))
     return 0
 
