@@ -27,28 +27,22 @@ Usage::
     python benchmarks/bm_fullres_context.py --meshes armadillo,horse,lucy,nefertiti
 
 Writes ``benchmarks/results/ablation/fullres_context.json`` (:mod:`results_schema`; the
-estimates in ``config``) and prints a table.
+estimates in ``config``) and prints a line per file; ``benchmarks/report.py`` renders the
+table in REPORT.md.
 """
 
 from __future__ import annotations
 
-import os
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
 
-for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
-    os.environ.setdefault(_v, "1")
-
-import argparse  # noqa: E402
-import json  # noqa: E402
-import math  # noqa: E402
-import sys  # noqa: E402
-from pathlib import Path  # noqa: E402
-
-import numpy as np  # noqa: E402
+import numpy as np
 
 HERE = Path(__file__).resolve().parent
-REPO = HERE.parent
-OUT = HERE / "results" / "ablation" / "fullres_context.json"
-RD = HERE / "results" / "rd"
+OUT, RD = HERE / "results" / "ablation" / "fullres_context.json", HERE / "results" / "rd"
 
 
 def neighbour_context(trav, faces: np.ndarray, q: np.ndarray, comp: int) -> np.ndarray:
@@ -131,7 +125,7 @@ def main() -> None:
                     help="count added per coded symbol (default: 24)")
     ap.add_argument("--out", default=str(OUT))
     args = ap.parse_args()
-    sys.path[:0] = [str(REPO / "src"), str(HERE)]
+    sys.path[:0] = [str(HERE.parent / "src"), str(HERE)]
     from rd import load
     from results_schema import ResultsFile, Run
 
@@ -140,8 +134,6 @@ def main() -> None:
     out = Path(args.out)
     doc = ResultsFile.open(out, "fullres_context")
     doc.meta.update(increment=args.increment)
-    lines = ["| mesh @ budget | payload | file B | payload B: static | adaptive | "
-             "adaptive + neighbours | file change |", "|---|---|---:|---:|---:|---:|---:|"]
     for name in [m for m in args.meshes.split(",") if m]:
         mesh = load(name)
         remesher = None
@@ -166,12 +158,9 @@ def main() -> None:
             doc.upsert(Run(name, "nmc", budget=run["budget"], bytes=run["bytes"], config=est,
                            lever="entropy model", variant="geometry context estimate"))
             doc.save(out)
-            lines.append(f"| {name} @ {run['budget'] // 1000} KB | {what} | {run['bytes']:,} | "
-                         f"{est['static']:,} | {est['adaptive']:,} | "
-                         f"{est['adaptive_neighbours']:,} | {est['file_change_percent']:+.1f} % |")
-            print(lines[-1], flush=True)
-    print("\n".join(lines))
-
+            print(f"{name} @ {run['budget'] // 1000} KB, {what}: {est['static']:,} B static, "
+                  f"{est['adaptive']:,} adaptive, {est['adaptive_neighbours']:,} with "
+                  f"neighbours ({est['file_change_percent']:+.1f} % of the file)", flush=True)
 
 if __name__ == "__main__":
     main()

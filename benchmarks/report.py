@@ -696,16 +696,25 @@ def _fullres_lever_table(doc: ResultsFile) -> str:
 CONTEXT_FILE = "wavelet_context.json"
 
 
+def _estimate_table(doc: ResultsFile, head: Sequence[str], keys: Sequence[str]) -> str:
+    """One row per run of an estimate benchmark: mesh @ budget, file bytes, then the ``keys``
+    of its ``config`` (integers with thousands separators, strings as they are) and its file
+    change; ``head`` names those middle columns."""
+    lines = ["| mesh @ budget | file bytes | " + " | ".join(head) + " | file change |",
+             "|---|---:|" + "---:|" * len(head) + "---:|"]
+    for r in sorted(doc.runs, key=lambda r: (r.mesh, r.budget)):
+        cells = [f"{r.config[k]:,}" if isinstance(r.config[k], int) else str(r.config[k])
+                 for k in keys]
+        lines.append(f"| {r.mesh} @ {_kb(r.budget)} | {r.bytes:,} | " + " | ".join(cells)
+                     + f" | {r.config['file_change_percent']:+.1f} % |")
+    return "\n".join(lines)
+
+
 def _context_table(doc: ResultsFile) -> str:
     """Runs of ``benchmarks/bm_wavelet_context.py``: the coefficient bytes of each model."""
-    lines = ["| mesh @ budget | file bytes | coefficients: static (today) | adaptive | "
-             "adaptive + parent context | file change |", "|---|---:|---:|---:|---:|---:|"]
-    for r in sorted(doc.runs, key=lambda r: (r.mesh, r.budget)):
-        c = r.config
-        lines.append(f"| {r.mesh} @ {_kb(r.budget)} | {r.bytes:,} | {c['static']:,} | "
-                     f"{c['adaptive']:,} | {c['adaptive_parents']:,} | "
-                     f"{c['file_change_percent']:+.1f} % |")
-    return "\n".join(lines)
+    return _estimate_table(doc, ("coefficients: static (today)", "adaptive",
+                                 "adaptive + parent context"),
+                           ("static", "adaptive", "adaptive_parents"))
 
 
 FULLRES_CONTEXT_FILE = "fullres_context.json"
@@ -713,14 +722,9 @@ FULLRES_CONTEXT_FILE = "fullres_context.json"
 
 def _fullres_context_table(doc: ResultsFile) -> str:
     """Runs of ``benchmarks/bm_fullres_context.py``: the GEOMETRY bytes under each model."""
-    lines = ["| mesh @ budget | payload | file bytes | static (today) | adaptive | "
-             "adaptive + neighbours | file change |", "|---|---|---:|---:|---:|---:|---:|"]
-    for r in sorted(doc.runs, key=lambda r: (r.mesh, r.budget)):
-        c = r.config
-        lines.append(f"| {r.mesh} @ {_kb(r.budget)} | {c['payload']} | {r.bytes:,} | "
-                     f"{c['static']:,} | {c['adaptive']:,} | {c['adaptive_neighbours']:,} | "
-                     f"{c['file_change_percent']:+.1f} % |")
-    return "\n".join(lines)
+    return _estimate_table(doc, ("payload", "static (today)", "adaptive",
+                                 "adaptive + neighbours"),
+                           ("payload", "static", "adaptive", "adaptive_neighbours"))
 
 
 QUANTIZER_FILE = "quantizer.json"
