@@ -113,8 +113,8 @@ def decompress(data: bytes, level: int | None = None, *, max_faces: int | None =
 
 def _finest_level_within(c, max_faces: int) -> int:
     """The finest level whose ``4**L * F0`` faces (F0: the base mesh's) are within the cap;
-    level ``s`` of a file with an adaptive finest level (``w.rt``) when level ``s - 1`` is
-    (the caller decodes it and falls back a level if it has more)."""
+    level ``s`` of a file with an adaptive finest level (its ``refine`` field, ``w.rt``) when
+    level ``s - 1`` is (the caller decodes it and falls back a level if it has more)."""
     if c.header.codec == CodecKind.DRACO:
         return 0
     from nmc.codecs.surface import decode_base
@@ -124,7 +124,8 @@ def _finest_level_within(c, max_faces: int) -> int:
     level = 0
     while level < s and f0 * 4 ** (level + 1) <= max_faces:
         level += 1
-    if level == s - 1 and c.header.codec == CodecKind.WAVELET and "w.rt" in c.header.extra:
+    if (level == s - 1 and c.header.codec == CodecKind.WAVELET
+            and by_kind(CodecKind.WAVELET).header_fields(c.header).refine is not None):
         level = s
     if f0 > max_faces:
         raise ConfigError(f"level 0 of this file has {f0} faces, more than max_faces "
