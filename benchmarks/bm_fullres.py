@@ -182,6 +182,26 @@ def part_rd(name: str, rf: ResultsFile, path: Path, tangents: tuple[float, ...])
     coder = FullresCoder(mesh)
     have = _qsdrc_runs(name, rf)
     search = None
+
+    def trial(budget: int, t: float, deadzone: float, lever: str, variant: str) -> tuple:
+        """Fit ``t`` (and ``deadzone``) to the budget, decode, score with the search
+        metric, store the row; (score, t, file, decoded, encode s, decode s)."""
+        t0 = time.perf_counter()
+        enc = coder.fit(budget, t, deadzone=deadzone, decode=False)
+        enc_s = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        rec = decompress(enc.data)
+        dec_s = time.perf_counter() - t1
+        m = _metrics(search_ev, rec)
+        rf.upsert(Run(name, "nmc-fullres", budget=budget, bytes=enc.n_bytes, metrics=m,
+                      timings={"encode_s": enc_s, "decode_s": dec_s, "load": _load()},
+                      decoded_faces=rec.n_faces,
+                      config={**enc.params, "sections": enc.sections,
+                              "samples": SEARCH_SAMPLES},
+                      lever=lever, variant=variant))
+        rf.save(path)
+        return m["d_pm_x1e4"] * m["d_norm_deg"], t, enc, rec, enc_s, dec_s
+
     for kb in BUDGETS_KB:
         budget = kb * 1000
         if budget not in have:
@@ -199,39 +219,12 @@ def part_rd(name: str, rf: ResultsFile, path: Path, tangents: tuple[float, ...])
             rf.save(path)
         if rf.has(mesh=name, codec="nmc-fullres", budget=budget, lever=None):
             continue
-        rows = []
-        for t in tangents:
-            t0 = time.perf_counter()
-            enc = coder.fit(budget, t, decode=False)
-            enc_s = time.perf_counter() - t0
-            t1 = time.perf_counter()
-            rec = decompress(enc.data)
-            dec_s = time.perf_counter() - t1
-            m = _metrics(search_ev, rec)
-            rows.append((m["d_pm_x1e4"] * m["d_norm_deg"], t, enc, rec, enc_s, dec_s))
-            rf.upsert(Run(name, "nmc-fullres", budget=budget, bytes=enc.n_bytes, metrics=m,
-                          timings={"encode_s": enc_s, "decode_s": dec_s, "load": _load()},
-                          decoded_faces=rec.n_faces,
-                          config={**enc.params, "sections": enc.sections,
-                                  "samples": SEARCH_SAMPLES},
-                          lever="tangent", variant=f"t{t:g}"))
-            rf.save(path)
-        _, t, *_ = best = min(rows, key=lambda r: r[0])
+        best = min((trial(budget, t, 0.0, "tangent", f"t{t:g}") for t in tangents),
+                   key=lambda r: r[0])
         # the best t once more with the dead zone of --codec auto (nmc.rate._add_fullres)
-        t0 = time.perf_counter()
-        enc = coder.fit(budget, t, deadzone=AUTO_DEADZONE, decode=False)
-        enc_s = time.perf_counter() - t0
-        t1 = time.perf_counter()
-        rec = decompress(enc.data)
-        dec_s = time.perf_counter() - t1
-        m = _metrics(search_ev, rec)
-        rf.upsert(Run(name, "nmc-fullres", budget=budget, bytes=enc.n_bytes, metrics=m,
-                      timings={"encode_s": enc_s, "decode_s": dec_s, "load": _load()},
-                      decoded_faces=rec.n_faces,
-                      config={**enc.params, "sections": enc.sections, "samples": SEARCH_SAMPLES},
-                      lever="deadzone", variant=f"t{t:g}-dz{AUTO_DEADZONE:g}"))
-        rows.append((m["d_pm_x1e4"] * m["d_norm_deg"], t, enc, rec, enc_s, dec_s))
-        _, t, enc, rec, enc_s, dec_s = min([best, rows[-1]], key=lambda r: r[0])
+        retry = trial(budget, best[1], AUTO_DEADZONE, "deadzone",
+                      f"t{best[1]:g}-dz{AUTO_DEADZONE:g}")
+        _, t, enc, rec, enc_s, dec_s = min([best, retry], key=lambda r: r[0])
         rf.upsert(Run(name, "nmc-fullres", budget=budget, bytes=enc.n_bytes,
                       metrics=_metrics(ev, rec),
                       timings={"encode_s": enc_s, "decode_s": dec_s, "load": _load()},

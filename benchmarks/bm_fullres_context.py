@@ -24,7 +24,7 @@ and loses well under 1 % to its integer arithmetic.
 
 Usage::
 
-    python benchmarks/bm_fullres_context.py --meshes armadillo,horse,lucy,nefertiti
+    python benchmarks/bm_fullres_context.py   # the six meshes of the RD tables
 
 Writes ``benchmarks/results/ablation/fullres_context.json`` (:mod:`results_schema`; the
 estimates in ``config``) and prints a line per file; ``benchmarks/report.py`` renders the
@@ -40,6 +40,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from cells import RD_MESHES
 
 HERE = Path(__file__).resolve().parent
 OUT, RD = HERE / "results" / "ablation" / "fullres_context.json", HERE / "results" / "rd"
@@ -120,7 +121,7 @@ def base_payload(remesher, coarse_vertices: int):
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--meshes", default="armadillo,horse,lucy,nefertiti")
+    ap.add_argument("--meshes", default=",".join(RD_MESHES))
     ap.add_argument("--increment", type=int, default=24,
                     help="count added per coded symbol (default: 24)")
     ap.add_argument("--out", default=str(OUT))

@@ -60,6 +60,7 @@ __all__ = [
     "PREDICTORS",
     "SNAP_MIN_COS",
     "Traversal",
+    "check_deadzone",
     "code_positions",
     "decode_positions",
     "pack_residuals",
@@ -417,6 +418,16 @@ def _code(order, kind, ra, rb, ro, target, q, encode, h, ht, predictor, frame, f
     return P
 
 
+def check_deadzone(value, *, zero: bool = True) -> float:
+    """``value`` as a float when it is a tangent dead zone, a real number (not a bool) in
+    ``[0, 0.5)`` (``zero=False``: ``(0, 0.5)``); ConfigError otherwise."""
+    if not (isinstance(value, numbers.Real) and not isinstance(value, bool)
+            and (0.0 <= value if zero else 0.0 < value) and value < 0.5):
+        raise ConfigError(f"deadzone must be a number in {'[' if zero else '('}0, 0.5), "
+                          f"got {value!r}")
+    return float(value)
+
+
 #: Residual frames of gate vertices (``frame`` of :func:`code_positions`).
 FRAMES = ("gate", "xyz", "fan")
 #: Gate predictors (``predictor`` of :func:`code_positions`), in FullresPredictorId order.
@@ -474,9 +485,7 @@ def code_positions(trav: Traversal, h: float, t: float, *, target: np.ndarray | 
         raise ConfigError(f"predictor must be one of {PREDICTORS}, got {predictor!r}")
     if normal is not None and not encode:
         raise ConfigError("normal (snapping) is for encoding: give it with target")
-    if not (isinstance(deadzone, numbers.Real) and not isinstance(deadzone, bool)
-            and 0.0 <= deadzone < 0.5):
-        raise ConfigError(f"deadzone must be a number in [0, 0.5), got {deadzone!r}")
+    check_deadzone(deadzone)
     if deadzone and not encode:
         raise ConfigError("deadzone is for encoding: give it with target")
     if normal is None:

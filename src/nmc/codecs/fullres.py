@@ -27,7 +27,6 @@ uses, so that fewer vertices get a finer step.
 from __future__ import annotations
 
 import math
-import numbers
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -57,6 +56,7 @@ from nmc.meshcoder import (
     FRAMES,
     PREDICTORS,
     Traversal,
+    check_deadzone,
     code_positions,
     decode_positions,
     pack_residuals,
@@ -144,9 +144,7 @@ class FullresParams:
             raise ConfigError("the xyz frame has one step for all axes: tangent must be 1")
         if not isinstance(self.snap, bool):
             raise ConfigError(f"snap must be True or False, got {self.snap!r}")
-        if not (isinstance(self.deadzone, numbers.Real) and not isinstance(self.deadzone, bool)
-                and 0.0 <= self.deadzone < 0.5):
-            raise ConfigError(f"deadzone must be a number in [0, 0.5), got {self.deadzone!r}")
+        check_deadzone(self.deadzone)
         if self.frame == "xyz" and self.deadzone:
             raise ConfigError("the xyz frame has no tangent components: deadzone must be 0")
 
@@ -389,9 +387,7 @@ def fullres_retry(best: Encoded, budget: int, coders: dict,
     0.139, d_norm 0.478 -> 0.457°); whether that wins depends on the mesh, so the search scores
     it like any other candidate.
     """
-    if not (isinstance(deadzone, numbers.Real) and not isinstance(deadzone, bool)
-            and 0.0 < deadzone < 0.5):
-        raise ConfigError(f"deadzone must be a number in (0, 0.5), got {deadzone!r}")
+    check_deadzone(deadzone, zero=False)
     p = best.params
     entry = coders.get(p.get("face_fraction"))
     if entry is None or entry[0] is None or p.get("deadzone", 0.0) or p["frame"] == "xyz":
