@@ -7,6 +7,7 @@ import pytest
 from conftest import icosphere
 
 from nmc.basemesh import code_base_mesh, decode_base_mesh, decode_raw, encode_raw
+from nmc.bitstream.ids import BaseMeshCoding
 from nmc.errors import CorruptFileError
 
 
@@ -93,7 +94,7 @@ def test_predictive_correspondence_and_error_bound(bits):
     if t >= 4:
         assert normal.mean() < 0.5 * along.mean()
     # the decoder gives the encoder's positions exactly
-    dv, df = decode_base_mesh(coded.data, "predictive", bits)
+    dv, df = decode_base_mesh(coded.data, "predictive", bits, coded.coding)
     np.testing.assert_array_equal(dv, coded.vertices)
     np.testing.assert_array_equal(df, coded.faces)
 
@@ -121,23 +122,34 @@ def test_predictive_smaller_than_draco_at_equal_normal_step():
     assert len(pred.data) < 0.85 * len(draco.data)
 
 
-def test_predictive_corrupt_payloads():
+@pytest.mark.parametrize("valence_stream", [True, False])
+def test_predictive_corrupt_payloads(valence_stream, monkeypatch):
+    import nmc.basemesh as bm
+
+    if not valence_stream:
+        monkeypatch.setattr(bm.valence, "encode", _no_valence)
     v, f = icosphere(2)
-    data = code_base_mesh(v * 0.5, f, "predictive", 9).data
+    coded = code_base_mesh(v * 0.5, f, "predictive", 9)
+    data, c = coded.data, coded.coding
+    assert (c == BaseMeshCoding.VALENCE) == valence_stream
     with pytest.raises(CorruptFileError, match="tangent"):
-        decode_base_mesh(b"\x00" + data[1:], "predictive", 9)
+        decode_base_mesh(b"\x00" + data[1:], "predictive", 9, c)
     with pytest.raises(CorruptFileError):  # connectivity longer than the payload
-        decode_base_mesh(data[:1] + (1 << 30).to_bytes(4, "little") + data[5:], "predictive", 9)
+        decode_base_mesh(data[:1] + (1 << 30).to_bytes(4, "little") + data[5:], "predictive", 9,
+                         c)
     with pytest.raises(CorruptFileError):
-        decode_base_mesh(data[: len(data) // 2], "predictive", 9)
+        decode_base_mesh(data[: len(data) // 2], "predictive", 9, c)
     with pytest.raises(CorruptFileError, match="bits"):
-        decode_base_mesh(data, "predictive", 0)
+        decode_base_mesh(data, "predictive", 0, c)
     with pytest.raises(CorruptFileError, match="bits"):
-        decode_base_mesh(data, "predictive", 31)
+        decode_base_mesh(data, "predictive", 31, c)
+    with pytest.raises(CorruptFileError):  # the other connectivity coding than the stream's
+        other = BaseMeshCoding.PREDICTIVE if valence_stream else BaseMeshCoding.VALENCE
+        decode_base_mesh(data, "predictive", 9, other)
     conn = int.from_bytes(data[1:5], "little")
     for cut in (5 + conn + 1, len(data) - 1):  # inside the positions
         with pytest.raises(CorruptFileError):
-            decode_base_mesh(data[:cut], "predictive", 9)
+            decode_base_mesh(data[:cut], "predictive", 9, c)
 
 
 def test_predictive_file_levels_and_face_cap_decode_without_numba():
@@ -167,13 +179,46 @@ def test_predictive_file_levels_and_face_cap_decode_without_numba():
     assert out.stdout.strip() == "False"
 
 
-@pytest.mark.parametrize("level", [8, 10])
-def test_connectivity_keeps_the_smaller_level_and_the_faces(level, monkeypatch):
-    """The faces-only stream: no larger than Draco's at either level, its decoded faces those of
-    the input through ``source`` (each face rotated to start at its smallest vertex), also when
-    only one level is tried."""
+def _no_valence(faces, n_vertices):
+    from nmc.coding.valence import ValenceError
+
+    raise ValenceError("not tried here")
+
+
+def _canon(faces):
+    return sorted(tuple(np.roll(t, -int(np.argmin(t)))) for t in np.asarray(faces).tolist())
+
+
+def test_connectivity_prefers_the_smaller_valence_stream_and_falls_back_to_draco():
+    """A manifold mesh gets the valence stream (smaller than Draco's at both levels); a mesh with
+    an edge of three faces, which the valence coder refuses, gets Draco's; both decode to the
+    input's faces through ``source``."""
     import nmc.basemesh as bm
 
+    v, f = icosphere(3)
+    data, df, source = bm.encode_connectivity(f, len(v))
+    assert bm.connectivity_coding(data) == BaseMeshCoding.VALENCE
+    pts = bm._index_coords(len(v))
+    assert all(len(data) < len(bm.encode_draco(pts, f, 1, 4096.0, lv)) for lv in (8, 10))
+    dec, nv = bm.decode_connectivity(data, BaseMeshCoding.VALENCE)
+    assert np.array_equal(dec, df) and nv == len(v)
+    assert _canon(source[df]) == _canon(f)
+    fin = np.concatenate([f, [[f[0, 0], f[0, 1], len(v)]]])  # a fin on edge f[0, 0]-f[0, 1]
+    data, df, source = bm.encode_connectivity(fin, len(v) + 1)
+    assert bm.connectivity_coding(data) == BaseMeshCoding.DRACO
+    dec, _ = bm.decode_connectivity(data, BaseMeshCoding.DRACO)
+    assert np.array_equal(dec, df)
+    assert len(df) == len(fin)
+
+
+@pytest.mark.parametrize("level", [8, 10])
+def test_connectivity_keeps_the_smaller_level_and_the_faces(level, monkeypatch):
+    """The Draco faces-only stream: no larger than Draco's at either level, its decoded faces
+    those of the input through ``source`` (each face rotated to start at its smallest vertex),
+    also when only one level is tried."""
+    import nmc.basemesh as bm
+
+    monkeypatch.setattr(bm.valence, "encode", _no_valence)
     v, f = icosphere(3)
     rng = np.random.default_rng(3)
     f = f[rng.permutation(len(f))]
@@ -185,11 +230,7 @@ def test_connectivity_keeps_the_smaller_level_and_the_faces(level, monkeypatch):
         assert len(data) <= len(bm.encode_draco(pts, f, 1, 4096.0, lv))
     _, dec = bm.decode_draco(data)
     assert np.array_equal(dec, df)
-
-    def canon(faces):
-        return sorted(tuple(np.roll(t, -int(np.argmin(t)))) for t in faces.tolist())
-
-    assert canon(source[df]) == canon(f)
+    assert _canon(source[df]) == _canon(f)
 
 
 def test_connectivity_falls_back_to_a_level_whose_order_holds(monkeypatch):
@@ -198,6 +239,7 @@ def test_connectivity_falls_back_to_a_level_whose_order_holds(monkeypatch):
     import nmc.basemesh as bm
     from nmc.errors import GeometryError
 
+    monkeypatch.setattr(bm.valence, "encode", _no_valence)
     v, f = icosphere(2)
     real = bm.encode_draco
     calls = []

@@ -453,14 +453,15 @@ def test_base_bits_option(mesh):
 
 
 @pytest.mark.parametrize("coding, want, bits, version", [
-    (None, BaseMeshCoding.PREDICTIVE, 9, (1, 4)), ("draco", BaseMeshCoding.DRACO, 10, (1, 2))])
+    (None, BaseMeshCoding.VALENCE, 9, (1, 6)), ("draco", BaseMeshCoding.DRACO, 10, (1, 2))])
 def test_wavelet_search_base_coding(mesh, coding, want, bits, version):
-    """The wavelet search codes predictive base meshes at 9 bits unless asked for Draco; both
-    decode close to the input (d_pm 3.1e-3 either way when measured)."""
+    """The wavelet search codes predictive base meshes at 9 bits (their faces as a valence
+    stream, 1.6) unless asked for Draco; both decode close to the input (d_pm 3.1e-3 either way
+    when measured)."""
     enc = compress(mesh, CompressConfig(codec="wavelet", size=2500, base_coding=coding,
                                         search_samples=10_000, progress=False))
     info = read_header(enc.data)
-    if "w.rt" in info.header.extra:  # an adaptive finest level is new in 1.5
+    if "w.rt" in info.header.extra and version < (1, 5):  # an adaptive finest level: 1.5
         version = (1, 5)
     assert (info.header.base_mesh_coding, info.header.base_mesh_bits, info.version) == (
         want, bits, version)

@@ -158,10 +158,10 @@ def test_ids_are_frozen():
     assert {m.name: int(m) for m in ActivationId} == {
         "NONE": 0, "RELU": 1, "SILU": 2, "GELU": 3, "SINE": 4, "TANH": 5, "LEAKY_RELU": 6}
     assert {m.name: int(m) for m in BaseMeshCoding} == {
-        "NONE": 0, "DRACO": 1, "RAW_F32": 2, "RAW_F64": 3, "PREDICTIVE": 4}
+        "NONE": 0, "DRACO": 1, "RAW_F32": 2, "RAW_F64": 3, "PREDICTIVE": 4, "VALENCE": 5}
     assert {m.name: int(m) for m in CoderId} == {"HUFFMAN": 1, "RANGE": 2, "RANGE32": 3}
     assert {m.name: int(m) for m in ValueType} == {"INT": 0, "FLOAT": 1, "STR": 2, "BYTES": 3}
-    assert MAGIC == b"NMC\x00" and FORMAT_VERSION == (1, 5)
+    assert MAGIC == b"NMC\x00" and FORMAT_VERSION == (1, 6)
 
 
 # Checked field by field against docs/format.md: preamble | fixed header fields | 1 key/value

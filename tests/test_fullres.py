@@ -205,7 +205,11 @@ def test_snapping_lowers_the_surface_error_at_the_same_step_and_size():
     assert m1.d_pm < 0.9 * m0.d_pm and m1.d_norm_deg < m0.d_norm_deg, (m0, m1)
 
 
-def test_larger_tangent_factor_gives_fewer_bytes_and_is_deterministic():
+def test_larger_tangent_factor_gives_fewer_bytes_and_is_deterministic(monkeypatch):
+    import nmc.basemesh as bm
+    from nmc.bitstream.ids import BaseMeshCoding
+    from nmc.coding.valence import ValenceError
+
     mesh = meshes()["torus"]
     sizes = [FullresCoder(mesh).encode(FullresParams(2.0 ** -12, t), decode=False).n_bytes
              for t in (1.0, 2.0, 4.0, 8.0)]
@@ -213,11 +217,23 @@ def test_larger_tangent_factor_gives_fewer_bytes_and_is_deterministic():
     a = FullresCoder(mesh).encode(FullresParams(2.0 ** -12, 3.0), decode=False).data
     b = FullresCoder(mesh).encode(FullresParams(2.0 ** -12, 3.0), decode=False).data
     assert a == b
-    # the MULTI predictor (the default) is new in 1.4; one parallelogram is still 1.3
-    assert read_header(a).version == (1, 4) and read_header(a).header.codec == CodecKind.FULLRES
+    # faces as a valence stream are new in 1.6; with Draco's faces, the MULTI predictor (the
+    # default) is new in 1.4 and one parallelogram is still 1.3
+    info = read_header(a)
+    assert info.version == (1, 6) and info.header.codec == CodecKind.FULLRES
+    assert info.header.base_mesh_coding == BaseMeshCoding.VALENCE
+
+    def refuse(faces, n):
+        raise ValenceError("not here")
+
+    monkeypatch.setattr(bm.valence, "encode", refuse)
+    multi = FullresCoder(mesh).encode(FullresParams(2.0 ** -12, 3.0), decode=False).data
+    assert read_header(multi).version == (1, 4)
+    assert read_header(multi).header.base_mesh_coding == BaseMeshCoding.DRACO
     one = FullresCoder(mesh).encode(FullresParams(2.0 ** -12, 3.0, "parallelogram"),
                                     decode=False).data
     assert read_header(one).version == (1, 3)
+    assert decompress(one).n_faces == decompress(a).n_faces
 
 
 @pytest.mark.parametrize("kw", [dict(predictor="midpoint"), dict(frame="xyz"),
@@ -396,13 +412,17 @@ def _spec_positions(F, V, steps, q, h, t, pred_id, frame_id):
 def spec_decode(data: bytes):
     """(vertices (V, 3), faces) of a FULLRES file, from docs/format.md §12 alone (Draco aside)."""
     import DracoPy
+    import spec_valence
 
     c = read_container(data)
     hdr = c.header
     h, t = hdr.extra["r.h"], hdr.extra["r.t"]
-    d = DracoPy.decode(c.section(SectionId.BASE_MESH))
-    F = [list(map(int, f)) for f in np.asarray(d.faces)]
-    V = len(np.asarray(d.points))
+    if hdr.base_mesh_coding == 5:  # VALENCE (§12.5)
+        F, V = spec_valence.decode(bytes(c.section(SectionId.BASE_MESH)))
+    else:
+        d = DracoPy.decode(c.section(SectionId.BASE_MESH))
+        F = [list(map(int, f)) for f in np.asarray(d.faces)]
+        V = len(np.asarray(d.points))
     steps = _spec_traverse(F, V)
     g = c.section(SectionId.GEOMETRY)
     nv, pos = _varint(g, 0)
@@ -480,15 +500,28 @@ def _rewrite(data: bytes, extra=None, geometry=None, minor=None) -> bytes:
                    sections=None if geometry is None else {SectionId.GEOMETRY: geometry})
 
 
-def test_bad_header_entries_and_version_are_corrupt():
+def test_bad_header_entries_and_version_are_corrupt(monkeypatch):
+    import nmc.basemesh as bm
+    from nmc.coding.valence import ValenceError
+
     data = FullresCoder(meshes()["open"]).encode(FullresParams(2.0 ** -10, 2.0),
                                                  decode=False).data
     for bad in ({"r.h": -1.0}, {"r.h": float("nan")}, {"r.t": 0.5}, {"r.frame": 7},
                 {"r.pred": 5}, {"r.h": 3}, {"r.frame": 1}):
         with pytest.raises(CorruptFileError):
             decompress(_rewrite(data, extra=bad))
+    with pytest.raises(CorruptFileError, match="VALENCE.*1.5 file .it needs 1.6"):
+        decompress(_rewrite(data, minor=5))
+
+
+    def refuse(faces, n):
+        raise ValenceError("not here")
+
+    monkeypatch.setattr(bm.valence, "encode", refuse)  # Draco's faces: FULLRES needs 1.3
+    draco = FullresCoder(meshes()["open"]).encode(FullresParams(2.0 ** -10, 2.0),
+                                                  decode=False).data
     with pytest.raises(CorruptFileError, match="1.3"):
-        decompress(_rewrite(data, minor=2))
+        decompress(_rewrite(draco, minor=2))
 
 
 def test_fuzzed_and_truncated_files_raise_bitstream_errors():
@@ -526,9 +559,9 @@ def test_fuzzed_and_truncated_files_raise_bitstream_errors():
 
 def test_auto_candidates_fit_the_budget_or_stay_away():
     mesh = meshes()["torus"]
-    got = fullres_candidates(mesh, 3000, tangents=(1.0, 4.0))
+    got = fullres_candidates(mesh, 2400, tangents=(1.0, 4.0))
     assert [e.codec for e in got] == ["fullres"] * 2
-    assert all(e.n_bytes <= 3000 for e in got)
+    assert all(e.n_bytes <= 2400 for e in got)
     assert got[1].params["step"] < got[0].params["step"]  # t = 4 buys a finer normal step
     low = fullres_candidates(mesh, 900, tangents=(4.0,))  # < 24 bits per vertex: decimations
     assert [e.params["face_fraction"] for e in low] == [1.0, 0.7, 0.5]
@@ -588,9 +621,16 @@ def test_codec_fullres_chooses_among_fullres_files_only():
         compress(mesh, CompressConfig(codec="fullres", size=2_000, progress=False))
 
 
-def test_multi_parallelogram_codes_fewer_bytes_and_needs_1_4():
+def test_multi_parallelogram_codes_fewer_bytes_and_needs_1_4(monkeypatch):
     """At a coarse tangent step one parallelogram adds three decoded vertices' errors along the
     surface to its prediction; the mean of a vertex's parallelograms averages them out."""
+    import nmc.basemesh as bm
+    from nmc.coding.valence import ValenceError
+
+    def refuse(faces, n):
+        raise ValenceError("not here")
+
+    monkeypatch.setattr(bm.valence, "encode", refuse)  # Draco's faces: a 1.4 file
     mesh = meshes()["torus"]
     coder = FullresCoder(mesh)
     one, multi = (coder.encode(FullresParams(2.0 ** -11, 4.0, p), decode=False)

@@ -60,6 +60,8 @@ def test_golden_set_covers_every_version_and_codec():
         assert kind + "_1_2.nmc" in EXPECTED, kind
     assert "fullres_1_3.nmc" in EXPECTED and "fullres_1_4.nmc" in EXPECTED
     assert "wavelet_predictive_1_4.nmc" in EXPECTED and "wavelet_refined_1_5.nmc" in EXPECTED
+    for name in ("wavelet_predictive_1_6.nmc", "wavelet_refined_1_6.nmc", "fullres_1_6.nmc"):
+        assert name in EXPECTED, name  # faces as valence streams
     assert "wavelet_raw_1_0.nmc" in EXPECTED
     for name in EXPECTED:
         assert (GOLDEN / name).stat().st_size < 30_000

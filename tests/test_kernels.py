@@ -148,9 +148,9 @@ def test_every_numpy_twin_names_a_kernel():
     import inspect
 
     from nmc import kernels_numpy, meshcoder, refine, subdivide, wavelet
-    from nmc.coding import entropy, rangecoder
+    from nmc.coding import entropy, rangecoder, valence
 
-    wrapped = {n for mod in (subdivide, wavelet, rangecoder, entropy, meshcoder, refine)
+    wrapped = {n for mod in (subdivide, wavelet, rangecoder, entropy, meshcoder, refine, valence)
                for n, obj in vars(mod).items() if hasattr(obj, "py_func")}
     twins = {n for n, obj in vars(kernels_numpy).items()
              if inspect.isfunction(obj) and obj.__module__ == kernels_numpy.__name__

@@ -117,7 +117,7 @@ def refined_file():
 def test_decoder_matches_a_refine_written_from_the_spec(refined_file):
     mesh, enc = refined_file
     c = read_container(enc.data)
-    assert c.version == (1, 5) and "w.rt" in c.header.extra
+    assert c.version == (1, 6) and "w.rt" in c.header.extra  # 1.6: valence connectivity
     base_v, base_f = decode_base(c, c.header)
     sub = subdivide(base_v, base_f, c.header.subdivisions, "loop")
     fields = enc.params["wavelet"]
@@ -152,13 +152,27 @@ def test_threshold_fills_the_face_budget():
         is None
 
 
-def test_bad_thresholds_and_versions_are_corrupt(refined_file):
+def test_bad_thresholds_and_versions_are_corrupt(refined_file, monkeypatch):
+    import nmc.basemesh as bm
+    from nmc.coding.valence import ValenceError
+
     mesh, enc = refined_file
     for bad in (-1.0, float("nan"), float("inf"), 3):
         with pytest.raises(CorruptFileError, match="w.rt"):
             decompress(rewrite(enc.data, {"w.rt": bad}))
+    with pytest.raises(CorruptFileError, match="1.6"):
+        decompress(rewrite(enc.data, minor=5))
+
+    def refuse(faces, n):
+        raise ValenceError("not here")
+
+    monkeypatch.setattr(bm.valence, "encode", refuse)  # Draco's faces: w.rt alone needs 1.5
+    p = WaveletParams(120, 2, "predictive", 9, wavelet=WaveletConfig(step=2e-3),
+                      max_faces=mesh.n_faces)
+    draco = encode_wavelet(Remesher(mesh), p)
+    assert read_container(draco.data).version == (1, 5)
     with pytest.raises(CorruptFileError, match="1.5"):
-        decompress(rewrite(enc.data, minor=4))
+        decompress(rewrite(draco.data, minor=4))
     flat = encode_wavelet(Remesher(mesh), WaveletParams(120, 0, "predictive", 9,
                                                         wavelet=WaveletConfig(step=2e-3)))
     with pytest.raises(CorruptFileError, match="subdivision"):  # nothing to refine at s = 0

@@ -12,7 +12,8 @@ Methods:
 - ``draco``: Draco edgebreaker at compression level 10 with ``bits``-bit position quantization.
 - ``raw``: the paper's layout, little-endian uint32 counts, float32 positions and uint32 indices.
   Order is kept exactly.
-- ``predictive``: the faces alone as a Draco bitstream (:func:`encode_connectivity`) and the
+- ``predictive``: the faces alone (:func:`encode_connectivity`: nmc's valence stream of
+  :mod:`nmc.coding.valence` or a Draco bitstream, whichever is smaller) and the
   positions coded by :mod:`nmc.meshcoder` with step ``2^-bits`` along each gate triangle's normal
   and ``tangent`` times that along the surface (docs/format.md §3.7). A base vertex's error along
   the surface moves where the subdivided surface is sampled, not the surface itself, and the
@@ -29,6 +30,7 @@ import numpy as np
 from nmc.bitstream.container import pack_raw_mesh, unpack_raw_mesh
 from nmc.bitstream.ids import BaseMeshCoding
 from nmc.bitstream.primitives import ByteReader, ByteWriter
+from nmc.coding import valence
 from nmc.errors import ConfigError, CorruptFileError, GeometryError
 
 METHODS = ("draco", "raw", "predictive")
@@ -101,6 +103,17 @@ class CodedBaseMesh:
     vertex_map: np.ndarray
     face_map: np.ndarray
     face_rotation: np.ndarray
+
+    @property
+    def coding(self) -> BaseMeshCoding:
+        """The header's ``base_mesh_coding`` of this base mesh (VALENCE: a ``predictive`` one
+        whose faces are a valence stream)."""
+        if self.method == "raw":
+            return BaseMeshCoding.RAW_F32
+        if self.method == "draco":
+            return BaseMeshCoding.DRACO
+        return (BaseMeshCoding.VALENCE if connectivity_coding(self.data[5:])
+                == BaseMeshCoding.VALENCE else BaseMeshCoding.PREDICTIVE)
 
     def to_original_barycentric(self, face: np.ndarray, bary: np.ndarray) -> tuple[np.ndarray,
                                                                                    np.ndarray]:
@@ -180,14 +193,17 @@ def _index_coords(n: int) -> np.ndarray:
 
 def encode_connectivity(faces: np.ndarray, n_vertices: int) -> tuple[bytes, np.ndarray,
                                                                        np.ndarray]:
-    """The faces alone as a Draco bitstream (docs/format.md §12.1).
+    """The faces alone as the smallest of a valence stream (docs/format.md §12.5) and Draco
+    bitstreams (§12.1).
 
-    Every position is quantized onto one grid point (:data:`CONNECTIVITY_BITS` bit over a range
-    of 2^12, vertex ``i`` placed at its index spread over three axes so that Draco merges no two
-    vertices). The decoded order of the vertices comes from a second encoding of the same faces
-    at the same compression level with the index coordinates kept exactly (11 bits over a range
-    of 2047); both must decode to the same faces. Each level of :data:`CONNECTIVITY_LEVELS` is
-    tried and the smaller stream kept (the first on a tie).
+    The valence stream (:func:`nmc.coding.valence.encode`) takes oriented manifold meshes.
+    For the Draco streams every position is quantized onto one grid point
+    (:data:`CONNECTIVITY_BITS` bit over a range of 2^12, vertex ``i`` placed at its index spread
+    over three axes so that Draco merges no two vertices); the decoded order of the vertices
+    comes from a second encoding of the same faces at the same compression level with the index
+    coordinates kept exactly (11 bits over a range of 2047), and both must decode to the same
+    faces. Each level of :data:`CONNECTIVITY_LEVELS` is tried. The smallest stream is kept (the
+    valence stream on a tie); :func:`connectivity_coding` tells which it is.
 
     Parameters
     ----------
@@ -199,18 +215,23 @@ def encode_connectivity(faces: np.ndarray, n_vertices: int) -> tuple[bytes, np.n
     data : bytes
         The stored bitstream.
     faces : (F', 3) int64
-        The faces in the order (and corner rotation) the Draco decoder gives them.
+        The faces in the order (and corner rotation) the decoder gives them.
     source : (V',) int64
         The input vertex of each decoded vertex (unreferenced vertices are not coded).
 
     Raises
     ------
     GeometryError
-        When, at every level, Draco refuses the faces or its order depends on the positions.
+        When no coder takes the faces: not manifold for the valence stream, and at every level
+        Draco refuses them or its order depends on the positions.
     """
-    pts = _index_coords(int(n_vertices))
     f = np.asarray(faces, dtype=np.int64)
     best, refused = None, None
+    try:
+        best = valence.encode(f, int(n_vertices))
+    except valence.ValenceError:
+        pass
+    pts = _index_coords(int(n_vertices))
     for level in CONNECTIVITY_LEVELS:
         try:
             data = encode_draco(pts, f, CONNECTIVITY_BITS, _COLLAPSE_RANGE, level)
@@ -232,6 +253,23 @@ def encode_connectivity(faces: np.ndarray, n_vertices: int) -> tuple[bytes, np.n
         raise GeometryError("Draco's connectivity order depends on the positions here; "
                             "these faces cannot be coded apart from their positions")
     return best
+
+
+def connectivity_coding(data: bytes) -> BaseMeshCoding:
+    """VALENCE for a valence stream (it starts with :data:`nmc.coding.valence.MAGIC`), else
+    DRACO."""
+    return (BaseMeshCoding.VALENCE if bytes(data[:len(valence.MAGIC)]) == valence.MAGIC
+            else BaseMeshCoding.DRACO)
+
+
+def decode_connectivity(data: bytes | memoryview, coding: BaseMeshCoding
+                        ) -> tuple[np.ndarray, int]:
+    """The faces ``(F, 3)`` int64 and the vertex count of a connectivity stream: a valence
+    stream for ``coding`` VALENCE, a Draco bitstream otherwise (its positions ignored)."""
+    if coding == BaseMeshCoding.VALENCE:
+        return valence.decode(data)
+    pts, faces = decode_draco(bytes(data))
+    return faces, len(pts)
 
 
 def predictive_tangent(vertices: np.ndarray, faces: np.ndarray, bits: int) -> int:
@@ -281,8 +319,10 @@ def encode_predictive(vertices: np.ndarray, faces: np.ndarray, bits: int,
     return w.getvalue(), pos, df, source
 
 
-def decode_predictive(data: bytes, bits: int) -> tuple[np.ndarray, np.ndarray]:
-    """Inverse of :func:`encode_predictive`: (V, 3) float64 and (F, 3) int64."""
+def decode_predictive(data: bytes, bits: int, coding: BaseMeshCoding = BaseMeshCoding.PREDICTIVE
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """Inverse of :func:`encode_predictive`: (V, 3) float64 and (F, 3) int64 (``coding``
+    VALENCE: the connectivity is a valence stream)."""
     from nmc.meshcoder import decode_positions
 
     if not 1 <= bits <= 30:
@@ -291,26 +331,28 @@ def decode_predictive(data: bytes, bits: int) -> tuple[np.ndarray, np.ndarray]:
     tangent = r.u8()
     if tangent < 1:
         raise CorruptFileError("BASE_MESH: tangent factor 0")
-    pts, faces = decode_draco(r.raw(r.u32()))
-    if len(pts) > MAX_PREDICTIVE_VERTICES:
-        raise CorruptFileError(f"BASE_MESH: {len(pts)} vertices; the format allows "
+    faces, nv = decode_connectivity(r.raw(r.u32()), coding)
+    if nv > MAX_PREDICTIVE_VERTICES:
+        raise CorruptFileError(f"BASE_MESH: {nv} vertices; the format allows "
                                f"{MAX_PREDICTIVE_VERTICES}")
-    if faces.min() < 0 or faces.max() >= len(pts):
+    if faces.min() < 0 or faces.max() >= nv:
         raise CorruptFileError("BASE_MESH face indices out of range")
-    pos = decode_positions(faces, len(pts), r.rest(), 2.0 ** -bits, float(tangent),
+    pos = decode_positions(faces, nv, r.rest(), 2.0 ** -bits, float(tangent),
                            predictor="multi", frame="gate")
     return pos, faces
 
 
-def decode_base_mesh(data: bytes, method: str, bits: int = 0) -> tuple[np.ndarray, np.ndarray]:
+def decode_base_mesh(data: bytes, method: str, bits: int = 0,
+                     coding: BaseMeshCoding = BaseMeshCoding.PREDICTIVE
+                     ) -> tuple[np.ndarray, np.ndarray]:
     """Decode a stored base mesh: (V, 3) float64 and (F, 3) int64 in stored order (``bits``: the
-    header's ``base_mesh_bits``, used by ``predictive``)."""
+    header's ``base_mesh_bits``, and ``coding``: PREDICTIVE or VALENCE, used by ``predictive``)."""
     if method == "draco":
         return decode_draco(data)
     if method == "raw":
         return decode_raw(data)
     if method == "predictive":
-        return decode_predictive(data, bits)
+        return decode_predictive(data, bits, coding)
     raise CorruptFileError(f"unknown base-mesh method {method!r}")
 
 

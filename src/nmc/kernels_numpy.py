@@ -551,3 +551,15 @@ def _refine_kernel(p, faces, parents, lo, hi, v0, threshold, table, count):
     keep[lo:] = chord_deviation(p, parents, lo, hi, v0) > threshold
     index = np.cumsum(keep, dtype=np.int64) - 1
     return keep, index[refined_faces(faces, keep)]
+
+
+# --- valence connectivity (nmc.coding.valence) ------------------------------------------------
+
+
+def _valence_decode(data, nv, nf, window, limit, faces, hole, val):
+    """Twin of :func:`nmc.coding.valence._valence_decode` (§12.5): the kernel's own source run
+    as plain Python, the stream as a list of ints."""
+    from nmc.coding.valence import _valence_decode as kernel
+
+    return kernel.py_func(np.asarray(data).tolist(), int(nv), int(nf), int(window), int(limit),
+                          faces, hole, val)

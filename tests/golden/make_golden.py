@@ -20,10 +20,14 @@ Kinds (all from one procedural bumpy torus, deterministic):
   the 1.4 one
 * ``wavelet_predictive`` WAVELET, Loop subdivision, PREDICTIVE base mesh (format 1.4): step
   2^-9, the tangent factor of its mean edge length
+* ``wavelet_refined``   the same with an adaptive finest level (``w.rt``, format 1.5)
 
 Each file is named after the version it is written with, the lowest that describes it
-(:func:`nmc.bitstream.container.file_version`): 1.4 for a PREDICTIVE base mesh or the MULTI
-predictor, 1.3 for FULLRES, 1.2 for the other kinds.
+(:func:`nmc.bitstream.container.file_version`): 1.6 for faces coded as a valence stream (the
+encoder's choice for the torus's base meshes and its own faces from 1.6 on: the 1.6
+``wavelet_predictive``, ``wavelet_refined`` and ``fullres`` files), 1.5 for an adaptive finest
+level, 1.4 for a PREDICTIVE base mesh or the MULTI predictor, 1.3 for FULLRES, 1.2 for the
+other kinds.
 
 With format 1.1 current, the 1.0 file ``wavelet_raw_1_0.nmc`` was made as a 1.0 writer made it:
 the 1.1 raw-base wavelet file without the ``w.sub`` entry and with version byte 1.0.

@@ -8,7 +8,7 @@ import {
   UnsupportedVersionError,
 } from './errors.js';
 
-export const FORMAT_VERSION = [1, 5];
+export const FORMAT_VERSION = [1, 6];
 export const PREAMBLE_SIZE = 18;
 export const FRAMING_SIZE = 10;
 const MAX_HEADER_SIZE = 1 << 20;
@@ -20,7 +20,7 @@ export const CodecKind = { NEURAL_FIELD: 1, WAVELET: 2, DRACO: 3, FULLRES: 4 };
 export const CODEC_NAMES = { 1: 'neural', 2: 'wavelet', 3: 'draco', 4: 'fullres' };
 export const SectionId = { BASE_MESH: 1, WEIGHTS: 2, QUANT_PARAMS: 3, METADATA: 4, DISPLACEMENTS: 5, GEOMETRY: 6 };
 export const SECTION_NAMES = { 1: 'BASE_MESH', 2: 'WEIGHTS', 3: 'QUANT_PARAMS', 4: 'METADATA', 5: 'DISPLACEMENTS', 6: 'GEOMETRY' };
-export const BaseMeshCoding = { NONE: 0, DRACO: 1, RAW_F32: 2, RAW_F64: 3, PREDICTIVE: 4 };
+export const BaseMeshCoding = { NONE: 0, DRACO: 1, RAW_F32: 2, RAW_F64: 3, PREDICTIVE: 4, VALENCE: 5 };
 export const ValueType = { INT: 0, FLOAT: 1, STR: 2, BYTES: 3 };
 
 export function sectionName(id) {
@@ -69,11 +69,14 @@ export function parseHeaderBlock(block, minor) {
   if (h.activation > 6) {
     throw new CorruptFileError(`header: ${h.activation} is not a valid ActivationId; the file is corrupt`);
   }
-  if (h.baseMeshCoding > 4) {
+  if (h.baseMeshCoding > 5) {
     throw new CorruptFileError(`header: ${h.baseMeshCoding} is not a valid BaseMeshCoding; the file is corrupt`);
   }
   if (h.baseMeshCoding === 4 && minor < 4) {
     throw new CorruptFileError(`header: base-mesh coding PREDICTIVE in a format 1.${minor} file (it needs 1.4); the file is corrupt`);
+  }
+  if (h.baseMeshCoding === 5 && minor < 6) {
+    throw new CorruptFileError(`header: base-mesh coding VALENCE in a format 1.${minor} file (it needs 1.6); the file is corrupt`);
   }
   if (!h.center.every(Number.isFinite) || !(Number.isFinite(h.scale) && h.scale > 0)) {
     throw new CorruptFileError(`header: normalization center=${h.center}, scale=${h.scale} ` +

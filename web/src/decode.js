@@ -66,9 +66,9 @@ async function decodeBase(c) {
   let m;
   if (coding === BaseMeshCoding.DRACO) m = await decodeDraco(requireSection(c, SectionId.BASE_MESH));
   else if (coding === BaseMeshCoding.RAW_F32) m = decodeRaw(requireSection(c, SectionId.BASE_MESH), coding);
-  else if (coding === BaseMeshCoding.PREDICTIVE) {
+  else if (coding === BaseMeshCoding.PREDICTIVE || coding === BaseMeshCoding.VALENCE) {
     const { decodePredictiveBase } = await import('./fullres.js');
-    m = await decodePredictiveBase(requireSection(c, SectionId.BASE_MESH), c.header.baseMeshBits);
+    m = await decodePredictiveBase(requireSection(c, SectionId.BASE_MESH), c.header.baseMeshBits, coding);
   }
   else if (coding === BaseMeshCoding.RAW_F64) {
     throw new UnsupportedError('the base mesh is coded RAW_F64, which no nmc encoder writes and ' +

@@ -1,5 +1,5 @@
 // Full-resolution decoding (CodecKind FULLRES, docs/format.md §12): the connectivity from the
-// Draco BASE_MESH (§12.1), the face traversal (§12.2), the residual classes of GEOMETRY (§12.4)
+// Draco or valence BASE_MESH (§12.1, §12.5), the face traversal (§12.2), the residual classes of GEOMETRY (§12.4)
 // and the positions by closed-loop prediction in binary64, in the order written (§12.3); the
 // high-rate regime of paper §4, decoded bit-identically to nmc.codecs.fullres / nmc.meshcoder;
 // and the PREDICTIVE base mesh (§3.7), the same coder over a coarse mesh (nmc.basemesh).
@@ -11,6 +11,7 @@ import { decodeDraco } from './draco.js';
 import { RANS_L, RansDecoder, slotTable } from './entropy.js';
 import { CorruptFileError } from './errors.js';
 import { edges } from './subdivide.js';
+import { decodeValence } from './valence.js';
 
 const MAX_VERTICES = 2 ** 26;
 const SMALL = 16; // magnitudes below are their own class
@@ -348,9 +349,12 @@ export async function decodeFullres(c) {
   if (fields.predictor === 2 && c.version[1] < 4) {
     throw new CorruptFileError(`FULLRES predictor MULTI in a format ${c.version.join('.')} file (it needs 1.4)`);
   }
-  if (h.baseMeshCoding !== BaseMeshCoding.DRACO) throw new CorruptFileError("a FULLRES file's BASE_MESH must be Draco-coded");
+  if (h.baseMeshCoding !== BaseMeshCoding.DRACO && h.baseMeshCoding !== BaseMeshCoding.VALENCE) {
+    throw new CorruptFileError("a FULLRES file's BASE_MESH must be a Draco or valence stream");
+  }
   const geometry = requireSection(c, SectionId.GEOMETRY);
-  const { positions: P, faces } = await decodeMesh(requireSection(c, SectionId.BASE_MESH), geometry, fields);
+  const { positions: P, faces } = await decodeMesh(requireSection(c, SectionId.BASE_MESH), geometry, fields,
+    h.baseMeshCoding);
   for (let i = 0; i < P.length; i++) {
     if (!Number.isFinite(P[i])) throw new CorruptFileError('GEOMETRY decodes to non-finite positions');
   }
@@ -364,27 +368,30 @@ export async function decodeFullres(c) {
 }
 
 /**
- * Decode a PREDICTIVE BASE_MESH payload (§3.7): u8 tangent factor, u32 connectivity length, the
- * Draco connectivity, then the positions (§12.4 residuals, §12.3 MULTI prediction in the gate
- * frame, step 2^-bits along the normal and tangent * 2^-bits along the surface).
+ * Decode a PREDICTIVE or VALENCE BASE_MESH payload (§3.7): u8 tangent factor, u32 connectivity
+ * length, the connectivity (Draco, or a valence stream for VALENCE), then the positions (§12.4
+ * residuals, §12.3 MULTI prediction in the gate frame, step 2^-bits along the normal and
+ * tangent * 2^-bits along the surface).
  * @returns {Promise<{positions: Float64Array, faces: Uint32Array}>} positions in the unit frame
  */
-export async function decodePredictiveBase(payload, bits) {
+export async function decodePredictiveBase(payload, bits, coding = BaseMeshCoding.PREDICTIVE) {
   if (!(bits >= 1 && bits <= 30)) throw new CorruptFileError(`predictive base mesh with ${bits} bits (1..30)`);
   const r = new Reader(payload, 'BASE_MESH', CorruptFileError);
   const tangent = r.u8();
   if (tangent < 1) throw new CorruptFileError('BASE_MESH: tangent factor 0');
   const conn = r.bytes(r.u32());
-  return decodeMesh(conn, payload.subarray(r.pos), { step: 2 ** -bits, tangent, predictor: 2, frame: 0 });
+  return decodeMesh(conn, payload.subarray(r.pos), { step: 2 ** -bits, tangent, predictor: 2, frame: 0 },
+    coding === BaseMeshCoding.VALENCE ? BaseMeshCoding.VALENCE : BaseMeshCoding.DRACO);
 }
 
 /**
- * The faces of a Draco connectivity stream (§12.1, checked) and the positions (unit frame) of
- * a GEOMETRY payload over them (§12.2–§12.4) under `fields`.
+ * The faces of a connectivity stream (§12.1: Draco, or a valence stream for `coding` VALENCE,
+ * checked) and the positions (unit frame) of a GEOMETRY payload over them (§12.2–§12.4) under
+ * `fields`.
  * @returns {Promise<{positions: Float64Array, faces: Uint32Array}>}
  */
-async function decodeMesh(connectivity, geometry, fields) {
-  const m = await decodeDraco(connectivity);
+async function decodeMesh(connectivity, geometry, fields, coding) {
+  const m = coding === BaseMeshCoding.VALENCE ? decodeValence(connectivity) : await decodeDraco(connectivity);
   const nv = m.vertexCount;
   const faces = m.faces;
   if (nv > MAX_VERTICES) throw new CorruptFileError(`BASE_MESH has ${nv} vertices, more than the ${MAX_VERTICES} allowed`);

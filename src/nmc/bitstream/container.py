@@ -74,10 +74,11 @@ __all__ = [
 MAGIC = b"NMC\x00"
 """The first four bytes of every ``.nmc`` file."""
 
-FORMAT_VERSION = (1, 5)
+FORMAT_VERSION = (1, 6)
 """(major, minor) of the newest format this module reads and writes. Independent of
 ``nmc.__version__``. Each file is written with the lowest version that describes it
-(:func:`file_version`): 1.5 for a wavelet file with an adaptive finest level (``w.rt``), 1.4
+(:func:`file_version`): 1.6 for a VALENCE base mesh (faces as nmc's valence stream), 1.5 for a
+wavelet file with an adaptive finest level (``w.rt``), 1.4
 for a PREDICTIVE base mesh or the FULLRES predictor MULTI, 1.3 for other CodecKind.FULLRES
 files, 1.2 for every other file.
 
@@ -260,9 +261,10 @@ class Header:
             bmc = BaseMeshCoding(bmc)
         except ValueError as e:
             raise CorruptFileError(f"header: {e}; the file is corrupt") from e
-        if bmc == BaseMeshCoding.PREDICTIVE and minor < 4:
-            raise CorruptFileError(f"header: base-mesh coding PREDICTIVE in a format 1.{minor} "
-                                   "file (it needs 1.4); the file is corrupt")
+        need = {BaseMeshCoding.PREDICTIVE: 4, BaseMeshCoding.VALENCE: 6}.get(bmc, 0)
+        if minor < need:
+            raise CorruptFileError(f"header: base-mesh coding {bmc.name} in a format 1.{minor} "
+                                   f"file (it needs 1.{need}); the file is corrupt")
         center = (cx, cy, cz)
         if not all(math.isfinite(x) for x in center) or not (math.isfinite(scale) and scale > 0):
             raise CorruptFileError(
@@ -440,10 +442,13 @@ def _section_crc(sid: int, size: int, payload: bytes | memoryview) -> int:
 
 
 def file_version(header: Header) -> tuple[int, int]:
-    """The lowest format version that describes a file with ``header``: (1, 5) for a wavelet
-    file with an adaptive finest level (key ``w.rt``, new in 1.5), (1, 4) for a PREDICTIVE base
+    """The lowest format version that describes a file with ``header``: (1, 6) for a VALENCE
+    base mesh (new in 1.6), (1, 5) for a wavelet file with an adaptive finest level (key
+    ``w.rt``, new in 1.5), (1, 4) for a PREDICTIVE base
     mesh or the FULLRES predictor MULTI (new in 1.4), (1, 3) for CodecKind.FULLRES (its GEOMETRY
     section is new in 1.3), (1, 2) otherwise."""
+    if header.base_mesh_coding == BaseMeshCoding.VALENCE:
+        return (1, 6)
     if int(header.codec) == _WAVELET and header.extra.get("w.rt") is not None:
         return (1, 5)
     if header.base_mesh_coding == BaseMeshCoding.PREDICTIVE or (

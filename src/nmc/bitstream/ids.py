@@ -80,6 +80,9 @@ class BaseMeshCoding(IntEnum):
     """The raw layout of docs/format.md with float64 positions."""
     PREDICTIVE = 4
     """Draco faces and nmc's predictive local-frame positions (docs/format.md §3.7; since 1.4)."""
+    VALENCE = 5
+    """The faces as nmc's valence stream (docs/format.md §12.5): the PREDICTIVE layout with that
+    stream for Draco's, or, in a FULLRES file, the stream alone (since 1.6)."""
 
 
 class CoderId(IntEnum):

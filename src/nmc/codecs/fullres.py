@@ -8,15 +8,16 @@ the surface, which neither d_pm nor d_norm measures. This codec keeps every face
 vertex's residual with step ``h`` along its gate triangle's normal and ``t * h`` along the
 surface (``t >= 1``), choosing ``(h, t)`` per budget by the search metric ``d_pm * d_norm``.
 
-* **Connectivity** (BASE_MESH, :func:`nmc.basemesh.encode_connectivity`). One Draco mesh
-  bitstream (edgebreaker, the smaller of compression levels 8 and 10) of the input's faces,
-  its positions all quantized onto one grid point: 1 bit over a range of 2^12
-  with every input coordinate in ``[0, 2^10)`` (the vertex index spread over three axes, so that
-  Draco merges no two vertices). Only the decoded faces and the vertex count are used, in the
-  order the Draco decoder gives them; unreferenced vertices are not coded. The encoder finds the
-  decoded order of its own vertices by a second Draco encoding of the same faces with the index
-  coordinates kept exactly (11 bits over a range of 2047) and checks that both decode to the
-  same faces.
+* **Connectivity** (BASE_MESH, :func:`nmc.basemesh.encode_connectivity`). The input's faces
+  as nmc's valence stream (:mod:`nmc.coding.valence`; header ``base_mesh_coding`` VALENCE,
+  format 1.6) or, where that is larger or the mesh is not manifold, one Draco mesh bitstream
+  (edgebreaker, the smaller of compression levels 8 and 10; DRACO) with its positions all
+  quantized onto one grid point: 1 bit over a range of 2^12 with every input coordinate in
+  ``[0, 2^10)`` (the vertex index spread over three axes, so that Draco merges no two
+  vertices). Only the decoded faces and the vertex count are used, in the order the decoder
+  gives them; unreferenced vertices are not coded. The encoder finds the decoded order of its
+  own vertices by a second Draco encoding of the same faces with the index coordinates kept
+  exactly (11 bits over a range of 2047) and checks that both decode to the same faces.
 * **Positions** (GEOMETRY): :func:`nmc.meshcoder.pack_residuals` of the closed-loop residuals.
 
 The format codes whatever mesh it is given; for ``--codec auto`` at low budgets the encoder also
@@ -33,7 +34,12 @@ from typing import Any
 
 import numpy as np
 
-from nmc.basemesh import CONNECTIVITY_BITS, encode_connectivity
+from nmc.basemesh import (
+    CONNECTIVITY_BITS,
+    connectivity_coding,
+    decode_connectivity,
+    encode_connectivity,
+)
 from nmc.bitstream.container import Container, Header
 from nmc.bitstream.ids import (
     BaseMeshCoding,
@@ -227,7 +233,8 @@ class FullresCoder:
                                FullresPredictorId[params.predictor.upper()],
                                FullresFrameId[params.frame.upper()])
         return Header(codec=CodecKind.FULLRES, center=tuple(float(c) for c in f.center),
-                      scale=float(f.scale), base_mesh_coding=BaseMeshCoding.DRACO,
+                      scale=float(f.scale),
+                      base_mesh_coding=connectivity_coding(self._p.connectivity),
                       base_mesh_bits=CONNECTIVITY_BITS, extra=fields.to_extra())
 
     def residuals(self, params: FullresParams) -> tuple[np.ndarray, np.ndarray]:
@@ -311,10 +318,15 @@ class FullresCodec(Codec):
             raise CorruptFileError("FULLRES predictor MULTI in a format "
                                    f"{container.version[0]}.{container.version[1]} file (it "
                                    "needs 1.4)")
-        if h.base_mesh_coding != BaseMeshCoding.DRACO:
-            raise CorruptFileError("a FULLRES file's BASE_MESH must be Draco-coded")
-        pts, faces = decode_base(container, h)  # checked: faces, finite points, indices < V
-        nv = len(pts)
+        if h.base_mesh_coding == BaseMeshCoding.DRACO:
+            pts, faces = decode_base(container, h)  # checked: faces, finite points, indices < V
+            nv = len(pts)
+        elif h.base_mesh_coding == BaseMeshCoding.VALENCE:
+            faces, nv = decode_connectivity(container.section(SectionId.BASE_MESH),
+                                            BaseMeshCoding.VALENCE)
+        else:
+            raise CorruptFileError("a FULLRES file's BASE_MESH must be a Draco or valence "
+                                   "stream")
         if nv > MAX_VERTICES:
             raise CorruptFileError(f"BASE_MESH: {nv} vertices; the format allows {MAX_VERTICES}")
         P = decode_positions(faces, nv, container.section(SectionId.GEOMETRY), f.step, f.tangent,

@@ -54,9 +54,8 @@ SEAM_TOLERANCE = 0.25
 #: ``seams = 1``: the encoder split non-manifold edges or vertices; the decoder closes the cracks.
 SEAMS = ExtraKey("seams", "seams", int, default=0, omit_default=True)
 
-_BASE_CODING = {"draco": BaseMeshCoding.DRACO, "raw": BaseMeshCoding.RAW_F32,
-                "predictive": BaseMeshCoding.PREDICTIVE}
-_BASE_METHOD = {v: k for k, v in _BASE_CODING.items()}
+_BASE_METHOD = {BaseMeshCoding.DRACO: "draco", BaseMeshCoding.RAW_F32: "raw",
+                BaseMeshCoding.PREDICTIVE: "predictive", BaseMeshCoding.VALENCE: "predictive"}
 
 
 @dataclass(frozen=True)
@@ -89,7 +88,7 @@ def base_header(rm: Any, remesher: Any, codec: CodecKind) -> dict[str, Any]:
         subdivisions=rm.subdivisions,
         center=tuple(frame.center),
         scale=frame.scale,
-        base_mesh_coding=_BASE_CODING[rm.coded.method],
+        base_mesh_coding=rm.coded.coding,
         base_mesh_bits=rm.coded.bits,
     )
 
@@ -109,7 +108,7 @@ def decode_base(container: Container, header: Header) -> tuple[np.ndarray, np.nd
     try:
         with kernels.backend(kernels.choose(0)):  # a predictive base mesh: numba only if loaded
             v, f = decode_base_mesh(container.section(SectionId.BASE_MESH), method,
-                                    header.base_mesh_bits)
+                                    header.base_mesh_bits, header.base_mesh_coding)
     except NMCError:
         raise
     except Exception as e:  # noqa: BLE001 - third-party decoder on untrusted bytes
