@@ -727,6 +727,24 @@ def _fullres_context_table(doc: ResultsFile) -> str:
                            ("payload", "static", "adaptive", "adaptive_neighbours"))
 
 
+CONNECTIVITY_FILE = "connectivity.json"
+
+
+def _connectivity_table(doc: ResultsFile) -> str:
+    """Runs of ``benchmarks/bm_connectivity.py``: valence stream against Draco, faces alone."""
+    lines = ["| mesh | faces of | vertices | Euler characteristic | valence stream, bytes (bits "
+             "per vertex) | Draco, smaller level | ratio | valence decode |",
+             "|---|---|---:|---:|---:|---:|---:|---:|"]
+    for r in doc.runs:
+        c = r.config
+        draco = min(c["draco8_bytes"], c["draco10_bytes"])
+        lines.append(f"| {r.mesh} | {c['what']} | {c['vertices']:,} | {c['euler']} | "
+                     f"{c['valence_bytes']:,} ({c['valence_bpv']:.2f}) | {draco:,} "
+                     f"({c['draco_bpv']:.2f}) | {c['ratio']:.3f} | "
+                     f"{1000 * c['decode_s']:.1f} ms |")
+    return "\n".join(lines)
+
+
 QUANTIZER_FILE = "quantizer.json"
 #: The variant of ``quantizer.json`` the others are compared with (the quantizer before RDO).
 QUANTIZER_REFERENCE = "dead zone 1/3"
@@ -933,6 +951,16 @@ def ablation_section(folder: Path) -> str:
             "Not built: only horse, a regular mesh, gains more than 1 % (3.0 % at 85 KB), so a "
             "new format version would not pay.",
             _fullres_context_table(fctx))
+    conn = _read_results(folder.parent / CONNECTIVITY_FILE)
+    if conn and conn.runs:
+        parts += _block(
+            "Connectivity streams, faces alone (`benchmarks/bm_connectivity.py`, "
+            f"`{_rel(folder.parent / CONNECTIVITY_FILE, REPO)}`): nmc's valence stream "
+            "(docs/format.md §12.5, format 1.6) against Draco's edgebreaker at the smaller of "
+            "levels 8 and 10, on the base meshes the RD tables chose at 8–32 KB and on the full "
+            "meshes (FULLRES files). Kept: the encoder codes both and keeps the smaller stream, "
+            "the valence stream on every mesh here.",
+            _connectivity_table(conn))
     for name, title, script, body, ref in _CELL_ABLATIONS:
         doc = _read_results(folder / name)
         if doc and doc.runs:

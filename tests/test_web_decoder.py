@@ -432,10 +432,28 @@ def _geometry_with_long_first_frequency(geo: bytes, n: int) -> bytes:
     return geo[:pos] + _long_varint(v, n) + geo[end:]
 
 
+def _edit(payload: bytes, rng, mode: int, lo: int) -> bytes:
+    """``payload`` altered: 1-3 bytes from ``lo`` on flipped (mode 0), truncated (1), bytes
+    appended (2), or one of its first 12 bytes replaced (3)."""
+    b = bytearray(payload)
+    if mode == 0:
+        for j in rng.integers(lo, len(b), rng.integers(1, 4)):
+            b[j] ^= int(rng.integers(1, 256))
+    elif mode == 1:
+        b = b[:int(rng.integers(0, len(b)))]
+    elif mode == 2:
+        b += bytes(rng.integers(0, 256, int(rng.integers(1, 5)), dtype=np.uint8))
+    else:
+        for j in rng.integers(0, min(len(b), 12), 1):
+            b[j] = int(rng.integers(256))
+    return bytes(b)
+
+
 def test_js_fullres_bad_files_raise_nmc_errors_like_the_reference(fullres_files, tmp_path):
-    """Truncations, bit flips (CRCs), header entries, the version and GEOMETRY edits under a
-    valid CRC: the JavaScript decoder raises an NmcError exactly where the reference raises one,
-    and otherwise decodes the reference's mesh."""
+    """Truncations, bit flips (CRCs), header entries, the version, and GEOMETRY and valence
+    BASE_MESH edits under a valid CRC: the JavaScript decoder raises an NmcError exactly where
+    the reference raises one, and otherwise decodes the reference's mesh."""
+    from conftest import rewrite
     from test_fullres import _rewrite
 
     from nmc.bitstream.container import read_container
@@ -461,19 +479,13 @@ def test_js_fullres_bad_files_raise_nmc_errors_like_the_reference(fullres_files,
         cases.append((f"{n}-byte frequency", _rewrite(
             data, geometry=_geometry_with_long_first_frequency(geo, n))))
     for i in range(40):
-        b = bytearray(geo)
-        mode = i % 4
-        if mode == 0:
-            for j in rng.integers(0, len(b), rng.integers(1, 4)):
-                b[j] ^= int(rng.integers(1, 256))
-        elif mode == 1:
-            b = b[:int(rng.integers(0, len(b)))]
-        elif mode == 2:
-            b += bytes(rng.integers(0, 256, int(rng.integers(1, 5)), dtype=np.uint8))
-        else:  # the first bytes: V, the models
-            for j in rng.integers(0, min(len(b), 12), 1):
-                b[j] = int(rng.integers(256))
-        cases.append((f"GEOMETRY edit {i}", _rewrite(data, geometry=bytes(b))))
+        cases.append((f"GEOMETRY edit {i}", _rewrite(data, geometry=_edit(geo, rng, i % 4, 0))))
+    conn = read_container(data).section(SectionId.BASE_MESH)
+    assert bytes(conn[:4]) == b"NMCV"  # the faces as a valence stream (§12.5)
+    for i in range(24):  # bit flips after the counts, truncations, the counts
+        b = _edit(conn, rng, (0, 1, 3)[i % 3], 12)
+        cases.append((f"BASE_MESH edit {i}",
+                       rewrite(data, None, None, sections={SectionId.BASE_MESH: b})))
     jobs = [{"path": _write(tmp_path, f"case{i}", d)} for i, (_, d) in enumerate(cases)]
     got = js_decode_batch(jobs, tmp_path / "js")
     decoded = refused = 0

@@ -513,9 +513,10 @@ def _add_compress_options(sp: argparse.ArgumentParser, per_file: str = "") -> No
     sp.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"],
                     help="neural training device (default: auto)")
     sp.add_argument("--base-coding", default=None, choices=["predictive", "draco", "raw"],
-                    help="base mesh coding (predictive: Draco faces and nmc's local-frame "
-                         "positions; raw: the paper's float32 layout; default: predictive for "
-                         "the wavelet coder, draco for the neural field)")
+                    help="base mesh coding (predictive: the faces as nmc's valence stream "
+                         "or Draco's, whichever is smaller, and nmc's local-frame positions; "
+                         "raw: the paper's float32 layout; default: predictive for the "
+                         "wavelet coder, draco for the neural field)")
     sp.add_argument("--base-bits", type=int, default=None,
                     help="base mesh position bits, 4 to 24 (default: 9 for the wavelet coder's "
                          "predictive base mesh; 10 for a Draco one, more where base vertices "

@@ -556,10 +556,12 @@ def _refine_kernel(p, faces, parents, lo, hi, v0, threshold, table, count):
 # --- valence connectivity (nmc.coding.valence) ------------------------------------------------
 
 
-def _valence_decode(data, nv, nf, window, limit, faces, hole, val):
-    """Twin of :func:`nmc.coding.valence._valence_decode` (§12.5): the kernel's own source run
-    as plain Python, the stream as a list of ints."""
-    from nmc.coding.valence import _valence_decode as kernel
+def _conquer(encode, faces, tw, hole_in, val_in, data, nv, nf, window, limit, cap, prob, bit,
+             order, out_faces, hole, val):
+    """Twin of :func:`nmc.coding.valence._conquer` (§12.5), for decoding: the kernel's own
+    source run as plain Python, the stream as a list of ints."""
+    from nmc.coding.valence import _conquer as kernel
 
-    return kernel.py_func(np.asarray(data).tolist(), int(nv), int(nf), int(window), int(limit),
-                          faces, hole, val)
+    return kernel.py_func(bool(encode), faces, tw, hole_in, val_in, np.asarray(data).tolist(),
+                          int(nv), int(nf), int(window), int(limit), int(cap), prob, bit, order,
+                          out_faces, hole, val)

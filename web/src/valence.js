@@ -107,8 +107,8 @@ export function decodeValence(bytes) {
   }
   const r = new Bits(bytes.subarray(12));
   const hole = new Uint8Array(V);
-  const val = new Float64Array(V);
-  const deg = new Float64Array(V);
+  const val = new Int32Array(V);
+  const deg = new Int32Array(V);
   const occ = new Int32Array(V);
   const out = new Uint32Array(3 * F);
   const cap = 4 * F + 8;
@@ -150,10 +150,10 @@ export function decodeValence(bytes) {
     out[3 * nFaces + 1] = y;
     out[3 * nFaces + 2] = z;
     nFaces += 1;
-    for (const w of [x, y, z]) {
-      deg[w] += 1;
-      if (deg[w] > val[w]) throw corrupt('is inconsistent');
-    }
+    deg[x] += 1;
+    deg[y] += 1;
+    deg[z] += 1;
+    if (deg[x] > val[x] || deg[y] > val[y] || deg[z] > val[z]) throw corrupt('is inconsistent');
   };
   const rem = (v) => val[v] - deg[v];
 
@@ -235,9 +235,14 @@ export function decodeValence(bytes) {
           g = -1;
         } else {
           let best = p;
+          let bestRem = rem(vert[p]);
           let y = prev[p];
           for (let i = 1; i < WINDOW && y !== p; i++) {
-            if (rem(vert[y]) < rem(vert[best])) best = y;
+            const ry = val[vert[y]] - deg[vert[y]];
+            if (ry < bestRem) {
+              best = y;
+              bestRem = ry;
+            }
             y = prev[y];
           }
           g = best;

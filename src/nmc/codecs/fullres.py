@@ -1,6 +1,6 @@
-"""The full-resolution codec (CodecKind.FULLRES, format 1.3; the MULTI predictor 1.4): the
-input's own faces, coded by Draco, and its vertex positions coded by :mod:`nmc.meshcoder`
-(docs/format.md §12).
+"""The full-resolution codec (CodecKind.FULLRES, format 1.3; the MULTI predictor 1.4; valence
+connectivity 1.6): the input's own faces, as a valence stream or by Draco, and its vertex
+positions coded by :mod:`nmc.meshcoder` (docs/format.md §12).
 
 This is the high-rate end of paper §4's comparison: where a budget holds the whole mesh, the
 QS-DRC baseline barely decimates and spends most bytes on the two position components *along*
@@ -289,7 +289,8 @@ class FullresCoder:
 
 
 class FullresCodec(Codec):
-    """Draco connectivity + local-frame predictive positions (docs/format.md §12)."""
+    """The input's connectivity (a valence stream or Draco's) + local-frame predictive positions
+    (docs/format.md §12)."""
 
     kind = CodecKind.FULLRES
     name = "fullres"

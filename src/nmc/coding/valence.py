@@ -18,7 +18,9 @@ vertex has one fan, and whose vertices have at least three faces once the holes 
 :func:`encode` raises :class:`ValenceError` on anything else (the caller then keeps Draco).
 
 Reference implementation of §12.5: :func:`decode` is the decoder that spec describes, with a
-plain-Python twin (:func:`nmc.kernels_numpy._valence_decode`) for one-off decodes.
+plain-Python twin (:func:`nmc.kernels_numpy._conquer`) for one-off decodes. One kernel
+(:func:`_conquer`) walks the procedure for both: the encoder drives it with the mesh and
+writes the decisions, the decoder drives it with the decisions it reads.
 """
 
 from __future__ import annotations
@@ -61,7 +63,7 @@ class ValenceError(GeometryError):
     """The mesh is not one the valence coder takes (non-manifold, unoriented, valence < 3)."""
 
 
-# --- encoder ---------------------------------------------------------------------------------
+# --- the closed mesh -------------------------------------------------------------------------
 
 
 def _twins(faces: np.ndarray) -> np.ndarray:
@@ -149,116 +151,226 @@ def _single_fans(faces, tw, val):  # pragma: no cover - numba
     return True
 
 
-@numba_kernel
-def _encode_kernel(faces, tw, val, is_hole, window, cap):  # pragma: no cover - numba
-    """The decisions of §12.5 for a closed oriented manifold ``faces``.
+# --- the conquest, for both directions ------------------------------------------------------
 
-    Returns (ctx (n,), bit (n,), order (V,) creation order of the input vertices,
-    faces in decoding order (F, 3) of input vertex ids, n, status); status -1: ``cap``
-    decisions were not enough, -2: an internal check failed.
+
+@numba_kernel
+def _conquer(encode, faces, tw, hole_in, val_in, data, nv, nf, window, limit, cap, prob, bit,
+             order, out_faces, hole, val):  # pragma: no cover - numba
+    """The procedure of §12.5, driven by the mesh (``encode``) or by the stream.
+
+    Encoding: ``faces`` (nf, 3) is a closed oriented manifold mesh with twins ``tw`` (3 nf,),
+    valences ``val_in`` and hole flags ``hole_in`` (nv,); the decisions go to ``bit``, with
+    their probabilities of a 1 (of 2^16) to ``prob`` (``cap`` of them at most), the input
+    vertex of each new vertex to ``order`` (nv,) and the emitted faces, in input ids, to
+    ``out_faces`` (nf, 3). Decoding: the decisions come from the
+    rANS bytes ``data``; ``out_faces`` gets the emitted faces in vertex numbers, ``hole`` and
+    ``val`` (nv,) the vertices' flags and valences.
+
+    Returns (decisions, status): status 0 done; -1 the data ends early (decoding) or ``cap``
+    decisions were not enough (encoding); -2 an inconsistent stream, or an encoder check that
+    failed; -3 the coder's end check fails.
     """
-    nf = faces.shape[0]
-    nv = val.size
-    ctx = np.empty(cap, np.int16)
-    bit = np.empty(cap, np.int8)
-    nd = np.zeros(1, np.int64)
-    order = np.empty(nv, np.int64)
-    ofaces = np.empty((nf, 3), np.int64)
-    fdone = np.zeros(nf, np.bool_)
-    vis = np.zeros(nv, np.bool_)
+    M = 1 << 16
+    st = np.zeros(7, np.int64)  # x, pos, vertices, faces, nodes, stack size, decisions
+    err = np.zeros(1, np.int64)
+    c0 = np.ones(N_CONTEXTS, np.int64)
+    c1 = np.ones(N_CONTEXTS, np.int64)
+    n_data = len(data)
+    if not encode:
+        if n_data < 4:
+            return 0, -1
+        st[0] = (np.int64(data[0]) | (np.int64(data[1]) << 8) | (np.int64(data[2]) << 16)
+                 | (np.int64(data[3]) << 24))
+        st[1] = 4
+        if st[0] < (1 << 23) or st[0] >= (1 << 31):
+            return 0, -2
     deg = np.zeros(nv, np.int64)
     occ = np.zeros(nv, np.int64)
+    seen = np.zeros(nv, np.bool_)
+    fdone = np.zeros(nf if encode else 0, np.bool_)
     ncap = 4 * nf + 8
     nvert = np.empty(ncap, np.int64)
     nnext = np.empty(ncap, np.int64)
     nprev = np.empty(ncap, np.int64)
-    nhe = np.empty(ncap, np.int64)
-    he_node = np.full(3 * nf, -1, np.int64)
+    nhe = np.full(ncap if encode else 0, -1, np.int64)  # border half-edge of each node
+    he_node = np.full(3 * nf if encode else 0, -1, np.int64)
     stack = np.empty(ncap, np.int64)
-    spos = np.full(ncap, -1, np.int64)
-    counts = np.zeros(4, np.int64)  # nodes, vertices, faces, stack size
+    spos = np.full(ncap if encode else 0, -1, np.int64)
 
-    def put(c, b):
-        i = nd[0]
-        if i < cap:
-            ctx[i] = c
-            bit[i] = b
-        nd[0] = i + 1
+    def model(c):
+        """The probability of a 1 under context ``c`` (of 2^16), 1/2 for a bypass bit."""
+        if c >= N_CONTEXTS:
+            return M >> 1
+        return min(max((c1[c] * M) // (c0[c] + c1[c]), 1), M - 1)
+
+    def update(c, b):
+        if c < N_CONTEXTS:
+            if b:
+                c1[c] += 2
+            else:
+                c0[c] += 2
+            if c0[c] + c1[c] > limit:
+                c0[c] = (c0[c] + 1) >> 1
+                c1[c] = (c1[c] + 1) >> 1
+
+    def decide(c, b):
+        """The decision under context ``c``: ``b`` written with its probability (encoding) or
+        read (decoding)."""
+        p = model(c)
+        if encode:
+            i = st[6]
+            if i < cap:
+                prob[i] = p
+                bit[i] = b
+            st[6] = i + 1
+        else:
+            x = st[0]
+            slot = x & (M - 1)
+            if slot >= M - p:
+                b = 1
+                x = p * (x >> 16) + slot - (M - p)
+            else:
+                b = 0
+                x = (M - p) * (x >> 16) + slot
+            while x < (1 << 23):
+                if st[1] >= n_data:
+                    err[0] = -1
+                    return 0
+                x = (x << 8) | np.int64(data[st[1]])
+                st[1] += 1
+            st[0] = x
+        update(c, b)
+        return b
 
     def golomb(family, v):
+        """An exp-Golomb value: ``v`` written (encoding) or read (decoding)."""
         w = v + 1
         n = 0
-        while (w >> (n + 1)) > 0:
-            n += 1
-        for i in range(n):
-            put(family + min(i, 31), 1)
-        put(family + min(n, 31), 0)
+        if encode:
+            while (w >> (n + 1)) > 0:
+                n += 1
+        more = True
+        k = 0
+        while more:
+            more = decide(family + min(k, 31), 1 if k < n else 0) == 1
+            if more:
+                k += 1
+                if k > 40:
+                    err[0] = -2
+                    return 0
+        if not encode:
+            n = k
+            w = 1
         for i in range(n - 1, -1, -1):
-            put(BYPASS, (w >> i) & 1)
+            b = decide(BYPASS, (w >> i) & 1)
+            if not encode:
+                w = (w << 1) | b
+        return w - 1
 
     def create(v):
-        order[counts[1]] = v
-        counts[1] += 1
-        vis[v] = True
-        put(HOLE, 1 if is_hole[v] else 0)
-        if is_hole[v]:
-            golomb(HVAL, val[v] - 3)
-            return
-        u = val[v] - 3
-        for i in range(UNARY):
-            if u > i:
-                put(VAL + i, 1)
-            else:
-                put(VAL + i, 0)
-                return
-        golomb(VESC, u - UNARY)
+        """A new vertex: input vertex ``v`` (encoding) or the next number (decoding)."""
+        k = st[2]
+        if k >= nv:
+            err[0] = -2
+            return 0
+        st[2] += 1
+        if encode:
+            order[k] = v
+        else:
+            v = k
+        seen[v] = True
+        hv = decide(HOLE, 1 if encode and hole_in[v] else 0)
+        u = val_in[v] - 3 if encode else 0
+        if hv:
+            u = golomb(HVAL, u)
+        else:
+            i = 0
+            while i < UNARY and decide(VAL + i, 1 if u > i else 0) == 1:
+                i += 1
+            if i == UNARY:
+                u = UNARY + golomb(VESC, u - UNARY)
+            elif not encode:
+                u = i
+        if not encode:
+            hole[v] = hv
+            val[v] = u + 3
+            if val[v] > 3 * nf:
+                err[0] = -2
+        return v
 
     def node(v, he):
-        i = counts[0]
-        counts[0] += 1
+        i = st[4]
+        st[4] += 1
         nvert[i] = v
-        nhe[i] = he
-        he_node[he] = i
         occ[v] += 1
+        if encode:
+            nhe[i] = he
+            he_node[he] = i
         return i
 
     def sethe(i, he):
-        if he_node[nhe[i]] == i:
-            he_node[nhe[i]] = -1
-        nhe[i] = he
-        he_node[he] = i
+        if encode:
+            if he_node[nhe[i]] == i:
+                he_node[nhe[i]] = -1
+            nhe[i] = he
+            he_node[he] = i
 
     def kill(i):
         occ[nvert[i]] -= 1
-        if he_node[nhe[i]] == i:
-            he_node[nhe[i]] = -1
 
-    def emit(f, x, y, z):
-        k = counts[2]
-        counts[2] += 1
-        ofaces[k, 0] = x
-        ofaces[k, 1] = y
-        ofaces[k, 2] = z
-        fdone[f] = True
+    def bridge(x, dead, y, he):
+        """Remove node ``dead`` from between ``x`` and ``y``, whose border edge becomes ``he``;
+        True when ``x`` and ``y`` are left as a loop of two (their edge decoded on both sides),
+        which is removed too."""
+        kill(dead)
+        nnext[x] = y
+        nprev[y] = x
+        sethe(x, he)
+        if nnext[y] == x:
+            kill(x)
+            kill(y)
+            return True
+        return False
+
+    def emit(x, y, z):
+        k = st[3]
+        if k >= nf:
+            err[0] = -2
+            return
+        st[3] += 1
+        out_faces[k, 0] = x
+        out_faces[k, 1] = y
+        out_faces[k, 2] = z
         deg[x] += 1
         deg[y] += 1
         deg[z] += 1
+        vx = val_in if encode else val
+        if deg[x] > vx[x] or deg[y] > vx[y] or deg[z] > vx[z]:
+            err[0] = -2
+
+    def rem(v):
+        return (val_in[v] if encode else val[v]) - deg[v]
 
     seed = 0
     while True:
-        while seed < nf and fdone[seed]:
-            seed += 1
-        if seed >= nf:
-            put(COMP, 0)
+        if encode:
+            while seed < nf and fdone[seed]:
+                seed += 1
+        if not decide(COMP, 1 if encode and seed < nf else 0):
             break
-        put(COMP, 1)
-        v0 = faces[seed, 0]
-        v1 = faces[seed, 1]
-        v2 = faces[seed, 2]
-        create(v0)
-        create(v1)
-        create(v2)
-        emit(seed, v0, v1, v2)
+        if err[0] < 0:
+            return st[6], err[0]
+        for k in range(3):
+            create(faces[seed, k] if encode else 0)
+        if err[0] < 0:
+            return st[6], err[0]
+        if encode:
+            v0, v1, v2 = faces[seed, 0], faces[seed, 1], faces[seed, 2]
+            fdone[seed] = True
+        else:
+            v0, v1, v2 = st[2] - 3, st[2] - 2, st[2] - 1
+        emit(v0, v1, v2)
         n0 = node(v0, 3 * seed)
         n1 = node(v1, 3 * seed + 1)
         n2 = node(v2, 3 * seed + 2)
@@ -270,119 +382,151 @@ def _encode_kernel(faces, tw, val, is_hole, window, cap):  # pragma: no cover - 
         nprev[n2] = n1
         g = n0
         while True:
+            if err[0] < 0:
+                return st[6], err[0]
             if g < 0:
-                if counts[3] == 0:
+                if st[5] == 0:
                     break
-                counts[3] -= 1
-                g = stack[counts[3]]
-                spos[g] = -1
+                st[5] -= 1
+                g = stack[st[5]]
+                if encode:
+                    spos[g] = -1
                 continue
             h = nnext[g]
             p = nprev[g]
             a = nvert[g]
             b = nvert[h]
-            t = tw[nhe[g]]
-            fo = t // 3
-            k = t % 3
-            c = faces[fo, (k + 2) % 3]
-            if fdone[fo] or faces[fo, k] != b or faces[fo, (k + 1) % 3] != a:
-                return ctx, bit, order, ofaces, nd[0], -2
-            he_ac = 3 * fo + (k + 1) % 3
-            he_cb = 3 * fo + (k + 2) % 3
+            cm = -1  # the third vertex, known to the encoder
+            fo = -1
+            he_ac = -1
+            he_cb = -1
+            if encode:
+                t = tw[nhe[g]]
+                fo = t // 3
+                k = t % 3
+                cm = faces[fo, (k + 2) % 3]
+                if fdone[fo] or faces[fo, k] != b or faces[fo, (k + 1) % 3] != a:
+                    return st[6], -2
+                he_ac = 3 * fo + (k + 1) % 3
+                he_cb = 3 * fo + (k + 2) % 3
             op = 0  # 1 F, 2 B, 3 N, 4 S, 5 U
-            if occ[b] == 1 and val[b] - deg[b] == 1:
+            target = -1
+            if occ[b] == 1 and rem(b) == 1:
                 op = 1
-            elif occ[a] == 1 and val[a] - deg[a] == 1:
+            elif occ[a] == 1 and rem(a) == 1:
                 op = 2
-            elif not vis[c]:
-                put(NEW, 1)
+            elif decide(NEW, 1 if encode and not seen[cm] else 0):
                 op = 3
             else:
-                put(NEW, 0)
-                if occ[b] > 1:
-                    if nvert[nnext[h]] == c:
-                        put(ISF, 1)
-                        op = 1
-                    else:
-                        put(ISF, 0)
-                if op == 0 and occ[a] > 1:
-                    if nvert[p] == c:
-                        put(ISB, 1)
-                        op = 2
-                    else:
-                        put(ISB, 0)
-            if op == 1 and nvert[nnext[h]] != c:
-                return ctx, bit, order, ofaces, nd[0], -2
-            if op == 2 and nvert[p] != c:
-                return ctx, bit, order, ofaces, nd[0], -2
-            target = -1
-            if op == 0:
+                if occ[b] > 1 and decide(ISF, 1 if encode and nvert[nnext[h]] == cm else 0):
+                    op = 1
+                elif occ[a] > 1 and decide(ISB, 1 if encode and nvert[p] == cm else 0):
+                    op = 2
+            if encode and op == 0:
                 # the node of c whose gap holds face fo: turn around c through undecoded faces
                 cur = he_ac
                 steps = 0
                 while True:
                     t2 = tw[cur]
-                    f2 = t2 // 3
-                    if fdone[f2]:
+                    if fdone[t2 // 3]:
                         break
-                    cur = 3 * f2 + (t2 % 3 + 2) % 3
+                    cur = 3 * (t2 // 3) + (t2 % 3 + 2) % 3
                     steps += 1
-                    if steps > val[c]:
-                        return ctx, bit, order, ofaces, nd[0], -2
+                    if steps > val_in[cm]:
+                        return st[6], -2
                 target = he_node[t2]
-                if target < 0 or nvert[target] != c:
-                    return ctx, bit, order, ofaces, nd[0], -2
-                x = nnext[h]
+                if target < 0 or nvert[target] != cm:
+                    return st[6], -2
+            if op == 0:
+                split = 1
                 off = 0
-                same = False
-                while x != g:
-                    off += 1
-                    if x == target:
-                        same = True
-                        break
-                    x = nnext[x]
-                if same:
-                    length = off + 1
-                    y = target
-                    while y != g:
-                        length += 1
-                        y = nnext[y]
-                    back = length - 1 - off
-                    if counts[3] > 0:
-                        put(ISS, 1)
-                    if off <= back:
-                        put(SDIR, 1)
-                        golomb(SOFF, off - 2)
-                    else:
-                        put(SDIR, 0)
-                        golomb(SOFF, back - 2)
+                back = 0
+                if encode:  # in the current loop (split), and where
+                    x = nnext[h]
+                    split = 0
+                    while x != g:
+                        off += 1
+                        if x == target:
+                            split = 1
+                            break
+                        x = nnext[x]
+                    if split:
+                        length = off + 1
+                        y = target
+                        while y != g:
+                            length += 1
+                            y = nnext[y]
+                        back = length - 1 - off
+                if st[5] > 0:
+                    split = decide(ISS, split)
+                elif encode and not split:
+                    return st[6], -2
+                if split:
+                    forward = decide(SDIR, 1 if off <= back else 0)
+                    d = golomb(SOFF, (off if forward else back) - 2) + 2
+                    if err[0] < 0:
+                        return st[6], err[0]
+                    if not encode:
+                        x = h if forward else g
+                        for _ in range(d):
+                            x = nnext[x] if forward else nprev[x]
+                            if x == (g if forward else h):
+                                return st[6], -2
+                        target = x
                     op = 4
                 else:
-                    if counts[3] == 0:
-                        return ctx, bit, order, ofaces, nd[0], -2
-                    put(ISS, 0)
-                    y = target
-                    while spos[y] < 0:
-                        y = nnext[y]
-                        if y == target:
-                            return ctx, bit, order, ofaces, nd[0], -2
-                    entry = y
-                    j = spos[entry]
+                    j = 0
                     o = 0
-                    while y != target:
-                        y = nnext[y]
-                        o += 1
-                    golomb(ULOOP, counts[3] - 1 - j)
-                    golomb(UOFF, o)
-                    for s in range(j, counts[3] - 1):
-                        stack[s] = stack[s + 1]
-                        spos[stack[s]] = s
-                    spos[entry] = -1
-                    counts[3] -= 1
+                    if encode:
+                        y = target
+                        while spos[y] < 0:
+                            y = nnext[y]
+                            if y == target:
+                                return st[6], -2
+                        j = st[5] - 1 - spos[y]
+                        while y != target:
+                            y = nnext[y]
+                            o += 1
+                    j = golomb(ULOOP, j)
+                    o = golomb(UOFF, o)
+                    if err[0] < 0:
+                        return st[6], err[0]
+                    if j >= st[5]:
+                        return st[6], -2
+                    s = st[5] - 1 - j
+                    entry = stack[s]
+                    if not encode:
+                        x = entry
+                        for _ in range(o):
+                            x = nnext[x]
+                            if x == entry:
+                                return st[6], -2
+                        target = x
+                    for q in range(s, st[5] - 1):
+                        stack[q] = stack[q + 1]
+                        if encode:
+                            spos[stack[q]] = q
+                    if encode:
+                        spos[entry] = -1
+                    st[5] -= 1
                     op = 5
-            emit(fo, b, a, c)
+            if err[0] < 0:
+                return st[6], err[0]
+            c = -1
+            if op == 1:
+                c = nvert[nnext[h]]
+            elif op == 2:
+                c = nvert[p]
+            elif op == 3:
+                c = create(cm)
+            else:
+                c = nvert[target]
+            if c == a or c == b or (encode and c != cm):
+                return st[6], -2
+            if encode:
+                fdone[fo] = True
+            emit(b, a, c)
             if op == 3:
-                create(c)
                 m = node(c, he_cb)
                 nnext[g] = m
                 nprev[m] = g
@@ -390,31 +534,18 @@ def _encode_kernel(faces, tw, val, is_hole, window, cap):  # pragma: no cover - 
                 nprev[h] = m
                 sethe(g, he_ac)
             elif op == 1:
-                n2 = nnext[h]
-                kill(h)
-                nnext[g] = n2
-                nprev[n2] = g
-                sethe(g, he_ac)
-                if nnext[n2] == g:
-                    kill(g)
-                    kill(n2)
+                if bridge(g, h, nnext[h], he_ac):
                     g = -1
             elif op == 2:
-                kill(g)
-                nnext[p] = h
-                nprev[h] = p
-                sethe(p, he_cb)
-                if nnext[h] == p:
-                    kill(p)
-                    kill(h)
+                if bridge(p, g, h, he_cb):
                     g = -1
-                else:
+                else:  # the focus: fewest faces left among p and the nodes before it
                     best = p
-                    bv = val[nvert[p]] - deg[nvert[p]]
+                    bv = rem(nvert[p])
                     y = nprev[p]
                     i = 1
                     while y != p and i < window:
-                        r = val[nvert[y]] - deg[nvert[y]]
+                        r = rem(nvert[y])
                         if r < bv:
                             best = y
                             bv = r
@@ -422,7 +553,7 @@ def _encode_kernel(faces, tw, val, is_hole, window, cap):  # pragma: no cover - 
                         i += 1
                     g = best
             else:
-                t2n = node(c, nhe[target])
+                t2n = node(c, nhe[target] if encode else -1)
                 nnext[t2n] = nnext[target]
                 nprev[nnext[target]] = t2n
                 nnext[g] = t2n
@@ -432,43 +563,41 @@ def _encode_kernel(faces, tw, val, is_hole, window, cap):  # pragma: no cover - 
                 nprev[h] = target
                 sethe(target, he_cb)
                 if op == 4:
-                    stack[counts[3]] = target
-                    spos[target] = counts[3]
-                    counts[3] += 1
-    status = 0 if nd[0] <= cap else -1
-    return ctx, bit, order, ofaces, nd[0], status
+                    stack[st[5]] = target
+                    if encode:
+                        spos[target] = st[5]
+                    st[5] += 1
+    if err[0] < 0:
+        return st[6], err[0]
+    if encode:
+        return st[6], (0 if st[6] <= cap else -1)
+    if st[2] != nv or st[3] != nf:
+        return st[6], -2
+    for v in range(nv):
+        if deg[v] != val[v]:
+            return st[6], -2
+    if st[0] != (1 << 23) or st[1] != n_data:
+        return st[6], -3
+    return st[6], 0
+
+
+# --- encoder ---------------------------------------------------------------------------------
 
 
 @numba_kernel
-def _rans_bits(ctx, bit, n, n_contexts, limit):  # pragma: no cover - numba
-    """rANS (§4.5, P = 16) bytes of ``n`` binary decisions under adaptive count models."""
+def _rans_bits(bit, prob, n):  # pragma: no cover - numba
+    """rANS (§4.5, P = 16) bytes of ``n`` binary decisions, each a 1 with probability
+    ``prob / 2^16``."""
     M = np.int64(1) << 16
-    p1 = np.empty(n, np.int64)
-    c0 = np.ones(n_contexts, np.int64)
-    c1 = np.ones(n_contexts, np.int64)
-    for i in range(n):
-        c = ctx[i]
-        if c >= n_contexts:
-            p1[i] = M >> 1
-            continue
-        p = (c1[c] * M) // (c0[c] + c1[c])
-        p1[i] = min(max(p, 1), M - 1)
-        if bit[i]:
-            c1[c] += 2
-        else:
-            c0[c] += 2
-        if c0[c] + c1[c] > limit:
-            c0[c] = (c0[c] + 1) >> 1
-            c1[c] = (c1[c] + 1) >> 1
     out = np.zeros(2 * n + 8, np.uint8)
     pos = out.size
     x = np.int64(1) << 23
     for i in range(n - 1, -1, -1):
         if bit[i]:
-            f = p1[i]
-            start = M - p1[i]
+            f = np.int64(prob[i])
+            start = M - f
         else:
-            f = M - p1[i]
+            f = M - prob[i]
             start = 0
         x_max = (np.int64(1) << 15) * f
         while x >= x_max:
@@ -525,17 +654,23 @@ def encode(faces: np.ndarray, n_vertices: int) -> tuple[bytes, np.ndarray, np.nd
     is_hole = np.zeros(nvt, np.bool_)
     is_hole[nv:] = True
     cap = 8 * (nvt + f.shape[0]) + 64
+    nf = f.shape[0]
     with backend("numba"):  # encoder kernels have no numpy twins
         while True:
-            ctx, bit, order, ofaces, n, status = _encode_kernel(f, tw, val, is_hole,
-                                                                np.int64(FOCUS_WINDOW),
-                                                                np.int64(cap))
+            prob = np.empty(cap, np.int64)
+            bit = np.empty(cap, np.int8)
+            order = np.empty(nvt, np.int64)
+            ofaces = np.empty((nf, 3), np.int64)
+            n, status = _conquer(True, f, tw, is_hole, val, np.zeros(0, np.uint8),
+                                 np.int64(nvt), np.int64(nf), np.int64(FOCUS_WINDOW),
+                                 np.int64(COUNT_LIMIT), np.int64(cap), prob, bit, order, ofaces,
+                                 np.zeros(0, np.int64), np.zeros(0, np.int64))
             if status != -1:
                 break
             cap = int(n) + 64
         if status < 0:
             raise ValenceError("the valence encoder's checks failed on this mesh")
-        body = _rans_bits(ctx, bit, np.int64(n), np.int64(N_CONTEXTS), np.int64(COUNT_LIMIT))
+        body = _rans_bits(bit, prob, np.int64(n))
     data = (MAGIC + int(nvt).to_bytes(4, "little") + int(f.shape[0]).to_bytes(4, "little")
             + body.tobytes())
     new_id = np.empty(nvt, np.int64)
@@ -550,285 +685,6 @@ def encode(faces: np.ndarray, n_vertices: int) -> tuple[bytes, np.ndarray, np.nd
 
 
 # --- decoder ---------------------------------------------------------------------------------
-
-
-@numba_kernel
-def _valence_decode(data, nv, nf, window, limit, faces, hole, val):  # pragma: no cover - numba
-    """Decode §12.5 into ``faces`` (nf, 3) and ``hole`` (nv,); returns a status: 0 done,
-    -1 the data ends early, -2 the stream is inconsistent, -3 the coder's end check fails."""
-    M = 1 << 16
-    st = np.zeros(6, np.int64)  # x, pos, vertices, faces, nodes, stack size
-    c0 = np.ones(N_CONTEXTS, np.int64)
-    c1 = np.ones(N_CONTEXTS, np.int64)
-    n_data = len(data)
-    if n_data < 4:
-        return -1
-    st[0] = (np.int64(data[0]) | (np.int64(data[1]) << 8) | (np.int64(data[2]) << 16)
-             | (np.int64(data[3]) << 24))
-    st[1] = 4
-    if st[0] < (1 << 23) or st[0] >= (1 << 31):
-        return -2
-    deg = np.zeros(nv, np.int64)
-    occ = np.zeros(nv, np.int64)
-    ncap = 4 * nf + 8
-    nvert = np.empty(ncap, np.int64)
-    nnext = np.empty(ncap, np.int64)
-    nprev = np.empty(ncap, np.int64)
-    stack = np.empty(ncap, np.int64)
-    err = np.zeros(1, np.int64)
-
-    def rbit(c):
-        if c >= N_CONTEXTS:
-            p = M >> 1
-        else:
-            p = (c1[c] * M) // (c0[c] + c1[c])
-            p = min(max(p, 1), M - 1)
-        x = st[0]
-        slot = x & (M - 1)
-        if slot >= M - p:
-            b = 1
-            x = p * (x >> 16) + slot - (M - p)
-        else:
-            b = 0
-            x = (M - p) * (x >> 16) + slot
-        while x < (1 << 23):
-            if st[1] >= n_data:
-                err[0] = -1
-                return 0
-            x = (x << 8) | np.int64(data[st[1]])
-            st[1] += 1
-        st[0] = x
-        if c < N_CONTEXTS:
-            if b:
-                c1[c] += 2
-            else:
-                c0[c] += 2
-            if c0[c] + c1[c] > limit:
-                c0[c] = (c0[c] + 1) >> 1
-                c1[c] = (c1[c] + 1) >> 1
-        return b
-
-    def golomb(family):
-        n = 0
-        while rbit(family + min(n, 31)):
-            n += 1
-            if n > 40:
-                if err[0] == 0:
-                    err[0] = -2
-                return 0
-        if err[0] < 0:
-            return 0
-        w = 1
-        for _ in range(n):
-            w = (w << 1) | rbit(BYPASS)
-        return w - 1
-
-    def create():
-        v = st[2]
-        if v >= nv:
-            err[0] = -2
-            return 0
-        st[2] += 1
-        hv = rbit(HOLE)
-        hole[v] = hv
-        u = 0
-        family = HVAL
-        if not hv:
-            family = VESC
-            while u < UNARY and rbit(VAL + u):
-                u += 1
-        if hv or u == UNARY:
-            u += golomb(family)
-        val[v] = u + 3
-        if val[v] > 3 * nf:
-            err[0] = -2
-        return v
-
-    def node(v):
-        i = st[4]
-        st[4] += 1
-        nvert[i] = v
-        occ[v] += 1
-        return i
-
-    def emit(x, y, z):
-        k = st[3]
-        if k >= nf:
-            err[0] = -2
-            return
-        st[3] += 1
-        faces[k, 0] = x
-        faces[k, 1] = y
-        faces[k, 2] = z
-        deg[x] += 1
-        deg[y] += 1
-        deg[z] += 1
-        if deg[x] > val[x] or deg[y] > val[y] or deg[z] > val[z]:
-            err[0] = -2
-
-    while True:
-        if not rbit(COMP):
-            break
-        if err[0] < 0:
-            return err[0]
-        for _ in range(3):
-            create()
-        if err[0] < 0:
-            return err[0]
-        v0 = st[2] - 3
-        emit(v0, v0 + 1, v0 + 2)
-        n0 = node(v0)
-        n1 = node(v0 + 1)
-        n2 = node(v0 + 2)
-        nnext[n0] = n1
-        nnext[n1] = n2
-        nnext[n2] = n0
-        nprev[n0] = n2
-        nprev[n1] = n0
-        nprev[n2] = n1
-        g = n0
-        while True:
-            if err[0] < 0:
-                return err[0]
-            if g < 0:
-                if st[5] == 0:
-                    break
-                st[5] -= 1
-                g = stack[st[5]]
-                continue
-            if st[3] >= nf:
-                return -2
-            h = nnext[g]
-            p = nprev[g]
-            a = nvert[g]
-            b = nvert[h]
-            op = 0
-            c = -1
-            target = -1
-            if occ[b] == 1 and val[b] - deg[b] == 1:
-                op = 1
-            elif occ[a] == 1 and val[a] - deg[a] == 1:
-                op = 2
-            elif rbit(NEW):
-                op = 3
-            else:
-                if occ[b] > 1 and rbit(ISF):
-                    op = 1
-                if op == 0 and occ[a] > 1 and rbit(ISB):
-                    op = 2
-                if op == 0:
-                    split = 1
-                    if st[5] > 0:
-                        split = rbit(ISS)
-                    if split:
-                        forward = rbit(SDIR)
-                        d = golomb(SOFF) + 2
-                        if err[0] < 0:
-                            return err[0]
-                        if forward:
-                            x = h
-                            for _ in range(d):
-                                x = nnext[x]
-                                if x == g:
-                                    return -2
-                        else:
-                            x = g
-                            for _ in range(d):
-                                x = nprev[x]
-                                if x == h:
-                                    return -2
-                        target = x
-                        op = 4
-                    else:
-                        j = golomb(ULOOP)
-                        o = golomb(UOFF)
-                        if err[0] < 0:
-                            return err[0]
-                        if j >= st[5]:
-                            return -2
-                        s = st[5] - 1 - j
-                        x = stack[s]
-                        for _ in range(o):
-                            x = nnext[x]
-                            if x == stack[s]:
-                                return -2
-                        target = x
-                        for q in range(s, st[5] - 1):
-                            stack[q] = stack[q + 1]
-                        st[5] -= 1
-                        op = 5
-            if err[0] < 0:
-                return err[0]
-            if op == 1:
-                c = nvert[nnext[h]]
-            elif op == 2:
-                c = nvert[p]
-            elif op == 3:
-                c = create()
-                if err[0] < 0:
-                    return err[0]
-            else:
-                c = nvert[target]
-            if c == a or c == b:
-                return -2
-            emit(b, a, c)
-            if op == 3:
-                m = node(c)
-                nnext[g] = m
-                nprev[m] = g
-                nnext[m] = h
-                nprev[h] = m
-            elif op == 1:
-                n2 = nnext[h]
-                occ[b] -= 1
-                nnext[g] = n2
-                nprev[n2] = g
-                if nnext[n2] == g:
-                    occ[a] -= 1
-                    occ[nvert[n2]] -= 1
-                    g = -1
-            elif op == 2:
-                occ[a] -= 1
-                nnext[p] = h
-                nprev[h] = p
-                if nnext[h] == p:
-                    occ[nvert[p]] -= 1
-                    occ[b] -= 1
-                    g = -1
-                else:
-                    best = p
-                    bv = val[nvert[p]] - deg[nvert[p]]
-                    y = nprev[p]
-                    i = 1
-                    while y != p and i < window:
-                        r = val[nvert[y]] - deg[nvert[y]]
-                        if r < bv:
-                            best = y
-                            bv = r
-                        y = nprev[y]
-                        i += 1
-                    g = best
-            else:
-                t2n = node(c)
-                nnext[t2n] = nnext[target]
-                nprev[nnext[target]] = t2n
-                nnext[g] = t2n
-                nprev[t2n] = g
-                nnext[target] = h
-                nprev[h] = target
-                if op == 4:
-                    stack[st[5]] = target
-                    st[5] += 1
-    if err[0] < 0:
-        return err[0]
-    if st[2] != nv or st[3] != nf:
-        return -2
-    for v in range(nv):
-        if deg[v] != val[v]:
-            return -2
-    if st[0] != (1 << 23) or st[1] != n_data:
-        return -3
-    return 0
 
 
 def decode(data: bytes | memoryview) -> tuple[np.ndarray, int]:
@@ -847,8 +703,12 @@ def decode(data: bytes | memoryview) -> tuple[np.ndarray, int]:
     faces = np.zeros((nf, 3), np.int64)
     hole = np.zeros(nv, np.int64)
     val = np.zeros(nv, np.int64)
-    status = _valence_decode(body, np.int64(nv), np.int64(nf), np.int64(FOCUS_WINDOW),
-                             np.int64(COUNT_LIMIT), faces, hole, val)
+    none = np.zeros((0, 3), np.int64)
+    _, status = _conquer(False, none, np.zeros(0, np.int64), np.zeros(0, np.bool_),
+                         np.zeros(0, np.int64), body, np.int64(nv), np.int64(nf),
+                         np.int64(FOCUS_WINDOW), np.int64(COUNT_LIMIT), np.int64(0),
+                         np.zeros(0, np.int64), np.zeros(0, np.int8), np.zeros(0, np.int64),
+                         faces, hole, val)
     if status == -1:
         raise CorruptFileError("connectivity: the valence stream ends early")
     if status == -3:
