@@ -3,8 +3,8 @@
 For each RD mesh: the base meshes of the RD tables' wavelet files (their coarse size decimated
 again, as the encoder does) and the full mesh (a FULLRES file's faces). Each is coded
 
-* by :func:`nmc.coding.valence.encode` (docs/format.md §12.5), decoded, and the decoded faces
-  checked against the input's through ``source``;
+* by :func:`nmc.coding.valence.encode` (docs/format.md §12.5), decoded (numba, best of three
+  after a warm-up), and the decoded faces checked against the input's through ``source``;
 * by Draco at compression levels 8 and 10, positions on one grid point as
   :func:`nmc.basemesh.encode_connectivity` codes them (the smaller level is reported).
 
@@ -44,11 +44,15 @@ def measure(faces: np.ndarray, n_vertices: int) -> dict:
     from nmc.basemesh import _COLLAPSE_RANGE, CONNECTIVITY_BITS, _index_coords, encode_draco
     from nmc.coding import valence
 
+    valence.decode(valence.encode(faces[:1], n_vertices)[0])  # compile the kernels first
     t0 = time.perf_counter()
     data, df, source = valence.encode(faces, n_vertices)
     t1 = time.perf_counter()
-    dec, _ = valence.decode(data)
-    t2 = time.perf_counter()
+    times = []
+    for _ in range(3):
+        s = time.perf_counter()
+        dec, _ = valence.decode(data)
+        times.append(time.perf_counter() - s)
     if not (np.array_equal(dec, df) and np.array_equal(_canon(source[df]), _canon(faces))):
         raise SystemExit("the valence stream does not decode to the input's faces")
     pts = _index_coords(n_vertices)
@@ -63,7 +67,7 @@ def measure(faces: np.ndarray, n_vertices: int) -> dict:
             "valence_bpv": 8 * len(data) / used,
             "draco_bpv": 8 * min(draco.values()) / used,
             "ratio": len(data) / min(draco.values()),
-            "encode_s": t1 - t0, "decode_s": t2 - t1}
+            "encode_s": t1 - t0, "decode_s": min(times)}
 
 
 def main() -> None:

@@ -202,7 +202,7 @@ def decode(data: bytes) -> tuple[list[list[int]], int]:
                 else:
                     best, y = p, prv[p]
                     for _ in range(63):
-                        if y == p:
+                        if y == p or rem(vert[best]) <= 1:
                             break
                         if rem(vert[y]) < rem(vert[best]):
                             best = y

@@ -237,7 +237,7 @@ export function decodeValence(bytes) {
           let best = p;
           let bestRem = rem(vert[p]);
           let y = prev[p];
-          for (let i = 1; i < WINDOW && y !== p; i++) {
+          for (let i = 1; i < WINDOW && y !== p && bestRem > 1; i++) {
             const ry = val[vert[y]] - deg[vert[y]];
             if (ry < bestRem) {
               best = y;
@@ -265,13 +265,18 @@ export function decodeValence(bytes) {
     newId[v] = n;
     if (!hole[v]) n += 1;
   }
-  const kept = [];
+  const kept = new Uint32Array(3 * F);
+  let k = 0;
   for (let f = 0; f < F; f++) {
     const x = out[3 * f];
     const y = out[3 * f + 1];
     const z = out[3 * f + 2];
-    if (!hole[x] && !hole[y] && !hole[z]) kept.push(newId[x], newId[y], newId[z]);
+    if (!hole[x] && !hole[y] && !hole[z]) {
+      kept[k++] = newId[x];
+      kept[k++] = newId[y];
+      kept[k++] = newId[z];
+    }
   }
-  if (kept.length === 0) throw new CorruptFileError('connectivity: no faces once the holes are removed');
-  return { faces: Uint32Array.from(kept), vertexCount: n };
+  if (k === 0) throw new CorruptFileError('connectivity: no faces once the holes are removed');
+  return { faces: k === kept.length ? kept : kept.slice(0, k), vertexCount: n };
 }

@@ -544,7 +544,7 @@ def _conquer(encode, faces, tw, hole_in, val_in, data, nv, nf, window, limit, ca
                     bv = rem(nvert[p])
                     y = nprev[p]
                     i = 1
-                    while y != p and i < window:
+                    while y != p and i < window and bv > 1:
                         r = rem(nvert[y])
                         if r < bv:
                             best = y
