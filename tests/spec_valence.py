@@ -74,8 +74,10 @@ def decode(data: bytes) -> tuple[list[list[int]], int]:
         raise Corrupt("magic")
     V = int.from_bytes(data[4:8], "little")
     F = int.from_bytes(data[8:12], "little")
-    if not (3 <= V <= 1 << 26 and 1 <= F <= 1 << 27):
+    if not (3 <= V <= 1 << 26 and 1 <= F <= 1 << 27) or V > 3 * F:
         raise Corrupt("counts")
+    if F > 2 ** 16 + 2 ** 8 * (len(data) - 12):
+        raise Corrupt("faces for the stream's size")
     r = _Bits(data[12:])
     hole, val, deg, occ, faces = [], [], [0] * V, [0] * V, []
     vert, nxt, prv = [], [], []
@@ -122,6 +124,13 @@ def decode(data: bytes) -> tuple[list[list[int]], int]:
         return val[v] - deg[v]
 
     stack: list[int] = []
+    walked = [0]
+
+    def walk(n: int) -> None:
+        walked[0] += n
+        if walked[0] > 64 * len(faces) + 2 ** 16:
+            raise Corrupt("walks")
+
     while r.bit(COMP):
         a0, a1, a2 = new_vertex(), new_vertex(), new_vertex()
         emit(a0, a1, a2)
@@ -161,6 +170,7 @@ def decode(data: bytes) -> tuple[list[list[int]], int]:
             elif op == "S":
                 forward = r.bit(SDIR)
                 d = r.golomb(SOFF) + 2
+                walk(d)
                 t = h if forward else g
                 for _ in range(d):
                     t = nxt[t] if forward else prv[t]
@@ -169,6 +179,7 @@ def decode(data: bytes) -> tuple[list[list[int]], int]:
                 c = vert[t]
             else:
                 j, o = r.golomb(ULOOP), r.golomb(UOFF)
+                walk(o)
                 if j >= len(stack):
                     raise Corrupt("merge loop")
                 e = stack.pop(len(stack) - 1 - j)

@@ -174,3 +174,34 @@ def test_flipped_bits_never_crash_or_hang():
         except CorruptFileError:
             continue
         assert faces.min() >= 0 and faces.max() < nv
+
+
+def test_face_count_is_bounded_by_the_stream_size():
+    """Before allocating, F must fit 2^16 + 2^8 faces per byte of the rANS stream (as §8.3
+    bounds the subdivided vertices per byte; the encoder keeps Draco for a mesh beyond it), in
+    the reference and in the spec decoder."""
+    data, _, _ = valence.encode(grid_faces(12, 9, closed=True), 108)
+    n = len(data) - 12
+    limit = valence.FACES_FREE + valence.FACES_PER_BYTE * n
+    for nf, ok in ((limit, True), (limit + 1, False)):
+        bad = data[:8] + int(nf).to_bytes(4, "little") + data[12:]
+        with pytest.raises(CorruptFileError) as e:  # a wrong count fails either way ...
+            valence.decode(bad)
+        assert ("faces in a valence stream" in str(e.value)) != ok  # ... but before the work
+        with pytest.raises(spec_valence.Corrupt) as s:
+            spec_valence.decode(bad)
+        assert ("for the stream's size" in str(s.value)) != ok
+
+
+def test_long_walks_are_refused(monkeypatch):
+    """The splits' and merges' walks along the border are bounded (WALK_FREE + WALK_PER_FACE
+    steps per face emitted so far), so decoding is linear in the faces. The torus's stream walks
+    16 steps in all; with the bound at zero the decoder refuses it (the plain-Python twin reads
+    the module's constants, the numba kernel has them compiled in)."""
+    data, df, _ = valence.encode(grid_faces(12, 9, closed=True), 108)
+    with backend("numpy"):
+        np.testing.assert_array_equal(valence.decode(data)[0], df)
+        monkeypatch.setattr(valence, "WALK_FREE", 0)
+        monkeypatch.setattr(valence, "WALK_PER_FACE", 0)
+        with pytest.raises(CorruptFileError, match="walk too far"):
+            valence.decode(data)

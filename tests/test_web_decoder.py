@@ -552,3 +552,78 @@ def test_js_traversal_and_positions_on_degenerate_faces(frame, predictor, tmp_pa
     assert trav.n_gate > 10 and trav.n_free > 5
     P = np.fromfile(str(out) + ".f64", dtype="<f8").reshape(-1, 3)
     assert P.tobytes() == np.ascontiguousarray(ref).tobytes()
+
+
+def _valence_decisions(stream: bytes) -> list[tuple[int, int]]:
+    """The (context, bit) decisions of a valence stream (context -1: a bypass bit), read by the
+    decoder written from the spec (tests/spec_valence.py)."""
+    import spec_valence as sv
+
+    out: list[tuple[int, int]] = []
+
+    class Recording(sv._Bits):
+        def bit(self, ctx):
+            b = super().bit(ctx)
+            out.append((ctx, b))
+            return b
+
+        def bypass(self):
+            b = super().bypass()
+            out.append((-1, b))
+            return b
+
+    plain, sv._Bits = sv._Bits, Recording
+    try:
+        sv.decode(stream)
+    finally:
+        sv._Bits = plain
+    return out
+
+
+def _valence_stream(decisions: list[tuple[int, int]], head: bytes) -> bytes:
+    """A valence stream of ``decisions`` under §12.5's count models (``head``: magic, V, F)."""
+    from nmc.coding.valence import _rans_bits
+
+    counts = [[1, 1] for _ in range(179)]
+    probs = []
+    for ctx, b in decisions:
+        if ctx < 0:
+            probs.append(32768)
+            continue
+        n0, n1 = counts[ctx]
+        probs.append(min(max(n1 * 65536 // (n0 + n1), 1), 65535))
+        counts[ctx][b] += 2
+        if sum(counts[ctx]) > 1024:
+            counts[ctx] = [(n + 1) // 2 for n in counts[ctx]]
+    bits = np.array([b for _, b in decisions], np.int8)
+    return head + _rans_bits(bits, np.array(probs, np.int64), np.int64(len(bits))).tobytes()
+
+
+def test_js_refuses_a_valence_past_32_bits_like_the_reference(fullres_files, tmp_path):
+    """A vertex's valence of 2^32 + u (an exp-Golomb escape) is above 3F however it is stored:
+    both decoders refuse it (a 32-bit store would wrap it to a small valid one)."""
+    from conftest import rewrite
+
+    from nmc.bitstream.container import read_container
+    from nmc.bitstream.ids import SectionId
+    from nmc.errors import CorruptFileError
+
+    data = fullres_files["two-components-fan"]
+    conn = bytes(read_container(data).section(SectionId.BASE_MESH))
+    dec = _valence_decisions(conn)
+    assert _valence_stream(dec, conn[:12]) == conn  # the decisions re-code to the same stream
+    i = dec.index((1, 0))  # the first vertex's HOLE bit, then its unary valence bits
+    j = i + 1
+    while dec[j][1] == 1:
+        j += 1
+    u = (1 << 32) + (j - i - 1)
+    w = u - 12 + 1
+    n = w.bit_length() - 1
+    escape = ([(19 + min(k, 31), 1) for k in range(n)] + [(19 + min(n, 31), 0)]
+              + [(-1, (w >> k) & 1) for k in range(n - 1, -1, -1)])
+    bad = rewrite(data, None, None, sections={SectionId.BASE_MESH: _valence_stream(
+        dec[:i + 1] + [(7 + k, 1) for k in range(12)] + escape + dec[j + 1:], conn[:12])})
+    with pytest.raises(CorruptFileError):
+        _reference(bad)
+    (r,) = js_decode_batch([{"path": _write(tmp_path, "wrap", bad)}], tmp_path / "js")
+    assert not r["ok"] and r["error"] == "CorruptFileError", r

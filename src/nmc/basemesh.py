@@ -196,7 +196,8 @@ def encode_connectivity(faces: np.ndarray, n_vertices: int) -> tuple[bytes, np.n
     """The faces alone as the smallest of a valence stream (docs/format.md §12.5) and Draco
     bitstreams (§12.1).
 
-    The valence stream (:func:`nmc.coding.valence.encode`) takes oriented manifold meshes.
+    The valence stream (:func:`nmc.coding.valence.encode`) takes oriented manifold meshes; it
+    is decoded once and must give the encoder's faces.
     For the Draco streams every position is quantized onto one grid point
     (:data:`CONNECTIVITY_BITS` bit over a range of 2^12, vertex ``i`` placed at its index spread
     over three axes so that Draco merges no two vertices); the decoded order of the vertices
@@ -228,7 +229,9 @@ def encode_connectivity(faces: np.ndarray, n_vertices: int) -> tuple[bytes, np.n
     f = np.asarray(faces, dtype=np.int64)
     best, refused = None, None
     try:
-        best = valence.encode(f, int(n_vertices))
+        coded = valence.encode(f, int(n_vertices))
+        if np.array_equal(valence.decode(coded[0])[0], coded[1]):  # as Draco's are checked
+            best = coded
     except valence.ValenceError:
         pass
     pts = _index_coords(int(n_vertices))

@@ -9,6 +9,10 @@ import { CorruptFileError } from './errors.js';
 const MAGIC = [0x4e, 0x4d, 0x43, 0x56]; // "NMCV"
 const MAX_VERTICES = 2 ** 26;
 const MAX_FACES = 2 ** 27;
+const FACES_FREE = 2 ** 16;
+const FACES_PER_BYTE = 2 ** 8;
+const WALK_FREE = 2 ** 16;
+const WALK_PER_FACE = 64;
 const L = 2 ** 23;
 const M = 65536;
 const LIMIT = 1024;
@@ -105,6 +109,9 @@ export function decodeValence(bytes) {
   if (!(V >= 3 && V <= MAX_VERTICES && F >= 1 && F <= MAX_FACES && V <= 3 * F)) {
     throw new CorruptFileError(`connectivity: ${V} vertices and ${F} faces are impossible`);
   }
+  if (F > FACES_FREE + FACES_PER_BYTE * (bytes.length - 12)) {
+    throw new CorruptFileError(`connectivity: ${F} faces in a valence stream of ${bytes.length - 12} bytes`);
+  }
   const r = new Bits(bytes.subarray(12));
   const hole = new Uint8Array(V);
   const val = new Int32Array(V);
@@ -119,6 +126,7 @@ export function decodeValence(bytes) {
   let nVertices = 0;
   let nFaces = 0;
   let nNodes = 0;
+  let walked = 0; // steps of the splits' and merges' walks
 
   const newVertex = () => {
     if (nVertices >= V) throw corrupt('is inconsistent');
@@ -131,8 +139,8 @@ export function decodeValence(bytes) {
       while (u < UNARY && r.bit(VAL + u)) u += 1;
       if (u === UNARY) u += r.golomb(VESC);
     }
+    if (u + 3 > 3 * F) throw corrupt('is inconsistent'); // before the Int32Array could wrap it
     val[k] = u + 3;
-    if (val[k] > 3 * F) throw corrupt('is inconsistent');
     return k;
   };
   const newNode = (v) => {
@@ -194,6 +202,8 @@ export function decodeValence(bytes) {
       else if (op === 'S') {
         const forward = r.bit(SDIR);
         const d = r.golomb(SOFF) + 2;
+        walked += d;
+        if (walked > WALK_PER_FACE * nFaces + WALK_FREE) throw corrupt('is inconsistent');
         t = forward ? h : g;
         for (let i = 0; i < d; i++) {
           t = forward ? next[t] : prev[t];
@@ -203,6 +213,8 @@ export function decodeValence(bytes) {
       } else {
         const j = r.golomb(ULOOP);
         const o = r.golomb(UOFF);
+        walked += o;
+        if (walked > WALK_PER_FACE * nFaces + WALK_FREE) throw corrupt('is inconsistent');
         if (j >= stack.length) throw corrupt('is inconsistent');
         const [e] = stack.splice(stack.length - 1 - j, 1);
         t = e;

@@ -25,10 +25,12 @@ writes the decisions, the decoder drives it with the decisions it reads.
 
 from __future__ import annotations
 
+import contextlib
+
 import numpy as np
 
-from nmc.errors import CorruptFileError, GeometryError
-from nmc.kernels import backend, numba_kernel
+from nmc.errors import ConfigError, CorruptFileError, GeometryError
+from nmc.kernels import backend, current, numba_kernel
 
 __all__ = ["MAGIC", "ValenceError", "decode", "encode"]
 
@@ -40,11 +42,24 @@ COUNT_LIMIT = 1024
 """An adaptive model halves its counts when their sum exceeds this."""
 FOCUS_WINDOW = 64
 """Border nodes the focus choice looks at after a fan closes (the previous node and the ones
-before it)."""
+before it). This and :data:`COUNT_LIMIT` are fixed by §12.5; the kernel takes them as
+arguments only so that its twin and its tests name them once."""
+TWIN_MAX_FACES = 1 << 15
+"""Most faces the plain-Python twin decodes under the numpy back end (about 0.6 s); a larger
+stream decodes on numba whatever the back end."""
 MAX_VERTICES = 1 << 26
 """Most vertices (hole vertices included) a valence stream may have."""
 MAX_FACES = 1 << 27
 """Most faces (hole faces included) a valence stream may have."""
+FACES_FREE, FACES_PER_BYTE = 1 << 16, 1 << 8
+"""A stream of ``n`` bytes after its header holds at most ``FACES_FREE + FACES_PER_BYTE * n``
+faces (checked before any allocation, as docs/format.md §8.3 bounds the vertices per byte of
+subdivided meshes; the encoder keeps Draco's stream for a mesh beyond it, which takes a very
+regular one: a subdivided icosahedron of 5,120 faces codes in 24 bytes)."""
+WALK_FREE, WALK_PER_FACE = 1 << 16, 64
+"""The splits' and merges' walks along the border take at most ``WALK_FREE + WALK_PER_FACE``
+steps per face emitted so far, so that decoding is linear in the faces (the encoder keeps
+Draco's stream for a mesh beyond it)."""
 
 # Context ids (docs/format.md §12.5, table of contexts).
 COMP, HOLE, NEW, ISF, ISB, ISS, SDIR = range(7)
@@ -169,10 +184,13 @@ def _conquer(encode, faces, tw, hole_in, val_in, data, nv, nf, window, limit, ca
 
     Returns (decisions, status): status 0 done; -1 the data ends early (decoding) or ``cap``
     decisions were not enough (encoding); -2 an inconsistent stream, or an encoder check that
-    failed; -3 the coder's end check fails.
+    failed; -3 the coder's end check fails; -4 the walks of splits and merges go past
+    :data:`WALK_PER_FACE` and :data:`WALK_FREE`.
     """
     M = 1 << 16
-    st = np.zeros(7, np.int64)  # x, pos, vertices, faces, nodes, stack size, decisions
+    # coder state x and byte position; vertices, faces, nodes, stack entries and decisions so
+    # far; steps walked by splits and merges
+    st = np.zeros(8, np.int64)
     err = np.zeros(1, np.int64)
     c0 = np.ones(N_CONTEXTS, np.int64)
     c1 = np.ones(N_CONTEXTS, np.int64)
@@ -466,6 +484,9 @@ def _conquer(encode, faces, tw, hole_in, val_in, data, nv, nf, window, limit, ca
                     d = golomb(SOFF, (off if forward else back) - 2) + 2
                     if err[0] < 0:
                         return st[6], err[0]
+                    st[7] += d
+                    if st[7] > WALK_PER_FACE * st[3] + WALK_FREE:
+                        return st[6], -4
                     if not encode:
                         x = h if forward else g
                         for _ in range(d):
@@ -491,6 +512,9 @@ def _conquer(encode, faces, tw, hole_in, val_in, data, nv, nf, window, limit, ca
                     o = golomb(UOFF, o)
                     if err[0] < 0:
                         return st[6], err[0]
+                    st[7] += o
+                    if st[7] > WALK_PER_FACE * st[3] + WALK_FREE:
+                        return st[6], -4
                     if j >= st[5]:
                         return st[6], -2
                     s = st[5] - 1 - j
@@ -569,13 +593,13 @@ def _conquer(encode, faces, tw, hole_in, val_in, data, nv, nf, window, limit, ca
                     st[5] += 1
     if err[0] < 0:
         return st[6], err[0]
-    if encode:
-        return st[6], (0 if st[6] <= cap else -1)
     if st[2] != nv or st[3] != nf:
         return st[6], -2
     for v in range(nv):
-        if deg[v] != val[v]:
+        if deg[v] != (val_in[v] if encode else val[v]):
             return st[6], -2
+    if encode:
+        return st[6], (0 if st[6] <= cap else -1)
     if st[0] != (1 << 23) or st[1] != n_data:
         return st[6], -3
     return st[6], 0
@@ -626,6 +650,8 @@ def encode(faces: np.ndarray, n_vertices: int) -> tuple[bytes, np.ndarray, np.nd
     f = np.ascontiguousarray(faces, dtype=np.int64).reshape(-1, 3)
     if f.shape[0] == 0:
         raise ValenceError("no faces")
+    if f.min() < 0 or f.max() >= n_vertices:
+        raise ConfigError(f"face indices must lie in 0..{n_vertices - 1}")
     if (f[:, 0] == f[:, 1]).any() or (f[:, 1] == f[:, 2]).any() or (f[:, 0] == f[:, 2]).any():
         raise ValenceError("a face repeats a vertex")
     used = np.unique(f)
@@ -645,9 +671,11 @@ def encode(faces: np.ndarray, n_vertices: int) -> tuple[bytes, np.ndarray, np.nd
     if nvt > MAX_VERTICES or f.shape[0] > MAX_FACES:
         raise ValenceError("too many vertices or faces for a valence stream")
     val = np.bincount(f.reshape(-1), minlength=nvt).astype(np.int64)
+    if (tw < 0).any():
+        raise ValenceError("a boundary is left once the holes are closed (non-manifold)")
     with backend("numba"):
         single = bool(_single_fans(f, tw, val))
-    if (tw < 0).any() or not single:
+    if not single:
         raise ValenceError("a vertex has more than one fan (non-manifold)")
     if (val[:nv] < 3).any():
         raise ValenceError("a vertex has fewer than three faces once the holes are closed")
@@ -668,9 +696,14 @@ def encode(faces: np.ndarray, n_vertices: int) -> tuple[bytes, np.ndarray, np.nd
             if status != -1:
                 break
             cap = int(n) + 64
+        if status == -4:
+            raise ValenceError("the splits and merges of this mesh walk too far along the "
+                               "border for a valence stream")
         if status < 0:
             raise ValenceError("the valence encoder's checks failed on this mesh")
         body = _rans_bits(bit, prob, np.int64(n))
+    if f.shape[0] > FACES_FREE + FACES_PER_BYTE * len(body):
+        raise ValenceError("too many faces for the stream's size (a decoder would refuse it)")
     data = (MAGIC + int(nvt).to_bytes(4, "little") + int(f.shape[0]).to_bytes(4, "little")
             + body.tobytes())
     new_id = np.empty(nvt, np.int64)
@@ -700,20 +733,28 @@ def decode(data: bytes | memoryview) -> tuple[np.ndarray, int]:
     if not 3 <= nv <= MAX_VERTICES or not 1 <= nf <= MAX_FACES or nv > 3 * nf:
         raise CorruptFileError(f"connectivity: {nv} vertices and {nf} faces are impossible")
     body = np.frombuffer(raw, dtype=np.uint8, offset=12)
+    if nf > FACES_FREE + FACES_PER_BYTE * body.size:
+        raise CorruptFileError(f"connectivity: {nf} faces in a valence stream of {body.size} "
+                               "bytes")
     faces = np.zeros((nf, 3), np.int64)
     hole = np.zeros(nv, np.int64)
     val = np.zeros(nv, np.int64)
     none = np.zeros((0, 3), np.int64)
-    _, status = _conquer(False, none, np.zeros(0, np.int64), np.zeros(0, np.bool_),
-                         np.zeros(0, np.int64), body, np.int64(nv), np.int64(nf),
-                         np.int64(FOCUS_WINDOW), np.int64(COUNT_LIMIT), np.int64(0),
-                         np.zeros(0, np.int64), np.zeros(0, np.int8), np.zeros(0, np.int64),
-                         faces, hole, val)
+    large = current() == "numpy" and nf > TWIN_MAX_FACES  # the plain-Python twin: ~20 us a face
+    with backend("numba") if large else contextlib.nullcontext():
+        _, status = _conquer(False, none, np.zeros(0, np.int64), np.zeros(0, np.bool_),
+                             np.zeros(0, np.int64), body, np.int64(nv), np.int64(nf),
+                             np.int64(FOCUS_WINDOW), np.int64(COUNT_LIMIT), np.int64(0),
+                             np.zeros(0, np.int64), np.zeros(0, np.int8),
+                             np.zeros(0, np.int64), faces, hole, val)
     if status == -1:
         raise CorruptFileError("connectivity: the valence stream ends early")
     if status == -3:
         raise CorruptFileError("connectivity: the valence stream is truncated, altered or has "
                                "trailing bytes")
+    if status == -4:
+        raise CorruptFileError("connectivity: the valence stream's splits and merges walk too "
+                               "far along the border")
     if status < 0:
         raise CorruptFileError("connectivity: the valence stream is inconsistent")
     keep_v = hole == 0
