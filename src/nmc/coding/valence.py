@@ -53,13 +53,14 @@ MAX_FACES = 1 << 27
 """Most faces (hole faces included) a valence stream may have."""
 FACES_FREE, FACES_PER_BYTE = 1 << 16, 1 << 8
 """A stream of ``n`` bytes after its header holds at most ``FACES_FREE + FACES_PER_BYTE * n``
-faces (checked before any allocation, as docs/format.md §8.3 bounds the vertices per byte of
-subdivided meshes; the encoder keeps Draco's stream for a mesh beyond it, which takes a very
-regular one: a subdivided icosahedron of 5,120 faces codes in 24 bytes)."""
+faces, checked before any allocation (as docs/format.md §8.3 bounds the vertices per byte of
+subdivided meshes). Real meshes are far inside it (the scans take 7–10 faces per byte; the most
+regular mesh, a subdivided icosahedron, 5,120 faces in 24 bytes); the encoder keeps Draco's
+stream for a mesh beyond it."""
 WALK_FREE, WALK_PER_FACE = 1 << 16, 64
-"""The splits' and merges' walks along the border take at most ``WALK_FREE + WALK_PER_FACE``
-steps per face emitted so far, so that decoding is linear in the faces (the encoder keeps
-Draco's stream for a mesh beyond it)."""
+"""The splits' and merges' walks along the border take at most ``WALK_FREE`` steps plus
+``WALK_PER_FACE`` per face emitted so far, so that decoding is linear in the faces (measured:
+0.009–0.11 steps per face; the encoder keeps Draco's stream for a mesh beyond it)."""
 
 # Context ids (docs/format.md §12.5, table of contexts).
 COMP, HOLE, NEW, ISF, ISB, ISS, SDIR = range(7)
