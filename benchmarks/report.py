@@ -948,7 +948,7 @@ def ablation_section(folder: Path) -> str:
             f"adaptive class tables (count increment {fctx.meta.get('increment', '?')}), per "
             "group and per group and neighbour context (the mean magnitude of that component "
             "over the earlier gate neighbours, five buckets); the file change takes the better. "
-            "Not built: only horse, a regular mesh, gains more than 1 % (3.0 % at 85 KB), so a "
+            "Not built: only horse, a regular mesh, gains more than 1 % (2.8 % at 85 KB), so a "
             "new format version would not pay.",
             _fullres_context_table(fctx))
     conn = _read_results(folder.parent / CONNECTIVITY_FILE)
