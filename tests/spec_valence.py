@@ -14,6 +14,22 @@ class Corrupt(Exception):
     pass
 
 
+class Counts:
+    """The 179 adaptive contexts of §12.5: the probability of a 1 (of 65536) and the update."""
+
+    def __init__(self) -> None:
+        self.counts = [[1, 1] for _ in range(179)]
+
+    def p(self, ctx: int) -> int:
+        n0, n1 = self.counts[ctx]
+        return min(max(n1 * 65536 // (n0 + n1), 1), 65535)
+
+    def update(self, ctx: int, b: int) -> None:
+        self.counts[ctx][b] += 2
+        if sum(self.counts[ctx]) > 1024:
+            self.counts[ctx] = [(n + 1) // 2 for n in self.counts[ctx]]
+
+
 class _Bits:
     """§4.5 rANS at precision 16 with the adaptive binary contexts of §12.5."""
 
@@ -24,7 +40,7 @@ class _Bits:
         self.x = int.from_bytes(data[:4], "little")
         if not (1 << 23) <= self.x < (1 << 31):
             raise Corrupt("state")
-        self.counts = [[1, 1] for _ in range(179)]
+        self.model = Counts()
 
     def _symbol(self, f0: int) -> int:
         slot = self.x % 65536
@@ -41,12 +57,8 @@ class _Bits:
         return s
 
     def bit(self, ctx: int) -> int:
-        n0, n1 = self.counts[ctx]
-        p = min(max(n1 * 65536 // (n0 + n1), 1), 65535)
-        b = self._symbol(65536 - p)
-        self.counts[ctx][b] += 2
-        if sum(self.counts[ctx]) > 1024:
-            self.counts[ctx] = [(n + 1) // 2 for n in self.counts[ctx]]
+        b = self._symbol(65536 - self.model.p(ctx))
+        self.model.update(ctx, b)
         return b
 
     def bypass(self) -> int:

@@ -582,19 +582,16 @@ def _valence_decisions(stream: bytes) -> list[tuple[int, int]]:
 
 def _valence_stream(decisions: list[tuple[int, int]], head: bytes) -> bytes:
     """A valence stream of ``decisions`` under §12.5's count models (``head``: magic, V, F)."""
+    import spec_valence as sv
+
     from nmc.coding.valence import _rans_bits
 
-    counts = [[1, 1] for _ in range(179)]
+    model = sv.Counts()
     probs = []
     for ctx, b in decisions:
-        if ctx < 0:
-            probs.append(32768)
-            continue
-        n0, n1 = counts[ctx]
-        probs.append(min(max(n1 * 65536 // (n0 + n1), 1), 65535))
-        counts[ctx][b] += 2
-        if sum(counts[ctx]) > 1024:
-            counts[ctx] = [(n + 1) // 2 for n in counts[ctx]]
+        probs.append(32768 if ctx < 0 else model.p(ctx))
+        if ctx >= 0:
+            model.update(ctx, b)
     bits = np.array([b for _, b in decisions], np.int8)
     return head + _rans_bits(bits, np.array(probs, np.int64), np.int64(len(bits))).tobytes()
 

@@ -188,7 +188,7 @@ def _conquer(encode, faces, tw, hole_in, val_in, data, nv, nf, window, limit, ca
     failed; -3 the coder's end check fails; -4 the walks of splits and merges go past
     :data:`WALK_PER_FACE` and :data:`WALK_FREE`.
     """
-    M = 1 << 16
+    M = 1 << PRECISION
     # coder state x and byte position; vertices, faces, nodes, stack entries and decisions so
     # far; steps walked by splits and merges
     st = np.zeros(8, np.int64)
@@ -248,10 +248,10 @@ def _conquer(encode, faces, tw, hole_in, val_in, data, nv, nf, window, limit, ca
             slot = x & (M - 1)
             if slot >= M - p:
                 b = 1
-                x = p * (x >> 16) + slot - (M - p)
+                x = p * (x >> PRECISION) + slot - (M - p)
             else:
                 b = 0
-                x = (M - p) * (x >> 16) + slot
+                x = (M - p) * (x >> PRECISION) + slot
             while x < (1 << 23):
                 if st[1] >= n_data:
                     err[0] = -1
@@ -613,7 +613,7 @@ def _conquer(encode, faces, tw, hole_in, val_in, data, nv, nf, window, limit, ca
 def _rans_bits(bit, prob, n):  # pragma: no cover - numba
     """rANS (§4.5, P = 16) bytes of ``n`` binary decisions, each a 1 with probability
     ``prob / 2^16``."""
-    M = np.int64(1) << 16
+    M = np.int64(1) << PRECISION
     out = np.zeros(2 * n + 8, np.uint8)
     pos = out.size
     x = np.int64(1) << 23
@@ -624,12 +624,12 @@ def _rans_bits(bit, prob, n):  # pragma: no cover - numba
         else:
             f = M - prob[i]
             start = 0
-        x_max = (np.int64(1) << 15) * f
+        x_max = (np.int64(1) << (31 - PRECISION)) * f
         while x >= x_max:
             pos -= 1
             out[pos] = x & 255
             x >>= 8
-        x = (x // f << 16) + x % f + start
+        x = (x // f << PRECISION) + x % f + start
     for i in range(4):
         pos -= 1
         out[pos] = (x >> (8 * (3 - i))) & 255
